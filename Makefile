@@ -1,0 +1,40 @@
+# hybridloc — set-up, tests and the reproduction of the papers' tables.
+# `make reproduce` and `make test` are all a fresh machine needs: both create .venv and install.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+# Data of ../shared/data (or HYBRIDLOC_DATA); the reproduction falls back to the procedural city without it.
+HYBRIDLOC_DATA ?= $(abspath ../shared/data)
+export HYBRIDLOC_DATA
+# Frames per scenario for `make reproduce`; `make reproduce-short` (CI) uses fewer.
+FRAMES ?= 300
+OUT    ?= results/paper
+
+.PHONY: install test lint reproduce reproduce-short bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q -n 2
+
+lint: $(STAMP)
+	$(BIN)/ruff check hybridloc_cli tests
+
+reproduce: $(STAMP)
+	$(BIN)/hybridloc reproduce --out $(OUT) --frames $(FRAMES)
+
+reproduce-short: $(STAMP)
+	$(BIN)/hybridloc reproduce --out $(OUT) --frames 20 --short
+
+bench: $(STAMP)
+	$(BIN)/hybridloc bench
+
+clean:
+	rm -rf $(VENV) results/paper

@@ -1,0 +1,67 @@
+"""Shared click options and parameter types."""
+
+from __future__ import annotations
+
+import logging
+
+import click
+
+
+def verbosity_to_level(verbose: int, quiet: int) -> int:
+    return max(logging.DEBUG, min(logging.ERROR, logging.WARNING - 10 * verbose + 10 * quiet))
+
+
+class FrameRange(click.ParamType):
+    """``START:STOP`` (STOP exclusive, either may be omitted) or a single frame ``N``."""
+
+    name = "START:STOP"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, tuple):
+            return value
+        text = str(value).strip()
+        try:
+            if ":" in text:
+                a, b = text.split(":", 1)
+                start = int(a) if a.strip() else 0
+                stop = int(b) if b.strip() else None
+            else:
+                start = int(text)
+                stop = start + 1
+        except ValueError:
+            self.fail(f"expected START:STOP with integers, got {value!r}", param, ctx)
+        if start < 0 or (stop is not None and stop <= start):
+            self.fail(f"expected 0 ≤ START < STOP, got {value!r}", param, ctx)
+        return (start, stop)
+
+
+FRAME_RANGE = FrameRange()
+
+
+class MethodList(click.ParamType):
+    """Comma-separated method names, or ``all``."""
+
+    name = "METHODS"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, list):
+            return value
+        from ..methods import METHODS
+
+        names = [v.strip() for v in str(value).split(",") if v.strip()]
+        if not names:
+            self.fail("expected at least one method name", param, ctx)
+        for n in names:
+            if n != "all" and n not in METHODS:
+                self.fail(f"unknown method {n!r}; expected 'all' or some of: {', '.join(METHODS)}", param, ctx)
+        return names
+
+
+METHOD_LIST = MethodList()
+
+
+def progress_enabled(ctx: click.Context) -> bool:
+    import sys
+
+    obj = ctx.find_root().obj or {}
+    return not obj.get("quiet", False) and sys.stderr.isatty()

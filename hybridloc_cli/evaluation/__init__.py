@@ -1,0 +1,1 @@
+"""Running methods over datasets and evaluating their results: runner, metrics, tables, plots, reports."""

@@ -1,0 +1,1 @@
+"""Features from sensor data: LiDAR boxes, corners (median, ABP, L-shape), QR codes."""

@@ -1,0 +1,1 @@
+"""Building maps: OSM and CityGML readers, projection to UTM, facades, occupancy grids."""

@@ -1,0 +1,16 @@
+"""Localization methods and their registry (DESIGN §1).
+
+``METHODS`` maps each method name to its :class:`~hybridloc_cli.methods.base.Localizer` class. A new method
+is one module and one line here.
+"""
+
+from __future__ import annotations
+
+from .base import Localizer, MethodContext
+from .prior import PriorLocalizer
+
+METHODS: dict[str, type[Localizer]] = {
+    "prior": PriorLocalizer,
+}
+
+__all__ = ["METHODS", "Localizer", "MethodContext"]

@@ -1,0 +1,1 @@
+"""The interval method (interval paper §V–VI): line selection, interval Hough, orientation, polygon, bounded LM."""

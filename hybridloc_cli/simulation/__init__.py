@@ -1,0 +1,1 @@
+"""Scenario simulator: worlds over real or procedural maps, LiDAR ray casting, map errors, priors."""
