@@ -31,7 +31,14 @@ class LazyGroup(click.Group):
     def get_command(self, ctx, name):
         if name in COMMANDS:
             mod, attr = COMMANDS[name].split(":")
-            return getattr(importlib.import_module(mod), attr)
+            try:
+                module = importlib.import_module(mod)
+            except ModuleNotFoundError as exc:
+                if exc.name != mod:
+                    raise
+                logging.getLogger(__name__).debug("command %s is not installed (%s)", name, mod)
+                return None
+            return getattr(module, attr)
         return super().get_command(ctx, name)
 
 
