@@ -1,0 +1,147 @@
+"""Circular angle intervals (arcs) and their intersection modulo 2π.
+
+The interval paper's Eq. 5 intersects orientation intervals and notes that "the implementation of the
+operation has to consider the modulo-2π problem" without giving it. Our choice, which is exact up to outward
+rounding:
+
+* an :class:`Arc` is ``[lo, lo + w]`` on the circle with ``0 ≤ w ≤ 2π`` (``w ≥ 2π`` is the whole circle); ``lo``
+  is any real, the arc is the set ``{lo + s + 2kπ : s ∈ [0, w], k ∈ ℤ}``;
+* the intersection of two arcs is computed by moving the second arc's start into ``[a.lo, a.lo + 2π)`` and
+  intersecting with ``a`` both that copy and the copy shifted by −2π — on a circle two arcs meet in 0, 1 or 2
+  pieces, and these two copies give all of them;
+* every computed bound is widened by :data:`ANGLE_SLACK` (1e-13 rad) to absorb the rounding of the shift
+  (``mod`` of values of size < 100 rad is exact to ~1e-14).
+
+Containment of a yaw ψ in an arc: ``(ψ − lo) mod 2π ≤ w``. Results are reported with ``lo`` wrapped to
+(−π, π] and ``hi = lo + w`` (so ``hi`` may exceed π), which is what ``theta_lo_rad``/``theta_hi_rad`` hold.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .interval import Interval
+
+TWO_PI = 2.0 * np.pi
+ANGLE_SLACK = 1e-13
+
+
+def wrap_pi(a):
+    """Wrap to (−π, π]."""
+    w = np.mod(np.asarray(a, dtype=float) + np.pi, TWO_PI) - np.pi
+    w = np.where(w <= -np.pi, w + TWO_PI, w)
+    return float(w) if np.ndim(w) == 0 else w
+
+
+@dataclass(frozen=True)
+class Arc:
+    """The arc ``[lo, lo + width]`` (radians, counter-clockwise), ``0 ≤ width``; ``width ≥ 2π`` = full circle."""
+
+    lo: float
+    width: float
+
+    @classmethod
+    def from_interval(cls, iv: Interval) -> Arc:
+        lo, hi = float(iv.lo), float(iv.hi)
+        return cls(lo, hi - lo)
+
+    @classmethod
+    def around(cls, mid: float, rad: float) -> Arc:
+        return cls(float(mid) - float(rad) - ANGLE_SLACK, 2.0 * float(rad) + 2.0 * ANGLE_SLACK)
+
+    @property
+    def full(self) -> bool:
+        return self.width >= TWO_PI
+
+    @property
+    def hi(self) -> float:
+        return self.lo + self.width
+
+    @property
+    def mid(self) -> float:
+        return wrap_pi(self.lo + 0.5 * self.width)
+
+    @property
+    def rad(self) -> float:
+        return 0.5 * min(self.width, TWO_PI)
+
+    def normalized(self) -> Arc:
+        """Same arc with ``lo`` in (−π, π]."""
+        if self.full:
+            return Arc(-np.pi, TWO_PI)
+        return Arc(wrap_pi(self.lo), self.width)
+
+    def contains(self, angle) -> np.ndarray | bool:
+        if self.full:
+            return np.ones(np.shape(angle), dtype=bool) if np.ndim(angle) else True
+        d = np.mod(np.asarray(angle, dtype=float) - self.lo, TWO_PI)
+        r = d <= self.width + ANGLE_SLACK
+        return bool(r) if np.ndim(r) == 0 else r
+
+    def to_interval_near(self, ref: float) -> Interval:
+        """The arc as a real interval on the branch whose midpoint is nearest to ``ref``."""
+        m = self.lo + 0.5 * self.width
+        k = np.round((ref - m) / TWO_PI)
+        lo = self.lo + k * TWO_PI
+        return Interval(np.nextafter(lo - ANGLE_SLACK, -np.inf), np.nextafter(lo + self.width + ANGLE_SLACK, np.inf))
+
+
+def intersect(a: Arc, b: Arc) -> list[Arc]:
+    """All pieces of a ∩ b (0, 1 or 2 arcs), outward rounded."""
+    if a.full:
+        return [b.normalized()]
+    if b.full:
+        return [a.normalized()]
+    start = a.lo + np.mod(b.lo - a.lo, TWO_PI)  # b's start moved into [a.lo, a.lo + 2π)
+    out: list[Arc] = []
+    for s in (start, start - TWO_PI):
+        lo = max(a.lo, s)
+        hi = min(a.hi, s + b.width)
+        if hi >= lo - 2 * ANGLE_SLACK:
+            out.append(Arc(lo - ANGLE_SLACK, max(hi - lo, 0.0) + 2 * ANGLE_SLACK))
+    return [o.normalized() for o in out]
+
+
+def intersect_many(arcs: list[Arc]) -> list[Arc]:
+    """⋂ arcs as a list of disjoint arcs (empty list = empty set)."""
+    if not arcs:
+        raise ValueError("intersect_many needs at least one arc")
+    pieces = [arcs[0].normalized()]
+    for b in arcs[1:]:
+        nxt: list[Arc] = []
+        for p in pieces:
+            nxt.extend(intersect(p, b))
+        pieces = nxt
+        if not pieces:
+            break
+    return pieces
+
+
+def arc_hull(pieces: list[Arc]) -> Arc:
+    """The shortest single arc containing all pieces (the complement of the largest gap)."""
+    if not pieces:
+        raise ValueError("arc_hull of nothing")
+    if len(pieces) == 1 or any(p.full for p in pieces):
+        return pieces[0].normalized() if len(pieces) == 1 else Arc(-np.pi, TWO_PI)
+    starts = np.array([np.mod(p.lo, TWO_PI) for p in pieces])
+    order = np.argsort(starts)
+    ps = [pieces[i] for i in order]
+    starts = starts[order]
+    ends = starts + np.array([p.width for p in ps])
+    # gap after piece i = start of next − end of i (cyclic)
+    nxt = np.roll(starts, -1)
+    nxt[-1] += TWO_PI
+    gaps = nxt - ends
+    g = int(np.argmax(gaps))
+    if gaps[g] <= 0:
+        return Arc(-np.pi, TWO_PI)
+    lo = starts[(g + 1) % len(ps)]
+    width = TWO_PI - gaps[g]
+    return Arc(lo, width).normalized()
+
+
+def angular_difference(a, b):
+    """Wrapped a − b in (−π, π]."""
+    return wrap_pi(np.asarray(a, dtype=float) - np.asarray(b, dtype=float))

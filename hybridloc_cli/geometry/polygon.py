@@ -1,0 +1,166 @@
+"""Convex position polygons from stripes (interval paper Eq. 6–9, Fig. 8).
+
+A *stripe* is ``{p : d_lo ≤ n·p ≤ d_hi}`` for a unit normal n. The feasible positions are the intersection
+of the initial box Φ_init with every stripe — a convex polygon, and the intersection of half-planes *is* the
+minimal convex polygon enclosing that set (it equals the set). Two ways to compute it:
+
+* :func:`clip_halfplanes` — Sutherland–Hodgman clipping of Φ_init by each half-plane (vectorised over the
+  vertices). This is the default.
+* :func:`corner_deletion` — the paper's method (Fig. 8): all intersections of all bordering lines are
+  candidate corners; a candidate is deleted when it lies outside some stripe; the convex hull of the rest is
+  the polygon.
+
+Soundness with floating point: every half-plane offset is widened by :data:`PLANE_SLACK` (a relative
+1e-12 of the coordinate scale, at least 1e-9 m) before clipping, so rounding in the computed vertices (of
+order 1e-15 × scale) cannot cut into the exact set. Work in a local frame (coordinates of tens of metres),
+not absolute UTM.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+PLANE_SLACK_MIN = 1e-9
+
+
+@dataclass(frozen=True)
+class HalfPlanes:
+    """``normals`` (K, 2) unit vectors and ``offsets`` (K,): the set ``{p : normals·p ≤ offsets}``."""
+
+    normals: np.ndarray
+    offsets: np.ndarray
+
+    def __post_init__(self) -> None:
+        if self.normals.ndim != 2 or self.normals.shape[1] != 2 or self.offsets.shape != (len(self.normals),):
+            raise ValueError("HalfPlanes: expected normals (K, 2) and offsets (K,)")
+
+    def __len__(self) -> int:
+        return len(self.offsets)
+
+    @classmethod
+    def from_stripes(cls, normals: np.ndarray, d_lo: np.ndarray, d_hi: np.ndarray) -> HalfPlanes:
+        """Half-planes of stripes ``d_lo ≤ n·p ≤ d_hi``: ``n·p ≤ d_hi`` and ``−n·p ≤ −d_lo``."""
+        normals = np.asarray(normals, dtype=float).reshape(-1, 2)
+        return cls(
+            np.concatenate([normals, -normals]),
+            np.concatenate([np.asarray(d_hi, float).ravel(), -np.asarray(d_lo, float).ravel()]),
+        )
+
+    @classmethod
+    def from_box(cls, xmin: float, ymin: float, xmax: float, ymax: float) -> HalfPlanes:
+        n = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+        return cls(n, np.array([xmax, -xmin, ymax, -ymin], dtype=float))
+
+    def __add__(self, other: HalfPlanes) -> HalfPlanes:
+        return HalfPlanes(np.concatenate([self.normals, other.normals]), np.concatenate([self.offsets, other.offsets]))
+
+    def widened(self, slack: float) -> HalfPlanes:
+        return HalfPlanes(self.normals, self.offsets + slack)
+
+    def contains(self, points: np.ndarray, tol: float = 0.0) -> np.ndarray:
+        """(M,) whether each of ``points`` (M, 2) satisfies every half-plane (within ``tol``)."""
+        pts = np.atleast_2d(points)
+        return np.all(pts @ self.normals.T <= self.offsets + tol, axis=1)
+
+
+def _slack(scale: float) -> float:
+    return max(PLANE_SLACK_MIN, 1e-12 * scale)
+
+
+def clip_halfplanes(vertices: np.ndarray, planes: HalfPlanes) -> np.ndarray:
+    """Clip a convex polygon (vertices (V, 2), counter-clockwise) by half-planes. Returns (V', 2) CCW
+    vertices, empty (0, 2) when the intersection is empty (or degenerates below the slack)."""
+    poly = np.asarray(vertices, dtype=float)
+    scale = float(np.max(np.abs(poly))) if len(poly) else 1.0
+    offs = planes.offsets + _slack(scale)
+    for n, c in zip(planes.normals, offs, strict=True):
+        if len(poly) == 0:
+            break
+        s = poly @ n - c  # > 0 outside
+        inside = s <= 0.0
+        if inside.all():
+            continue
+        if not inside.any():
+            return np.zeros((0, 2))
+        nxt = np.roll(poly, -1, axis=0)
+        s_nxt = np.roll(s, -1)
+        crossing = inside != (s_nxt <= 0.0)
+        # intersection of edge i → i+1 with the line n·p = c
+        t = np.where(crossing, s / np.where(crossing, s - s_nxt, 1.0), 0.0)
+        cut = poly + t[:, None] * (nxt - poly)
+        # output per edge: the start vertex if inside, then the crossing point if the edge crosses
+        keep = np.stack([inside, crossing], axis=1).ravel()
+        cand = np.stack([poly, cut], axis=1).reshape(-1, 2)
+        poly = cand[keep]
+    if len(poly) < 3:
+        return np.zeros((0, 2))
+    return _dedupe(poly)
+
+
+def _dedupe(poly: np.ndarray, tol: float = 1e-12) -> np.ndarray:
+    d = np.linalg.norm(poly - np.roll(poly, -1, axis=0), axis=1)
+    out = poly[d > tol]
+    return out if len(out) >= 3 else np.zeros((0, 2))
+
+
+def corner_deletion(planes: HalfPlanes) -> np.ndarray:
+    """The paper's Fig. 8 method: intersect all bordering lines pairwise, delete the points outside some
+    stripe/half-plane, return the convex hull of the rest (CCW, (V, 2); empty when nothing remains)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    n, c = planes.normals, planes.offsets
+    k = len(c)
+    i, j = np.triu_indices(k, 1)
+    a = n[i]
+    b = n[j]
+    det = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    ok = np.abs(det) > 1e-12
+    i, j, det, a, b = i[ok], j[ok], det[ok], a[ok], b[ok]
+    # solve [a; b] p = [c_i; c_j]
+    px = (c[i] * b[:, 1] - a[:, 1] * c[j]) / det
+    py = (a[:, 0] * c[j] - c[i] * b[:, 0]) / det
+    pts = np.stack([px, py], axis=1)
+    scale = float(np.max(np.abs(pts))) if len(pts) else 1.0
+    keep = planes.contains(pts, tol=_slack(scale) + 1e-9 * max(1.0, scale))
+    pts = pts[keep]
+    if len(pts) < 3:
+        return np.zeros((0, 2))
+    try:
+        hull = ConvexHull(pts)
+    except QhullError:
+        return np.zeros((0, 2))
+    return pts[hull.vertices]  # ConvexHull gives 2D vertices counter-clockwise
+
+
+def box_vertices(xmin: float, ymin: float, xmax: float, ymax: float) -> np.ndarray:
+    return np.array([[xmin, ymin], [xmax, ymin], [xmax, ymax], [xmin, ymax]], dtype=float)
+
+
+def polygon_area(v: np.ndarray) -> float:
+    if len(v) < 3:
+        return 0.0
+    x, y = v[:, 0], v[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def polygon_centroid(v: np.ndarray) -> np.ndarray:
+    x, y = v[:, 0], v[:, 1]
+    cross = x * np.roll(y, -1) - np.roll(x, -1) * y
+    a = cross.sum() / 2.0
+    if abs(a) < 1e-15:
+        return v.mean(axis=0)
+    cx = ((x + np.roll(x, -1)) * cross).sum() / (6 * a)
+    cy = ((y + np.roll(y, -1)) * cross).sum() / (6 * a)
+    return np.array([cx, cy])
+
+
+def halfplanes_of_polygon(v: np.ndarray) -> HalfPlanes:
+    """Half-planes of a convex CCW polygon (outward normals)."""
+    e = np.roll(v, -1, axis=0) - v
+    n = np.stack([e[:, 1], -e[:, 0]], axis=1)
+    L = np.linalg.norm(n, axis=1)
+    ok = L > 0
+    n = n[ok] / L[ok, None]
+    return HalfPlanes(n, np.einsum("ij,ij->i", n, v[ok]))
