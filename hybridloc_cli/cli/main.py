@@ -21,6 +21,7 @@ from .options import verbosity_to_level
 COMMANDS: dict[str, str] = {
     "run": "hybridloc_cli.cli.run:run_cmd",
     "map": "hybridloc_cli.cli.map_cmd:map_group",
+    "eval": "hybridloc_cli.cli.eval_cmd:eval_cmd",
 }
 
 

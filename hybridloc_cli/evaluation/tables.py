@@ -166,38 +166,53 @@ def method_table(
     return pd.DataFrame(cols, index=[r.label for r in rows])
 
 
-_LATEX_SPECIAL = {"&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_", "{": r"\{", "}": r"\}",
-                  "~": r"\textasciitilde{}", "^": r"\textasciicircum{}", "\\": r"\textbackslash{}",
-                  "–": "--", "—": "---", "×": r"$\times$", "±": r"$\pm$"}
+_LATEX_SPECIAL = {
+    "&": r"\&",
+    "%": r"\%",
+    "$": r"\$",
+    "#": r"\#",
+    "_": r"\_",
+    "{": r"\{",
+    "}": r"\}",
+    "~": r"\textasciitilde{}",
+    "^": r"\textasciicircum{}",
+    "\\": r"\textbackslash{}",
+    "–": "--",
+    "—": "---",
+    "×": r"$\times$",
+    "±": r"$\pm$",
+}
 
 
 def latex_escape(text: str) -> str:
     return "".join(_LATEX_SPECIAL.get(c, c) for c in str(text))
 
 
-def _render_text(df: pd.DataFrame, heading: str) -> str:
+def _render_text(df: pd.DataFrame, heading: str, corner: str = "Method") -> str:
     body = df.to_string(justify="right")
+    if not heading:
+        return body
     width = max(len(line) for line in body.splitlines())
     return f"{heading}\n{'-' * max(width, len(heading))}\n{body}"
 
 
-def _render_md(df: pd.DataFrame, heading: str | None) -> str:
+def _render_md(df: pd.DataFrame, heading: str | None, corner: str = "Method") -> str:
     lines = [f"**{heading}**", ""] if heading else []
-    lines.append("| Method | " + " | ".join(str(c) for c in df.columns) + " |")
+    lines.append(f"| {corner} | " + " | ".join(str(c) for c in df.columns) + " |")
     lines.append("| --- |" + " ---: |" * len(df.columns))
     for label, row in df.iterrows():
         lines.append(f"| {label} | " + " | ".join(str(v) for v in row) + " |")
     return "\n".join(lines)
 
 
-def _render_latex(df: pd.DataFrame, heading: str | None) -> str:
+def _render_latex(df: pd.DataFrame, heading: str | None, corner: str = "Method") -> str:
     cols = "l" + "r" * len(df.columns)
     lines = [
         r"\begin{table}[t]",
         r"  \centering",
         f"  \\begin{{tabular}}{{{cols}}}",
         r"    \hline",
-        "    Method & " + " & ".join(latex_escape(c) for c in df.columns) + r" \\",
+        f"    {latex_escape(corner)} & " + " & ".join(latex_escape(c) for c in df.columns) + r" \\",
         r"    \hline",
     ]
     for label, row in df.iterrows():  # values are already LaTeX (style="latex")
@@ -207,6 +222,17 @@ def _render_latex(df: pd.DataFrame, heading: str | None) -> str:
         lines.append(f"  \\caption{{{latex_escape(heading)}}}")
     lines.append(r"\end{table}")
     return "\n".join(lines)
+
+
+def render_dataframe(
+    df: pd.DataFrame, fmt: str = "md", heading: str | None = None, corner: str = "Method"
+) -> str:
+    """Render a table of formatted strings (index = row labels, ``corner`` = header of the label column) as
+    ``text``, ``md`` or ``latex``."""
+    renderers = {"text": _render_text, "md": _render_md, "latex": _render_latex}
+    if fmt not in renderers:
+        raise ValueError(f"fmt: expected text, md or latex, got {fmt!r}")
+    return renderers[fmt](df, heading or "", corner)
 
 
 def render_method_table(
@@ -231,11 +257,7 @@ def render_method_table(
         raise ValueError(f"fmt: expected text, md or latex, got {fmt!r}")
     heading = title(metrics) if heading is None else heading
     df = method_table(metrics, rows, methods, style="latex" if fmt == "latex" else "text")
-    if fmt == "text":
-        return _render_text(df, heading)
-    if fmt == "md":
-        return _render_md(df, heading)
-    return _render_latex(df, heading)
+    return render_dataframe(df, fmt, heading)
 
 
 def location_table(metrics: Metrics, style: str = "text") -> pd.DataFrame | None:
@@ -282,13 +304,13 @@ def render(metrics: Metrics, fmt: str = "table") -> str:
         parts.append(f"{head}\n{'=' * len(head)}")
     elif style == "md":
         parts.append(f"### {head}")
+    # LaTeX tables stand alone in a paper: their captions carry the run's title (like "Evaluation of T_1
+    # with LOD2 Map." in the interval paper)
+    caption = (lambda h: f"{head}. {h}") if style == "latex" else (lambda h: h)
     for heading, rows in sections(metrics):
-        parts.append(
-            render_method_table(metrics, "text" if style == "text" else style, rows, heading=heading)
-        )
+        parts.append(render_method_table(metrics, style, rows, heading=caption(heading)))
     loc = location_table(metrics, "latex" if style == "latex" else "text")
     if loc is not None:
-        heading = "MAE per location (fusion paper, Fig. 10)"
-        render_fn = {"text": _render_text, "md": _render_md, "latex": _render_latex}[style]
-        parts.append(render_fn(loc, heading))
+        heading = caption("MAE per location (fusion paper, Fig. 10)")
+        parts.append(render_dataframe(loc, style, heading, "Location"))
     return "\n\n".join(parts) + "\n"
