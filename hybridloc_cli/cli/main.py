@@ -22,6 +22,8 @@ COMMANDS: dict[str, str] = {
     "run": "hybridloc_cli.cli.run:run_cmd",
     "map": "hybridloc_cli.cli.map_cmd:map_group",
     "eval": "hybridloc_cli.cli.eval_cmd:eval_cmd",
+    "simulate": "hybridloc_cli.cli.simulate_cmd:simulate_cmd",
+    "show": "hybridloc_cli.cli.show_cmd:show_cmd",
 }
 
 
