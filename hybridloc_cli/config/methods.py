@@ -71,16 +71,35 @@ class HybridConfig(_Section):
 
 
 class MotionConfig(_Section):
-    """Odometry motion model noise (Thrun et al., sample_motion_model_odometry α1..α4)."""
+    """Odometry motion model noise (Thrun et al. 2005, Table 5.6, sample_motion_model_odometry).
 
-    alpha1: float = Field(0.05, ge=0, description="rotation noise from rotation")
-    alpha2: float = Field(0.01, ge=0, description="rotation noise from translation (rad/m)")
-    alpha3: float = Field(0.05, ge=0, description="translation noise from translation")
-    alpha4: float = Field(0.01, ge=0, description="translation noise from rotation (m/rad)")
+    The odometry increment is split into a first rotation δrot1, a translation δtrans and a second rotation
+    δrot2; each is perturbed by zero-mean Gaussian noise of **variance** ``α1·δrot1² + α2·δtrans²``
+    (rotations) and ``α3·δtrans² + α4·(δrot1² + δrot2²)`` (translation), as in the book and nav2_amcl.
+    """
+
+    alpha1: float = Field(0.05, ge=0, description="rotation variance per squared rotation (rad²/rad²)")
+    alpha2: float = Field(0.01, ge=0, description="rotation variance per squared translation (rad²/m²)")
+    alpha3: float = Field(0.05, ge=0, description="translation variance per squared translation (m²/m²)")
+    alpha4: float = Field(0.01, ge=0, description="translation variance per squared rotation (m²/rad²)")
+
+    @property
+    def alphas(self) -> tuple[float, float, float, float]:
+        return (self.alpha1, self.alpha2, self.alpha3, self.alpha4)
+
+    @classmethod
+    def outdoor(cls) -> MotionConfig:
+        """Defaults for a car's odometry at 10 Hz: ~10 % translation and ~0.6°/m heading noise (1 σ)."""
+        return cls(alpha1=0.02, alpha2=1e-4, alpha3=0.01, alpha4=1e-4)
 
 
 class LikelihoodConfig(_Section):
-    """Likelihood-field sensor model (Thrun et al. §6.4)."""
+    """Likelihood-field sensor model (Thrun et al. 2005, §6.4) and the 2D scan it scores.
+
+    Distances to the nearest facade are precomputed on tiles of ``resolution_m`` cells around the robot
+    (``scipy.ndimage.distance_transform_edt``) and clamped at ``max_distance_m``; a beam ending at distance d
+    from the map has density ``z_hit·N(d; 0, σ_hit²) + z_rand / z_max`` with z_max the beam range limit.
+    """
 
     resolution_m: float = Field(0.2, gt=0)
     sigma_hit_m: float = Field(0.5, gt=0)
@@ -88,24 +107,62 @@ class LikelihoodConfig(_Section):
     z_rand: float = Field(0.1, ge=0, le=1)
     max_distance_m: float = Field(5.0, gt=0, description="distances are clamped here")
     beams: int = Field(180, ge=1, description="beams kept after subsampling the projected scan")
+    azimuth_bins: int = Field(720, ge=8, description="azimuth bins of the projected scan (nearest return)")
+    height_band_m: tuple[float, float] = Field(
+        (1.8, 4.0),
+        description="3D scans: keep points this high above the ground under the sensor (m); above most cars",
+    )
+    min_range_m: float = Field(1.0, ge=0, description="ignore returns closer than this (m)")
+    max_range_m: float = Field(60.0, gt=0, description="farther returns are dropped (m); z_max")
+    tile_cells: int = Field(128, ge=16, description="tile side in cells; tiles are built as the robot moves")
+    max_tiles: int = Field(256, ge=4, description="tiles kept in memory (least recently used dropped)")
 
 
 class MCLConfig(_Section):
+    """Monte Carlo localization as the interval paper's baseline (§VII): particles uniform in the first prior
+    box × yaw interval, odometry motion model, likelihood field, systematic resampling, weighted mean."""
+
     particles: int = Field(400, ge=1)
-    resample_ess_fraction: float = Field(0.5, gt=0, le=1)
-    motion: MotionConfig = Field(default_factory=MotionConfig)
+    resample_ess_fraction: float = Field(0.5, gt=0, le=1, description="resample when ESS < this × N")
+    motion: MotionConfig = Field(default_factory=MotionConfig.outdoor)
     likelihood: LikelihoodConfig = Field(default_factory=LikelihoodConfig)
 
 
 class EKFConfig(_Section):
-    median_window: int = Field(5, ge=1)
-    abp_lambda_deg: float = Field(10.0, gt=0, description="λ of the adaptive breakpoint detector")
-    abp_sigma_r_m: float = Field(0.03, ge=0)
-    lshape_step_deg: float = Field(1.0, gt=0)
+    """Feature EKF of the fusion paper: odometry (+ yaw rate) prediction, LiDAR corner corrections
+    (median filter, ABP Eq. 5–7, L-shape fitting, Eq. 10), a second pose source (GNSS outdoors), robust
+    state-vector fusion with the disagreement switch (Eq. 12–14, Algorithm 1)."""
+
+    median_window: int = Field(5, ge=1, description="median filter window over consecutive beams (odd)")
+    abp_lambda_deg: float = Field(10.0, gt=0, lt=90, description="λ of the adaptive breakpoint test (Eq. 6)")
+    abp_sigma_r_m: float = Field(0.03, ge=0, description="range noise σ_r of the breakpoint test (Eq. 7)")
+    lshape_step_deg: float = Field(1.0, gt=0, description="angle step of the L-shape search (Zhang 2017)")
     min_cluster_points: int = Field(8, ge=3)
-    gate_chi2: float = Field(9.21, gt=0, description="Mahalanobis gate (χ², 2 dof, 99 %)")
-    disagreement_threshold_m: float = Field(2.0, gt=0, description="D_ther of the fusion switch (0.2 indoors)")
-    motion: MotionConfig = Field(default_factory=MotionConfig)
+    min_leg_points: int = Field(4, ge=2, description="points on each leg of an accepted L")
+    min_leg_length_m: float = Field(1.0, gt=0, description="length of each leg of an accepted L (m)")
+    max_leg_rms_m: float = Field(0.15, gt=0, description="RMS distance of leg points from their line (m)")
+    min_corner_angle_deg: float = Field(
+        30.0, gt=0, lt=90, description="corners whose legs deviate less than this from straight are dropped"
+    )
+    max_corner_gap_m: float = Field(1.0, gt=0, description="corner within this of a scan point (m)")
+    azimuth_bins: int = Field(1440, ge=8, description="azimuth bins of the projected scan")
+    height_band_m: tuple[float, float] = Field((1.8, 4.0), description="3D scans: band above the ground (m)")
+    min_range_m: float = Field(1.0, ge=0)
+    max_range_m: float = Field(40.0, gt=0, description="corners farther than this are not used (m)")
+    corner_sigma_m: float = Field(0.1, gt=0, description="σ of a corner position, added to the map bound (m)")
+    corner_orientation_sigma_deg: float = Field(3.0, gt=0, description="σ of the measured L orientation")
+    use_corner_orientation: bool = Field(True, description="measure yaw by the L orientation (Eq. 10c)")
+    lever_arm_m: float = Field(0.0, description="L_h of Eq. 10: LiDAR ahead of the estimated origin (m)")
+    gate_chi2: float = Field(
+        9.21, gt=0, description="Mahalanobis gate (χ² of 2 dof, 99 %); the same probability is used for 3 dof"
+    )
+    iterations: int = Field(5, ge=1, description="iterated-EKF linearisations of the corner update (1 = EKF)")
+    gnss_sigma_scale: float = Field(
+        0.577, gt=0, description="σ of the GNSS pose = this × the prior's radius (1/√3: uniform error)"
+    )
+    yaw_rate_sigma_rad_s: float = Field(0.005, gt=0, description="σ of the yaw rate (IMU) when there is one")
+    disagreement_threshold_m: float = Field(2.0, gt=0, description="D_ther of the fusion switch (0.2 indoor)")
+    motion: MotionConfig = Field(default_factory=MotionConfig.outdoor)
 
 
 class AMCLConfig(_Section):

@@ -7,10 +7,14 @@ is one module and one line here.
 from __future__ import annotations
 
 from .base import Localizer, MethodContext
+from .ekf import EKFLocalizer
+from .mcl import MCLLocalizer
 from .prior import PriorLocalizer
 
 METHODS: dict[str, type[Localizer]] = {
     "prior": PriorLocalizer,
+    "mcl": MCLLocalizer,
+    "ekf": EKFLocalizer,
 }
 
 __all__ = ["METHODS", "Localizer", "MethodContext"]

@@ -1,0 +1,620 @@
+"""``ekf``: the fusion paper's feature EKF, outdoors (LiDAR corners of buildings + GNSS).
+
+Per frame (:meth:`EKFLocalizer.process`, Algorithm 1 of the fusion paper):
+
+1. **predict** the state (x, y, yaw) of the LiDAR origin with the odometry motion model
+   (:func:`~hybridloc_cli.methods.motion.propagate_odometry`); where the frame has a yaw rate (IMU) its
+   increment ``wu·dt`` is fused with the odometry's yaw increment by inverse variance;
+2. **features**: the scan as a planar scan (nearest return per azimuth in a height band), median filter, ABP
+   clusters, L-shapes → corners (:mod:`hybridloc_cli.features.corners`, Eq. 5–9);
+3. **correct** twice from the same prediction: with the corners matched to the map's corners
+   (:class:`CornerObserver`, measurement model Eq. 10) → X_Lidar, P_Lidar; with the second pose source
+   (:class:`PoseSource`: GNSS outdoors, the camera's QR landmarks indoors, Eq. 11) → X_2, P_2;
+4. **fuse** the two state vectors (:func:`fuse_states`, Eq. 12–14) with the disagreement switch: when the
+   two positions are farther apart than ``disagreement_threshold_m`` (D_ther), the one that moved farther
+   from the prediction is taken as the failed one and gets weight 0.
+
+Reading of the paper where its text is ambiguous (also in docs/baselines.md):
+
+* Eq. 10 writes the pose given a corner of known map position (x^L, y^L), its measured range r and angle
+  θ_L: ``x = x^L − r cos(θ_L + θ) − L_h cos θ`` (and y). Its inverse is the range–bearing model
+  ``r = ‖c − p‖, θ_L = atan2(c − p) − θ`` with ``p = (x, y) + L_h (cos θ, sin θ)``, which is what the
+  update linearises (the EKF needs z = h(x)). Eq. 10c ties the heading to "the known angle of the corner
+  feature": we measure the orientation β of the L in the sensor frame, whose map orientation β_m is known,
+  so ``β = β_m − θ`` is a third component (``use_corner_orientation``).
+* Eq. 13's R is the 2 × 2 matrix of the traces of the (cross-)covariances. The two corrected states share
+  the prediction, so their cross-covariance is ``(I − K₁H₁) P⁻ (I − K₂H₂)ᵀ`` (not zero); the weights are
+  clipped to [0, 1] as the paper states they lie there.
+* The switch calls the estimate "of higher Euclidean norm" the failed one; a norm of absolute coordinates
+  depends on the origin, so we take the norm of each estimate's displacement from the prediction.
+* The map's corners carry the map's position bound: a corner's position σ is
+  ``sqrt(corner_sigma_m² + pos_bound_m²/3)`` (the variance of a uniform error within ± pos_bound_m), its
+  orientation σ likewise with ``angle_bound_rad``.
+
+The filter works in a local frame (map minus the first prior's centre) and writes absolute coordinates.
+"""
+
+from __future__ import annotations
+
+import abc
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from scipy.stats import chi2
+
+from ..config.methods import EKFConfig
+from ..features.corners import CornerParams, Corners, extract_corners, map_corners
+from ..features.scan2d import project_scan
+from ..types import Estimate, Frame, wrap_angle
+from .base import Localizer, MethodContext
+from .motion import odometry_controls, propagate_odometry
+
+log = logging.getLogger(__name__)
+
+
+# ---- EKF algebra -------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Update:
+    """Result of one EKF correction: state (3,), covariance (3, 3), gain K (3, m) and Jacobian H (m, 3)."""
+
+    x: np.ndarray
+    P: np.ndarray
+    K: np.ndarray
+    H: np.ndarray
+
+    def error_map(self) -> np.ndarray:
+        """(3, 3) ``I − K H``: how the prediction's error enters this estimate's error."""
+        return np.eye(3) - self.K @ self.H
+
+
+def ekf_update(
+    x: np.ndarray,
+    P: np.ndarray,
+    innovation: np.ndarray,
+    H: np.ndarray,
+    R: np.ndarray,
+) -> Update:
+    """One (extended) Kalman correction in Joseph form.
+
+    Parameters
+    ----------
+    x
+        (3,) predicted state (x m, y m, yaw rad).
+    P
+        (3, 3) predicted covariance.
+    innovation
+        (m,) ``z − h(x)``, angular components already wrapped.
+    H
+        (m, 3) Jacobian of h at x.
+    R
+        (m, m) measurement noise covariance.
+
+    Returns
+    -------
+    Update
+        Corrected state (yaw wrapped), covariance ``(I − KH) P (I − KH)ᵀ + K R Kᵀ``, gain, Jacobian.
+    """
+    S = H @ P @ H.T + R
+    K = np.linalg.solve(S.T, (P @ H.T).T).T
+    x_new = np.asarray(x, dtype=float) + K @ innovation
+    x_new[2] = wrap_angle(x_new[2])
+    A = np.eye(3) - K @ H
+    P_new = A @ P @ A.T + K @ R @ K.T
+    return Update(x_new, 0.5 * (P_new + P_new.T), K, H)
+
+
+def iterated_update(
+    x: np.ndarray,
+    P: np.ndarray,
+    linearise,
+    iterations: int,
+) -> Update:
+    """Iterated EKF correction (Gauss–Newton on the MAP cost; Bell & Cathey 1993).
+
+    ``linearise(x_i)`` returns ``(z − h(x_i), H_i, R)`` (angular innovation components wrapped). Each
+    iteration re-linearises at ``x_{i+1} = x⁻ + K_i (z − h(x_i) − H_i (x⁻ − x_i))``; one iteration is the
+    plain EKF update. The covariance is the Joseph form at the last linearisation point.
+
+    Parameters
+    ----------
+    x, P
+        (3,) predicted state and (3, 3) covariance.
+    linearise
+        Callable (3,) → ((m,), (m, 3), (m, m)).
+    iterations
+        ≥ 1.
+    """
+    x = np.asarray(x, dtype=float)
+    xi = x.copy()
+    for _ in range(max(1, int(iterations))):
+        nu, H, R = linearise(xi)
+        d = x - xi
+        d[2] = wrap_angle(d[2])
+        upd = ekf_update(x, P, nu - H @ d, H, R)
+        step = upd.x - xi
+        step[2] = wrap_angle(step[2])
+        xi = upd.x
+        if np.hypot(step[0], step[1]) < 1e-4 and abs(step[2]) < 1e-6:
+            break
+    return upd
+
+
+@dataclass(frozen=True)
+class Fusion:
+    """Outcome of :func:`fuse_states`: state, covariance, the weights α and whether the switch fired."""
+
+    x: np.ndarray
+    P: np.ndarray
+    alpha: np.ndarray
+    switched: bool
+    distance_m: float
+
+
+def fuse_states(
+    xs: Sequence[np.ndarray],
+    Ps: Sequence[Sequence[np.ndarray]],
+    x_pred: np.ndarray,
+    threshold_m: float,
+) -> Fusion:
+    """Robust state-vector fusion of two estimates (fusion paper Eq. 12–14 and Algorithm 1, lines 26–38).
+
+    Parameters
+    ----------
+    xs
+        Two (3,) estimates X₁, X₂.
+    Ps
+        2 × 2 nested sequence of (3, 3) blocks: ``Ps[i][i]`` the covariance of X_i, ``Ps[i][j]`` the
+        cross-covariance of X_i and X_j.
+    x_pred
+        (3,) the prediction both estimates were corrected from (for the switch).
+    threshold_m
+        D_ther: positions farther apart than this disagree.
+
+    Returns
+    -------
+    Fusion
+        ``X_C = Σ αᵢ Xᵢ`` (yaw as α-weighted wrapped offset), ``P_C = Σᵢⱼ αᵢ αⱼ Pᵢⱼ`` with
+        ``α = R⁻¹e / (eᵀR⁻¹e)``, ``R = [tr Pᵢⱼ]`` (Eq. 13), clipped to [0, 1]; when the switch fires, the
+        estimate that moved farther from the prediction gets α = 0.
+    """
+    x1, x2 = (np.asarray(v, dtype=float) for v in xs)
+    dist = float(np.hypot(*(x1[:2] - x2[:2])))
+    switched = dist > threshold_m
+    if switched:
+        move = [np.hypot(*(v[:2] - x_pred[:2])) for v in (x1, x2)]
+        alpha = np.array([0.0, 1.0]) if move[0] > move[1] else np.array([1.0, 0.0])
+    else:
+        Rm = np.array([[np.trace(Ps[i][j]) for j in range(2)] for i in range(2)])
+        e = np.ones(2)
+        try:
+            ri = np.linalg.solve(Rm, e)
+            alpha = ri / (e @ ri)
+        except np.linalg.LinAlgError:
+            alpha = np.array([0.5, 0.5])
+        if not np.all(np.isfinite(alpha)):
+            alpha = np.array([0.5, 0.5])
+        alpha = np.clip(alpha, 0.0, 1.0)
+        alpha = alpha / alpha.sum()
+    x = alpha[0] * x1 + alpha[1] * x2
+    x[2] = wrap_angle(x1[2] + alpha[1] * wrap_angle(x2[2] - x1[2]))
+    P = sum(alpha[i] * alpha[j] * np.asarray(Ps[i][j]) for i in range(2) for j in range(2))
+    return Fusion(x, 0.5 * (P + P.T), alpha, bool(switched), dist)
+
+
+# ---- pose sources (the second sensor of the fusion) --------------------------------------------------
+class PoseSource(abc.ABC):
+    """A sensor that measures the full pose directly (GNSS outdoors, the camera's QR landmarks indoors).
+
+    ``measure`` returns ``(z, R)`` — (3,) pose (x m, y m, yaw rad) in the filter's local frame and its (3, 3)
+    covariance — or None when the sensor has nothing this frame. ``state``/``cov`` are the predicted state
+    and covariance, for sources whose measurement depends on them (Eq. 11 uses the heading).
+    """
+
+    name: str = "pose"
+
+    @abc.abstractmethod
+    def measure(
+        self, frame: Frame, state: np.ndarray, cov: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The pose measurement of this frame, or None."""
+
+
+class GnssPoseSource(PoseSource):
+    """The GNSS prior of each frame as a pose measurement.
+
+    The prior bounds the error by ``pos_radius_m`` and ``yaw_radius_rad`` (DESIGN §3); the measurement's σ is
+    ``sigma_scale`` × those radii (1/√3 = the σ of an error uniform within the bound).
+    """
+
+    name = "gnss"
+
+    def __init__(self, origin: np.ndarray, sigma_scale: float) -> None:
+        self.origin = np.asarray(origin, dtype=float)
+        self.sigma_scale = float(sigma_scale)
+
+    def measure(
+        self, frame: Frame, state: np.ndarray, cov: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        p = frame.prior
+        if p is None:
+            return None
+        z = np.array([p.x - self.origin[0], p.y - self.origin[1], p.yaw])
+        s = self.sigma_scale
+        R = np.diag([(s * p.pos_radius_m) ** 2, (s * p.pos_radius_m) ** 2, (s * p.yaw_radius_rad) ** 2])
+        return z, R
+
+
+def pose_update(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray) -> Update:
+    """Correction with a direct pose measurement (H = I)."""
+    nu = np.asarray(z, dtype=float) - x
+    nu[2] = wrap_angle(nu[2])
+    return ekf_update(x, P, nu, np.eye(3), R)
+
+
+# ---- corner measurements (the LiDAR of the fusion) ---------------------------------------------------
+@dataclass(frozen=True)
+class CornerMeasurement:
+    """The corner measurement of one frame: matched pairs and their observed values.
+
+    ``pairs``: (k, 2) (scan corner index, map corner index); ``z``: (k, d) observed (range m, bearing rad[,
+    orientation rad]); :meth:`linearise` gives the stacked innovation, Jacobian and noise at any state.
+    """
+
+    pairs: np.ndarray
+    z: np.ndarray
+    observer: CornerObserver
+
+    def linearise(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """((k·d,) innovation z − h(x), (k·d, 3) Jacobian, (k·d, k·d) noise) at state ``x``."""
+        obs = self.observer
+        mc = obs.corners.subset(self.pairs[:, 1])
+        h, J = corner_model(x, mc.xy, mc.bisector, obs.cfg.lever_arm_m, obs.dim == 3)
+        nu = self.z - h
+        nu[:, 1:] = wrap_angle(nu[:, 1:])
+        k, d = nu.shape
+        R = np.zeros((k * d, k * d))
+        Rd = obs.noise(h[:, 0])
+        for i in range(k):  # k ≤ a few tens: a loop over matched features, not points
+            R[i * d : (i + 1) * d, i * d : (i + 1) * d] = Rd[i]
+        return nu.reshape(k * d), J.reshape(k * d, 3), R
+
+    def __len__(self) -> int:
+        return len(self.pairs)
+
+
+def corner_model(
+    x: np.ndarray, corners_xy: np.ndarray, corners_beta: np.ndarray, lever_arm_m: float, with_beta: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """Predicted corner measurements and their Jacobians (inverse of the fusion paper's Eq. 10).
+
+    Parameters
+    ----------
+    x
+        (3,) state: LiDAR-origin pose (x m, y m, yaw rad) in the local frame.
+    corners_xy
+        (k, 2) map corners (local frame, m).
+    corners_beta
+        (k,) their orientation β_m (rad, map frame).
+    lever_arm_m
+        L_h: the sensor sits L_h ahead of the state's origin along its yaw.
+    with_beta
+        Include the orientation component.
+
+    Returns
+    -------
+    tuple
+        ((k, d) predicted (range m, bearing rad[, orientation rad]) in the sensor frame, (k, d, 3) Jacobians),
+        d = 3 with orientation, else 2.
+    """
+    th = x[2]
+    c, s = np.cos(th), np.sin(th)
+    px, py = x[0] + lever_arm_m * c, x[1] + lever_arm_m * s
+    dx = corners_xy[:, 0] - px
+    dy = corners_xy[:, 1] - py
+    q = dx * dx + dy * dy
+    r = np.sqrt(q)
+    d = 3 if with_beta else 2
+    h = np.empty((len(r), d))
+    h[:, 0] = r
+    h[:, 1] = wrap_angle(np.arctan2(dy, dx) - th)
+    J = np.zeros((len(r), d, 3))
+    dpx_dth, dpy_dth = -lever_arm_m * s, lever_arm_m * c
+    J[:, 0, 0] = -dx / r
+    J[:, 0, 1] = -dy / r
+    J[:, 0, 2] = -(dx * dpx_dth + dy * dpy_dth) / r
+    J[:, 1, 0] = dy / q
+    J[:, 1, 1] = -dx / q
+    J[:, 1, 2] = (dy * dpx_dth - dx * dpy_dth) / q - 1.0
+    if with_beta:
+        h[:, 2] = wrap_angle(corners_beta - th)
+        J[:, 2, 2] = -1.0
+    return h, J
+
+
+class CornerObserver:
+    """Matches scan corners to map corners and builds the stacked EKF measurement.
+
+    Parameters
+    ----------
+    corners
+        Map corners in the local frame (:func:`~hybridloc_cli.features.corners.map_corners`).
+    facades
+        (F, 2) and (F, 2) local-frame facade endpoints ``(a1, a2)``; a map corner is a candidate only when
+        the predicted sensor sees both of its facades from their outer side, within ``max_range_m``, with no
+        other facade in between.
+    normals_in, normals_out
+        (K, 2) outward normals of each corner's incoming and outgoing facade.
+    cfg
+        The ``ekf`` configuration.
+    pos_bound_m, angle_bound_rad
+        The map's error bounds (added to the measurement noise).
+    """
+
+    def __init__(
+        self,
+        corners: Corners,
+        facades: tuple[np.ndarray, np.ndarray],
+        normals_in: np.ndarray,
+        normals_out: np.ndarray,
+        cfg: EKFConfig,
+        pos_bound_m: float = 0.0,
+        angle_bound_rad: float = 0.0,
+    ) -> None:
+        self.corners = corners
+        self.a1, self.a2 = (np.asarray(a, dtype=float) for a in facades)
+        self.n_in = np.asarray(normals_in, dtype=float)
+        self.n_out = np.asarray(normals_out, dtype=float)
+        self.cfg = cfg
+        self.sigma_pos = float(np.hypot(cfg.corner_sigma_m, pos_bound_m / np.sqrt(3.0)))
+        self.sigma_beta = float(
+            np.hypot(np.deg2rad(cfg.corner_orientation_sigma_deg), angle_bound_rad / np.sqrt(3.0))
+        )
+        dof_prob = chi2.cdf(cfg.gate_chi2, 2)
+        self.dim = 3 if cfg.use_corner_orientation else 2
+        self.gate = float(chi2.ppf(dof_prob, self.dim))
+
+    def visible(self, x: np.ndarray) -> np.ndarray:
+        """Indices of the map corners the sensor at pose ``x`` can see as an L (both facades from outside,
+        in range, line of sight free)."""
+        c = self.corners.xy
+        if len(c) == 0:
+            return np.zeros(0, dtype=np.int64)
+        p = x[:2] + self.cfg.lever_arm_m * np.array([np.cos(x[2]), np.sin(x[2])])
+        rel = p - c
+        rng_ = np.linalg.norm(rel, axis=1)
+        front = (np.einsum("kd,kd->k", rel, self.n_in) > 0) & (np.einsum("kd,kd->k", rel, self.n_out) > 0)
+        cand = np.flatnonzero(front & (rng_ <= self.cfg.max_range_m) & (rng_ > self.cfg.min_range_m))
+        if len(cand) == 0 or len(self.a1) == 0:
+            return cand
+        # line of sight p → corner (shortened by 5 cm at the corner end) against every facade
+        q = c[cand] + 0.05 * (p - c[cand]) / rng_[cand, None]
+        blocked = _segments_cross(np.broadcast_to(p, q.shape), q, self.a1, self.a2)
+        return cand[~blocked]
+
+    def measure(self, x: np.ndarray, P: np.ndarray, scan_corners: Corners) -> CornerMeasurement | None:
+        """Gate and associate scan corners with map corners one-to-one (minimum total Mahalanobis distance).
+
+        A pair is admissible when the scan and map corners have the same convexity and the Mahalanobis
+        distance of the innovation is within the gate; ``scipy.optimize.linear_sum_assignment`` picks the
+        assignment.
+        """
+        if len(scan_corners) == 0:
+            return None
+        vis = self.visible(x)
+        if len(vis) == 0:
+            return None
+        mc = self.corners.subset(vis)
+        d = self.dim
+        h, J = corner_model(x, mc.xy, mc.bisector, self.cfg.lever_arm_m, d == 3)
+        zc = scan_corners.xy
+        z = np.empty((len(zc), d))
+        z[:, 0] = np.hypot(zc[:, 0], zc[:, 1])
+        z[:, 1] = np.arctan2(zc[:, 1], zc[:, 0])
+        if d == 3:
+            z[:, 2] = scan_corners.bisector
+        # innovations for every (scan, map) pair
+        nu = z[:, None, :] - h[None, :, :]
+        nu[..., 1:] = wrap_angle(nu[..., 1:])
+        Rd = self.noise(h[:, 0])  # (M, d, d)
+        S = J @ P @ np.swapaxes(J, 1, 2) + Rd  # (M, d, d)
+        Si = np.linalg.inv(S)
+        m2 = np.einsum("kmi,mij,kmj->km", nu, Si, nu)
+        same = scan_corners.convex[:, None] == mc.convex[None, :]
+        cost = np.where(same & (m2 <= self.gate), m2, np.inf)
+        if not np.isfinite(cost).any():
+            return None
+        big = 1e9
+        rows, cols = linear_sum_assignment(np.where(np.isfinite(cost), cost, big))
+        ok = np.isfinite(cost[rows, cols])
+        rows, cols = rows[ok], cols[ok]
+        if len(rows) == 0:
+            return None
+        return CornerMeasurement(np.stack([rows, vis[cols]], axis=1), z[rows], self)
+
+    def noise(self, ranges: np.ndarray) -> np.ndarray:
+        """(k, d, d) measurement noise of corners at ``ranges`` (m): σ_pos on the range, σ_pos / r on the
+        bearing, σ_β on the orientation."""
+        d = self.dim
+        R = np.zeros((len(ranges), d, d))
+        R[:, 0, 0] = self.sigma_pos**2
+        R[:, 1, 1] = (self.sigma_pos / np.maximum(ranges, 1.0)) ** 2
+        if d == 3:
+            R[:, 2, 2] = self.sigma_beta**2
+        return R
+
+
+def _segments_cross(p: np.ndarray, q: np.ndarray, a1: np.ndarray, a2: np.ndarray) -> np.ndarray:
+    """(K,) True where segment p_k–q_k properly crosses any of the segments a1–a2 ((K, 2), (F, 2))."""
+
+    def orient(o, a, b):
+        return (a[..., 0] - o[..., 0]) * (b[..., 1] - o[..., 1]) - (a[..., 1] - o[..., 1]) * (
+            b[..., 0] - o[..., 0]
+        )
+
+    P, Q = p[:, None, :], q[:, None, :]
+    A, B = a1[None, :, :], a2[None, :, :]
+    d1 = orient(P, Q, A)
+    d2 = orient(P, Q, B)
+    d3 = orient(A, B, P)
+    d4 = orient(A, B, Q)
+    return ((d1 * d2 < 0) & (d3 * d4 < 0)).any(axis=1)
+
+
+def corner_observer_from_map(bmap, origin: np.ndarray, cfg: EKFConfig) -> CornerObserver:
+    """The map's building corners (local frame ``map − origin``) ready for matching."""
+    a1 = bmap.facades.a1 - origin
+    a2 = bmap.facades.a2 - origin
+    mc, pairs = map_corners(a1, a2, np.deg2rad(cfg.min_corner_angle_deg))
+    normals = bmap.facades.normal
+    return CornerObserver(
+        mc,
+        (a1, a2),
+        normals[pairs[:, 0]] if len(pairs) else np.zeros((0, 2)),
+        normals[pairs[:, 1]] if len(pairs) else np.zeros((0, 2)),
+        cfg,
+        pos_bound_m=bmap.facades.pos_bound_m,
+        angle_bound_rad=bmap.facades.angle_bound_rad,
+    )
+
+
+# ---- the localizer -----------------------------------------------------------------------------------
+class EKFLocalizer(Localizer):
+    """Feature EKF (fusion paper) with GNSS as the second pose source; see the module docstring.
+
+    Subclasses (the indoor variant) override :meth:`make_pose_sources` and :meth:`make_corner_observer`.
+    """
+
+    name = "ekf"
+    requires = frozenset({"scan", "prior", "odometry", "map"})
+    stages = ("scan", "features", "predict", "correct")
+    extra_columns = ("corners", "matched", "alpha_lidar", "switched")
+    stateful = True
+
+    def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
+        super().__init__(ctx, rng)
+        self.cfg: EKFConfig = ctx.config.ekf
+        self.corner_params = CornerParams.from_config(self.cfg)
+        self.origin: np.ndarray | None = None
+        self.x: np.ndarray | None = None
+        self.P: np.ndarray | None = None
+        self.observer: CornerObserver | None = None
+        self.sources: list[PoseSource] = []
+
+    def make_pose_sources(self, origin: np.ndarray) -> list[PoseSource]:
+        """The second pose source(s); outdoors the GNSS prior."""
+        return [GnssPoseSource(origin, self.cfg.gnss_sigma_scale)]
+
+    def make_corner_observer(self, origin: np.ndarray) -> CornerObserver:
+        return corner_observer_from_map(self.ctx.map, origin, self.cfg)
+
+    def _initialise(self, frame: Frame) -> None:
+        p = frame.prior
+        if p is None:
+            raise ValueError(
+                f"frame {frame.index}: the ekf is initialised from a prior, and this frame has none"
+            )
+        self.origin = np.array([round(p.x), round(p.y)], dtype=float)
+        s = self.cfg.gnss_sigma_scale
+        self.x = np.array([p.x - self.origin[0], p.y - self.origin[1], p.yaw])
+        self.P = np.diag([(s * p.pos_radius_m) ** 2, (s * p.pos_radius_m) ** 2, (s * p.yaw_radius_rad) ** 2])
+        self.observer = self.make_corner_observer(self.origin)
+        self.sources = self.make_pose_sources(self.origin)
+
+    def _predict(self, frame: Frame) -> None:
+        odo = frame.odometry
+        if odo is None:
+            log.warning("ekf: frame %d has no odometry; the state is not moved", frame.index)
+            return
+        delta = np.asarray(odo.delta, dtype=float).copy()
+        scale = 1.0
+        if odo.wu is not None and odo.dt_s > 0:
+            u = odometry_controls(delta, self.cfg.motion.alphas)
+            var_odo = u.var_rot1 + u.var_rot2
+            var_imu = (self.cfg.yaw_rate_sigma_rad_s * odo.dt_s) ** 2
+            if var_odo > 0:
+                w = var_imu / (var_odo + var_imu)
+                delta[2] = w * delta[2] + (1 - w) * wrap_angle(odo.wu * odo.dt_s)
+                scale = var_imu / (var_odo + var_imu)
+        alphas = self.cfg.motion.alphas
+        if scale != 1.0:
+            a1, a2, a3, a4 = alphas
+            alphas = (a1 * scale, a2 * scale, a3, a4)
+        self.x, self.P = propagate_odometry(self.x, self.P, delta, alphas)
+
+    def process(self, frame: Frame) -> Estimate:
+        times: dict[str, float] = {}
+        t0 = time.perf_counter()
+        first = self.x is None
+        if first:
+            self._initialise(frame)
+        cfg = self.cfg
+        beams = project_scan(
+            frame.scan,
+            mount_height_m=self.ctx.sensor.mount_height_m,
+            height_band_m=cfg.height_band_m,
+            azimuth_bins=cfg.azimuth_bins,
+            min_range_m=cfg.min_range_m,
+            max_range_m=cfg.max_range_m,
+        )
+        t1 = time.perf_counter()
+        times["scan"] = t1 - t0
+        scan_corners = extract_corners(beams, self.corner_params)
+        t2 = time.perf_counter()
+        times["features"] = t2 - t1
+        if not first:
+            self._predict(frame)
+        t3 = time.perf_counter()
+        times["predict"] = t3 - t2
+        x_pred, P_pred = self.x.copy(), self.P.copy()
+        # X_Lidar: correction with the matched corners (Eq. 10)
+        lidar = None
+        meas = self.observer.measure(x_pred, P_pred, scan_corners)
+        if meas is not None:
+            lidar = iterated_update(x_pred, P_pred, meas.linearise, cfg.iterations)
+        # X_2: correction with the second pose source (the first frame's prior initialised the filter)
+        second = None
+        if not first:
+            for src in self.sources:
+                m = src.measure(frame, x_pred, P_pred)
+                if m is not None:
+                    second = pose_update(x_pred, P_pred, *m)
+                    break
+        # robust state-vector fusion (Eq. 12–14)
+        alpha_lidar, switched = float("nan"), False
+        if lidar is not None and second is not None:
+            A1, A2 = lidar.error_map(), second.error_map()
+            cross = A1 @ P_pred @ A2.T
+            fus = fuse_states(
+                (lidar.x, second.x),
+                ((lidar.P, cross), (cross.T, second.P)),
+                x_pred,
+                cfg.disagreement_threshold_m,
+            )
+            self.x, self.P = fus.x, fus.P
+            alpha_lidar, switched = float(fus.alpha[0]), fus.switched
+        elif lidar is not None:
+            self.x, self.P = lidar.x, lidar.P
+            alpha_lidar = 1.0
+        elif second is not None:
+            self.x, self.P = second.x, second.P
+            alpha_lidar = 0.0
+        times["correct"] = time.perf_counter() - t3
+        return Estimate(
+            frame=frame.index,
+            timestamp_s=frame.timestamp_s,
+            status="ok",
+            x=float(self.x[0] + self.origin[0]),
+            y=float(self.x[1] + self.origin[1]),
+            yaw=float(wrap_angle(self.x[2])),
+            stages=times,
+            extra={
+                "corners": len(scan_corners),
+                "matched": 0 if meas is None else len(meas.pairs),
+                "alpha_lidar": alpha_lidar,
+                "switched": switched,
+            },
+        )

@@ -1,0 +1,190 @@
+"""Odometry motion model shared by the filters (``mcl``, ``ekf``, ``amcl``, ``iamcl``).
+
+The robot moves by an odometry increment ``delta = (dx, dy, dyaw)`` expressed in its previous frame. The model
+of Thrun, Burgard & Fox (*Probabilistic Robotics*, 2005, §5.4, Table 5.6) decomposes the increment into a
+first rotation δrot1 (towards the direction of travel), a translation δtrans and a second rotation δrot2,
+perturbs each with zero-mean Gaussian noise of variance
+
+* ``α1·δrot1² + α2·δtrans²`` for δrot1 (and the same with δrot2 for δrot2),
+* ``α3·δtrans² + α4·(δrot1² + δrot2²)`` for δtrans,
+
+and composes the perturbed motion with the pose. This is also nav2_amcl's differential-drive model
+(``motion_model/differential_motion_model.cpp``). Two details follow nav2: a translation below
+:data:`MIN_TRANSLATION_M` has no direction (δrot1 = 0), and a backward motion (δrot1 ≈ ±π) scales the rotation
+noise by the angle to the nearest of 0 and π, so that reversing is not mistaken for a half turn.
+
+:func:`sample_odometry` draws particles (vectorised over particles); :func:`propagate_odometry` is the EKF's
+linearised version (mean, Jacobians and process noise of the same model).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..types import wrap_angle
+
+#: below this translation (m) the direction of travel is undefined and δrot1 is set to 0
+MIN_TRANSLATION_M = 1e-3
+
+
+@dataclass(frozen=True)
+class OdometryControls:
+    """An odometry increment as (δrot1, δtrans, δrot2) with the noise variances of each (rad², m², rad²)."""
+
+    rot1: float
+    trans: float
+    rot2: float
+    var_rot1: float
+    var_trans: float
+    var_rot2: float
+
+
+def odometry_controls(delta: np.ndarray, alphas: Sequence[float]) -> OdometryControls:
+    """Split an odometry increment into rotation–translation–rotation and its noise variances.
+
+    Parameters
+    ----------
+    delta
+        (3,) motion (dx m, dy m, dyaw rad) in the previous robot frame.
+    alphas
+        (α1, α2, α3, α4) of :class:`~hybridloc_cli.config.methods.MotionConfig`.
+
+    Returns
+    -------
+    OdometryControls
+        δrot1, δtrans, δrot2 (rad, m, rad) and their variances (Thrun et al. 2005, Table 5.6).
+    """
+    a1, a2, a3, a4 = (float(a) for a in alphas)
+    dx, dy, dyaw = (float(v) for v in np.asarray(delta, dtype=float))
+    trans = float(np.hypot(dx, dy))
+    rot1 = float(np.arctan2(dy, dx)) if trans >= MIN_TRANSLATION_M else 0.0
+    rot2 = float(wrap_angle(dyaw - rot1))
+    # backward motion: noise from the angle to the nearest of 0 and π (nav2_amcl)
+    r1n = min(abs(wrap_angle(rot1)), abs(wrap_angle(rot1 - np.pi)))
+    r2n = min(abs(wrap_angle(rot2)), abs(wrap_angle(rot2 - np.pi)))
+    return OdometryControls(
+        rot1=rot1,
+        trans=trans,
+        rot2=rot2,
+        var_rot1=a1 * r1n**2 + a2 * trans**2,
+        var_trans=a3 * trans**2 + a4 * (r1n**2 + r2n**2),
+        var_rot2=a1 * r2n**2 + a2 * trans**2,
+    )
+
+
+def compose(poses: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """Pose composition ``pose ⊕ delta``.
+
+    Parameters
+    ----------
+    poses
+        (N, 3) or (3,) poses (x m, y m, yaw rad) in the map frame.
+    delta
+        (N, 3) or (3,) increments (dx, dy, dyaw) in each pose's own frame.
+
+    Returns
+    -------
+    numpy.ndarray
+        Poses of the same shape as the broadcast of the inputs, yaw wrapped to (−π, π].
+    """
+    p = np.asarray(poses, dtype=float)
+    d = np.asarray(delta, dtype=float)
+    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
+    out = np.empty(np.broadcast_shapes(p.shape, d.shape))
+    out[..., 0] = p[..., 0] + c * d[..., 0] - s * d[..., 1]
+    out[..., 1] = p[..., 1] + s * d[..., 0] + c * d[..., 1]
+    out[..., 2] = wrap_angle(p[..., 2] + d[..., 2])
+    return out
+
+
+def relative(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The increment ``a ⊖ b`` from pose ``b`` to pose ``a`` in ``b``'s frame ((…, 3) → (…, 3))."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    c, s = np.cos(b[..., 2]), np.sin(b[..., 2])
+    dx, dy = a[..., 0] - b[..., 0], a[..., 1] - b[..., 1]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = c * dx + s * dy
+    out[..., 1] = -s * dx + c * dy
+    out[..., 2] = wrap_angle(a[..., 2] - b[..., 2])
+    return out
+
+
+def sample_odometry(
+    poses: np.ndarray, delta: np.ndarray, alphas: Sequence[float], rng: np.random.Generator
+) -> np.ndarray:
+    """Move particles by an odometry increment with sampled noise (sample_motion_model_odometry).
+
+    Parameters
+    ----------
+    poses
+        (N, 3) particle poses (x m, y m, yaw rad) in the map frame.
+    delta
+        (3,) odometry increment (dx m, dy m, dyaw rad) in the previous robot frame.
+    alphas
+        (α1, α2, α3, α4) noise parameters (variances, see the module docstring).
+    rng
+        Source of the noise.
+
+    Returns
+    -------
+    numpy.ndarray
+        (N, 3) moved poses, yaw wrapped to (−π, π].
+
+    References
+    ----------
+    Thrun, Burgard, Fox, *Probabilistic Robotics*, 2005, Table 5.6.
+    """
+    poses = np.asarray(poses, dtype=float)
+    n = len(poses)
+    u = odometry_controls(delta, alphas)
+    noise = rng.standard_normal((3, n))
+    rot1 = u.rot1 - np.sqrt(u.var_rot1) * noise[0]
+    trans = u.trans - np.sqrt(u.var_trans) * noise[1]
+    rot2 = u.rot2 - np.sqrt(u.var_rot2) * noise[2]
+    heading = poses[:, 2] + rot1
+    out = np.empty_like(poses)
+    out[:, 0] = poses[:, 0] + trans * np.cos(heading)
+    out[:, 1] = poses[:, 1] + trans * np.sin(heading)
+    out[:, 2] = wrap_angle(heading + rot2)
+    return out
+
+
+def propagate_odometry(
+    x: np.ndarray, P: np.ndarray, delta: np.ndarray, alphas: Sequence[float]
+) -> tuple[np.ndarray, np.ndarray]:
+    """EKF prediction with the odometry motion model.
+
+    Mean ``x ⊕ delta``; covariance ``G P Gᵀ + V M Vᵀ`` with ``G`` the Jacobian with respect to the state,
+    ``V`` the Jacobian with respect to (δrot1, δtrans, δrot2) and ``M`` their noise variances (Thrun et al.
+    2005, §7.4 with the odometry model of Table 5.6).
+
+    Parameters
+    ----------
+    x
+        (3,) state (x m, y m, yaw rad).
+    P
+        (3, 3) state covariance.
+    delta
+        (3,) odometry increment (dx m, dy m, dyaw rad) in the previous robot frame.
+    alphas
+        (α1, α2, α3, α4).
+
+    Returns
+    -------
+    tuple
+        ((3,) predicted state, (3, 3) predicted covariance).
+    """
+    x = np.asarray(x, dtype=float)
+    u = odometry_controls(delta, alphas)
+    h = x[2] + u.rot1
+    ch, sh = np.cos(h), np.sin(h)
+    G = np.array([[1.0, 0.0, -u.trans * sh], [0.0, 1.0, u.trans * ch], [0.0, 0.0, 1.0]])
+    V = np.array([[-u.trans * sh, ch, 0.0], [u.trans * ch, sh, 0.0], [1.0, 0.0, 1.0]])
+    M = np.diag([u.var_rot1, u.var_trans, u.var_rot2])
+    x_new = compose(x, delta)
+    P_new = G @ P @ G.T + V @ M @ V.T
+    return x_new, 0.5 * (P_new + P_new.T)
