@@ -249,3 +249,38 @@ def test_plots_without_sets_or_locations(tmp_path):
     met = evaluate(write_results(tmp_path, {"mcl": rows}))
     names = sorted(p.name for p in write_plots(met, tmp_path / "plots"))
     assert names == ["errors.png", "runtime.png", "trajectory.png"]
+
+
+def test_values_are_formatted_like_the_papers():
+    from hybridloc_cli.evaluation.tables import format_value
+
+    assert format_value(99.8, "pct") == "99.8 %" and format_value(99.8, "pct", style="latex") == r"99.8\,\%"
+    assert format_value(0.237, "m") == "0.237 m" and format_value(0.052, "m", 0.004) == "0.052 ± 0.004 m"
+    assert format_value(1.8, "deg") == "1.800°" and format_value(2.09, "s") == "2.09 s"
+    assert format_value(0.036, "s") == "0.036 s" and format_value(0.0095, "s") == "9.5 ms"
+    assert format_value(None, "m") == "–" and format_value(float("nan"), "pct", style="latex") == "--"
+
+
+def test_report_notes_stage_times_that_exceed_the_runtime(tmp_path):
+    """A method reusing another's stages (unbounded reuses hybrid's feasible set) is flagged in report.md."""
+    rows = [
+        {
+            "frame": i,
+            "timestamp_s": float(i),
+            "status": "ok",
+            "easting_m": E0,
+            "northing_m": N0,
+            "yaw_rad": 0.0,
+            "gt_easting_m": E0,
+            "gt_northing_m": N0,
+            "gt_yaw_rad": 0.0,
+            "runtime_s": 0.001,
+            "t_boxes_s": 0.02,
+        }
+        for i in range(3)
+    ]
+    met = evaluate(write_results(tmp_path, {"unbounded": rows}, stages={"unbounded": ("boxes",)}))
+    md = write_report(met, plots=False).report_md.read_text()
+    assert (
+        "## Notes on the result files" in md and "unbounded: its t_<stage>_s columns add up to 0.02 s" in md
+    )

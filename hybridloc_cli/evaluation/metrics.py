@@ -699,6 +699,24 @@ def compute_metrics(results: Results) -> Metrics:
     return Metrics(results.run, methods, per_frame, stages, locations)
 
 
+def consistency_notes(metrics: Metrics) -> list[str]:
+    """Things in the result files a reader of the tables should know (one sentence each): stage times that
+    add up to more than the method's ``runtime_s`` (stages computed once and shared with another method),
+    methods without any scored estimate."""
+    notes = []
+    for name, m in metrics.methods.items():
+        stage_sum = sum(v for v in m.runtime_stages_s.values() if v is not None)
+        if m.mean_runtime_s is not None and stage_sum > 1.05 * m.mean_runtime_s + 1e-6:
+            notes.append(
+                f"{name}: its t_<stage>_s columns add up to {stage_sum:.3g} s per frame on average, more "
+                f"than its runtime_s ({m.mean_runtime_s:.3g} s): the stages were timed once and are shared "
+                "with another method, so runtime_s alone is not this method's full cost"
+            )
+        if m.frames and not m.frames_with_estimate:
+            notes.append(f"{name}: no scored frame has an estimate; its error metrics are empty")
+    return notes
+
+
 def evaluate(results_dir: Path) -> Metrics:
     """Read a results directory and compute every metric of DESIGN §5 from its files alone."""
     return compute_metrics(load_results(Path(results_dir)))

@@ -231,10 +231,12 @@ def _draw_map(
             ax.add_patch(PathPatch(p, facecolor="0.85", edgecolor="0.55", lw=0.5, label="buildings (map)"))
             return
     fac = building_map.facades
-    if len(fac):
-        idx = building_map.facades_near(*view)
+    idx = building_map.facades_near(*view) if len(fac) else np.zeros(0, dtype=np.int64)
+    if len(idx):
         seg = np.stack([fac.a1[idx], fac.a2[idx]], axis=1) - np.asarray(origin)
         ax.add_collection(LineCollection(seg, colors="0.4", lw=0.8, label="walls (map)"))
+    else:
+        log.warning("the map has no building or wall within the trajectory's view; drawn without it")
 
 
 def _short_title(metrics: Metrics, what: str) -> str:
@@ -380,10 +382,11 @@ def plot_runtime(metrics: Metrics, path: Path) -> Path | None:
             bottom += h
         ax.set_xticks(xs, [display_name(m) for m in order], rotation=20 if len(order) > 4 else 0)
         ax.grid(True, axis="y", lw=0.3, alpha=0.5)
-    for x, v in zip(xs, total, strict=True):
-        ax_s.text(x, v, f"{v:.3g} s", ha="center", va="bottom", fontsize=9)
+    for x, v, top in zip(xs, total, parts.sum(axis=0), strict=True):
+        ax_s.text(x, max(v, top), f"{v:.3g} s", ha="center", va="bottom", fontsize=9)
     ax_s.set_ylabel("mean time per frame (s)")
-    ax_s.set_ylim(0, total.max() * 1.15 if total.max() > 0 else 1.0)
+    highest = float(max(total.max(), parts.sum(axis=0).max()))
+    ax_s.set_ylim(0, highest * 1.15 if highest > 0 else 1.0)
     ax_p.set_ylabel("share of the method's time (%)")
     ax_p.set_ylim(0, 100)
     ax_p.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from ..results import write_json
-from .metrics import Metrics, order_methods
+from .metrics import Metrics, consistency_notes, order_methods
 from .tables import location_table, render_dataframe, render_method_table, sections, title
 
 log = logging.getLogger(__name__)
@@ -106,6 +106,9 @@ def render_report(
             "",
         ]
     parts += [FRAME_RULES, ""]
+    notes = consistency_notes(metrics)
+    if notes:
+        parts += ["## Notes on the result files", "", *(f"- {n}" for n in notes), ""]
     failed = _failed_messages(metrics)
     if failed:
         parts += ["## Failed frames", "", *failed, ""]

@@ -133,7 +133,8 @@ def _num(v) -> float:
 
 
 def format_value(value, unit: str, se=None, style: str = "text") -> str:
-    """A metric value as the papers print it: '99.8 %', '0.237 m', '1.8°', '0.036 s', '0.05 ± 0.01 m'."""
+    """A metric value as the papers print it: '99.8 %', '0.237 m', '1.8°', '0.036 s', '0.05 ± 0.01 m'
+    (times under 10 ms in ms: '9.5 ms')."""
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "--" if style == "latex" else MISSING
     latex = style == "latex"
@@ -146,7 +147,9 @@ def format_value(value, unit: str, se=None, style: str = "text") -> str:
     if unit == "deg":
         sym = "$^\\circ$" if latex else "°"
         return f"{value:.3f}{pm}{se:.3f}{sym}" if has_se else f"{value:.3f}{sym}"
-    if unit == "s":
+    if unit == "s":  # the papers print seconds ("0.036 s", "2.09 s"); below 10 ms milliseconds read better
+        if 0 < abs(value) < 0.01:
+            return f"{value * 1e3:.3g}\\,ms" if latex else f"{value * 1e3:.3g} ms"
         return f"{value:.3g}\\,s" if latex else f"{value:.3g} s"
     num = f"{value:.3f}{pm}{se:.3f}" if has_se else f"{value:.3f}"
     return f"{num}\\,m" if latex else f"{num} m"
