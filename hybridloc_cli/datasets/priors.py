@@ -256,24 +256,35 @@ def write_priors(path: Path, priors: Sequence[Prior], crs: str) -> Path:
 def correlated_unit_noise(
     timestamps: np.ndarray, dims: int, correlation_time_s: float, rng: np.random.Generator
 ) -> np.ndarray:
-    """(N, dims) stationary first-order Gauss–Markov process with unit variance, sampled at ``timestamps``
-    (s).
+    """(N, dims) smooth, stationary, unit-variance random process sampled at ``timestamps`` (s): the slowly
+    wandering error of a GNSS receiver (multipath, atmosphere).
 
-    z₀ ~ N(0, 1), z_i = ρ_i z_{i−1} + √(1 − ρ_i²) ε_i with ρ_i = exp(−Δt_i / τ): the slowly wandering error
-    of a GNSS receiver (multipath, atmosphere), correlated over ~τ seconds. The loop runs over frames (once
-    per run), not points.
+    A second-order Gauss–Markov process: a first-order one, z_i = ρ_i z_{i−1} + √(1 − ρ_i²) ε_i with
+    ρ_i = exp(−Δt_i / τ), low-pass filtered once more, w_i = ρ_i w_{i−1} + (1 − ρ_i) z_i, so that the error
+    changes smoothly from frame to frame (increments ∝ Δt, not √Δt) and decorrelates over a few τ. Both
+    stages start in their stationary joint distribution and w is scaled to unit variance (exact for regular
+    Δt). The loop runs over frames (once per run), not points.
     """
     t = np.asarray(timestamps, dtype=float)
-    eps = rng.standard_normal((len(t), dims))
-    z = np.empty_like(eps)
-    if len(t) == 0:
-        return z
-    rho = np.exp(-np.abs(np.diff(t)) / correlation_time_s)
-    s = np.sqrt(1.0 - rho**2)
-    z[0] = eps[0]
-    for i in range(1, len(t)):
-        z[i] = rho[i - 1] * z[i - 1] + s[i - 1] * eps[i]
-    return z
+    n = len(t)
+    eps = rng.standard_normal((n, dims))
+    eta = rng.standard_normal(dims)
+    w = np.empty((n, dims))
+    if n == 0:
+        return w
+    dt = np.abs(np.diff(t))
+    rho = np.exp(-dt / correlation_time_s)
+    r0 = float(np.exp(-np.median(dt) / correlation_time_s)) if n > 1 else 0.0
+    z = eps[0]
+    wi = (
+        z / (1.0 + r0) + r0 / (1.0 + r0) * eta
+    )  # stationary start: Cov(z, w) = 1/(1+ρ), Var w = (1+ρ²)/(1+ρ)²
+    w[0] = wi
+    for i in range(1, n):
+        z = rho[i - 1] * z + np.sqrt(1.0 - rho[i - 1] ** 2) * eps[i]
+        wi = rho[i - 1] * wi + (1.0 - rho[i - 1]) * z
+        w[i] = wi
+    return w / np.sqrt((1.0 + r0**2) / (1.0 + r0) ** 2)
 
 
 def gnss_priors(
@@ -284,7 +295,7 @@ def gnss_priors(
     yaw_radius_rad: float,
     rng: np.random.Generator,
     *,
-    correlation_time_s: float = 20.0,
+    correlation_time_s: float = 10.0,
     spread: float = 0.5,
     frames: Sequence[int] | None = None,
 ) -> list[Prior]:
