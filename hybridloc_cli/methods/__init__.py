@@ -8,10 +8,13 @@ from __future__ import annotations
 
 from .base import Localizer, MethodContext
 from .ekf import EKFLocalizer
+from .hybrid.localizer import HybridLocalizer, UnboundedLocalizer
 from .mcl import MCLLocalizer
 from .prior import PriorLocalizer
 
 METHODS: dict[str, type[Localizer]] = {
+    "hybrid": HybridLocalizer,
+    "unbounded": UnboundedLocalizer,
     "prior": PriorLocalizer,
     "mcl": MCLLocalizer,
     "ekf": EKFLocalizer,

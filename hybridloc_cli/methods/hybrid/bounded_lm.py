@@ -1,0 +1,127 @@
+"""Point-to-facade least squares (interval paper §VI, Eq. 10–11) and the two solvers.
+
+Residual of a measured point m_l (sensor frame, 2D) associated with facade F_i (published line α_m, d_m in
+the local frame)::
+
+    f(p) = (cos α_m, sin α_m)·(R(θ)·m_l + t) − d_m,     p = (t_x, t_y, θ)           (Eq. 10)
+
+``F(p) = f(p)ᵀ f(p)``, all points weighted equally (Eq. 11).
+
+* :func:`bounded_lm` — Levenberg–Marquardt whose every iterate stays in the feasible set Φ × [θ]: a step
+  that would leave it is recomputed with a higher damping factor (the paper's modification), until it fits or
+  the damping exceeds its limit (then the iterate stays where it is). Starts inside the set.
+* :func:`unbounded_lm` — the same residuals and association, solved by plain LM
+  (``scipy.optimize.least_squares(method="lm")``, MINPACK), the paper's comparison.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from ...geometry.polygon import HalfPlanes
+
+
+@dataclass(frozen=True)
+class Problem:
+    """Stacked association: ``points`` (M, 2) sensor frame; ``normals`` (M, 2) and ``offsets`` (M,) of each
+    point's facade line in the local map frame."""
+
+    points: np.ndarray
+    normals: np.ndarray
+    offsets: np.ndarray
+
+    def residuals(self, p: np.ndarray) -> np.ndarray:
+        c, s = np.cos(p[2]), np.sin(p[2])
+        x = c * self.points[:, 0] - s * self.points[:, 1] + p[0]
+        y = s * self.points[:, 0] + c * self.points[:, 1] + p[1]
+        return self.normals[:, 0] * x + self.normals[:, 1] * y - self.offsets
+
+    def jacobian(self, p: np.ndarray) -> np.ndarray:
+        c, s = np.cos(p[2]), np.sin(p[2])
+        dx = -s * self.points[:, 0] - c * self.points[:, 1]
+        dy = c * self.points[:, 0] - s * self.points[:, 1]
+        return np.stack([self.normals[:, 0], self.normals[:, 1], self.normals[:, 0] * dx + self.normals[:, 1] * dy], axis=1)
+
+
+@dataclass(frozen=True)
+class LMResult:
+    p: np.ndarray
+    cost: float
+    iterations: int
+    rejected_outside: int
+
+
+def bounded_lm(
+    problem: Problem,
+    p0: np.ndarray,
+    region: HalfPlanes,
+    theta_lo: float,
+    theta_hi: float,
+    *,
+    max_iterations: int = 50,
+    damping: float = 1e-3,
+    increase: float = 10.0,
+    max_damping: float = 1e12,
+    tol: float = 1e-10,
+) -> LMResult:
+    """LM inside ``region`` (position half-planes) × [theta_lo, theta_hi]; ``p0`` must lie inside."""
+
+    def inside(p):
+        return bool(region.contains(p[None, :2])[0]) and theta_lo <= p[2] <= theta_hi
+
+    p = np.asarray(p0, dtype=float).copy()
+    f = problem.residuals(p)
+    cost = float(f @ f)
+    lam = damping
+    outside = 0
+    it = 0
+    for it in range(1, max_iterations + 1):
+        J = problem.jacobian(p)
+        A = J.T @ J
+        g = J.T @ f
+        D = np.diag(np.maximum(np.diag(A), 1e-12))
+        improved = False
+        while lam <= max_damping:
+            try:
+                step = np.linalg.solve(A + lam * D, -g)
+            except np.linalg.LinAlgError:
+                lam *= increase
+                continue
+            cand = p + step
+            if not inside(cand):
+                outside += 1
+                lam *= increase
+                continue
+            fc = problem.residuals(cand)
+            cc = float(fc @ fc)
+            if cc < cost:
+                rel = (cost - cc) / max(cost, 1e-300)
+                p, f, cost = cand, fc, cc
+                lam = max(lam / increase, 1e-12)
+                improved = True
+                if rel < tol or np.max(np.abs(step)) < 1e-9:
+                    return LMResult(p, cost, it, outside)
+                break
+            lam *= increase
+        if not improved:
+            break
+    return LMResult(p, cost, it, outside)
+
+
+def unbounded_lm(problem: Problem, p0: np.ndarray, *, max_iterations: int = 50) -> LMResult:
+    """Plain LM (MINPACK via scipy) on the same residuals."""
+    if len(problem.points) < 3:
+        return LMResult(np.asarray(p0, float), float("nan"), 0, 0)
+    res = least_squares(
+        problem.residuals,
+        np.asarray(p0, dtype=float),
+        jac=problem.jacobian,
+        method="lm",
+        max_nfev=max_iterations * 10,
+        xtol=1e-12,
+        ftol=1e-12,
+    )
+    return LMResult(res.x, float(2.0 * res.cost), int(res.nfev), 0)

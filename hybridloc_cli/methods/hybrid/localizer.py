@@ -1,0 +1,336 @@
+"""The ``hybrid`` and ``unbounded`` methods: the interval paper's pipeline, frame by frame.
+
+:meth:`HybridPipeline.feasible_set` reads as the paper's Fig. 1: LiDAR boxes → map-line selection (Eq. 3–4)
+→ interval Hough transform per cluster → orientation contraction (Eq. 5) → position polygon (Eq. 6–9). The
+two methods then solve the same least-squares problem (Eq. 10–11): ``hybrid`` with the bounded LM inside the
+set, ``unbounded`` with plain LM.
+
+Status rules (DESIGN §3): no line matched to any facade → ``no_facades`` (the prior set and its centre);
+orientation or position set empty → ``empty_set`` (the measurements contradict the map under the stated
+bounds; no estimate).
+
+An addition to the paper, for soundness: a local line extracted for two facades that are not the same
+line under the map bounds is ambiguous under the prior (parallel facades a few metres apart) and is not
+used; collinear facades sharing a line keep their normal stripes but not their parallel ones.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy import sparse
+from shapely.geometry import Polygon
+
+from ...config.methods import HybridConfig
+from ...features.boxes import Boxes2D, lidar_boxes
+from ...geometry.angles import Arc, wrap_pi
+from ...geometry.interval import Interval
+from ...geometry.polygon import HalfPlanes, halfplanes_of_polygon, polygon_centroid
+from ...sensors import LidarProfile
+from ...types import BuildingMap, Estimate, Frame, Prior
+from ..base import Localizer, MethodContext
+from ..prior import prior_estimate
+from .bounded_lm import Problem, bounded_lm, unbounded_lm
+from .facades import facade_params
+from .hough import HoughParams, LocalLine, interval_hough
+from .orientation import contract_orientation
+from .position import Match, ndot_box, position_polygon
+from .select import select_clusters
+
+STAGES = ("boxes", "select", "hough", "orientation", "polygon", "optimize")
+
+
+@dataclass
+class FeasibleSet:
+    """What the interval part found in one frame (local frame with origin = prior centre)."""
+
+    status: str
+    origin: np.ndarray
+    prior: Prior
+    boxes: Boxes2D | None = None
+    matches: list[Match] = field(default_factory=list)
+    theta: Arc | None = None
+    polygon: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    candidates: int = 0
+    dropped_ambiguous: int = 0
+    stages: dict[str, float] = field(default_factory=dict)
+
+
+def hough_params(cfg: HybridConfig) -> HoughParams:
+    h = cfg.hough.resolved()
+    return HoughParams(
+        angle_cell_rad=float(np.deg2rad(h["angle_cell_deg"])),
+        distance_cell_m=float(h["distance_cell_m"]),
+        peak_fraction=float(h["peak_fraction"]),
+        significance=float(h["significance"]),
+        min_support=int(h["min_support"]),
+        min_length_m=float(h["min_facade_length_m"]),
+    )
+
+
+class HybridPipeline:
+    """The interval localization of one frame against a building map (no state between frames)."""
+
+    def __init__(self, bmap: BuildingMap, sensor: LidarProfile, cfg: HybridConfig) -> None:
+        self.map = bmap
+        self.sensor = sensor
+        self.cfg = cfg
+        self.hough = hough_params(cfg)
+
+    def feasible_set(self, frame: Frame) -> FeasibleSet:
+        cfg, prior = self.cfg, frame.prior
+        if prior is None:
+            raise ValueError(f"frame {frame.index}: the interval method needs a prior")
+        o = np.array([prior.x, prior.y])
+        r = prior.pos_radius_m
+        st: dict[str, float] = {}
+        t0 = time.perf_counter()
+
+        # LiDAR measurements → 2D boxes (§III-B): height band, a sound subset
+        boxes = lidar_boxes(
+            frame.scan,
+            self.sensor,
+            band=tuple(cfg.ground_band_m),
+            max_range_m=cfg.max_range_m,
+            max_boxes=cfg.max_boxes,
+            rng=np.random.default_rng(frame.index),
+        )
+        t1 = time.perf_counter()
+        st["boxes"] = t1 - t0
+        fs = FeasibleSet("no_facades", o, prior, boxes=boxes, stages=st)
+
+        # Map-line selection (Eq. 3–4): candidate facades near Φ_init, visible from it, long enough
+        reach = r + min(cfg.max_facade_distance_m, cfg.max_range_m)
+        ids = self.map.facades_near(o[0] - reach, o[1] - reach, o[0] + reach, o[1] + reach)
+        fac = self.map.facades
+        if len(ids):
+            ids = ids[fac.length[ids] >= self.hough.min_length_m]
+        tx = Interval(np.nextafter(-r, -np.inf), np.nextafter(r, np.inf))
+        ty = tx
+        theta_init = Arc.around(prior.yaw, prior.yaw_radius_rad)
+        th_iv = theta_init.to_interval_near(prior.yaw)
+        fp = facade_params(fac, ids, o)
+        # the sensor sees a facade from its outer side: d_l = d_m − n·t < 0 must be possible in Φ_init
+        reach_d = ndot_box(fp.alpha, Interval(np.full(len(ids), tx.lo), np.full(len(ids), tx.hi)),
+                           Interval(np.full(len(ids), ty.lo), np.full(len(ids), ty.hi)))
+        d_win_all = fp.d - reach_d
+        visible = d_win_all.lo < 0.0
+        keep = np.flatnonzero(visible)
+        fp = facade_params(fac, ids[keep], o)
+        d_win_all = d_win_all[keep]
+        fs.candidates = len(keep)
+        clusters = select_clusters(boxes, fp, tx, ty, th_iv)
+        t2 = time.perf_counter()
+        st["select"] = t2 - t1
+
+        # Interval Hough transform per cluster, in a facade-centred window (§V-B)
+        lines: list[LocalLine] = []
+        for k, cl in enumerate(clusters):
+            if len(cl) < self.hough.min_support:
+                continue
+            a_win = fp.alpha[k] - th_iv
+            d_win = Interval(d_win_all.lo[k], min(float(d_win_all.hi[k]), 0.0))
+            line = interval_hough(boxes, cl, a_win, d_win, self.hough, facade=int(fp.ids[k]))
+            if line is not None:
+                lines.append(line)
+        matches, dropped = _resolve_shared(lines, fac, len(boxes))
+        fs.matches, fs.dropped_ambiguous = matches, dropped
+        t3 = time.perf_counter()
+        st["hough"] = t3 - t2
+        if not matches:
+            st["orientation"] = st["polygon"] = 0.0
+            return fs
+
+        # Orientation contraction (Eq. 5)
+        theta = contract_orientation(theta_init, [_alpha_hull(fac, m) for m in matches],
+                                     [m.line.alpha for m in matches])
+        t4 = time.perf_counter()
+        st["orientation"] = t4 - t3
+        if theta is None:
+            fs.status = "empty_set"
+            st["polygon"] = 0.0
+            return fs
+        fs.theta = theta
+
+        # Position polygon (Eq. 6–9)
+        poly = position_polygon(fac, matches, boxes, theta, o, r, mode=cfg.polygon_mode,
+                                refinements=cfg.polygon_refinements)
+        st["polygon"] = time.perf_counter() - t4
+        fs.polygon = poly
+        fs.status = "ok" if len(poly) else "empty_set"
+        return fs
+
+    def problem(self, fs: FeasibleSet, p0: np.ndarray) -> Problem:
+        """Stack Eq. 10 over the supporting points of every match (at most ``max_points_per_facade`` each).
+        A match with several candidate facades uses the one that fits its points best at ``p0``."""
+        fac = self.map.facades
+        pts, nrm, off = [], [], []
+        cap = self.cfg.max_points_per_facade
+        c, s = np.cos(p0[2]), np.sin(p0[2])
+        for m in fs.matches:
+            sup = m.line.support
+            if len(sup) > cap:
+                sup = sup[:: int(np.ceil(len(sup) / cap))]
+            q = fs.boxes.centre[sup]
+            world = np.stack([c * q[:, 0] - s * q[:, 1] + p0[0], s * q[:, 0] + c * q[:, 1] + p0[1]], axis=1)
+            best, best_err = m.facades[0], np.inf
+            for f in m.facades:
+                n = fac.normal[f]
+                d = float(n @ (fac.a1[f] - fs.origin))
+                err = float(np.mean(np.abs(world @ n - d)))
+                if err < best_err:
+                    best, best_err = f, err
+            n = fac.normal[best]
+            pts.append(q)
+            nrm.append(np.broadcast_to(n, (len(sup), 2)))
+            off.append(np.full(len(sup), float(n @ (fac.a1[best] - fs.origin))))
+        return Problem(np.concatenate(pts), np.concatenate(nrm), np.concatenate(off))
+
+
+def _alpha_hull(fac, m: Match) -> Interval:
+    """Hull of the candidate facades' [α_m] (unwrapped near the first one)."""
+    a = fac.alpha[np.asarray(m.facades)]
+    a = a[0] + np.array([wrap_pi(v - a[0]) for v in a])
+    d = fac.angle_bound_rad + 1e-15 * (1 + np.abs(a))
+    return Interval(np.nextafter(np.min(a - d), -np.inf), np.nextafter(np.max(a + d), np.inf))
+
+
+def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int) -> tuple[list[Match], int]:
+    """Group lines extracted from the same boxes (more than a tenth of the smaller support shared) for several
+    facades.
+
+    The line belongs to one facade of its group: if all of them are nearly parallel (within twice the map's
+    angle bound and a degree) the group becomes one match whose constraint is the union of theirs; otherwise
+    the association is ambiguous and the group is not used. Returns (matches, number of lines dropped)."""
+    if not lines:
+        return [], 0
+    rows = np.concatenate([np.full(len(ln.support), i) for i, ln in enumerate(lines)])
+    cols = np.concatenate([ln.support for ln in lines])
+    M = sparse.csr_matrix((np.ones(len(rows), dtype=np.int32), (rows, cols)), shape=(len(lines), n_boxes))
+    overlap = (M @ M.T).toarray()
+    size = np.diag(overlap).astype(float)
+    share = overlap > 0.1 * np.minimum(size[:, None], size[None, :])
+    n_groups, label = sparse.csgraph.connected_components(sparse.csr_matrix(share), directed=False)
+    tol_a = 2.0 * fac.angle_bound_rad + np.deg2rad(1.0)
+    matches: list[Match] = []
+    dropped = 0
+    for g in range(n_groups):
+        members = np.flatnonzero(label == g)
+        fids = [lines[i].facade for i in members]
+        a = fac.alpha[fids]
+        spread = np.abs(wrap_pi(a[:, None] - a[None, :])).max()
+        if spread > tol_a:
+            dropped += len(members)
+            continue
+        # the line of the best-supported member stands for the group
+        best = members[int(np.argmax([lines[i].votes for i in members]))]
+        matches.append(Match(tuple(sorted(set(fids))), lines[best]))
+    return matches, dropped
+
+
+def _cache(ctx: MethodContext) -> OrderedDict:
+    return ctx.extra.setdefault("_hybrid_sets", OrderedDict())
+
+
+class _IntervalMethod(Localizer):
+    requires = frozenset({"scan", "prior", "map"})
+    stages = STAGES
+    extra_columns = ("matches", "candidates", "boxes", "ambiguous", "lm_iterations", "lm_cost")
+
+    def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
+        super().__init__(ctx, rng)
+        self.pipeline = HybridPipeline(ctx.map, ctx.sensor, ctx.config.hybrid)
+
+    def _feasible(self, frame: Frame) -> FeasibleSet:
+        """The feasible set of a frame, shared between ``hybrid`` and ``unbounded`` in the same process."""
+        cache = _cache(self.ctx)
+        key = (frame.index, frame.timestamp_s)
+        if key in cache:
+            return cache[key]
+        fs = self.pipeline.feasible_set(frame)
+        cache[key] = fs
+        while len(cache) > 4:
+            cache.popitem(last=False)
+        return fs
+
+    def _extra(self, fs: FeasibleSet, iters: int = 0, cost: float = float("nan")) -> dict[str, Any]:
+        return {
+            "matches": len(fs.matches),
+            "candidates": fs.candidates,
+            "boxes": len(fs.boxes) if fs.boxes is not None else 0,
+            "ambiguous": fs.dropped_ambiguous,
+            "lm_iterations": iters,
+            "lm_cost": cost,
+        }
+
+
+class HybridLocalizer(_IntervalMethod):
+    """Interval localization + bounded Levenberg–Marquardt inside the feasible set."""
+
+    name = "hybrid"
+
+    def process(self, frame: Frame) -> Estimate:
+        fs = self._feasible(frame)
+        stages = dict(fs.stages)
+        if fs.status == "no_facades":
+            stages["optimize"] = 0.0
+            return prior_estimate(fs.prior, frame, status="no_facades", stages=stages, extra=self._extra(fs))
+        if fs.status == "empty_set":
+            stages.setdefault("polygon", 0.0)
+            stages["optimize"] = 0.0
+            return Estimate(frame.index, frame.timestamp_s, "empty_set", stages=stages, extra=self._extra(fs),
+                            message="measurements inconsistent with the map under the stated bounds")
+        t0 = time.perf_counter()
+        theta_iv = fs.theta.to_interval_near(fs.prior.yaw)
+        region = halfplanes_of_polygon(fs.polygon)
+        c = polygon_centroid(fs.polygon)
+        p0 = np.array([c[0], c[1], float(theta_iv.mid)])
+        res = bounded_lm(
+            self.pipeline.problem(fs, p0), p0, HalfPlanes(region.normals, region.offsets),
+            float(theta_iv.lo), float(theta_iv.hi),
+            max_iterations=self.ctx.config.hybrid.lm_max_iterations,
+            damping=self.ctx.config.hybrid.lm_initial_damping,
+            increase=self.ctx.config.hybrid.lm_damping_increase,
+            max_damping=self.ctx.config.hybrid.lm_max_damping,
+        )
+        stages["optimize"] = time.perf_counter() - t0
+        lo = fs.theta.normalized()
+        return Estimate(
+            frame.index, frame.timestamp_s, "ok",
+            x=float(fs.origin[0] + res.p[0]), y=float(fs.origin[1] + res.p[1]), yaw=float(wrap_pi(res.p[2])),
+            theta_lo=lo.lo, theta_hi=lo.hi,
+            polygon=Polygon(fs.polygon + fs.origin),
+            stages=stages, extra=self._extra(fs, res.iterations, res.cost),
+        )
+
+
+class UnboundedLocalizer(_IntervalMethod):
+    """The same association and least squares, solved by plain LM without the bounds (paper's comparison)."""
+
+    name = "unbounded"
+
+    def process(self, frame: Frame) -> Estimate:
+        fs = self._feasible(frame)
+        stages = dict(fs.stages)
+        if not fs.matches:
+            stages["optimize"] = 0.0
+            est = prior_estimate(fs.prior, frame, status="no_facades", stages=stages, extra=self._extra(fs))
+            return Estimate(**{**est.__dict__, "polygon": None, "theta_lo": float("nan"), "theta_hi": float("nan")})
+        t0 = time.perf_counter()
+        if fs.status == "ok":
+            theta_iv = fs.theta.to_interval_near(fs.prior.yaw)
+            c = polygon_centroid(fs.polygon)
+            p0 = np.array([c[0], c[1], float(theta_iv.mid)])
+        else:  # the set is empty, but the association exists: start from the prior
+            p0 = np.array([0.0, 0.0, fs.prior.yaw])
+        res = unbounded_lm(self.pipeline.problem(fs, p0), p0, max_iterations=self.ctx.config.hybrid.lm_max_iterations)
+        stages["optimize"] = time.perf_counter() - t0
+        return Estimate(
+            frame.index, frame.timestamp_s, "ok",
+            x=float(fs.origin[0] + res.p[0]), y=float(fs.origin[1] + res.p[1]), yaw=float(wrap_pi(res.p[2])),
+            stages=stages, extra=self._extra(fs, res.iterations, res.cost),
+        )
