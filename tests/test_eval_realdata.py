@@ -14,6 +14,7 @@ CONFIG = Path(__file__).resolve().parents[1] / "configs" / "kitti_odometry_00.ya
 
 
 @pytest.mark.realdata
+@pytest.mark.slow  # runs the pipeline: a few seconds on a busy machine
 def test_prior_sets_of_a_real_kitti_run_contain_the_truth(real_data, tmp_path):
     """The prior method's sets are Φ_init × [θ_init] with the bounded GNSS error (±5 m, ±10°): eval must find
     every real ground-truth pose inside them, radii 5 m and 10°, and report it."""
