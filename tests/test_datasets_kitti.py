@@ -39,7 +39,7 @@ def test_detect_kitti_raw_from_its_layout(drive):
     assert info.kind == "kitti-raw"
     assert info.extra["date"] == "2011_09_26" and info.extra["drive"] == "0001"
     assert info.extra["base"] == d.parent.parent
-    assert dataset_crs(info, build_config({})) == "EPSG:32632"
+    assert dataset_crs(info, build_config({})) == "EPSG:32632" == info.extra["crs"]
 
 
 def test_raw_truth_is_the_lidar_pose_by_independent_geodesy(drive):

@@ -620,12 +620,14 @@ def detect_raw(path: Path) -> DatasetInfo | None:
         raise DatasetError(
             f"{path}: KITTI raw drive is missing {', '.join(missing)} (relative to {path.parent})"
         )
-    return DatasetInfo(
+    info = DatasetInfo(
         kind="kitti-raw",
         path=path,
         sensor="hdl64",
         extra={"base": path.parent.parent, "date": date, "drive": drive},
     )
+    info.extra["crs"] = raw_crs(info, None)  # the UTM zone of the first OXTS fix (one small file)
+    return info
 
 
 def _bad_oxts_file(files: Sequence[str]) -> str | None:

@@ -174,6 +174,7 @@ def detect(path: Path) -> DatasetInfo | None:
             "drive_info": drive_info,
             "truth_path": files["truth"],
             "map_crs": spec.map_crs,
+            "crs": spec.map_crs,
             "map_error_model": spec.map_error.model,
             "sensor_bounds": spec.sensor_bounds.model_dump(),
             "prior_bounds": spec.prior_bounds.model_dump(),
