@@ -45,3 +45,24 @@ def test_prior_sets_of_a_real_kitti_run_contain_the_truth(real_data, tmp_path):
     assert 0 < m.max_translation_error_m <= 5.0 * 2**0.5 and m.max_orientation_error_deg <= 10.0
     files = write_report(met, plots=False)
     assert "| Encloses ground truth pose | 100.0 % |" in files.report_md.read_text()
+
+
+@pytest.mark.realdata
+def test_trajectory_plot_loads_the_runs_real_map(real_data, tmp_path, caplog):
+    """run.json's map (real CityGML of Karlsruhe) is loaded with the run's config and drawn."""
+    import json
+
+    import numpy as np
+    from test_eval_support import synthetic_run
+
+    from hybridloc_cli.evaluation.plots import load_plot_map, plot_trajectory
+
+    gml = real_data / "citygml_karlsruhe_g3m" / "innenstadt_ost_4326_lod2.gml"
+    root = synthetic_run(tmp_path / "run", np.random.default_rng(0), n=20)
+    meta = json.loads((root / "run.json").read_text())
+    (root / "run.json").write_text(json.dumps({**meta, "map": str(gml)}))
+    met = evaluate(root)
+    bmap = load_plot_map(met.run)
+    assert bmap is not None and bmap.crs == "EPSG:32632" and len(bmap.buildings) == 345
+    plot_trajectory(met, tmp_path / "t.png", bmap)
+    assert "could not be loaded" not in caplog.text
