@@ -186,6 +186,8 @@ def test_priors_csv_missing_a_frame(scenario):
     # …unless the requested frames avoid it
     ds = _open(sc, frames="2:3")
     assert ds[2].prior.frame == 2
+    with pytest.raises(PriorError, match="priors.csv: no prior for frame 1"):
+        ds[1]
 
 
 def test_a_config_priors_file_overrides_the_scenarios(scenario, tmp_path):

@@ -37,7 +37,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 from scipy.spatial.transform import Rotation
 
-from ..errors import ConfigError, DatasetError
+from ..errors import ConfigError, DatasetError, PriorError
 from ..maps.projection import (
     geographic_heading,
     grid_yaw,
@@ -549,7 +549,7 @@ class KittiDataset(Dataset):
         if self._priors is not None:
             prior = self._priors.get(i)
             if prior is None:
-                raise DatasetError(f"{self._priors_source}: no prior for frame {i}")
+                raise PriorError(f"{self._priors_source}: no prior for frame {i}")
         odom = None
         if self._odom is not None and i > 0:
             vel = self._odom_vel[i] if self._odom_vel is not None else (None, None, None)
