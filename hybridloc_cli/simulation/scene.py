@@ -280,25 +280,41 @@ def clutter_primitives(
 
 
 def moving_vehicles(
-    traj: Trajectory, frames: int, cfg: ClutterConfig, lane_offset_m: float, ground_z: float, rng
-):
-    """Per frame, the oriented boxes of oncoming vehicles: events of 3–5 s in which a car drives towards the
-    sensor on the opposite lane (``moving_vehicle_probability`` ≈ share of frames with a car)."""
+    traj: Trajectory,
+    frames: int,
+    cfg: ClutterConfig,
+    lane_offset_m: float,
+    ground_z: float,
+    rng: np.random.Generator,
+) -> list[tuple[OrientedBox, ...]]:
+    """Per frame, the oriented boxes (map frame) of oncoming vehicles.
+
+    An event is a car that appears 10–60 m ahead on the opposite lane and drives towards the sensor at
+    6–12 m/s until it is 30 m behind (≈ 3–5 s). Events start at a rate that makes about
+    ``moving_vehicle_probability`` of the frames show a car; with that probability one is already under way
+    at frame 0.
+    """
     boxes: list[tuple[OrientedBox, ...]] = [() for _ in range(frames)]
+    p = cfg.moving_vehicle_probability
+    if p <= 0 or frames == 0:
+        return boxes
     path = traj.path
     seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
     s_path = np.concatenate([[0.0], np.cumsum(seg)])
     head = np.unwrap(np.arctan2(np.gradient(path[:, 1]), np.gradient(path[:, 0])))
-    dt = traj.t[1] - traj.t[0] if frames > 1 else 0.1
-    n_events = int(np.floor(cfg.moving_vehicle_probability * frames / 40.0 + rng.random()))
-    for _ in range(n_events):
-        f0 = int(rng.integers(0, frames))
-        dur = int(rng.integers(30, 50))
+    dt = float(traj.t[1] - traj.t[0]) if frames > 1 else 0.1
+    duration = 40.0
+    rate = min(p / (duration * max(1.0 - p, 1e-6)), 1.0 / duration)
+    starts = [(0, rng.uniform(10.0, 60.0))] if rng.random() < p else []
+    starts += [(int(f), rng.uniform(35.0, 60.0)) for f in np.flatnonzero(rng.random(frames) < rate)]
+    for f0, ahead in starts:
         v = rng.uniform(6.0, 12.0)
-        s0 = traj.s[f0] + rng.uniform(35.0, 60.0)
-        for f in range(f0, min(frames, f0 + dur)):
+        s0 = traj.s[f0] + ahead
+        for f in range(f0, frames):
             s = s0 - v * (f - f0) * dt
-            if s <= traj.s[f] - 30.0 or s >= s_path[-1]:
+            if s <= traj.s[f] - 30.0:
+                break
+            if s >= s_path[-1]:
                 continue
             x = np.interp(s, s_path, path[:, 0])
             y = np.interp(s, s_path, path[:, 1])

@@ -19,6 +19,7 @@ import datetime as dt
 import logging
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -33,10 +34,10 @@ from ..sensors import get_profile
 from ..types import Building, Pose2, wrap_angle
 from .city import SourceMap, procedural_city
 from .lidar import simulate_scan
-from .maperror import publish_map
+from .maperror import PublishedMap, publish_map
 from .scene import assemble_world, moving_vehicles
-from .trajectory import medial_axis, plan_trajectory
-from .world import RayCaster
+from .trajectory import Trajectory, medial_axis, plan_trajectory
+from .world import RayCaster, World
 from .writers import (
     OXTS_DATAFORMAT,
     kitti_timestamps,
@@ -118,29 +119,41 @@ def _start_time(cfg: SimulationConfig) -> dt.datetime:
         ) from None
 
 
-def simulate(
-    params: SimulationConfig,
-    out_dir: str | Path,
-    rng: np.random.Generator | int | None = None,
-    progress: bool | Callable = False,
-    timings: dict | None = None,
-) -> Path:
-    """Simulate one drive and write its scenario directory.
+@dataclass
+class Scenario:
+    """Everything a drive is made of before it is written (what :func:`build_scenario` returns).
+
+    ``T_w_velo`` / ``T_w_imu``: (N, 4, 4) LiDAR / IMU poses in the map frame (m); ``boxes``: per frame the
+    moving vehicles; ``streams``: the per-stage random generators (``lidar``, ``priors``, ``odometry`` are
+    still unused when it is returned).
+    """
+
+    params: SimulationConfig
+    source: SourceMap
+    traj: Trajectory
+    world: World
+    caster: RayCaster
+    boxes: list
+    published: PublishedMap
+    T_velo_imu: np.ndarray
+    T_w_imu: np.ndarray
+    T_w_velo: np.ndarray
+    streams: dict
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def crs(self) -> str:
+        return self.source.crs
+
+
+def build_scenario(params: SimulationConfig, rng: np.random.Generator | int | None = None) -> Scenario:
+    """Stages 1–4 of the pipeline (module docstring): map, drive, world, published map — nothing written.
 
     Parameters
     ----------
     params : every simulator parameter (``params.seed`` is used when ``rng`` is None).
-    out_dir : the scenario directory (created; existing files of the same names are overwritten).
     rng : a Generator (its spawned children drive the stages) or an integer seed.
-    progress : show a tqdm bar over the frames (True), or a callable ``f(iterable, total) -> iterable``.
-    timings : if given, filled with the total wall time per stage (s) and per-frame means.
-
-    Returns
-    -------
-    Path of ``out_dir``.
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     if rng is None or isinstance(rng, int | np.integer):
         rng = np.random.default_rng(params.seed if rng is None else int(rng))
     streams = dict(zip(STAGES, rng.spawn(len(STAGES)), strict=True))
@@ -159,7 +172,6 @@ def simulate(
     )
     if not source.buildings:
         raise MapFormatError(f"{params.map_path}: no buildings to simulate")
-    crs = source.crs
     union = shapely.union_all([b.footprint for b in source.buildings])
     streets = source.streets
     if source.format == "citygml" or not streets:
@@ -174,19 +186,10 @@ def simulate(
                 params.trajectory.min_clearance_m + params.trajectory.lane_offset_m,
             )
         )
-        source = SourceMap(
-            source.crs,
-            source.format,
-            source.buildings,
-            streets,
-            source.ground_z,
-            source.path,
-            source.source_crs,
-            source.extra,
-        )
+        source = replace(source, streets=streets)
     t0 = clock("city", t0)
 
-    # 2. drive (IMU = vehicle reference point, level)
+    # 2. drive (IMU = vehicle reference point, level; LiDAR = IMU ∘ T_imu_velo)
     traj = plan_trajectory(streets, union, params.frames, params.trajectory, streams["trajectory"])
     T_velo_imu = calibration_matrix(params.calibration.translation_m, params.calibration.rotation_deg)
     T_imu_velo = np.linalg.inv(T_velo_imu)
@@ -197,8 +200,6 @@ def simulate(
     T_w_imu[:, 0, 0], T_w_imu[:, 0, 1], T_w_imu[:, 1, 0], T_w_imu[:, 1, 1] = c, -s, s, c
     T_w_imu[:, 0, 3], T_w_imu[:, 1, 3], T_w_imu[:, 2, 3] = traj.xy[:, 0], traj.xy[:, 1], imu_z
     T_w_velo = T_w_imu @ T_imu_velo
-    lidar_xy = T_w_velo[:, :2, 3]
-    lidar_yaw = wrap_angle(np.arctan2(T_w_velo[:, 1, 0], T_w_velo[:, 0, 0]))
     t0 = clock("trajectory", t0)
 
     # 3. world
@@ -222,13 +223,60 @@ def simulate(
     published = publish_map(
         source.buildings, params.map_error, streams["map_error"], generalise=source.format != "citygml"
     )
+    clock("map_error", t0)
+    return Scenario(
+        params, source, traj, world, caster, boxes, published, T_velo_imu, T_w_imu, T_w_velo, streams, tm
+    )
+
+
+def simulate(
+    params: SimulationConfig,
+    out_dir: str | Path,
+    rng: np.random.Generator | int | None = None,
+    progress: bool | Callable = False,
+    timings: dict | None = None,
+) -> Path:
+    """Simulate one drive and write its scenario directory.
+
+    Parameters
+    ----------
+    params : every simulator parameter (``params.seed`` is used when ``rng`` is None).
+    out_dir : the scenario directory (created; existing files of the same names are overwritten).
+    rng : a Generator (its spawned children drive the stages) or an integer seed.
+    progress : show a tqdm bar over the frames (True), or a callable ``f(iterable, total) -> iterable``.
+    timings : if given, filled with the total wall time per stage (s) and per-frame means.
+
+    Returns
+    -------
+    Path of ``out_dir``.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    sc = build_scenario(params, rng)
+    tm = sc.timings
+    profile = get_profile(params.sensor)
+    source, traj, world, caster, boxes, published = (
+        sc.source,
+        sc.traj,
+        sc.world,
+        sc.caster,
+        sc.boxes,
+        sc.published,
+    )
+    streams, T_velo_imu, T_w_velo = sc.streams, sc.T_velo_imu, sc.T_w_velo
+    crs = source.crs
+    n = params.frames
+    imu_z = float(sc.T_w_imu[0, 2, 3])
+    lidar_xy = T_w_velo[:, :2, 3]
+    lidar_yaw = wrap_angle(np.arctan2(T_w_velo[:, 1, 0], T_w_velo[:, 0, 0]))
+    t0 = time.perf_counter()
     if source.format == "citygml":
         map_name = "map.gml"
         write_citygml(Path(source.path), out / map_name, published.errors, source.source_crs or crs, crs)
     else:
         map_name = "map.osm"
         write_osm(out / map_name, published.buildings, source.streets, crs)
-    t0 = clock("map_error", t0)
+    tm["write_map"] = time.perf_counter() - t0
 
     # 5. sweeps
     drive_dir = out / params.date / params.drive
@@ -251,7 +299,7 @@ def simulate(
         scan = simulate_scan(caster, T_w_velo[i], profile, params.noise, lidar_rng, boxes[i])
         tb = time.perf_counter()
         write_velodyne(velo_dir / "data" / f"{i:010d}.bin", scan.points, scan.intensity)
-        write_labels(velo_dir / "labels" / f"{i:010d}.label", scan.label)
+        write_labels(velo_dir / "labels" / f"{i:010d}.label", scan.label, scan.primitive)
         t_write += time.perf_counter() - tb
         t_cast += tb - ta
         counts += [
@@ -323,7 +371,8 @@ def simulate(
     )
     for i in range(n):  # one small text file per frame
         (oxts_dir / "data" / f"{i:010d}.txt").write_text(oxts_line(packets[i]) + "\n")
-    t0 = clock("odometry", t0)
+    tm["odometry"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
     lat_v, lon_v = to_wgs84(crs, lidar_xy[:, 0], lidar_xy[:, 1])
     write_truth(
         out / "truth.csv",
@@ -348,7 +397,7 @@ def simulate(
         streams["priors"],
     )
     write_priors(out / "priors.csv", priors, crs)
-    t0 = clock("priors", t0)
+    tm["priors"] = time.perf_counter() - t0
     pos_b, ang_b = params.map_error.resolved_bounds()
     spec = {
         "format": "hybridloc-scenario",

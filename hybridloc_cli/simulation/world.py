@@ -359,3 +359,15 @@ def distance_to_primitives(points: np.ndarray, world: World, primitive: np.ndarr
             d = np.hypot(dn, d_in)
         out[sel] = d
     return out
+
+
+def distance_to_box(points: np.ndarray, box: OrientedBox) -> np.ndarray:
+    """(N,) distance of points (map frame, m) to the surface of an oriented box (exact for points inside or
+    near a face; the signed-distance magnitude of the box)."""
+    c, s = np.cos(box.yaw), np.sin(box.yaw)
+    d = points - box.centre
+    q = np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2]])
+    e = np.abs(q) - box.half
+    outside = np.linalg.norm(np.maximum(e, 0.0), axis=1)
+    inside = np.minimum(np.max(e, axis=1), 0.0)
+    return np.abs(outside + inside)

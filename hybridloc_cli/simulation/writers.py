@@ -129,9 +129,19 @@ def write_velodyne(path: Path, points: np.ndarray, intensity: np.ndarray) -> Non
     arr.tofile(path)
 
 
-def write_labels(path: Path, labels: np.ndarray) -> None:
-    """Per-point uint32 labels (SemanticKITTI-like ``.label``: class in the low 16 bits, bit 15 = outlier)."""
-    np.asarray(labels, dtype=np.uint32).tofile(path)
+def write_labels(path: Path, labels: np.ndarray, primitive: np.ndarray) -> None:
+    """Per-point uint32 labels, SemanticKITTI-like ``.label``: the class (and bit 15 = outlier) in the low 16
+    bits, the instance in the high 16 bits = index of the world primitive hit + 1 (0 for moving vehicles,
+    0xFFFF for an index beyond 65533)."""
+    inst = np.where(primitive >= 0, np.minimum(primitive + 1, 0xFFFF), 0).astype(np.uint32)
+    words = (inst << np.uint32(16)) | (np.asarray(labels, dtype=np.uint32) & np.uint32(0xFFFF))
+    words.astype(np.uint32).tofile(path)
+
+
+def read_labels(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(class with outlier bit (N,), primitive index (N,), −1 where none / moving) of a ``.label`` file."""
+    w = np.fromfile(path, dtype=np.uint32)
+    return (w & 0xFFFF).astype(np.int64), (w >> 16).astype(np.int64) - 1
 
 
 def oxts_line(values: np.ndarray) -> str:
