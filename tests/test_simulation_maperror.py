@@ -65,7 +65,9 @@ def test_osm_generalisation_drops_vertices_within_tolerance(city):
 
 def test_none_is_the_truth(city):
     pub = publish_map(city.buildings, MapErrorConfig(model="none"), np.random.default_rng(0))
-    assert all(a.footprint.equals_exact(b.footprint, 0.0) for a, b in zip(pub.buildings, city.buildings, strict=True))
+    assert all(
+        a.footprint.equals_exact(b.footprint, 0.0) for a, b in zip(pub.buildings, city.buildings, strict=True)
+    )
 
 
 def test_written_osm_holds_the_published_footprints(city, tmp_path):
