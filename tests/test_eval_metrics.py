@@ -383,3 +383,10 @@ def test_reads_what_the_runners_writer_writes(tmp_path):
     assert m.rmse_translation_m == pytest.approx(0.5)
     assert m.avg_small_side_radius_m == pytest.approx(1.0, abs=1e-6)
     assert m.to_dict()["runtime_select_s"] == pytest.approx(0.04)
+
+
+def test_a_set_method_with_only_empty_sets_has_zero_containment(tmp_path):
+    rows = [dict(_truth(i), status="empty_set", runtime_s=0.1) for i in range(3)]
+    m = evaluate(write_results(tmp_path, {"hybrid": rows})).methods["hybrid"]
+    assert m.containment_pct == 0.0 and m.frames_empty_set == 3
+    assert m.avg_small_side_radius_m is None and m.rmse_translation_m is None

@@ -10,10 +10,11 @@ Which frames count
 ``gt_yaw_rad``). When a method has no frame with ground truth at all, every frame is scored and the
 truth-dependent metrics are ``None``. Within the scored frames:
 
-- ``containment_pct`` (methods that write sets): the denominator is **every** scored frame, whatever its
-  status. A ``failed`` or ``empty_set`` frame (no set) does not contain the truth; a ``no_facades`` frame is
-  judged on the set it returns (the prior set). Position inside the polygon with a 1 mm tolerance **and**
-  yaw inside [θ] modulo 2π (a set without θ bounds constrains position only).
+- ``containment_pct`` (methods that write sets, or report ``empty_set``): the denominator is **every**
+  scored frame, whatever its status. A ``failed`` or ``empty_set`` frame (no set) does not contain the
+  truth; a ``no_facades`` frame is judged on the set it returns (the prior set). Position inside the
+  polygon with a 1 mm tolerance **and** yaw inside [θ] modulo 2π (a set without θ bounds constrains
+  position only).
 - set sizes (``avg_*_radius``): frames with a non-empty polygon / finite θ bounds (``ok`` and
   ``no_facades`` frames in practice).
 - errors (RMSE, mean, median, max, MAE): frames with a finite estimate; the yaw error also needs a finite
@@ -690,7 +691,9 @@ def compute_metrics(results: Results) -> Metrics:
             t["outside_feasible"] = _outside_feasible(t, hybrid)
         else:
             t["outside_feasible"] = np.nan
-        is_set = bool(t["has_set"].any())
+        # a set method writes polygons, or says its set came out empty: a hybrid run whose every frame is
+        # empty_set has containment 0 %, not "not applicable"
+        is_set = bool(t["has_set"].any() or (t["status"] == "empty_set").any())
         methods[name] = _method_metrics(t, results.methods[name].stages, is_set, have_hybrid)
         locs = _locations(t)
         if locs:
