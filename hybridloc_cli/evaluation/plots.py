@@ -180,7 +180,7 @@ def plot_trajectory(metrics: Metrics, path: Path, building_map: Any = None, ever
                     edgecolor=color(m, order),
                     alpha=0.18,
                     lw=0.8,
-                    label=f"{display_name(m)} sets (every {k}th frame)"
+                    label=f"{display_name(m)} sets (1 frame in {k})"
                     if k > 1
                     else f"{display_name(m)} sets",
                 )
@@ -253,7 +253,7 @@ def plot_errors(metrics: Metrics, path: Path) -> Path:
     for m in order:
         t = metrics.per_frame[m]
         s = t[t["has_truth"].to_numpy()]
-        if not len(s):
+        if not np.isfinite(s["err_t_m"].to_numpy(float)).any():
             continue
         f = s["frame"].to_numpy()
         ax_t.plot(f, s["err_t_m"].to_numpy(float), lw=0.9, color=color(m, order), label=display_name(m))
