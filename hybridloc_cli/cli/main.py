@@ -23,6 +23,7 @@ COMMANDS: dict[str, str] = {
     "map": "hybridloc_cli.cli.map_cmd:map_group",
     "eval": "hybridloc_cli.cli.eval_cmd:eval_cmd",
     "simulate": "hybridloc_cli.cli.simulate_cmd:simulate_cmd",
+    "simulate-indoor": "hybridloc_cli.cli.simulate_indoor_cmd:simulate_indoor_cmd",
     "show": "hybridloc_cli.cli.show_cmd:show_cmd",
 }
 

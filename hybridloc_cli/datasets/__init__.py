@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DatasetError
-from . import kitti, scenario
+from . import carmen, indoor, kitti, scenario
 from .base import Dataset, DatasetInfo
 
 
@@ -37,6 +37,9 @@ class Loader:
 
 
 LOADERS: dict[str, Loader] = {
+    "indoor": Loader(
+        indoor.detect, indoor.open_indoor, "an indoor scenario directory (scenario.yaml, hybridloc-indoor-scenario)"
+    ),
     "scenario": Loader(
         scenario.detect, scenario.open_scenario, "a scenario directory (scenario.yaml)", scenario.scenario_crs
     ),
@@ -54,6 +57,11 @@ LOADERS: dict[str, Loader] = {
         "or a poses .txt beside them)",
         kitti.odometry_crs,
     ),
+    "carmen": Loader(
+        carmen.detect_laser_log, carmen.open_laser_log, "a CARMEN laser log (FLASER / ROBOTLASER1, .log[.gz])"
+    ),
+    "g2o-laser": Loader(carmen.detect_laser_log, carmen.open_laser_log, "a g2o file with ROBOTLASER1 (.g2o.zip)"),
+    "wean": Loader(carmen.detect_laser_log, carmen.open_laser_log, "a CMU Wean Hall log (O / L lines)"),
 }
 """Dataset kinds, tried by :func:`detect` in this order."""
 

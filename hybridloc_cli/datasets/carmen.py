@@ -1,0 +1,575 @@
+"""2D laser logs as datasets: CARMEN ``FLASER`` / ``ROBOTLASER1`` logs (``.log``, ``.log.gz``), the MIT Killian
+Court g2o graph with ``ROBOTLASER1`` scans (read from its zip, never unpacked), and the CMU Wean Hall logs
+(``O`` / ``L`` lines, centimetres, raw odometry).
+
+What a frame holds (DESIGN §2)
+------------------------------
+* ``scan``: the laser sweep in the **laser frame** (x forward, y left; z = 0): ``ranges`` / ``angles`` (M,)
+  with ``inf`` for no return, ``points`` (K, 3) of the returns only.
+* ``truth``: the log's pose of the laser when the log has reference poses. For the corrected CARMEN logs, the
+  Freiburg ``csail.log`` and ``killian.g2o`` these are **SLAM-corrected references, not independent truth**:
+  ``DatasetInfo.extra["truth"] = "slam-reference"`` (run.json ``truth``) so that ``eval`` can say so. The
+  Wean logs have none (``"none"``).
+* ``odometry``: for reference-pose logs, derived from consecutive reference poses and perturbed by the
+  odometry motion model with ``config.dataset.odometry_noise`` = (α1, α2, α3, α4) (Thrun et al., Probabilistic
+  Robotics, Table 5.6), seeded per frame; for the Wean logs the robot's own raw odometry (laser poses of the
+  ``L`` lines).
+* ``prior``: the reference pose displaced by a seeded error uniform in the disc of radius
+  ``config.prior.pos_radius_m`` and in ``± config.prior.yaw_radius_deg`` — the prior's stated bounds hold
+  by construction. None for logs without reference.
+
+Every random draw of frame ``i`` comes from ``numpy.random.default_rng([seed, i, stream])`` so the same seed
+gives the same frame whatever order frames are read in.
+
+Beam angles (PROVENANCE of the corrected logs): ``FLASER`` beam i lies at ``−π/2 + i·step`` in the laser frame,
+``step = π/n`` for n = 180 / 360 and ``π/(n − 1)`` for n = 181 / 361; ``ROBOTLASER1`` states start angle and
+resolution; Wean beam i at ``−π/2 + i·π/180``. No-return readings are the saturation values at the top of a
+log's range (e.g. 81.83 m, 51.15 m, 8183 cm): any reading within 0.15 m of the log's largest value, or an exact
+value ≥ 90 % of it repeated in ≥ 0.5 % of all readings, or ≤ 0, becomes ``inf``.
+
+Timestamps: where a log's clock is unusable (quantised absolute times, wrapped counters, zeros: csail, belgioioso,
+infinite-corridor, orebro, freiburg-campus) the frames are timed ``index × 1 s`` in line order and
+``extra["timestamps"] = "synthetic"``.
+"""
+
+from __future__ import annotations
+
+import gzip
+import logging
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DatasetError
+from ..types import Frame, Odometry, Pose2, Prior, Scan, wrap_angle
+from .base import Dataset, DatasetInfo
+
+log = logging.getLogger(__name__)
+
+KINDS = ("carmen", "wean", "g2o-laser")
+
+
+@dataclass(frozen=True)
+class LaserLog:
+    """A parsed 2D laser log.
+
+    Attributes
+    ----------
+    ranges
+        (N, M) float64 ranges (m), ``inf`` = no return.
+    angles
+        (M,) beam angles (rad) in the laser frame, counter-clockwise from the laser's forward axis.
+    poses
+        (N, 3) laser poses (x m, y m, yaw rad) at each scan: reference poses (``pose_kind == "reference"``)
+        or raw odometry poses (``"odometry"``).
+    timestamps
+        (N,) seconds; synthetic (index × 1 s) when the log's clock is unusable.
+    laser_offset
+        (3,) pose of the laser in the robot frame (x m, y m, yaw rad).
+    """
+
+    path: Path
+    format: str
+    ranges: np.ndarray
+    angles: np.ndarray
+    poses: np.ndarray
+    timestamps: np.ndarray
+    pose_kind: str
+    max_range_m: float
+    laser_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    timestamps_synthetic: bool = False
+
+    def __len__(self) -> int:
+        return len(self.ranges)
+
+    @property
+    def beams(self) -> int:
+        return self.ranges.shape[1]
+
+
+# ------------------------------------------------------------------------------------------------------
+# reading
+# ------------------------------------------------------------------------------------------------------
+def _open_text_lines(path: Path) -> list[str]:
+    try:
+        if path.suffix == ".zip":
+            with zipfile.ZipFile(path) as zf:
+                names = [n for n in zf.namelist() if not n.startswith("__MACOSX") and not n.endswith("/")]
+                if not names:
+                    raise DatasetError(f"{path}: zip holds no log file")
+                with zf.open(names[0]) as fh:
+                    return fh.read().decode("latin-1").splitlines()
+        if path.suffix == ".gz":
+            with gzip.open(path, "rt", encoding="latin-1") as fh:
+                return fh.read().splitlines()
+        return path.read_text(encoding="latin-1").splitlines()
+    except FileNotFoundError:
+        raise DatasetError(f"{path}: laser log not found") from None
+    except (OSError, zipfile.BadZipFile, EOFError) as exc:
+        raise DatasetError(f"{path}: cannot read the laser log ({exc})") from None
+
+
+def sniff_log(path: str | Path) -> str | None:
+    """The kind of laser log at ``path`` (``carmen``, ``wean``, ``g2o-laser``) from its first lines, or None."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    try:
+        if path.suffix == ".zip":
+            with zipfile.ZipFile(path) as zf:
+                names = [n for n in zf.namelist() if not n.startswith("__MACOSX") and not n.endswith("/")]
+                if not names:
+                    return None
+                with zf.open(names[0]) as fh:
+                    head = fh.read(1 << 16).decode("latin-1")
+        elif path.suffix == ".gz":
+            with gzip.open(path, "rb") as fh:
+                head = fh.read(1 << 16).decode("latin-1")
+        else:
+            with open(path, "rb") as fh:
+                head = fh.read(1 << 16).decode("latin-1")
+    except (OSError, zipfile.BadZipFile, EOFError):
+        return None
+    tokens = {ln.split(None, 1)[0] for ln in head.splitlines() if ln.strip()}
+    if "VERTEX_SE2" in tokens and "ROBOTLASER1" in tokens:
+        return "g2o-laser"
+    if "FLASER" in tokens or "ROBOTLASER1" in tokens:
+        return "carmen"
+    if tokens & {"L", "O"} and tokens <= {"L", "O"}:
+        return "wean"
+    return None
+
+
+def _saturation_to_inf(ranges: np.ndarray) -> tuple[np.ndarray, float]:
+    """Replace no-return readings by ``inf`` (see module docstring); returns (ranges, saturation value)."""
+    r = np.asarray(ranges, dtype=float).copy()
+    valid = r[r > 0]
+    if valid.size == 0:
+        r[:] = np.inf
+        return r, float("nan")
+    sat = float(valid.max())
+    nored = (r <= 0) | (r >= sat - 0.15)
+    vals, counts = np.unique(r[r >= 0.9 * sat], return_counts=True)
+    for v in vals[counts >= 0.005 * r.size]:
+        nored |= r == v
+    r[nored] = np.inf
+    return r, sat
+
+
+def _flaser_angles(n: int) -> np.ndarray:
+    step = np.pi / (n - 1) if n % 2 == 1 else np.pi / n
+    return -np.pi / 2 + step * np.arange(n)
+
+
+def _parse_carmen(path: Path, lines: list[str]) -> LaserLog:
+    scans: list[np.ndarray] = []
+    poses: list[tuple[float, float, float]] = []
+    times: list[float] = []
+    angle_sets: set[tuple[float, float, int]] = set()
+    fmt = None
+    laser_offset = 0.0
+    for ln_no, line in enumerate(lines, start=1):
+        if not line or line[0] == "#":
+            continue
+        head = line.split(None, 1)[0]
+        if head == "PARAM":
+            parts = line.split()
+            if len(parts) >= 3 and parts[1] == "robot_frontlaser_offset":
+                try:
+                    laser_offset = float(parts[2])
+                except ValueError:
+                    pass
+            continue
+        if head not in ("FLASER", "ROBOTLASER1"):
+            continue
+        parts = line.split()
+        try:
+            if head == "FLASER":
+                n = int(parts[1])
+                if len(parts) < n + 11:
+                    raise ValueError(f"expected {n + 11} fields, got {len(parts)}")
+                r = np.array(parts[2 : 2 + n], dtype=float)
+                x, y, th = (float(v) for v in parts[2 + n : 5 + n])
+                ts = float(parts[8 + n])
+                angle_sets.add((-np.pi / 2, np.pi / (n - 1) if n % 2 else np.pi / n, n))
+                fmt = fmt or "carmen-flaser"
+            else:
+                start, _fov, res, _maxr = (float(v) for v in parts[2:6])
+                n = int(parts[8])
+                r = np.array(parts[9 : 9 + n], dtype=float)
+                nrem = int(parts[9 + n])
+                k = 10 + n + nrem
+                # laser pose (laser_x laser_y laser_theta), then robot pose; we track the laser
+                x, y, th = (float(v) for v in parts[k : k + 3])
+                ts = float(parts[k + 11])
+                angle_sets.add((start, res, n))
+                fmt = fmt or "carmen-robotlaser1"
+        except (ValueError, IndexError) as exc:
+            raise DatasetError(f"{path}: line {ln_no}: malformed {head} message ({exc})") from None
+        scans.append(r)
+        poses.append((x, y, th))
+        times.append(ts)
+    if not scans:
+        raise DatasetError(f"{path}: no FLASER or ROBOTLASER1 lines (expected a CARMEN laser log)")
+    if len({a[2] for a in angle_sets}) != 1:
+        raise DatasetError(f"{path}: scans have different beam counts {sorted({a[2] for a in angle_sets})}")
+    start, step, n = sorted(angle_sets)[0]
+    angles = start + step * np.arange(n) if fmt == "carmen-robotlaser1" else _flaser_angles(n)
+    ranges, sat = _saturation_to_inf(np.vstack(scans))
+    return LaserLog(
+        path=path,
+        format=fmt or "carmen",
+        ranges=ranges,
+        angles=angles,
+        poses=np.array(poses, dtype=float),
+        timestamps=np.array(times, dtype=float),
+        pose_kind="reference",
+        max_range_m=sat,
+        laser_offset=(laser_offset, 0.0, 0.0),
+    )
+
+
+def _parse_g2o(path: Path, lines: list[str]) -> LaserLog:
+    """killian.g2o: every ``ROBOTLASER1`` follows its ``VERTEX_SE2``; the laser pose of the line equals the
+    (corrected) vertex pose."""
+    base = _parse_carmen(path, lines)
+    return LaserLog(
+        path=path,
+        format="g2o-robotlaser1",
+        ranges=base.ranges,
+        angles=base.angles,
+        poses=base.poses,
+        timestamps=base.timestamps,
+        pose_kind="reference",
+        max_range_m=base.max_range_m,
+    )
+
+
+def _parse_wean(path: Path, lines: list[str]) -> LaserLog:
+    scans, poses, times = [], [], []
+    for ln_no, line in enumerate(lines, start=1):
+        if not line.startswith("L "):
+            continue
+        parts = line.split()
+        if len(parts) != 188:
+            raise DatasetError(f"{path}: line {ln_no}: expected 188 fields in an L line, got {len(parts)}")
+        v = np.array(parts[1:], dtype=float)
+        poses.append((v[3] / 100.0, v[4] / 100.0, v[5]))  # laser pose, cm → m
+        scans.append(v[6:186] / 100.0)
+        times.append(v[186])
+    if not scans:
+        raise DatasetError(f"{path}: no 'L' lines (expected a CMU Wean Hall log)")
+    ranges, sat = _saturation_to_inf(np.vstack(scans))
+    return LaserLog(
+        path=path,
+        format="wean",
+        ranges=ranges,
+        angles=-np.pi / 2 + np.pi / 180 * np.arange(180),
+        poses=np.array(poses),
+        timestamps=np.array(times),
+        pose_kind="odometry",
+        max_range_m=sat,
+        laser_offset=(0.25, 0.0, 0.0),
+    )
+
+
+def _fix_timestamps(t: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Keep a log's clock when it is usable (≥ 90 % of steps positive, ≥ 90 % distinct values), else index × 1 s."""
+    if len(t) < 2:
+        return t - (t[0] if len(t) else 0.0), False
+    d = np.diff(t)
+    usable = (d > 0).mean() >= 0.9 and len(np.unique(t)) >= 0.9 * len(t) and np.all(np.abs(t) < 4.0e9)
+    if usable:
+        return t - t[0], False
+    return np.arange(len(t), dtype=float), True
+
+
+def read_laser_log(path: str | Path) -> LaserLog:
+    """Parse a 2D laser log of any supported kind (see :func:`sniff_log`).
+
+    Raises
+    ------
+    DatasetError
+        Unknown content, malformed lines, mixed beam counts.
+    """
+    path = Path(path)
+    kind = sniff_log(path)
+    if kind is None:
+        raise DatasetError(
+            f"{path}: not a 2D laser log (expected CARMEN FLASER/ROBOTLASER1 lines, a g2o file with "
+            "VERTEX_SE2 + ROBOTLASER1, or CMU Wean 'O'/'L' lines)"
+        )
+    lines = _open_text_lines(path)
+    parsed = {"carmen": _parse_carmen, "g2o-laser": _parse_g2o, "wean": _parse_wean}[kind](path, lines)
+    t, synthetic = _fix_timestamps(parsed.timestamps)
+    return LaserLog(
+        path=parsed.path,
+        format=parsed.format,
+        ranges=parsed.ranges,
+        angles=parsed.angles,
+        poses=parsed.poses,
+        timestamps=t,
+        pose_kind=parsed.pose_kind,
+        max_range_m=parsed.max_range_m,
+        laser_offset=parsed.laser_offset,
+        timestamps_synthetic=synthetic,
+    )
+
+
+# ------------------------------------------------------------------------------------------------------
+# odometry from reference poses
+# ------------------------------------------------------------------------------------------------------
+def relative_motion(p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
+    """Pose p1 in the frame of p0: (dx m, dy m, dyaw rad); p0, p1 (..., 3)."""
+    p0 = np.asarray(p0, dtype=float)
+    p1 = np.asarray(p1, dtype=float)
+    c, s = np.cos(p0[..., 2]), np.sin(p0[..., 2])
+    dx, dy = p1[..., 0] - p0[..., 0], p1[..., 1] - p0[..., 1]
+    return np.stack([c * dx + s * dy, -s * dx + c * dy, wrap_angle(p1[..., 2] - p0[..., 2])], axis=-1)
+
+
+def noisy_odometry(delta: np.ndarray, alphas, rng: np.random.Generator) -> np.ndarray:
+    """Perturb a relative motion (dx, dy, dyaw) with the odometry motion model's noise.
+
+    Decomposes the motion into rot1, trans, rot2 and draws each with variance
+    ``α1·rot² + α2·trans²`` (rotations) and ``α3·trans² + α4·(rot1² + rot2²)`` (translation), the
+    variance form of Thrun et al., *Probabilistic Robotics*, Table 5.6 (nav2's ``DifferentialMotionModel``).
+    """
+    dx, dy, dth = (float(v) for v in delta)
+    a1, a2, a3, a4 = (float(a) for a in alphas)
+    trans = np.hypot(dx, dy)
+    rot1 = np.arctan2(dy, dx) if trans > 1e-6 else 0.0
+    rot2 = wrap_angle(dth - rot1)
+    # near-reverse motion: treat as backward translation (as nav2 does) so that rot1 stays small
+    if abs(rot1) > np.pi / 2 and trans > 1e-6:
+        rot1 = wrap_angle(rot1 - np.pi)
+        rot2 = wrap_angle(dth - rot1)
+        trans = -trans
+    r1 = rot1 - rng.normal(0.0, np.sqrt(a1 * rot1**2 + a2 * trans**2))
+    t = trans - rng.normal(0.0, np.sqrt(a3 * trans**2 + a4 * (rot1**2 + rot2**2)))
+    r2 = rot2 - rng.normal(0.0, np.sqrt(a1 * rot2**2 + a2 * trans**2))
+    return np.array([t * np.cos(r1), t * np.sin(r1), wrap_angle(r1 + r2)])
+
+
+def random_prior(truth: np.ndarray, pos_radius_m: float, yaw_radius_rad: float, rng: np.random.Generator):
+    """(x, y, yaw) displaced from ``truth`` uniformly inside the disc of ``pos_radius_m`` and within
+    ``± yaw_radius_rad``: the bounds of the resulting prior hold by construction."""
+    rho = pos_radius_m * np.sqrt(rng.uniform())
+    phi = rng.uniform(-np.pi, np.pi)
+    dyaw = rng.uniform(-yaw_radius_rad, yaw_radius_rad)
+    return truth[0] + rho * np.cos(phi), truth[1] + rho * np.sin(phi), wrap_angle(truth[2] + dyaw)
+
+
+# ------------------------------------------------------------------------------------------------------
+# the dataset
+# ------------------------------------------------------------------------------------------------------
+def detect_laser_log(path: str | Path) -> DatasetInfo | None:
+    """A :class:`DatasetInfo` for a 2D laser log file, or None when ``path`` is not one."""
+    path = Path(path)
+    kind = sniff_log(path)
+    if kind is None:
+        return None
+    wean_map = None
+    if kind == "wean":
+        cand = path.parent / "wean.dat.gz"
+        wean_map = (
+            cand
+            if cand.is_file()
+            else (path.parent / "wean.dat" if (path.parent / "wean.dat").is_file() else None)
+        )
+    return DatasetInfo(
+        kind=kind,
+        path=path,
+        map_path=wean_map,
+        sensor="rplidar",
+        extra={
+            "crs": "local",
+            "truth": "none" if kind == "wean" else "slam-reference",
+            "map_from": "file" if wean_map is not None else ("log-reference" if kind != "wean" else None),
+        },
+    )
+
+
+class LaserLogDataset(Dataset):
+    """A 2D laser log read as frames (see the module docstring for what each frame holds).
+
+    Parameters
+    ----------
+    info
+        From :func:`detect_laser_log`.
+    config
+        The run's :class:`~hybridloc_cli.config.RunConfig` (``dataset.odometry_noise``, ``prior``, ``seed``);
+        defaults when None.
+    """
+
+    kind = "carmen"
+
+    def __init__(self, info: DatasetInfo, config=None, crs: str = "local", rng=None) -> None:
+        from ..config import RunConfig
+
+        super().__init__(info, crs)
+        self.config = config if config is not None else RunConfig()
+        self.log = read_laser_log(info.path)
+        self._occupancy = None
+        self.kind = info.kind
+        self.has_reference = self.log.pose_kind == "reference"
+        self.provides = frozenset(
+            {"scan", "odometry"} | ({"truth", "prior"} if self.has_reference else set())
+        )
+        self.seed = int(self.config.seed)
+        self._cos = np.cos(self.log.angles)
+        self._sin = np.sin(self.log.angles)
+        info.extra["timestamps"] = "synthetic" if self.log.timestamps_synthetic else "log"
+        info.extra["beams"] = self.log.beams
+        # the laser's geometry overrides the 2D profile's (runner: get_profile(info.sensor, **sensor_bounds))
+        prof = self.sensor_profile()
+        info.extra["sensor_bounds"] = {
+            k: getattr(prof, k)
+            for k in (
+                "azimuth_min_deg",
+                "azimuth_max_deg",
+                "azimuth_step_deg",
+                "max_range_m",
+                "min_range_m",
+                "azimuth_bound_deg",
+            )
+        }
+
+    @property
+    def timestamps(self) -> np.ndarray:
+        return self.log.timestamps
+
+    @property
+    def name(self) -> str:
+        n = self.info.path.name
+        for suf in (".gz", ".zip", ".log", ".g2o"):
+            n = n.removesuffix(suf)
+        return n
+
+    def sensor_profile(self):
+        """A 2D :class:`~hybridloc_cli.sensors.LidarProfile` with this log's beam geometry and range."""
+        from ..sensors import LidarProfile
+
+        a = self.log.angles
+        step = float(np.rad2deg(np.median(np.diff(a))))
+        return LidarProfile(
+            name=f"{self.name}-laser",
+            kind="2d",
+            elevations_deg=(0.0,),
+            azimuth_min_deg=float(np.rad2deg(a[0])),
+            azimuth_max_deg=float(np.rad2deg(a[-1])),
+            azimuth_step_deg=step,
+            min_range_m=0.05,
+            max_range_m=float(self.log.max_range_m) if np.isfinite(self.log.max_range_m) else 80.0,
+            mount_height_m=0.3,
+            range_bound_m=0.05,
+            azimuth_bound_deg=step / 2,
+            elevation_bound_deg=0.0,
+        )
+
+    def scan(self, index: int) -> Scan:
+        r = self.log.ranges[index]
+        ok = np.isfinite(r)
+        pts = np.zeros((int(ok.sum()), 3))
+        pts[:, 0] = r[ok] * self._cos[ok]
+        pts[:, 1] = r[ok] * self._sin[ok]
+        return Scan(
+            points=pts, timestamp_s=float(self.timestamps[index]), ranges=r.copy(), angles=self.log.angles
+        )
+
+    def odometry(self, index: int) -> Odometry | None:
+        if index == 0:
+            return None
+        p = self.log.poses
+        delta = relative_motion(p[index - 1], p[index])
+        if self.has_reference:
+            rng = np.random.default_rng([self.seed, index, 2])
+            delta = noisy_odometry(delta, self.config.dataset.odometry_noise, rng)
+        dt = float(self.timestamps[index] - self.timestamps[index - 1])
+        return Odometry(delta=np.asarray(delta, dtype=float), dt_s=dt)
+
+    def truth(self, index: int) -> Pose2 | None:
+        if not self.has_reference:
+            return None
+        x, y, th = self.log.poses[index]
+        return Pose2(float(x), float(y), float(th))
+
+    def prior(self, index: int) -> Prior | None:
+        if not self.has_reference:
+            return None
+        rng = np.random.default_rng([self.seed, index, 1])
+        pc = self.config.prior
+        yr = float(np.deg2rad(pc.yaw_radius_deg))
+        x, y, yaw = random_prior(self.log.poses[index], pc.pos_radius_m, yr, rng)
+        return Prior(
+            index, float(self.timestamps[index]), float(x), float(y), float(yaw), pc.pos_radius_m, yr
+        )
+
+    def __getitem__(self, index: int) -> Frame:
+        if not -len(self) <= index < len(self):
+            raise IndexError(f"frame {index} out of range 0..{len(self) - 1}")
+        index = index % len(self)
+        return Frame(
+            index=index,
+            timestamp_s=float(self.timestamps[index]),
+            scan=self.scan(index),
+            prior=self.prior(index),
+            truth=self.truth(index),
+            odometry=self.odometry(index),
+            extras={"truth": self.info.extra.get("truth")},
+        )
+
+    def build_map(self, resolution_m: float = 0.05, max_range_m: float = 30.0):
+        """Occupancy grid built from the reference poses and scans (log-odds,
+        :func:`~hybridloc_cli.maps.occupancy.build_from_scans`); only for logs with reference poses."""
+        from ..maps.occupancy import build_from_scans
+
+        if not self.has_reference:
+            raise DatasetError(f"{self.info.path}: has no reference poses to build a map from; pass --map")
+        return build_from_scans(
+            self.log.poses,
+            self.log.ranges,
+            self.log.angles,
+            resolution_m=resolution_m,
+            max_range_m=max_range_m,
+            source=f"{self.info.path} (built from reference poses)",
+        )
+
+    @property
+    def occupancy(self):
+        """The occupancy grid built from the reference poses (0.05 m, cached), or None for logs without
+        reference poses (the Wean logs come with their own map)."""
+        if not self.has_reference or self.info.map_path is not None:
+            return None
+        if self._occupancy is None:
+            self._occupancy = self.build_map()
+        return self._occupancy
+
+
+def open_laser_log(path_or_info, config=None, crs: str = "local", rng=None) -> LaserLogDataset:
+    """Open a 2D laser log (a path, or the :class:`DatasetInfo` of :func:`detect_laser_log`) as a dataset.
+
+    ``rng`` is unused: every random draw is seeded from ``config.seed`` and the frame index (module docstring).
+    """
+    info = path_or_info if isinstance(path_or_info, DatasetInfo) else detect_laser_log(path_or_info)
+    if info is None:
+        raise DatasetError(
+            f"{path_or_info}: not a 2D laser log (expected CARMEN FLASER/ROBOTLASER1, g2o + ROBOTLASER1, "
+            "or Wean O/L lines)"
+        )
+    return LaserLogDataset(info, config, crs)
+
+
+__all__ = [
+    "LaserLog",
+    "LaserLogDataset",
+    "read_laser_log",
+    "sniff_log",
+    "detect_laser_log",
+    "open_laser_log",
+    "relative_motion",
+    "noisy_odometry",
+    "random_prior",
+]

@@ -1,0 +1,734 @@
+"""Occupancy grids: ROS map_server PGM + YAML, the CMU Wean Hall ``.dat`` map, grids built from laser logs,
+and the conversion of occupied cells to wall segments (``types.Facades`` / ``BuildingMap``) so that the
+facade-based methods (interval method, MCL/AMCL likelihood fields) run indoors.
+
+Conventions
+-----------
+* :class:`OccupancyGrid` stores ``prob`` (H, W): P(occupied) in [0, 1], ``nan`` for unknown, with **row 0 at
+  the lowest y** (the ROS ``nav_msgs/OccupancyGrid`` order, i.e. the PGM image flipped upside down).
+* ``origin`` = (x, y, yaw): the map-frame pose (m, rad) of the lower-left corner of cell (row 0, col 0), as in
+  map_server's YAML. The centre of cell (r, c) is ``origin_xy + R(yaw) · ((c + ½)·res, (r + ½)·res)``.
+* The map frame of an occupancy grid is called ``"local"`` (run.json ``crs``).
+
+ROS map_server semantics (``mode: trinary``, the default): for a pixel value v of a PGM with maxval 255,
+``p = (255 − v) / 255`` (``negate: 0``) or ``p = v / 255`` (``negate: 1``); p > ``occupied_thresh`` is
+occupied, p < ``free_thresh`` free, anything else unknown. ``mode: scale`` keeps p between the thresholds
+(linearly) instead of marking it unknown; ``mode: raw`` takes v as the value in percent (0–100, other values
+unknown). The alpha channel of images is not supported (PGM has none).
+"""
+
+from __future__ import annotations
+
+import gzip
+import logging
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ..errors import MapFormatError
+from ..types import Building, BuildingMap, Facades
+
+log = logging.getLogger(__name__)
+
+LOCAL_CRS = "local"
+
+# Cells darker than this probability (PGM grey 191 and darker) count as walls when a map looks resampled
+# (see OccupancyGrid.wall_thresh and the Willow Garage PROVENANCE).
+RESAMPLED_WALL_THRESH = 0.25
+
+
+@dataclass(frozen=True)
+class OccupancyGrid:
+    """A 2D occupancy grid in a local metric map frame.
+
+    Parameters
+    ----------
+    prob
+        (H, W) float32, P(occupied) in [0, 1], ``nan`` = unknown; row 0 is the lowest y.
+    resolution_m
+        Cell edge length (m).
+    origin
+        (x m, y m, yaw rad): pose of the lower-left corner of cell (0, 0) in the map frame.
+    occupied_thresh, free_thresh
+        Trinary thresholds: p > occupied_thresh is occupied, p < free_thresh free.
+    wall_thresh
+        Threshold used for walls (ray casting, likelihood fields, wall segments). Equals ``occupied_thresh``
+        unless the loader found the map resampled (walls grey) and lowered it; see :func:`read_ros_map`.
+    source, format
+        File it came from and its format name (``ros-map``, ``wean-dat``, ``log-reference``).
+    """
+
+    prob: np.ndarray
+    resolution_m: float
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    occupied_thresh: float = 0.65
+    free_thresh: float = 0.196
+    wall_thresh: float | None = None
+    source: str = ""
+    format: str = "ros-map"
+    warnings: tuple[str, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.prob, np.ndarray) or self.prob.ndim != 2:
+            raise ValueError(
+                f"OccupancyGrid.prob: expected a 2D array, got {getattr(self.prob, 'shape', None)}"
+            )
+        if not self.resolution_m > 0:
+            raise ValueError(f"OccupancyGrid.resolution_m: expected > 0, got {self.resolution_m}")
+        if self.wall_thresh is None:
+            object.__setattr__(self, "wall_thresh", float(self.occupied_thresh))
+
+    # --- geometry -----------------------------------------------------------------------------------
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(H, W) = (rows along y, columns along x)."""
+        return self.prob.shape  # type: ignore[return-value]
+
+    @property
+    def width_m(self) -> float:
+        return self.shape[1] * self.resolution_m
+
+    @property
+    def height_m(self) -> float:
+        return self.shape[0] * self.resolution_m
+
+    @property
+    def crs(self) -> str:
+        return LOCAL_CRS
+
+    def _rot(self) -> np.ndarray:
+        c, s = np.cos(self.origin[2]), np.sin(self.origin[2])
+        return np.array([[c, -s], [s, c]])
+
+    def cell_to_world(self, rows, cols) -> np.ndarray:
+        """Map-frame centres (..., 2) (m) of cells given by (fractional) row / column indices."""
+        rows = np.asarray(rows, dtype=float)
+        cols = np.asarray(cols, dtype=float)
+        local = np.stack([(cols + 0.5) * self.resolution_m, (rows + 0.5) * self.resolution_m], axis=-1)
+        return local @ self._rot().T + np.asarray(self.origin[:2])
+
+    def world_to_cell(self, xy) -> tuple[np.ndarray, np.ndarray]:
+        """Integer (rows, cols) of the cells containing map-frame points ``xy`` (..., 2) (m); may be outside
+        the grid (check with :meth:`inside`)."""
+        local = (np.asarray(xy, dtype=float) - np.asarray(self.origin[:2])) @ self._rot()
+        cols = np.floor(local[..., 0] / self.resolution_m).astype(np.int64)
+        rows = np.floor(local[..., 1] / self.resolution_m).astype(np.int64)
+        return rows, cols
+
+    def inside(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        h, w = self.shape
+        return (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """(min_x, min_y, max_x, max_y) of the grid's extent in the map frame (m)."""
+        h, w = self.shape
+        corners = np.array([[0, 0], [w, 0], [w, h], [0, h]], dtype=float) * self.resolution_m
+        xy = corners @ self._rot().T + np.asarray(self.origin[:2])
+        return (float(xy[:, 0].min()), float(xy[:, 1].min()), float(xy[:, 0].max()), float(xy[:, 1].max()))
+
+    # --- semantics ----------------------------------------------------------------------------------
+    @cached_property
+    def occupied(self) -> np.ndarray:
+        """(H, W) bool, p > occupied_thresh (map_server trinary semantics)."""
+        with np.errstate(invalid="ignore"):
+            return self.prob > self.occupied_thresh
+
+    @cached_property
+    def free(self) -> np.ndarray:
+        """(H, W) bool, p < free_thresh."""
+        with np.errstate(invalid="ignore"):
+            return self.prob < self.free_thresh
+
+    @cached_property
+    def unknown(self) -> np.ndarray:
+        """(H, W) bool, neither occupied nor free (includes ``nan``)."""
+        return ~(self.occupied | self.free)
+
+    @cached_property
+    def walls(self) -> np.ndarray:
+        """(H, W) bool, p > wall_thresh: the cells that reflect a laser beam."""
+        with np.errstate(invalid="ignore"):
+            return self.prob > self.wall_thresh
+
+    def trinary(self) -> np.ndarray:
+        """(H, W) int8 in ROS OccupancyGrid values: 100 occupied, 0 free, −1 unknown."""
+        out = np.full(self.shape, -1, dtype=np.int8)
+        out[self.free] = 0
+        out[self.occupied] = 100
+        return out
+
+    def wall_points(self) -> np.ndarray:
+        """(K, 2) map-frame centres (m) of the wall cells."""
+        r, c = np.nonzero(self.walls)
+        return self.cell_to_world(r, c)
+
+    def distance_to_walls(self, max_distance_m: float | None = None) -> np.ndarray:
+        """(H, W) Euclidean distance (m) from each cell centre to the nearest wall cell centre
+        (scipy ``distance_transform_edt``), clamped at ``max_distance_m``; the likelihood field's table."""
+        from scipy.ndimage import distance_transform_edt
+
+        if not self.walls.any():
+            d = np.full(self.shape, np.inf if max_distance_m is None else max_distance_m)
+        else:
+            d = distance_transform_edt(~self.walls) * self.resolution_m
+        if max_distance_m is not None:
+            d = np.minimum(d, max_distance_m)
+        return d.astype(np.float32)
+
+    def with_wall_thresh(self, wall_thresh: float) -> OccupancyGrid:
+        return OccupancyGrid(
+            self.prob,
+            self.resolution_m,
+            self.origin,
+            self.occupied_thresh,
+            self.free_thresh,
+            float(wall_thresh),
+            self.source,
+            self.format,
+            self.warnings,
+        )
+
+    # --- walls as facades -----------------------------------------------------------------------------
+    def to_building_map(
+        self,
+        min_segment_length_m: float = 0.3,
+        simplify_tolerance_m: float | None = None,
+        min_blob_area_m2: float | None = None,
+    ) -> BuildingMap:
+        """Wall segments of the grid as a :class:`~hybridloc_cli.types.BuildingMap` (crs ``"local"``).
+
+        See :func:`walls_to_building_map`.
+        """
+        return walls_to_building_map(self, min_segment_length_m, simplify_tolerance_m, min_blob_area_m2)
+
+
+# ------------------------------------------------------------------------------------------------------
+# ROS map_server
+# ------------------------------------------------------------------------------------------------------
+def _read_pgm(path: Path) -> np.ndarray:
+    """Read a binary (P5) or ASCII (P2) PGM into (H, W) uint8/uint16 (image row 0 = top)."""
+    import cv2
+
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise MapFormatError(f"{path}: cannot read the map image (expected a PGM/PNG that OpenCV reads)")
+    if img.ndim == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    return img
+
+
+def read_ros_map(
+    yaml_path: str | Path,
+    occupied_thresh: float | None = None,
+    free_thresh: float | None = None,
+    wall_thresh: float | None = None,
+) -> OccupancyGrid:
+    """Read a ROS map_server map (YAML + image).
+
+    Parameters
+    ----------
+    yaml_path
+        The map's YAML (``image``, ``resolution``, ``origin``, ``negate``, ``occupied_thresh``,
+        ``free_thresh``, optional ``mode``).
+    occupied_thresh, free_thresh
+        Override the YAML's thresholds.
+    wall_thresh
+        Probability above which a cell is a wall (laser-reflecting). Default: ``occupied_thresh``, except
+        when the map looks **resampled** — fewer than 20 % of the cells darker than grey 191 pass
+        ``occupied_thresh`` (the Willow Garage map: 527 of 8 635) — then 0.25 is used and a WARNING says so.
+
+    Raises
+    ------
+    MapFormatError
+        Missing or malformed YAML keys, unreadable image.
+    """
+    yaml_path = Path(yaml_path)
+    try:
+        meta = yaml.safe_load(yaml_path.read_text())
+    except FileNotFoundError:
+        raise MapFormatError(f"{yaml_path}: map YAML not found") from None
+    except yaml.YAMLError as exc:
+        raise MapFormatError(f"{yaml_path}: not valid YAML ({exc})") from None
+    if not isinstance(meta, dict):
+        raise MapFormatError(f"{yaml_path}: expected a map_server YAML mapping (image, resolution, origin)")
+    for key in ("image", "resolution", "origin"):
+        if key not in meta:
+            raise MapFormatError(
+                f"{yaml_path}: map_server YAML lacks {key!r} (expected image, resolution, origin)"
+            )
+    try:
+        res = float(meta["resolution"])
+        origin = tuple(float(v) for v in meta["origin"])
+        negate = int(meta.get("negate", 0))
+        occ_t = (
+            float(meta.get("occupied_thresh", 0.65)) if occupied_thresh is None else float(occupied_thresh)
+        )
+        free_t = float(meta.get("free_thresh", 0.196)) if free_thresh is None else float(free_thresh)
+    except (TypeError, ValueError):
+        raise MapFormatError(
+            f"{yaml_path}: resolution/origin/negate/thresholds must be numbers (origin: [x, y, yaw])"
+        ) from None
+    if len(origin) != 3 or res <= 0:
+        raise MapFormatError(f"{yaml_path}: expected origin [x, y, yaw] and resolution > 0")
+    mode = str(meta.get("mode", "trinary"))
+    if mode not in ("trinary", "scale", "raw"):
+        raise MapFormatError(f"{yaml_path}: mode {mode!r}: expected trinary, scale or raw")
+    img_path = Path(str(meta["image"]))
+    if not img_path.is_absolute():
+        img_path = yaml_path.parent / img_path
+    img = _read_pgm(img_path)
+    maxval = 65535.0 if img.dtype == np.uint16 else 255.0
+    v = np.flipud(img).astype(np.float64)  # row 0 = lowest y
+
+    if mode == "raw":
+        prob = np.where((v >= 0) & (v <= 100), v / 100.0, np.nan)
+    else:
+        p = v / maxval if negate else (maxval - v) / maxval
+        if mode == "trinary":
+            prob = np.where(p > occ_t, 1.0, np.where(p < free_t, 0.0, np.nan))
+            prob_raw = p
+        else:  # scale: keep intermediate values
+            prob = np.where(p > occ_t, 1.0, np.where(p < free_t, 0.0, p))
+            prob_raw = p
+    warnings: list[str] = []
+    if mode != "raw":
+        # walls from the raw darkness, not from the trinary value, so that wall_thresh can be below occ_t
+        n_occ = int((prob_raw > occ_t).sum())
+        n_dark = int((prob_raw > RESAMPLED_WALL_THRESH).sum())
+        if wall_thresh is None:
+            wall_thresh = occ_t
+            if n_dark > 0 and n_occ < 0.2 * n_dark and occ_t > RESAMPLED_WALL_THRESH:
+                wall_thresh = RESAMPLED_WALL_THRESH
+                msg = (
+                    f"{yaml_path}: only {n_occ} cells pass occupied_thresh {occ_t:g} but {n_dark} are darker "
+                    f"than grey 191 (map resampled, walls grey): using wall_thresh {RESAMPLED_WALL_THRESH:g} "
+                    "for walls"
+                )
+                log.warning(msg)
+                warnings.append(msg)
+        # store P(occ) with the raw darkness where it marks walls; unknown stays nan
+        prob = np.where(prob_raw > wall_thresh, np.maximum(prob_raw, np.nan_to_num(prob, nan=0.0)), prob)
+    return OccupancyGrid(
+        prob=prob.astype(np.float32),
+        resolution_m=res,
+        origin=origin,  # type: ignore[arg-type]
+        occupied_thresh=occ_t,
+        free_thresh=free_t,
+        wall_thresh=wall_thresh,
+        source=str(yaml_path),
+        format="ros-map",
+        warnings=tuple(warnings),
+    )
+
+
+def write_ros_map(grid: OccupancyGrid, yaml_path: str | Path) -> Path:
+    """Write ``grid`` as map_server YAML + PGM (trinary: 0 occupied, 254 free, 205 unknown).
+
+    The PGM goes next to the YAML with the same stem. Returns the YAML path.
+    """
+    import cv2
+
+    yaml_path = Path(yaml_path)
+    pgm = yaml_path.with_suffix(".pgm")
+    img = np.full(grid.shape, 205, dtype=np.uint8)
+    img[grid.free] = 254
+    img[grid.occupied | grid.walls] = 0
+    cv2.imwrite(str(pgm), np.flipud(img))
+    meta = {
+        "image": pgm.name,
+        "resolution": float(grid.resolution_m),
+        "origin": [float(v) for v in grid.origin],
+        "negate": 0,
+        "occupied_thresh": float(grid.occupied_thresh),
+        "free_thresh": float(grid.free_thresh),
+        "mode": "trinary",
+    }
+    yaml_path.write_text(yaml.safe_dump(meta, sort_keys=False))
+    return yaml_path
+
+
+# ------------------------------------------------------------------------------------------------------
+# CMU Wean Hall (.dat, beesoft map format)
+# ------------------------------------------------------------------------------------------------------
+def read_wean_map(path: str | Path) -> OccupancyGrid:
+    """Read the CMU Wean Hall map (``wean.dat`` or ``.dat.gz``, beesoft format).
+
+    The file has 7 header lines (``robot_specifications->global_mapsize_x 8000`` … in cm,
+    ``robot_specifications->resolution 10`` cm, ``global_map[0]: 800 800``) then one line per **x** index
+    holding the values of increasing **y** (the beesoft ``map->prob[x][y]`` order), ``-1`` = unknown.
+
+    The values are **P(free)** despite ``instruct.txt`` (corridors ≥ 0.9, thin wall outlines ≤ 0.1; see the
+    data's PROVENANCE), so P(occupied) = 1 − value. The x/y order was checked against the laser data:
+    scan endpoints of ``robotdata1`` composed with its odometry match the walls only in this orientation
+    (``tests/test_indoor_maps.py::test_wean_orientation``, docs/indoor.md). Origin (0, 0) = the grid's lower-left
+    corner, metres.
+    """
+    path = Path(path)
+    opener = gzip.open if path.suffix == ".gz" else open
+    try:
+        with opener(path, "rt") as fh:
+            header = [fh.readline() for _ in range(7)]
+            values = np.loadtxt(fh, dtype=np.float32)
+    except FileNotFoundError:
+        raise MapFormatError(f"{path}: map file not found") from None
+    except (OSError, ValueError) as exc:
+        raise MapFormatError(f"{path}: cannot read a beesoft .dat map ({exc})") from None
+    spec: dict[str, float] = {}
+    size = None
+    for line in header:
+        parts = line.split()
+        if len(parts) == 2 and parts[0].startswith("robot_specifications->"):
+            spec[parts[0].split("->", 1)[1]] = float(parts[1])
+        elif line.startswith("global_map[0]:") and len(parts) == 3:
+            size = (int(parts[1]), int(parts[2]))
+    if size is None or "resolution" not in spec:
+        raise MapFormatError(
+            f"{path}: expected beesoft header lines 'robot_specifications->resolution N' and "
+            "'global_map[0]: SX SY'"
+        )
+    if values.ndim != 2 or values.shape != size:
+        raise MapFormatError(f"{path}: expected {size[0]} rows of {size[1]} values, got {values.shape}")
+    res_m = spec["resolution"] / 100.0
+    # file: values[x, y] → grid[row = y, col = x]
+    pfree = values.T
+    prob = np.where(pfree < 0, np.nan, 1.0 - pfree).astype(np.float32)
+    ox = spec.get("autoshifted_x", 0.0) / 100.0
+    oy = spec.get("autoshifted_y", 0.0) / 100.0
+    return OccupancyGrid(
+        prob=prob,
+        resolution_m=res_m,
+        origin=(ox, oy, 0.0),
+        occupied_thresh=0.65,
+        free_thresh=0.196,
+        wall_thresh=0.65,
+        source=str(path),
+        format="wean-dat",
+    )
+
+
+def read_occupancy(path: str | Path, **kw) -> OccupancyGrid:
+    """Read any supported occupancy grid: a map_server YAML or a beesoft ``.dat[.gz]`` (chosen from the
+    contents, not only the name)."""
+    path = Path(path)
+    if not path.is_file():
+        raise MapFormatError(f"{path}: occupancy map not found")
+    head = (gzip.open(path, "rb") if path.suffix == ".gz" else open(path, "rb")).read(256)
+    text = head.decode("latin-1", errors="replace")
+    if "robot_specifications" in text:
+        return read_wean_map(path)
+    if "image:" in text or "resolution:" in text:
+        return read_ros_map(path, **kw)
+    raise MapFormatError(
+        f"{path}: not an occupancy map (expected a map_server YAML with image/resolution/origin or a beesoft "
+        ".dat with robot_specifications header)"
+    )
+
+
+def looks_like_occupancy(path: str | Path) -> bool:
+    """True when ``path`` is a map_server YAML or a beesoft map (cheap sniff for map detection)."""
+    path = Path(path)
+    if not path.is_file():
+        return False
+    try:
+        opener = gzip.open if path.suffix == ".gz" else open
+        with opener(path, "rb") as fh:
+            text = fh.read(512).decode("latin-1", errors="replace")
+    except OSError:
+        return False
+    return "robot_specifications" in text or ("image:" in text and "resolution:" in text)
+
+
+# ------------------------------------------------------------------------------------------------------
+# Grids built from scans and reference poses (log-odds)
+# ------------------------------------------------------------------------------------------------------
+def build_from_scans(
+    poses: np.ndarray,
+    ranges: np.ndarray,
+    angles: np.ndarray,
+    resolution_m: float = 0.05,
+    max_range_m: float = 30.0,
+    l_occ: float = 0.85,
+    l_free: float = -0.4,
+    l_clamp: float = 5.0,
+    margin_m: float = 1.0,
+    source: str = "",
+) -> OccupancyGrid:
+    """Occupancy grid from laser scans taken at known (reference) poses, by a log-odds update.
+
+    Each beam marks the cells along its ray as free (``l_free``) and its end cell as occupied (``l_occ``);
+    beams without a return (``inf``) or longer than ``max_range_m`` mark free space up to ``max_range_m`` only.
+    Ray cells are sampled at half-cell steps for all beams at once (a vectorised equivalent of Bresenham's
+    line drawing) and accumulated with ``numpy.add.at``, each cell counted once per beam.
+
+    Parameters
+    ----------
+    poses
+        (N, 3) laser poses (x m, y m, yaw rad) in the map frame.
+    ranges
+        (N, M) ranges (m), ``inf`` = no return.
+    angles
+        (M,) or (N, M) beam angles (rad) in the laser frame, counter-clockwise from its forward axis.
+    """
+    poses = np.asarray(poses, dtype=float)
+    ranges = np.asarray(ranges, dtype=float)
+    n, m = ranges.shape
+    ang = np.broadcast_to(np.asarray(angles, dtype=float), (n, m))
+    hit = np.isfinite(ranges) & (ranges <= max_range_m) & (ranges > 0)
+    rr = np.where(hit, ranges, max_range_m)
+    world_ang = poses[:, 2:3] + ang
+    ex = poses[:, 0:1] + rr * np.cos(world_ang)
+    ey = poses[:, 1:2] + rr * np.sin(world_ang)
+    xs = np.concatenate([poses[:, 0], ex[hit]])
+    ys = np.concatenate([poses[:, 1], ey[hit]])
+    x0, y0 = xs.min() - margin_m, ys.min() - margin_m
+    w = int(np.ceil((xs.max() + margin_m - x0) / resolution_m))
+    h = int(np.ceil((ys.max() + margin_m - y0) / resolution_m))
+    logodds = np.zeros((h, w), dtype=np.float32)
+    step = 0.5 * resolution_m
+
+    def cell(x, y):
+        c = np.floor((x - x0) / resolution_m).astype(np.int64)
+        r = np.floor((y - y0) / resolution_m).astype(np.int64)
+        ok = (r >= 0) & (r < h) & (c >= 0) & (c < w)
+        return r[ok], c[ok]
+
+    # free space: per scan, all beams together (memory stays at M × samples)
+    for k in range(n):
+        lengths = rr[k] - resolution_m  # stop short of the hit cell
+        ns = int(np.ceil(max(lengths.max(), 0.0) / step))
+        if ns == 0:
+            continue
+        t = np.arange(ns) * step
+        mask = t[None, :] < lengths[:, None]
+        px = poses[k, 0] + t[None, :] * np.cos(world_ang[k])[:, None]
+        py = poses[k, 1] + t[None, :] * np.sin(world_ang[k])[:, None]
+        r, c = cell(px[mask], py[mask])
+        flat = np.unique(r * w + c)
+        logodds.ravel()[flat] += l_free
+        rh, ch = cell(ex[k][hit[k]], ey[k][hit[k]])
+        flat_h = np.unique(rh * w + ch)
+        logodds.ravel()[flat_h] += l_occ
+    np.clip(logodds, -l_clamp, l_clamp, out=logodds)
+    seen = logodds != 0
+    p = 1.0 - 1.0 / (1.0 + np.exp(logodds))
+    prob = np.where(seen, p, np.nan).astype(np.float32)
+    return OccupancyGrid(
+        prob=prob,
+        resolution_m=resolution_m,
+        origin=(float(x0), float(y0), 0.0),
+        occupied_thresh=0.65,
+        free_thresh=0.196,
+        wall_thresh=0.65,
+        source=source,
+        format="log-reference",
+    )
+
+
+def rasterize_segments(
+    a1: np.ndarray,
+    a2: np.ndarray,
+    bounds: tuple[float, float, float, float],
+    resolution_m: float,
+    thickness_m: float = 0.1,
+    free_polygons=None,
+    source: str = "",
+) -> OccupancyGrid:
+    """Occupancy grid of wall segments (the simulator's published map).
+
+    Cells within ``thickness_m / 2`` of a segment are occupied, except those whose centre lies inside
+    ``free_polygons`` (shapely geometry in the map frame: the rooms), which are free — so a wall's occupied
+    cells lie on its material side and the free/occupied edge is within half a cell of the true surface.
+    Everything else is unknown.
+    """
+    import cv2
+
+    x0, y0, x1, y1 = bounds
+    w = int(np.ceil((x1 - x0) / resolution_m))
+    h = int(np.ceil((y1 - y0) / resolution_m))
+    occ = np.zeros((h, w), dtype=np.uint8)
+    free = np.zeros((h, w), dtype=np.uint8)
+    shift = 4  # sub-pixel precision of cv2 drawing
+    scale = (1 << shift) / resolution_m
+
+    def to_px(p):
+        return np.round((np.asarray(p) - [x0, y0]) * scale - 0.5 * (1 << shift)).astype(np.int64)
+
+    if free_polygons is not None:
+        from shapely.geometry import MultiPolygon, Polygon
+
+        geoms = free_polygons.geoms if isinstance(free_polygons, MultiPolygon) else [free_polygons]
+        for g in geoms:
+            if not isinstance(g, Polygon) or g.is_empty:
+                continue
+            cv2.fillPoly(free, [to_px(np.asarray(g.exterior.coords)[:, :2]).astype(np.int32)], 1, shift=shift)
+            for ring in g.interiors:
+                cv2.fillPoly(free, [to_px(np.asarray(ring.coords)[:, :2]).astype(np.int32)], 0, shift=shift)
+    thick = max(1, int(round(thickness_m / resolution_m)))
+    for p, q in zip(to_px(a1), to_px(a2), strict=True):
+        cv2.line(occ, tuple(int(v) for v in p), tuple(int(v) for v in q), 1, thickness=thick, shift=shift)
+    prob = np.full((h, w), np.nan, dtype=np.float32)
+    prob[occ.astype(bool)] = 1.0
+    if free_polygons is not None:
+        # cells whose centre is in free space are free: walls lie on the material side of each segment
+        prob[free.astype(bool)] = 0.0
+    else:
+        prob[free.astype(bool) & ~occ.astype(bool)] = 0.0
+    return OccupancyGrid(prob, resolution_m, (float(x0), float(y0), 0.0), source=source, format="ros-map")
+
+
+# ------------------------------------------------------------------------------------------------------
+# Occupancy → wall segments
+# ------------------------------------------------------------------------------------------------------
+def walls_to_building_map(
+    grid: OccupancyGrid,
+    min_segment_length_m: float = 0.3,
+    simplify_tolerance_m: float | None = None,
+    min_blob_area_m2: float | None = None,
+) -> BuildingMap:
+    """Wall cells → straight wall segments with outward normals facing free space.
+
+    Each 8-connected blob of wall cells (after a 3 × 3 morphological closing that bridges one-cell gaps)
+    becomes one :class:`~hybridloc_cli.types.Building` whose footprint is the blob's outline (OpenCV
+    ``findContours`` with the blob's holes, i.e. the rooms it encloses), simplified by Douglas–Peucker
+    (``approxPolyDP``, tolerance default 1.5 cells). Footprints are oriented exterior counter-clockwise, holes
+    clockwise (shapely ``orient``), so every edge's outward normal — ``(a2 − a1)`` rotated by −90° — points
+    away from the wall material into the space a laser sees it from. Edges shorter than
+    ``min_segment_length_m`` are dropped; blobs smaller than ``min_blob_area_m2`` (default 4 cells: speckle)
+    are skipped.
+
+    Returns
+    -------
+    BuildingMap
+        ``crs = "local"``, ``format = "occupancy-walls"``, one building per blob, facades in the map frame.
+    """
+    import cv2
+    from shapely.geometry import Polygon
+    from shapely.geometry.polygon import orient
+
+    res = grid.resolution_m
+    tol_px = 1.5 if simplify_tolerance_m is None else simplify_tolerance_m / res
+    min_area = 4 * res * res if min_blob_area_m2 is None else min_blob_area_m2
+    mask = grid.walls.astype(np.uint8)
+    mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    # pad so that contours of blobs touching the border are closed
+    padded = np.pad(mask, 1)
+    contours, hierarchy = cv2.findContours(padded, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+    buildings: list[Building] = []
+    a1s: list[np.ndarray] = []
+    a2s: list[np.ndarray] = []
+    bidx: list[np.ndarray] = []
+    if hierarchy is None:
+        contours, hierarchy = (), np.zeros((1, 0, 4), dtype=int)
+    hier = hierarchy[0]
+
+    def ring_xy(cnt: np.ndarray) -> np.ndarray:
+        approx = cv2.approxPolyDP(cnt, tol_px, True)[:, 0, :].astype(float)
+        # contour pixel (col, row) of the padded image → cell centre in the map frame; the boundary of the
+        # material lies half a cell outside the outermost centres, approximated by the centres themselves
+        return grid.cell_to_world(approx[:, 1] - 1.0, approx[:, 0] - 1.0)
+
+    for i, cnt in enumerate(contours):
+        if hier[i][3] != -1:  # a hole: handled with its parent
+            continue
+        if len(cnt) < 3:  # speckle of one or two cells
+            continue
+        ext = ring_xy(cnt)
+        if len(ext) < 3:
+            # a thin straight blob: its two extreme points make one wall line seen from both sides
+            pts = grid.cell_to_world(cnt[:, 0, 1] - 1.0, cnt[:, 0, 0] - 1.0)
+            if len(pts) >= 2:
+                d = np.linalg.norm(pts[:, None] - pts[None], axis=2)
+                j, k = np.unravel_index(np.argmax(d), d.shape)
+                ext = np.array([pts[j], pts[k] + 1e-6 * np.array([1.0, 1.0]), pts[k]])
+            else:
+                continue
+        holes = []
+        child = hier[i][2]
+        while child != -1:
+            hole = ring_xy(contours[child])
+            if len(hole) >= 3:
+                holes.append(hole)
+            child = hier[child][0]
+        poly = Polygon(ext, holes)
+        if not poly.is_valid:
+            poly = poly.buffer(0)
+        if poly.is_empty:
+            log.warning("occupancy blob %d of %s: degenerate outline, skipped", i, grid.source or "grid")
+            continue
+        polys = list(poly.geoms) if poly.geom_type == "MultiPolygon" else [poly]
+        for pg in polys:
+            if pg.area < min_area and pg.length < 2 * min_segment_length_m:
+                continue
+            # the material's boundary is the cells' outer edge, half a cell beyond the outermost centres
+            pg = orient(pg.buffer(0.5 * res, join_style="mitre", mitre_limit=2.0), 1.0)
+            if pg.geom_type != "Polygon":
+                continue
+            b = len(buildings)
+            buildings.append(Building(id=f"blob{i}" if len(polys) == 1 else f"blob{i}.{b}", footprint=pg))
+            for ring in [pg.exterior, *pg.interiors]:
+                xy = np.asarray(ring.coords)[:, :2]
+                p, q = xy[:-1], xy[1:]
+                keep = np.linalg.norm(q - p, axis=1) >= min_segment_length_m
+                a1s.append(p[keep])
+                a2s.append(q[keep])
+                bidx.append(np.full(int(keep.sum()), b, dtype=np.int64))
+    if a1s:
+        a1 = np.concatenate(a1s)
+        a2 = np.concatenate(a2s)
+        bi = np.concatenate(bidx)
+    else:
+        a1 = np.zeros((0, 2))
+        a2 = np.zeros((0, 2))
+        bi = np.zeros(0, dtype=np.int64)
+    return BuildingMap(
+        crs=LOCAL_CRS,
+        source=grid.source,
+        format="occupancy-walls",
+        buildings=tuple(buildings),
+        facades=Facades(a1, a2, bi),
+        source_crs=LOCAL_CRS,
+        warnings=grid.warnings,
+    )
+
+
+#: shortest wall segment kept for occupancy maps (m); MapConfig.min_facade_length_m is meant for buildings
+INDOOR_MIN_SEGMENT_M = 0.25
+
+
+def load_occupancy(path: str | Path) -> OccupancyGrid:
+    """The runner's entry point: :func:`read_occupancy`."""
+    return read_occupancy(path)
+
+
+def occupancy_to_building_map(grid: OccupancyGrid, map_cfg=None) -> BuildingMap:
+    """Wall segments of ``grid`` (:func:`walls_to_building_map`, segments ≥ ``INDOOR_MIN_SEGMENT_M``) with the
+    map bounds of ``map_cfg`` (a :class:`~hybridloc_cli.config.MapConfig`: ``pos_bound_m``,
+    ``angle_bound_deg``) set on the facades."""
+    bmap = walls_to_building_map(grid, min_segment_length_m=INDOOR_MIN_SEGMENT_M)
+    if map_cfg is None:
+        return bmap
+    from dataclasses import replace
+
+    f = bmap.facades.with_bounds(float(map_cfg.pos_bound_m), float(np.deg2rad(map_cfg.angle_bound_deg)))
+    return replace(bmap, facades=f)
+
+
+__all__ = [
+    "LOCAL_CRS",
+    "INDOOR_MIN_SEGMENT_M",
+    "load_occupancy",
+    "occupancy_to_building_map",
+    "OccupancyGrid",
+    "read_ros_map",
+    "write_ros_map",
+    "read_wean_map",
+    "read_occupancy",
+    "looks_like_occupancy",
+    "build_from_scans",
+    "rasterize_segments",
+    "walls_to_building_map",
+]

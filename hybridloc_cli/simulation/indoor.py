@@ -1,0 +1,508 @@
+"""``simulate-indoor``: a differential-drive robot with wheel encoders, an IMU, an RPLIDAR-like 2D LiDAR and an
+RGB-D camera in an indoor floor plan, following the fusion paper's test protocol (§5.1).
+
+Protocol (per test location, in route order, driving between them)
+-----------------------------------------------------------------
+1. ``rotate``: turn in place (ω drawn in 0.3–0.8 rad/s) until the location's QR code is found by the camera
+   (fully in view, facing it, ≥ 45 px wide), then ``align``: keep turning until the robot faces ±Y.
+2. ``pause`` 1 s (the robot "stops when it finds any landmark and returns the estimated pose").
+3. ``repeats`` × round trips along ±Y: +1 m and back, −2 m and back (driving forward / in reverse, heading
+   kept), with 0.5 s pauses.
+4. ``transit`` to the next location along the scenario's waypoints (turn, drive).
+
+Sensors
+-------
+* Encoders: 4096 pulses / revolution, wheel radius 0.0825 m, wheel base 0.36 m; per 10 ms step each wheel's
+  rotation is scaled by a fixed calibration error (left +0.4 %, right −0.3 %) and a white slip factor
+  (σ = 3 %); cumulative tick counts are floored to whole pulses.
+* IMU: yaw rate = truth + bias (0.004 rad/s initial, random walk 2·10⁻⁴ rad/s/√s) + white noise
+  (σ = 0.01 rad/s per 10 ms sample); frames carry the mean rate over the frame interval and its integral.
+* LiDAR (``sensors.PROFILES["rplidar"]``): 360 beams, 1°, 0.15–16 m; range noise N(0, 1 cm) clipped to the
+  profile's ``range_bound_m``, beam azimuth jitter within ``azimuth_bound_deg``, 1 % outliers (uniform
+  shorter range), 0.5 % dropouts (``inf``). Beams are cast from the frame's true pose (no motion skew).
+* RGB-D camera (:mod:`.indoor_camera`), every ``camera_every``-th frame.
+* Malfunction at ``malfunction_location`` (default C, the paper's Fig. 11): the codes' depth is off by up to
+  40 mm depending on the viewing angle, and a low box in front of the wall (seen by the LiDAR only) appears in
+  bursts, adding spurious corners closer to the code than the true corner (§5.2).
+
+Output directory
+----------------
+``scenario.yaml`` (``format: hybridloc-indoor-scenario``, every parameter and the seed), ``map.yaml`` +
+``map.pgm`` (published occupancy grid, 0.05 m), ``landmarks.yaml`` (QR codes and corners, Fig. 7),
+``frames.csv`` (truth, location, phase, encoder ticks, IMU, priors, image file names),
+``lidar/ranges.npy`` (N, 360) float32 and ``lidar/angles.npy`` (360,), ``camera/rgb/NNNNNN.png``,
+``camera/depth/NNNNNN.png`` (uint16, mm, 0 = invalid), ``truth.csv``.
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ..errors import ConfigError
+from ..features.qr import CameraExtrinsics, CameraIntrinsics
+from ..maps.landmarks import write_landmarks
+from ..maps.occupancy import rasterize_segments, write_ros_map
+from ..sensors import get_profile
+from ..types import wrap_angle
+from .indoor_camera import RGBDRenderer
+from .indoor_world import IndoorWorld, cast_rays, get_world
+
+log = logging.getLogger(__name__)
+
+SCENARIO_FORMAT = "hybridloc-indoor-scenario"
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    wheel_radius_m: float = 0.0825
+    wheel_base_m: float = 0.36
+    ticks_per_rev: int = 4096
+    scale_error_left: float = 0.004
+    scale_error_right: float = -0.003
+    slip_sigma: float = 0.03
+    speed_m_s: float = 0.3
+    radius_m: float = 0.2
+
+
+@dataclass(frozen=True)
+class ImuParams:
+    bias_rad_s: float = 0.004
+    bias_walk_rad_s_sqrt_s: float = 2e-4
+    noise_rad_s: float = 0.01
+
+
+@dataclass(frozen=True)
+class IndoorSimConfig:
+    """Every parameter of ``simulate-indoor`` (written to ``scenario.yaml``)."""
+
+    scenario: str = "ubot-lab"
+    seed: int = 0
+    locations: tuple[str, ...] = ("A", "B", "C", "D")
+    repeats: int = 5
+    trip_plus_m: float = 1.0
+    trip_minus_m: float = 2.0
+    rate_hz: float = 5.0
+    camera_every: int = 1
+    sim_dt_s: float = 0.01
+    omega_min: float = 0.3
+    omega_max: float = 0.8
+    map_resolution_m: float = 0.05
+    map_pos_bound_m: float = 0.05
+    map_angle_bound_deg: float = 1.0
+    prior_pos_radius_m: float = 0.5
+    prior_yaw_radius_deg: float = 10.0
+    lidar_range_sigma_m: float = 0.01
+    lidar_outlier_prob: float = 0.01
+    lidar_dropout_prob: float = 0.005
+    malfunction_location: str | None = "C"
+    depth_error_max_m: float = 0.04
+    spurious_burst_prob: float = 0.5
+    robot: RobotParams = field(default_factory=RobotParams)
+    imu: ImuParams = field(default_factory=ImuParams)
+
+
+# ------------------------------------------------------------------------------------------------------
+# trajectory
+# ------------------------------------------------------------------------------------------------------
+@dataclass
+class _Trace:
+    t: list[float] = field(default_factory=list)
+    x: list[float] = field(default_factory=list)
+    y: list[float] = field(default_factory=list)
+    yaw: list[float] = field(default_factory=list)
+    v: list[float] = field(default_factory=list)
+    w: list[float] = field(default_factory=list)
+    loc: list[str] = field(default_factory=list)
+    phase: list[str] = field(default_factory=list)
+
+
+class _Driver:
+    """Integrates unicycle commands at ``dt`` and records the true trajectory."""
+
+    def __init__(self, pose, dt: float) -> None:
+        self.x, self.y, self.yaw = (float(v) for v in pose)
+        self.t = 0.0
+        self.dt = dt
+        self.trace = _Trace()
+
+    def step(self, v: float, w: float, loc: str, phase: str) -> None:
+        tr = self.trace
+        tr.t.append(self.t)
+        tr.x.append(self.x)
+        tr.y.append(self.y)
+        tr.yaw.append(self.yaw)
+        tr.v.append(v)
+        tr.w.append(w)
+        tr.loc.append(loc)
+        tr.phase.append(phase)
+        # exact arc integration
+        th = self.yaw
+        if abs(w) < 1e-9:
+            self.x += v * self.dt * np.cos(th)
+            self.y += v * self.dt * np.sin(th)
+        else:
+            self.x += v / w * (np.sin(th + w * self.dt) - np.sin(th))
+            self.y += -v / w * (np.cos(th + w * self.dt) - np.cos(th))
+        self.yaw = float(wrap_angle(th + w * self.dt))
+        self.t += self.dt
+
+    def pause(self, seconds: float, loc: str, phase: str = "pause") -> None:
+        for _ in range(int(round(seconds / self.dt))):
+            self.step(0.0, 0.0, loc, phase)
+
+    def turn_to(self, yaw: float, omega: float, loc: str, phase: str) -> None:
+        while True:
+            err = float(wrap_angle(yaw - self.yaw))
+            if abs(err) < 1e-3:
+                break
+            w = np.sign(err) * min(omega, abs(err) / self.dt)
+            self.step(0.0, float(w), loc, phase)
+
+    def drive(self, distance: float, speed: float, loc: str, phase: str) -> None:
+        """Straight line along the current heading (negative = reverse)."""
+        n = int(np.ceil(abs(distance) / (speed * self.dt)))
+        v = distance / (n * self.dt) if n else 0.0
+        for _ in range(n):
+            self.step(v, 0.0, loc, phase)
+
+    def go_to(self, xy, speed: float, omega: float, loc: str) -> None:
+        dx, dy = xy[0] - self.x, xy[1] - self.y
+        d = float(np.hypot(dx, dy))
+        if d < 1e-3:
+            return
+        self.turn_to(float(np.arctan2(dy, dx)), omega, loc, "transit")
+        self.drive(d, speed, loc, "transit")
+
+
+def plan_trajectory(
+    world: IndoorWorld, cfg: IndoorSimConfig, renderer: RGBDRenderer, rng: np.random.Generator
+) -> _Trace:
+    """The protocol above as a true trajectory sampled every ``cfg.sim_dt_s``."""
+    route = [loc for loc in world.route if loc in cfg.locations]
+    unknown = [loc for loc in cfg.locations if loc not in world.locations]
+    if unknown:
+        raise ConfigError(
+            f"--locations: {unknown} not in scenario {world.name!r} (has {sorted(world.locations)})"
+        )
+    start = world.locations[route[0]]
+    drv = _Driver((start[0], start[1], rng.uniform(-np.pi, np.pi)), cfg.sim_dt_s)
+    rb = cfg.robot
+    check_every = max(1, int(round(0.1 / cfg.sim_dt_s)))
+    for i, loc in enumerate(route):
+        if i > 0:
+            for wp in world.waypoints.get(loc, ()):
+                drv.go_to(wp, rb.speed_m_s, 0.6, "transit")
+            drv.go_to(world.locations[loc], rb.speed_m_s, 0.6, "transit")
+        qr_id = world.location_qr[loc]
+        q = world.landmarks.qr_by_id[qr_id]
+        omega = float(rng.uniform(cfg.omega_min, cfg.omega_max))
+        # 1. rotate until the code is found (at most two turns)
+        n_max = int(np.ceil(4 * np.pi / (omega * cfg.sim_dt_s)))
+        for k in range(n_max):
+            if k % check_every == 0 and renderer.landmark_in_view((drv.x, drv.y, drv.yaw), qr_id):
+                break
+            drv.step(0.0, omega, loc, "rotate")
+        else:
+            raise ConfigError(f"scenario {world.name!r}: code {qr_id} is never in view from location {loc}")
+        # align with ±Y (the one facing the code)
+        facing = float(wrap_angle(q.normal + np.pi))
+        target = np.pi / 2 if np.sin(facing) >= 0 else -np.pi / 2
+        drv.turn_to(target, omega, loc, "align")
+        drv.pause(1.0, loc, "pause")
+        sign = 1.0 if target > 0 else -1.0  # forward = +Y when facing +Y
+        for _ in range(cfg.repeats):
+            drv.drive(sign * cfg.trip_plus_m, rb.speed_m_s, loc, "plus_out")
+            drv.pause(0.5, loc, "pause")
+            drv.drive(-sign * cfg.trip_plus_m, rb.speed_m_s, loc, "plus_back")
+            drv.pause(0.5, loc, "pause")
+            drv.drive(-sign * cfg.trip_minus_m, rb.speed_m_s, loc, "minus_out")
+            drv.pause(0.5, loc, "pause")
+            drv.drive(sign * cfg.trip_minus_m, rb.speed_m_s, loc, "minus_back")
+            drv.pause(1.0, loc, "at_mark")
+    return drv.trace
+
+
+# ------------------------------------------------------------------------------------------------------
+# proprioceptive sensors
+# ------------------------------------------------------------------------------------------------------
+def simulate_encoders(
+    v: np.ndarray, w: np.ndarray, dt: float, rb: RobotParams, rng: np.random.Generator
+) -> np.ndarray:
+    """(T, 2) cumulative (left, right) encoder ticks at each step start, from commanded (v, ω) (T,)."""
+    phi_l = (v - w * rb.wheel_base_m / 2) * dt / rb.wheel_radius_m
+    phi_r = (v + w * rb.wheel_base_m / 2) * dt / rb.wheel_radius_m
+    meas_l = phi_l * (1 + rb.scale_error_left) * (1 + rng.normal(0, rb.slip_sigma, len(v)))
+    meas_r = phi_r * (1 + rb.scale_error_right) * (1 + rng.normal(0, rb.slip_sigma, len(v)))
+    cum = np.stack(
+        [np.concatenate([[0.0], np.cumsum(meas_l)[:-1]]), np.concatenate([[0.0], np.cumsum(meas_r)[:-1]])], 1
+    )
+    return np.floor(cum * rb.ticks_per_rev / (2 * np.pi)).astype(np.int64)
+
+
+def simulate_imu(w: np.ndarray, dt: float, imu: ImuParams, rng: np.random.Generator) -> np.ndarray:
+    """(T,) measured yaw rate (rad/s): truth + random-walk bias + white noise."""
+    bias = imu.bias_rad_s + np.cumsum(rng.normal(0, imu.bias_walk_rad_s_sqrt_s * np.sqrt(dt), len(w)))
+    return w + bias + rng.normal(0, imu.noise_rad_s, len(w))
+
+
+# ------------------------------------------------------------------------------------------------------
+# LiDAR
+# ------------------------------------------------------------------------------------------------------
+def spurious_box(world: IndoorWorld, qr_id: str, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Segments (4, 2) × 2 of a low 0.3 m box in front of the wall next to code ``qr_id``, its near corner
+    closer to the code than the code's true corner (so Eq. 9 picks it)."""
+    q = world.landmarks.qr_by_id[qr_id]
+    corner = world.corner_of(qr_id)
+    n = np.array([np.cos(q.normal), np.sin(q.normal)])
+    along = np.array([corner.x - q.x, corner.y - q.y])
+    d_true = float(np.linalg.norm(along))
+    along = along / max(d_true, 1e-9)
+    # near corner: 0.25–0.32 m in front of the wall, shifted along the wall away from the true corner
+    depth = rng.uniform(0.25, 0.32)
+    shift = rng.uniform(-0.18, -0.08)
+    c0 = np.array([q.x, q.y]) + n * depth + along * shift
+    size = 0.3
+    pts = np.array([c0, c0 - along * size, c0 - along * size + n * -(depth - 0.02), c0 + n * -(depth - 0.02)])
+    return pts, np.roll(pts, -1, axis=0)
+
+
+def simulate_scan(
+    pose,
+    world: IndoorWorld,
+    angles: np.ndarray,
+    profile,
+    cfg: IndoorSimConfig,
+    rng: np.random.Generator,
+    extra_segments: tuple[np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
+    """(M,) ranges (m, ``inf`` = no return) of one sweep from the true LiDAR pose."""
+    x, y, yaw = pose
+    jitter = rng.uniform(-1, 1, len(angles)) * profile.azimuth_bound_rad * 0.5
+    a = yaw + angles + jitter
+    dirs = np.stack([np.cos(a), np.sin(a)], axis=1)
+    a1, a2 = world.a1, world.a2
+    if extra_segments is not None:
+        a1 = np.concatenate([a1, extra_segments[0]])
+        a2 = np.concatenate([a2, extra_segments[1]])
+    r, _ = cast_rays((x, y), dirs, a1, a2, max_range=profile.max_range_m)
+    noise = np.clip(
+        rng.normal(0, cfg.lidar_range_sigma_m, len(r)),
+        -profile.range_bound_m * 0.99,
+        profile.range_bound_m * 0.99,
+    )
+    r = r + noise
+    out = rng.uniform(size=len(r)) < cfg.lidar_outlier_prob
+    r = np.where(out & np.isfinite(r), rng.uniform(profile.min_range_m, np.where(np.isfinite(r), r, 1.0)), r)
+    drop = rng.uniform(size=len(r)) < cfg.lidar_dropout_prob
+    r = np.where(drop | (r < profile.min_range_m), np.inf, r)
+    return r
+
+
+# ------------------------------------------------------------------------------------------------------
+# the whole scenario
+# ------------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class IndoorSimResult:
+    out: Path
+    frames: int
+    duration_s: float
+    scenario_path: Path
+
+
+def simulate_indoor(
+    out: str | Path, cfg: IndoorSimConfig | None = None, progress: bool = False
+) -> IndoorSimResult:
+    """Simulate ``cfg.scenario`` and write the scenario directory ``out`` (see the module docstring)."""
+    import cv2
+
+    cfg = cfg or IndoorSimConfig()
+    out = Path(out)
+    if out.exists() and any(out.iterdir()):
+        raise ConfigError(f"--out {out}: directory exists and is not empty")
+    world = get_world(cfg.scenario)
+    if cfg.malfunction_location is not None and cfg.malfunction_location not in world.locations:
+        raise ConfigError(f"malfunction location {cfg.malfunction_location!r} not in scenario {world.name!r}")
+    rng_traj, rng_enc, rng_imu, rng_lidar, rng_cam, rng_prior, rng_fault = (
+        np.random.default_rng([cfg.seed, k]) for k in range(7)
+    )
+    K = CameraIntrinsics()
+    ext = CameraExtrinsics()
+    profile = get_profile("rplidar")
+    renderer = RGBDRenderer(world, K, ext, lidar_height_m=profile.mount_height_m)
+    trace = plan_trajectory(world, cfg, renderer, rng_traj)
+    t = np.asarray(trace.t)
+    v = np.asarray(trace.v)
+    w = np.asarray(trace.w)
+    ticks = simulate_encoders(v, w, cfg.sim_dt_s, cfg.robot, rng_enc)
+    gyro = simulate_imu(w, cfg.sim_dt_s, cfg.imu, rng_imu)
+    gyro_int = np.concatenate([[0.0], np.cumsum(gyro * cfg.sim_dt_s)[:-1]])  # integral up to each step start
+
+    step = int(round(1.0 / (cfg.rate_hz * cfg.sim_dt_s)))
+    idx = np.arange(0, len(t), step)
+    n = len(idx)
+    angles = profile.azimuths_rad
+    (out / "lidar").mkdir(parents=True)
+    (out / "camera" / "rgb").mkdir(parents=True)
+    (out / "camera" / "depth").mkdir(parents=True)
+    ranges = np.empty((n, len(angles)), dtype=np.float32)
+
+    # malfunction bursts at the chosen location: the box appears / disappears every ~2 s
+    box_segments = None
+    box_on = False
+    rows = []
+    it = range(n)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc="simulate-indoor", unit="frame")
+    for f in it:
+        k = int(idx[f])
+        pose = (trace.x[k], trace.y[k], trace.yaw[k])
+        loc, phase = trace.loc[k], trace.phase[k]
+        faulty = (
+            cfg.malfunction_location is not None and loc == cfg.malfunction_location and phase != "transit"
+        )
+        extra = None
+        if faulty:
+            if rng_fault.uniform() < 1.0 / (2.0 * cfg.rate_hz):  # toggle on average every 2 s
+                box_on = not box_on and rng_fault.uniform() < cfg.spurious_burst_prob * 2
+                box_segments = spurious_box(world, world.location_qr[loc], rng_fault) if box_on else None
+            extra = box_segments
+        else:
+            box_on, box_segments = False, None
+        ranges[f] = simulate_scan(pose, world, angles, profile, cfg, rng_lidar, extra)
+        rgb_name = depth_name = ""
+        if f % cfg.camera_every == 0:
+            bias = 0.0
+            if faulty:
+                q = world.landmarks.qr_by_id[world.location_qr[loc]]
+                view = abs(float(wrap_angle(pose[2] - (q.normal + np.pi))))
+                bias = cfg.depth_error_max_m * min(1.0, view / np.deg2rad(30.0)) * rng_fault.uniform(0.5, 1.0)
+            view = renderer.render(pose, rng_cam, qr_depth_bias_m=bias)
+            rgb_name = f"camera/rgb/{f:06d}.png"
+            depth_name = f"camera/depth/{f:06d}.png"
+            png = [cv2.IMWRITE_PNG_COMPRESSION, 6]
+            cv2.imwrite(str(out / rgb_name), view.rgb, png)
+            cv2.imwrite(str(out / depth_name), np.round(view.depth_m * 1000.0).astype(np.uint16), png)
+        # prior: truth displaced uniformly in the disc / yaw interval (bounds hold by construction)
+        rho = cfg.prior_pos_radius_m * np.sqrt(rng_prior.uniform())
+        phi = rng_prior.uniform(-np.pi, np.pi)
+        yr = float(np.deg2rad(cfg.prior_yaw_radius_deg))
+        k_prev = int(idx[f - 1]) if f > 0 else k
+        dt = t[k] - t[k_prev]
+        rows.append(
+            {
+                "frame": f,
+                "timestamp_s": round(float(t[k]), 6),
+                "gt_x_m": pose[0],
+                "gt_y_m": pose[1],
+                "gt_yaw_rad": pose[2],
+                "location": loc,
+                "phase": phase,
+                "enc_left_ticks": int(ticks[k, 0]),
+                "enc_right_ticks": int(ticks[k, 1]),
+                "imu_yaw_rate_rad_s": float((gyro_int[k] - gyro_int[k_prev]) / dt)
+                if dt > 0
+                else float(gyro[k]),
+                "imu_dyaw_rad": float(gyro_int[k] - gyro_int[k_prev]),
+                "prior_x_m": pose[0] + rho * np.cos(phi),
+                "prior_y_m": pose[1] + rho * np.sin(phi),
+                "prior_yaw_rad": float(wrap_angle(pose[2] + rng_prior.uniform(-yr, yr))),
+                "prior_pos_radius_m": cfg.prior_pos_radius_m,
+                "prior_yaw_radius_rad": yr,
+                "spurious_corner": int(extra is not None),
+                "qr_depth_fault": int(faulty),
+                "rgb": rgb_name,
+                "depth": depth_name,
+            }
+        )
+    np.save(out / "lidar" / "ranges.npy", ranges)
+    np.save(out / "lidar" / "angles.npy", angles.astype(np.float64))
+    with open(out / "frames.csv", "w", newline="") as fh:
+        wr = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        wr.writeheader()
+        wr.writerows(rows)
+    with open(out / "truth.csv", "w", newline="") as fh:
+        wr = csv.writer(fh)
+        wr.writerow(["frame", "timestamp_s", "x_m", "y_m", "yaw_rad", "location"])
+        for r in rows:
+            wr.writerow(
+                [r["frame"], r["timestamp_s"], r["gt_x_m"], r["gt_y_m"], r["gt_yaw_rad"], r["location"]]
+            )
+
+    # published map: walls rasterised at the map resolution, free space inside the room
+    b = world.bounds
+    pad = 0.5
+    grid = rasterize_segments(
+        world.a1,
+        world.a2,
+        (b[0] - pad, b[1] - pad, b[2] + pad, b[3] + pad),
+        cfg.map_resolution_m,
+        thickness_m=0.1,
+        free_polygons=world.free,
+        source=str(out / "map.yaml"),
+    )
+    write_ros_map(grid, out / "map.yaml")
+    write_landmarks(world.landmarks, out / "landmarks.yaml")
+
+    meta = {
+        "format": SCENARIO_FORMAT,
+        "version": 1,
+        "scenario": cfg.scenario,
+        "seed": cfg.seed,
+        "crs": "local",
+        "map": "map.yaml",
+        "landmarks": "landmarks.yaml",
+        "frames": "frames.csv",
+        "truth": "truth.csv",
+        "sensor": "rplidar",
+        "lidar": {
+            "ranges": "lidar/ranges.npy",
+            "angles": "lidar/angles.npy",
+            "frame": "robot base (x fwd, y left)",
+        },
+        "camera": {
+            "intrinsics": asdict(K),
+            "extrinsics": {"psi": ext.psi.tolist(), "delta": ext.delta.tolist()},
+            "depth_scale_m": 0.001,
+            "every": cfg.camera_every,
+        },
+        "map_bounds": {"pos_bound_m": cfg.map_pos_bound_m, "angle_bound_deg": cfg.map_angle_bound_deg},
+        "prior": {"pos_radius_m": cfg.prior_pos_radius_m, "yaw_radius_deg": cfg.prior_yaw_radius_deg},
+        "locations": {k: list(v) for k, v in world.locations.items() if k in cfg.locations},
+        "location_qr": {k: v for k, v in world.location_qr.items() if k in cfg.locations},
+        "parameters": _plain(asdict(cfg)),
+        "frames_count": n,
+        "duration_s": float(t[idx[-1]]),
+    }
+    (out / "scenario.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
+    return IndoorSimResult(out, n, float(t[idx[-1]]), out / "scenario.yaml")
+
+
+def _plain(obj):
+    if isinstance(obj, dict):
+        return {k: _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    return obj
+
+
+__all__ = [
+    "IndoorSimConfig",
+    "RobotParams",
+    "ImuParams",
+    "IndoorSimResult",
+    "simulate_indoor",
+    "plan_trajectory",
+    "simulate_encoders",
+    "simulate_imu",
+    "simulate_scan",
+    "spurious_box",
+    "SCENARIO_FORMAT",
+]
