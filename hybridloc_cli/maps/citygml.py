@@ -6,7 +6,8 @@ outside any thematic surface, CityGML 3.0); the rings formed by the bottom edges
 polygons; the 2D union of all its polygons (e.g. an ``lod1Solid``). The LoD2 ``WallSurface`` /
 ``RoofSurface`` / ``GroundSurface`` / ``ClosureSurface`` polygons (``OuterCeilingSurface`` counted as roof,
 ``OuterFloorSurface`` as ground) are kept as 3D exterior rings. Height = max z − min z of the building's
-coordinates, ground = min z; without z: ``measuredHeight``, else ``MapConfig.default_height_m``. Polygons
+coordinates, ground = min z; without z (or all z equal): ``measuredHeight`` (3.0: ``Height/value``), else
+``MapConfig.default_height_m``. Polygons
 only referenced by ``xlink:href`` are not followed (every real file seen keeps them inline).
 
 CRS
@@ -66,6 +67,7 @@ _IGNORED_PROPS = ("lod0RoofEdge", "BuildingInstallation", "IntBuildingInstallati
 _OPENINGS = ("Window", "Door")
 _WALL_BOTTOM_TOL_M = 0.05  # a wall edge within this of the wall's lowest z is a bottom edge
 _RIGHT_ANGLE_TOL_RAD = np.deg2rad(5.0)
+_FLAT_M = 0.01  # a building whose z range is below this has no height from its coordinates
 
 #: German AdV CRS names (urn:adv:crs:…) → EPSG code of the horizontal part
 _ADV_CRS = {
@@ -492,10 +494,11 @@ def read_citygml(path: Path, compression: str | None, *, crs: str | None, config
             continue
         z = np.concatenate([p.shell[:, 2] for p in polys]) if polys else np.zeros(0)
         z = z[np.isfinite(z)]
-        if len(z):
-            height, ground = float(z.max() - z.min()), float(z.min())
-        else:
-            height, ground = _measured_height(b, config), None
+        ground = float(z.min()) if len(z) else None
+        if len(z) and z.max() - z.min() > _FLAT_M:
+            height = float(z.max() - z.min())
+        else:  # 2D or flat (a lod0 footprint only)
+            height = _measured_height(b, config)
         cols = [1, 0, 2] if swap else [0, 1, 2]
         surfaces = [(p.kind, p.shell[:-1][:, cols]) for p in polys
                     if p.kind in _KEPT_KINDS and np.all(np.isfinite(p.shell[:, 2])) and len(p.shell) >= 4]
@@ -504,7 +507,10 @@ def read_citygml(path: Path, compression: str | None, *, crs: str | None, config
 
 
 def _measured_height(b, config: MapConfig) -> float:
+    """``measuredHeight`` (1.0 / 2.0) or ``Height/value`` (3.0), else the configured default."""
     el = b.find(".//{*}measuredHeight")
+    if el is None:
+        el = b.find(".//{*}Height/{*}value")
     if el is not None and el.text:
         try:
             h = float(el.text)

@@ -204,6 +204,9 @@ def scan(path: Path, compression: str | None, *, pbf: bool, areas: bool) -> OsmS
         kind = "PBF" if pbf else "XML"
         if "XML" in msg:
             raise MapFormatError(f"{path}: malformed XML ({msg})") from exc
+        if "out of order" in msg:
+            raise MapFormatError(f"{path}: OSM data not sorted by type and id ({msg}); libosmium needs sorted "
+                                 "input: run `osmium sort` on it") from exc
         raise MapFormatError(f"{path}: cannot read the OSM {kind} data ({msg})") from exc
     for rid, members in area_relations.items():
         missing = [w for w in members if w not in seen_ways]
