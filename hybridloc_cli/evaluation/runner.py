@@ -109,7 +109,7 @@ def prepare(
     frames: tuple[int, int | None] | None = None,
 ) -> RunInputs:
     """Detect and open everything a run needs; every error names the input at fault."""
-    from ..datasets import detect, open_dataset
+    from ..datasets import dataset_crs, detect, open_dataset
 
     info = detect(Path(dataset_path))
     cfg = _resolve_map_bounds(cfg, info)
@@ -127,6 +127,8 @@ def prepare(
         crs = "local"
     elif info.extra.get("crs"):
         crs = str(info.extra["crs"])
+    elif (suggested := dataset_crs(info, cfg)) is not None:
+        crs = suggested
     else:
         raise ConfigError(f"{dataset_path}: no map given and the dataset names none; pass --map FILE")
     rng = np.random.default_rng([int(cfg.seed), 0])

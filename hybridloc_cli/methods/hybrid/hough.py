@@ -38,6 +38,9 @@ class HoughParams:
     min_support: int
     min_length_m: float
     max_boxes: int = 1000
+    max_gap_m: float = 3.0
+    second_line_fraction: float = 0.3
+    max_lines: int = 3
 
 
 @dataclass(frozen=True)
@@ -45,7 +48,10 @@ class LocalLine:
     """A local line segment L_i = {[a_l,1], [a_l,2], [α_l], [d_l]} (sensor frame) and its support.
 
     ``alpha``, ``d``: scalar Intervals; ``ends``: (2,) indices of the two end boxes; ``support``: indices
-    into the boxes; ``votes``: the peak value; ``length``: distance of the two end boxes' centres (m).
+    into the boxes; ``votes``: the peak value; ``length``: distance of the two end boxes' centres (m);
+    ``primary``: the peak line's own supporting boxes; ``hypotheses``: how many lines were hulled;
+    ``claim_only``: extracted for a facade shorter than the minimum length — it never constrains the pose
+    alone, but claims its boxes so that another facade's line made of them is recognised as shared.
     """
 
     facade: int
@@ -55,6 +61,9 @@ class LocalLine:
     support: np.ndarray
     votes: int
     length: float
+    primary: np.ndarray
+    hypotheses: int = 1
+    claim_only: bool = False
 
 
 def _down(x):
@@ -72,16 +81,31 @@ def interval_hough(
     d_win: Interval,
     params: HoughParams,
     facade: int = -1,
+    _depth: int = 0,
+    claim_only: bool = False,
 ) -> LocalLine | None:
-    """The line with the highest support in a box cluster, or None (not enough support / no peak)."""
+    """The line with the highest support in a box cluster, or None (not enough support / no peak).
+
+    Beyond the paper, two safeguards make the extracted line contain the true one more often:
+
+    * *competing lines*: after the peak line's supporting boxes are taken out of the accumulator, a second
+      (third) line with at least ``second_line_fraction`` of the peak's support and ``min_support`` boxes
+      may be the facade's true wall just as well (two parallel walls, a balcony plane); the result is then
+      the hull of all of them — wider, and still containing the true line if it is any of them;
+    * *gaps*: supporting boxes separated by more than ``max_gap_m`` along the line are separate structures
+      that line up by chance; each run is extracted again on its own and the runs' lines are hulled.
+
+    The segment's support is the union of the hulled lines' supports; ``primary`` (the peak line's own
+    support) feeds the least squares. ``claim_only`` skips the segment-length test (see :class:`LocalLine`).
+    """
     if len(cluster) < params.min_support:
         return None
+    step = 1
     if len(cluster) > params.max_boxes:
-        # a subset (every k-th box) keeps soundness: no box is shrunk
+        # a subset (every k-th box) keeps soundness: no box is shrunk; support counts are scaled back
         step = int(np.ceil(len(cluster) / params.max_boxes))
         cluster = cluster[::step]
-        if len(cluster) < params.min_support:
-            return None
+    min_support = params.min_support / step
     da, dd = params.angle_cell_rad, params.distance_cell_m
     a0 = float(alpha_win.lo)
     n_a = max(1, int(np.ceil((float(alpha_win.hi) - a0) / da)))
@@ -114,38 +138,84 @@ def interval_hough(
     valid = (k_hi >= 0) & (k_lo < n_d)
     k_lo = np.clip(k_lo, 0, n_d - 1)
     k_hi = np.clip(k_hi, 0, n_d - 1)
-    rows = np.broadcast_to(np.arange(n_a)[None, :], k_lo.shape)
     stride = n_d + 1
-    start = (rows * stride + k_lo)[valid]
-    stop = (rows * stride + k_hi + 1)[valid]
-    diff = np.bincount(start, minlength=n_a * stride) - np.bincount(stop, minlength=n_a * stride)
-    acc = np.cumsum(diff.reshape(n_a, stride), axis=1)[:, :n_d]
-    v = int(acc.max())
-    if v < params.min_support:
+    base = (np.arange(n_a) * stride)[None, :]
+    start_all = base + k_lo
+    stop_all = base + k_hi + 1
+
+    def accumulate(mask: np.ndarray) -> np.ndarray:
+        m = valid & mask[:, None]
+        diff = np.bincount(start_all[m], minlength=n_a * stride) - np.bincount(stop_all[m], minlength=n_a * stride)
+        return np.cumsum(diff.reshape(n_a, stride), axis=1)[:, :n_d]
+
+    def supporters(sel: np.ndarray, sel_rows: np.ndarray, pool: np.ndarray) -> np.ndarray:
+        row_kmin = np.where(sel, np.arange(n_d)[None, :], n_d).min(axis=1)
+        row_kmax = np.where(sel, np.arange(n_d)[None, :], -1).max(axis=1)
+        sup = np.zeros(len(cluster), dtype=bool)
+        for j in sel_rows:
+            sup |= valid[:, j] & (k_lo[:, j] <= row_kmax[j]) & (k_hi[:, j] >= row_kmin[j])
+        return sup & pool
+
+    pool = np.ones(len(cluster), dtype=bool)
+    acc = accumulate(pool)
+    v1 = int(acc.max())
+    if v1 < min_support:
         return None
-    level = params.peak_fraction * v
-    if level < params.significance * float(acc.mean()):
+    if params.peak_fraction * v1 < params.significance * float(acc.mean()):
         return None
-    sel = acc >= level
-    sel_rows = np.flatnonzero(sel.any(axis=1))
-    ks = np.nonzero(sel)
-    kmin, kmax = int(ks[1].min()), int(ks[1].max())
-    alpha = Interval(_down(a0 + da * sel_rows.min()), _up(a0 + da * (sel_rows.max() + 1)))
-    d = Interval(_down(d0 + dd * kmin), _up(d0 + dd * (kmax + 1)))
-    # supporting boxes: voted for a kept cell of some kept row
-    row_kmin = np.where(sel, np.arange(n_d)[None, :], n_d).min(axis=1)
-    row_kmax = np.where(sel, np.arange(n_d)[None, :], -1).max(axis=1)
-    sup = np.zeros(len(cluster), dtype=bool)
-    for j in sel_rows:
-        sup |= valid[:, j] & (k_lo[:, j] <= row_kmax[j]) & (k_hi[:, j] >= row_kmin[j])
-    support = cluster[sup]
-    if len(support) < 2:
+    alphas: list[Interval] = []
+    ds: list[Interval] = []
+    supports: list[np.ndarray] = []
+    primary: np.ndarray | None = None
+    for k in range(params.max_lines):
+        if k > 0:
+            acc = accumulate(pool)
+        v = int(acc.max())
+        if k > 0 and (v < min_support or v < params.second_line_fraction * v1):
+            break
+        sel = acc >= params.peak_fraction * v
+        sel_rows = np.flatnonzero(sel.any(axis=1))
+        ks = np.nonzero(sel)[1]
+        sup = supporters(sel, sel_rows, pool)
+        pool &= ~sup
+        alpha = Interval(_down(a0 + da * sel_rows.min()), _up(a0 + da * (sel_rows.max() + 1)))
+        d = Interval(_down(d0 + dd * ks.min()), _up(d0 + dd * (ks.max() + 1)))
+        idx = cluster[sup]
+        if len(idx) < 2:
+            continue
+        am = float(alpha.mid)
+        proj = boxes.centre[idx] @ np.array([-np.sin(am), np.cos(am)])
+        order = np.argsort(proj)
+        gaps = np.diff(proj[order])
+        if len(gaps) and gaps.max() > params.max_gap_m and _depth == 0:
+            runs = np.split(order, np.flatnonzero(gaps > params.max_gap_m) + 1)
+            for run in sorted(runs, key=len, reverse=True):
+                if len(run) < min_support:
+                    continue
+                sub = interval_hough(boxes, np.sort(idx[run]), alpha_win, d_win, params, facade, _depth + 1, claim_only)
+                if sub is None:
+                    continue
+                alphas.append(sub.alpha)
+                ds.append(sub.d)
+                supports.append(sub.support)
+                if primary is None:
+                    primary = sub.primary
+            continue
+        alphas.append(alpha)
+        ds.append(d)
+        supports.append(idx)
+        if primary is None:
+            primary = idx
+    if primary is None:
         return None
-    am = float(alpha.mid)
-    u = np.array([-np.sin(am), np.cos(am)])
-    proj = boxes.centre[support] @ u
+    support = np.unique(np.concatenate(supports))
+    am = float(np.mean([float(a.mid) for a in alphas]))
+    proj = boxes.centre[support] @ np.array([-np.sin(am), np.cos(am)])
     i1, i2 = support[int(np.argmin(proj))], support[int(np.argmax(proj))]
     length = float(np.linalg.norm(boxes.centre[i2] - boxes.centre[i1]))
-    if length < params.min_length_m:
+    if length < params.min_length_m and not claim_only:
         return None
-    return LocalLine(facade, alpha, d, np.array([i1, i2]), support, v, length)
+    alpha = Interval(min(float(a.lo) for a in alphas), max(float(a.hi) for a in alphas))
+    d = Interval(min(float(x.lo) for x in ds), max(float(x.hi) for x in ds))
+    return LocalLine(facade, alpha, d, np.array([i1, i2]), support, int(v1 * step), length, primary, len(alphas),
+                     claim_only)

@@ -107,8 +107,8 @@ class HybridPipeline:
         reach = r + min(cfg.max_facade_distance_m, cfg.max_range_m)
         ids = self.map.facades_near(o[0] - reach, o[1] - reach, o[0] + reach, o[1] + reach)
         fac = self.map.facades
-        if len(ids):
-            ids = ids[fac.length[ids] >= self.hough.min_length_m]
+        if len(ids):  # facades shorter than the minimum only claim their boxes (see hough.LocalLine)
+            ids = ids[fac.length[ids] >= min(1.0, self.hough.min_length_m)]
         tx = Interval(np.nextafter(-r, -np.inf), np.nextafter(r, np.inf))
         ty = tx
         theta_init = Arc.around(prior.yaw, prior.yaw_radius_rad)
@@ -134,7 +134,8 @@ class HybridPipeline:
                 continue
             a_win = fp.alpha[k] - th_iv
             d_win = Interval(d_win_all.lo[k], min(float(d_win_all.hi[k]), 0.0))
-            line = interval_hough(boxes, cl, a_win, d_win, self.hough, facade=int(fp.ids[k]))
+            short = bool(fp.length[k] < self.hough.min_length_m)
+            line = interval_hough(boxes, cl, a_win, d_win, self.hough, facade=int(fp.ids[k]), claim_only=short)
             if line is not None:
                 lines.append(line)
         matches, dropped = _resolve_shared(lines, fac, len(boxes))
@@ -172,7 +173,7 @@ class HybridPipeline:
         cap = self.cfg.max_points_per_facade
         c, s = np.cos(p0[2]), np.sin(p0[2])
         for m in fs.matches:
-            sup = m.line.support
+            sup = m.line.primary
             if len(sup) > cap:
                 sup = sup[:: int(np.ceil(len(sup) / cap))]
             q = fs.boxes.centre[sup]
@@ -189,6 +190,21 @@ class HybridPipeline:
             nrm.append(np.broadcast_to(n, (len(sup), 2)))
             off.append(np.full(len(sup), float(n @ (fac.a1[best] - fs.origin))))
         return Problem(np.concatenate(pts), np.concatenate(nrm), np.concatenate(off))
+
+
+def _merge(group: list[LocalLine], best: LocalLine) -> LocalLine:
+    """One line standing for a group: the hull of the members' [α_l], [d_l], the union of their supports;
+    the best-supported member's own support stays the primary one (least squares)."""
+    if len(group) == 1:
+        return group[0]
+    ref = float(best.alpha.mid)
+    shifts = [2 * np.pi * np.round((ref - float(g.alpha.mid)) / (2 * np.pi)) for g in group]
+    alpha = Interval(min(float(g.alpha.lo) + k for g, k in zip(group, shifts, strict=True)),
+                     max(float(g.alpha.hi) + k for g, k in zip(group, shifts, strict=True)))
+    d = Interval(min(float(g.d.lo) for g in group), max(float(g.d.hi) for g in group))
+    support = np.unique(np.concatenate([g.support for g in group]))
+    return LocalLine(best.facade, alpha, d, best.ends, support, best.votes, best.length, best.primary,
+                     sum(g.hypotheses for g in group), False)
 
 
 def _alpha_hull(fac, m: Match) -> Interval:
@@ -226,9 +242,12 @@ def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int) -> tuple[list[Mat
         if spread > tol_a:
             dropped += len(members)
             continue
-        # the line of the best-supported member stands for the group
-        best = members[int(np.argmax([lines[i].votes for i in members]))]
-        matches.append(Match(tuple(sorted(set(fids))), lines[best]))
+        usable = [i for i in members if not lines[i].claim_only]
+        if not usable:
+            continue
+        # the line belongs to one facade of the group, and any member's line may be the true one: hull them
+        best = usable[int(np.argmax([lines[i].votes for i in usable]))]
+        matches.append(Match(tuple(sorted(set(fids))), _merge([lines[i] for i in members], lines[best])))
     return matches, dropped
 
 

@@ -1,0 +1,198 @@
+"""The interval method: hand-computed scenes, the truth-containment property over random scenes, both
+polygon constructions, and the bounded optimisation staying inside its set."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from shapely.geometry import Point, Polygon
+
+from boxworld import ORIGIN, building_map, make_scene
+from hybridloc_cli.config import RunConfig
+from hybridloc_cli.geometry.polygon import HalfPlanes, corner_deletion
+from hybridloc_cli.methods import METHODS
+from hybridloc_cli.methods.base import MethodContext
+from hybridloc_cli.methods.hybrid.localizer import HybridPipeline
+from hybridloc_cli.methods.hybrid.position import _stripes_rigorous, support_extents
+from hybridloc_cli.sensors import get_profile
+from hybridloc_cli.types import Frame, Pose2, Prior, Scan
+
+PROFILE = get_profile("hdl64")
+
+
+def _cfg(preset="authors-code", mode="rigorous") -> RunConfig:
+    cfg = RunConfig()
+    cfg.hybrid.hough.preset = preset
+    cfg.hybrid.polygon_mode = mode
+    return cfg
+
+
+def _contains(fs, truth: Pose2, tol=1e-3) -> bool:
+    poly = Polygon(fs.polygon + fs.origin)
+    return poly.distance(Point(truth.x, truth.y)) <= tol and bool(fs.theta.contains(truth.yaw))
+
+
+def _wall_scan(segments, yaw, pos, rng, heights=(-1.0, -0.5, 0.0, 0.5, 1.0), step_deg=0.2, noise=0.8):
+    """Exact returns of the sensor at ``pos`` (local), yaw ``yaw``, from vertical walls (2D segments in the
+    local map frame), at several heights; noise inside the hdl64 bounds."""
+    az = np.deg2rad(np.arange(-180, 180, step_deg))
+    d = np.stack([np.cos(az + yaw), np.sin(az + yaw)], axis=1)
+    best = np.full(len(az), np.inf)
+    for a, b in segments:
+        a, b = np.asarray(a, float) - pos, np.asarray(b, float) - pos
+        seg = b - a
+        den = d[:, 0] * seg[1] - d[:, 1] * seg[0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = (a[0] * seg[1] - a[1] * seg[0]) / den
+            u = (a[0] * d[:, 1] - a[1] * d[:, 0]) / den
+        ok = (np.abs(den) > 1e-12) & (s > 0) & (u >= 0) & (u <= 1)
+        best = np.where(ok & (s < best), s, best)
+    good = np.isfinite(best)
+    pts = []
+    for h in heights:
+        r_h = best[good]
+        x, y = r_h * np.cos(az[good]), r_h * np.sin(az[good])
+        pts.append(np.stack([x, y, np.full(len(x), h)], axis=1))
+    P = np.concatenate(pts)
+    r = np.linalg.norm(P, axis=1) + rng.uniform(-noise, noise, len(P)) * PROFILE.range_bound_m
+    a = np.arctan2(P[:, 1], P[:, 0]) + rng.uniform(-noise, noise, len(P)) * PROFILE.azimuth_bound_rad
+    e = np.arctan2(P[:, 2], np.hypot(P[:, 0], P[:, 1])) + rng.uniform(-noise, noise, len(P)) * PROFILE.elevation_bound_rad
+    return np.stack([r * np.cos(e) * np.cos(a), r * np.cos(e) * np.sin(a), r * np.sin(e)], axis=1)
+
+
+def _scene_from_walls(polys, truth_local, prior_offset, yaw_offset, rng, pos_bound=0.5, angle_deg=2.0):
+    bmap = building_map([Polygon(np.asarray(p.exterior.coords) + ORIGIN) for p in polys], pos_bound,
+                        np.deg2rad(angle_deg))
+    segs = []
+    for p in polys:
+        c = np.asarray(p.exterior.coords)
+        segs += list(zip(c[:-1], c[1:], strict=True))
+    pts = _wall_scan(segs, truth_local[2], np.asarray(truth_local[:2]), rng)
+    truth = Pose2(ORIGIN[0] + truth_local[0], ORIGIN[1] + truth_local[1], truth_local[2])
+    prior = Prior(0, 0.0, truth.x + prior_offset[0], truth.y + prior_offset[1], truth.yaw + yaw_offset, 5.0,
+                  np.deg2rad(10.0))
+    return bmap, Frame(0, 0.0, Scan(pts, 0.0), prior=prior, truth=truth), truth
+
+
+def test_one_wall_constrains_distance_and_heading():
+    """A 30 m wall 12 m east of the sensor: x and θ shrink to about the map bounds, y stays with the prior
+    where the seen segment can slide along the wall."""
+    rng = np.random.default_rng(0)
+    wall = Polygon([(12, -15), (20, -15), (20, 15), (12, 15)])
+    bmap, frame, truth = _scene_from_walls([wall], (0.0, 0.0, 0.05), (2.0, -3.0), np.deg2rad(6), rng)
+    fs = HybridPipeline(bmap, PROFILE, _cfg().hybrid).feasible_set(frame)
+    assert fs.status == "ok" and len(fs.matches) == 1
+    assert _contains(fs, truth)
+    poly = Polygon(fs.polygon)
+    minx, miny, maxx, maxy = poly.bounds
+    # normal stripe: ± (0.5 m map bound + Hough cell + box + lever), well inside the ±5 m prior
+    assert maxx - minx < 2.2
+    # along the wall the 30 m facade seen over ~ ±(15) m leaves the prior's y range largely open
+    assert maxy - miny > 4.0
+    # orientation: prior ±10° contracted to about ± (2° map bound + a Hough cell)
+    assert np.rad2deg(fs.theta.rad) < 3.0
+
+
+def test_corner_of_two_walls_gives_a_small_set():
+    rng = np.random.default_rng(1)
+    house = Polygon([(8, 6), (25, 6), (25, 25), (8, 25)])  # two walls facing the sensor: west and south
+    bmap, frame, truth = _scene_from_walls([house], (0.0, 0.0, -0.3), (-3.0, 2.5), np.deg2rad(-7), rng)
+    fs = HybridPipeline(bmap, PROFILE, _cfg().hybrid).feasible_set(frame)
+    assert fs.status == "ok" and len(fs.matches) == 2
+    assert _contains(fs, truth)
+    poly = Polygon(fs.polygon)
+    minx, miny, maxx, maxy = poly.bounds
+    assert maxx - minx < 2.2 and maxy - miny < 2.2  # both axes pinned near the map bound
+
+
+def test_two_buildings_and_polygon_methods_agree():
+    rng = np.random.default_rng(2)
+    polys = [Polygon([(10, -8), (18, -8), (18, 8), (10, 8)]), Polygon([(-6, 9), (6, 9), (6, 15), (-6, 15)])]
+    bmap, frame, truth = _scene_from_walls(polys, (0.3, -0.2, 0.2), (1.0, 1.0), np.deg2rad(4), rng)
+    pipe = HybridPipeline(bmap, PROFILE, _cfg().hybrid)
+    fs = pipe.feasible_set(frame)
+    assert fs.status == "ok" and len(fs.matches) == 2  # the west wall of one, the south wall of the other
+    assert _contains(fs, truth)
+    # the paper's corner deletion (Fig. 8) on the same stripes gives the same polygon as clipping
+    ext = support_extents(fs.matches, fs.boxes)
+    planes, empty = _stripes_rigorous(bmap.facades, fs.matches, ext, fs.theta, fs.origin, 7.08)
+    assert not empty
+    box = HalfPlanes.from_box(-5.0, -5.0, 5.0, 5.0)
+    from hybridloc_cli.geometry.polygon import box_vertices, clip_halfplanes
+
+    a = Polygon(clip_halfplanes(box_vertices(-5, -5, 5, 5), planes))
+    b = Polygon(corner_deletion(box + planes))
+    assert a.symmetric_difference(b).area < 1e-6 * max(a.area, 1e-3)
+
+
+def test_empty_set_when_the_map_contradicts_the_scan():
+    """The map's wall is 4 m away from where the scan sees it, beyond every bound: empty set, not a wrong set."""
+    rng = np.random.default_rng(3)
+    seen = Polygon([(12, -15), (20, -15), (20, 15), (12, 15)])
+    bmap_seen, frame, truth = _scene_from_walls([seen], (0.0, 0.0, 0.0), (0.0, 0.0), 0.0, rng)
+    moved = Polygon([(16, -15), (24, -15), (24, 15), (16, 15)])
+    bmap = building_map([Polygon(np.asarray(moved.exterior.coords) + ORIGIN)], 0.5, np.deg2rad(2.0))
+    # the prior (±5 m) allows the 4 m shift, so make it tight enough to exclude it
+    prior = Prior(0, 0.0, truth.x, truth.y, truth.yaw, 2.0, np.deg2rad(10.0))
+    frame = Frame(0, 0.0, frame.scan, prior=prior, truth=truth)
+    fs = HybridPipeline(bmap, PROFILE, _cfg().hybrid).feasible_set(frame)
+    assert fs.status in ("empty_set", "no_facades")
+    assert fs.status == "empty_set" or len(fs.matches) == 0
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 2**31 - 1))
+def test_truth_is_inside_the_set_in_random_scenes(seed):
+    """Containment as a property: random buildings, map jitter inside its bounds, LiDAR noise inside the box
+    model, a prior containing the truth → the set contains the truth (or no facade was matched)."""
+    scene = make_scene(np.random.default_rng(seed), PROFILE)
+    fs = HybridPipeline(scene.published, PROFILE, _cfg().hybrid).feasible_set(scene.frame)
+    assert fs.status in ("ok", "no_facades"), f"seed {seed}: {fs.status}"
+    if fs.status == "ok":
+        assert _contains(fs, scene.truth), f"seed {seed}: truth outside the set"
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 2**31 - 1))
+def test_paper_preset_also_contains_the_truth_with_rigorous_polygons(seed):
+    scene = make_scene(np.random.default_rng(seed), PROFILE, n_buildings=5)
+    fs = HybridPipeline(scene.published, PROFILE, _cfg("paper").hybrid).feasible_set(scene.frame)
+    if fs.status == "ok":
+        assert _contains(fs, scene.truth), f"seed {seed}"
+
+
+def _ctx(bmap, cfg):
+    return MethodContext(config=cfg, sensor=PROFILE, crs=bmap.crs, provides=frozenset({"scan", "prior", "truth"}),
+                         map=bmap)
+
+
+@pytest.mark.parametrize("seed", [5, 17, 23])
+def test_bounded_estimate_stays_in_its_set_and_unbounded_solves_the_same_problem(seed):
+    scene = make_scene(np.random.default_rng(seed), PROFILE)
+    cfg = _cfg()
+    ctx = _ctx(scene.published, cfg)
+    hyb = METHODS["hybrid"](ctx, np.random.default_rng(0)).process(scene.frame)
+    unb = METHODS["unbounded"](ctx, np.random.default_rng(0)).process(scene.frame)
+    assert hyb.status == "ok" and unb.status == "ok"
+    assert hyb.polygon.distance(Point(hyb.x, hyb.y)) <= 1e-9
+    width = hyb.theta_hi - hyb.theta_lo
+    assert np.mod(hyb.yaw - hyb.theta_lo, 2 * np.pi) <= width + 1e-12
+    # both minimise the same Eq. 11 cost: the unbounded minimum is never worse than the bounded one
+    assert unb.extra["lm_cost"] <= hyb.extra["lm_cost"] * (1 + 1e-6) + 1e-9
+    # the estimate and the truth share the set, so the error is at most the set's diameter
+    err = np.hypot(hyb.x - scene.truth.x, hyb.y - scene.truth.y)
+    xs, ys = np.asarray(hyb.polygon.exterior.coords).T
+    diameter = np.max(np.hypot(xs[:, None] - xs[None, :], ys[:, None] - ys[None, :]))
+    assert err <= diameter + 1e-3
+    assert unb.polygon is None and np.isnan(unb.theta_lo)
+
+
+def test_no_facades_returns_the_prior():
+    scene = make_scene(np.random.default_rng(4), PROFILE)
+    empty_scan = Frame(0, 0.0, Scan(np.zeros((0, 3)), 0.0), prior=scene.frame.prior, truth=scene.truth)
+    est = METHODS["hybrid"](_ctx(scene.published, _cfg()), np.random.default_rng(0)).process(empty_scan)
+    assert est.status == "no_facades"
+    assert (est.x, est.y) == (scene.frame.prior.x, scene.frame.prior.y)
+    assert est.polygon.area == pytest.approx(100.0)
