@@ -145,6 +145,7 @@ class EKFConfig(_Section):
         30.0, gt=0, lt=90, description="corners whose legs deviate less than this from straight are dropped"
     )
     max_corner_gap_m: float = Field(1.0, gt=0, description="corner within this of a scan point (m)")
+    split_tolerance_m: float = Field(0.2, gt=0, description="split tolerance of L candidates (m)")
     azimuth_bins: int = Field(1440, ge=8, description="azimuth bins of the projected scan")
     height_band_m: tuple[float, float] = Field((1.8, 4.0), description="3D scans: band above the ground (m)")
     min_range_m: float = Field(1.0, ge=0)

@@ -6,11 +6,14 @@ Pipeline for a scan (:func:`extract_corners`), each stage a function of its own:
 2. :func:`adaptive_breakpoints` — Adaptive Breakpoint clustering (Borges & Aldon 2004; fusion paper
    Eq. 5–7): consecutive points p_{n−1}, p_n belong to different clusters when
    ``‖p_n − p_{n−1}‖ > D_max = r_{n−1}·sin Δθ / sin(λ − Δθ) + 3σ_r``.
-3. :func:`fit_lshapes` — search-based rectangle fitting with the variance criterion (Zhang et al. 2017,
+3. :func:`lshape_candidates` — each cluster is cut at the vertices of its polyline (iterative end-point
+   fit) that turn by a clear angle, and the points on both sides of each vertex form one L candidate: a
+   cluster that is one L stays whole, a room or a U-shaped facade gives one candidate per corner.
+4. :func:`fit_lshapes` — search-based rectangle fitting with the variance criterion (Zhang et al. 2017,
    "Efficient L-shape fitting for vehicle detection using laser scanners", Algorithm 4) over every cluster at
    once, then a total-least-squares line through each of the two legs it found, so that the corner (the legs'
    intersection) is not limited to right angles or to the search step.
-4. Acceptance: enough points and length on both legs, straight legs (RMS), a clear angle between them, the
+5. Acceptance: enough points and length on both legs, straight legs (RMS), a clear angle between them, the
    corner close to the data (not extrapolated across an occlusion).
 
 Each corner is described in the sensor frame by its position, its orientation β (the direction of the
@@ -155,6 +158,90 @@ def adaptive_breakpoints(beams: Beams, lambda_rad: float, sigma_r: float) -> Clu
     return Clusters(pts, r, a, starts.astype(np.int64), counts.astype(np.int64))
 
 
+# ---- 2b. L candidates: split clusters at their polyline vertices --------------------------------------
+def polyline_vertices(clusters: Clusters, tolerance_m: float) -> np.ndarray:
+    """Interior vertices of each cluster's polyline by iterative end-point fit (split only, Douglas–Peucker).
+
+    All open segments of all clusters are split in parallel, level by level: a segment whose farthest
+    interior point lies more than ``tolerance_m`` from its chord is cut there.
+
+    Parameters
+    ----------
+    clusters
+        Contiguous clusters.
+    tolerance_m
+        Split tolerance (m).
+
+    Returns
+    -------
+    numpy.ndarray
+        Sorted indices (into ``clusters.points``) of the vertices.
+    """
+    pts = clusters.points
+    seg_s = clusters.starts.astype(np.int64)
+    seg_e = (clusters.starts + clusters.counts - 1).astype(np.int64)
+    found = []
+    while True:
+        act = seg_e - seg_s >= 2
+        seg_s, seg_e = seg_s[act], seg_e[act]
+        if len(seg_s) == 0:
+            break
+        lens = seg_e - seg_s - 1
+        sid = np.repeat(np.arange(len(seg_s)), lens)
+        first = np.cumsum(lens) - lens
+        ii = seg_s[sid] + 1 + (np.arange(lens.sum()) - first[sid])
+        a, b, q = pts[seg_s[sid]], pts[seg_e[sid]], pts[ii]
+        ab = b - a
+        L = np.hypot(ab[:, 0], ab[:, 1])
+        cross = np.abs(ab[:, 0] * (q[:, 1] - a[:, 1]) - ab[:, 1] * (q[:, 0] - a[:, 0]))
+        d = np.where(L > 1e-9, cross / np.maximum(L, 1e-9), np.hypot(*(q - a).T))
+        dmax = np.maximum.reduceat(d, first)
+        hit = np.flatnonzero(d == dmax[sid])
+        _, pos = np.unique(sid[hit], return_index=True)
+        kidx = ii[hit[pos]]
+        split = dmax > tolerance_m
+        if not split.any():
+            break
+        k = kidx[split]
+        found.append(k)
+        seg_s, seg_e = np.r_[seg_s[split], k], np.r_[k, seg_e[split]]
+    return np.sort(np.concatenate(found)) if found else np.zeros(0, dtype=np.int64)
+
+
+def lshape_candidates(clusters: Clusters, tolerance_m: float, min_turn_rad: float) -> Clusters:
+    """Sub-clusters around each polyline vertex that turns by at least ``min_turn_rad``: the points from the
+    previous vertex (or the cluster's start) to the next one (or its end), so that a cluster holding several
+    corners (a room, a U-shaped facade) yields one L per corner and a cluster that is one L stays whole.
+    """
+    v = polyline_vertices(clusters, tolerance_m)
+    if len(v) == 0:
+        z = np.zeros(0, dtype=np.int64)
+        return Clusters(clusters.points[:0], clusters.ranges[:0], clusters.angles[:0], z, z)
+    lab = clusters.labels
+    ends = clusters.starts + clusters.counts - 1
+    pts = clusters.points
+    for _ in range(3):  # drop shallow vertices (a bump on a wall), then recompute neighbours
+        c = lab[v]
+        prev = np.r_[-1, v[:-1]]
+        nxt = np.r_[v[1:], -1]
+        prev = np.where((np.r_[-1, c[:-1]] == c), prev, clusters.starts[c])
+        nxt = np.where((np.r_[c[1:], -1] == c), nxt, ends[c])
+        d1 = pts[v] - pts[prev]
+        d2 = pts[nxt] - pts[v]
+        turn = np.abs(np.arctan2(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0], np.einsum("kd,kd->k", d1, d2)))
+        keep = turn >= min_turn_rad
+        if keep.all():
+            break
+        v = v[keep]
+        if len(v) == 0:
+            z = np.zeros(0, dtype=np.int64)
+            return Clusters(pts[:0], clusters.ranges[:0], clusters.angles[:0], z, z)
+    counts = nxt - prev + 1
+    starts = np.cumsum(counts) - counts
+    idx = np.repeat(prev, counts) + (np.arange(counts.sum()) - np.repeat(starts, counts))
+    return Clusters(pts[idx], clusters.ranges[idx], clusters.angles[idx], starts, counts)
+
+
 # ---- 3. L-shape fitting ------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class LShapes:
@@ -224,6 +311,28 @@ def _rectangle_cost(
     return cost, (d1max, d1min, d2max, d2min)
 
 
+def _tls_lines(pts: np.ndarray, key: np.ndarray, w: np.ndarray, nb: int):
+    """Total least-squares lines of weighted point groups.
+
+    Returns per group (nb,): count, centroid x, y, unit normal (nx, ny), offset (n·p = offset) and RMS
+    distance of the group's points from its line (NaN for empty groups).
+    """
+    n = np.bincount(key, w, nb)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mx = np.bincount(key, w * pts[:, 0], nb) / n
+        my = np.bincount(key, w * pts[:, 1], nb) / n
+        dxp, dyp = pts[:, 0] - mx[key], pts[:, 1] - my[key]
+        sxx = np.bincount(key, w * dxp * dxp, nb)
+        syy = np.bincount(key, w * dyp * dyp, nb)
+        sxy = np.bincount(key, w * dxp * dyp, nb)
+        phi = 0.5 * np.arctan2(2 * sxy, sxx - syy)  # direction of each line
+        lam_min = 0.5 * (sxx + syy) - np.sqrt((0.5 * (sxx - syy)) ** 2 + sxy**2)
+        rms = np.sqrt(np.maximum(lam_min, 0.0) / n)
+    nx_, ny_ = -np.sin(phi), np.cos(phi)
+    off = nx_ * mx + ny_ * my
+    return n, mx, my, nx_, ny_, off, rms
+
+
 def fit_lshapes(clusters: Clusters, step_rad: float) -> LShapes:
     """Fit an L-shape to every cluster (Zhang et al. 2017, variance criterion) and refine its legs.
 
@@ -280,25 +389,22 @@ def fit_lshapes(clusters: Clusters, step_rad: float) -> LShapes:
     np.add.at(n_side, (lab, leg, side.astype(np.int64)), 1.0)
     major = n_side[:, :, 1] >= n_side[:, :, 0]  # (C, 2) True: the max-side bound
     use = side == major[lab, leg]
-    # total least squares per (cluster, leg): moments via bincount
+    # total least squares line per (cluster, leg), then re-assign every point to the nearer of its
+    # cluster's two lines and fit again: the rectangle's assignment is only right for right angles
     key = lab * 2 + leg
-    w = use.astype(float)
     nb = 2 * nc
-    n = np.bincount(key, w, nb)
-    sx = np.bincount(key, w * pts[:, 0], nb)
-    sy = np.bincount(key, w * pts[:, 1], nb)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mx, my = sx / n, sy / n
-        dxp, dyp = pts[:, 0] - mx[key], pts[:, 1] - my[key]
-        sxx = np.bincount(key, w * dxp * dxp, nb)
-        syy = np.bincount(key, w * dyp * dyp, nb)
-        sxy = np.bincount(key, w * dxp * dyp, nb)
-        phi = 0.5 * np.arctan2(2 * sxy, sxx - syy)  # direction of each leg line
-        lam_min = 0.5 * (sxx + syy) - np.sqrt((0.5 * (sxx - syy)) ** 2 + sxy**2)
-        rms = np.sqrt(np.maximum(lam_min, 0.0) / n)
-    ux, uy = np.cos(phi), np.sin(phi)
-    nx_, ny_ = -uy, ux
-    off = nx_ * mx + ny_ * my
+    for it in range(3):
+        n, mx, my, nx_, ny_, off, rms = _tls_lines(pts, key, use.astype(float), nb)
+        if it == 2:
+            break
+        d0 = np.abs(nx_[2 * lab] * pts[:, 0] + ny_[2 * lab] * pts[:, 1] - off[2 * lab])
+        d1_ = np.abs(nx_[2 * lab + 1] * pts[:, 0] + ny_[2 * lab + 1] * pts[:, 1] - off[2 * lab + 1])
+        ok_c = np.isfinite(off[0::2]) & np.isfinite(off[1::2])
+        new_leg = np.where(d1_ < d0, 1, 0)
+        leg = np.where(ok_c[lab], new_leg, leg)
+        use = np.where(ok_c[lab], True, use)
+        key = lab * 2 + leg
+    ux, uy = ny_, -nx_
     # intersection of the two lines of each cluster (Cramer's rule)
     a11, a12, b1 = nx_[0::2], ny_[0::2], off[0::2]
     a21, a22, b2 = nx_[1::2], ny_[1::2], off[1::2]
@@ -306,7 +412,7 @@ def fit_lshapes(clusters: Clusters, step_rad: float) -> LShapes:
     with np.errstate(invalid="ignore", divide="ignore"):
         cx = (b1 * a22 - a12 * b2) / det
         cy = (a11 * b2 - b1 * a21) / det
-    bad = (n[0::2] < 2) | (n[1::2] < 2) | (np.abs(det) < 1e-6)
+    bad = (n[0::2] < 2) | (n[1::2] < 2) | ~(np.abs(det) >= 1e-6)
     cx[bad] = np.nan
     cy[bad] = np.nan
     corner = np.stack([cx, cy], axis=1)
@@ -353,6 +459,7 @@ class CornerParams:
     max_leg_rms_m: float = 0.15
     min_corner_angle_rad: float = np.deg2rad(30.0)
     max_corner_gap_m: float = 1.0
+    split_tolerance_m: float = 0.2
 
     @classmethod
     def from_config(cls, cfg) -> CornerParams:
@@ -367,6 +474,7 @@ class CornerParams:
             max_leg_rms_m=cfg.max_leg_rms_m,
             min_corner_angle_rad=float(np.deg2rad(cfg.min_corner_angle_deg)),
             max_corner_gap_m=cfg.max_corner_gap_m,
+            split_tolerance_m=cfg.split_tolerance_m,
         )
 
 
@@ -416,6 +524,8 @@ def extract_corners(beams: Beams, params: CornerParams) -> Corners:
     )
     cl = adaptive_breakpoints(filt, params.abp_lambda_rad, params.abp_sigma_r_m)
     cl = cl.select(cl.counts >= max(params.min_cluster_points, 2 * params.min_leg_points))
+    cl = lshape_candidates(cl, params.split_tolerance_m, params.min_corner_angle_rad)
+    cl = cl.select(cl.counts >= 2 * params.min_leg_points)
     if len(cl) == 0:
         return Corners(np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(0, dtype=bool))
     ls = fit_lshapes(cl, params.lshape_step_rad)

@@ -3,8 +3,8 @@
 Per frame (:meth:`EKFLocalizer.process`, Algorithm 1 of the fusion paper):
 
 1. **predict** the state (x, y, yaw) of the LiDAR origin with the odometry motion model
-   (:func:`~hybridloc_cli.methods.motion.propagate_odometry`); where the frame has a yaw rate (IMU) its
-   increment ``wu·dt`` is fused with the odometry's yaw increment by inverse variance;
+   (:func:`~hybridloc_cli.methods.motion.propagate_increment`); where the frame has a yaw rate (IMU),
+   its increment ``wu·dt`` first conditions the odometry increment (:func:`~.motion.fuse_yaw_rate`);
 2. **features**: the scan as a planar scan (nearest return per azimuth in a height band), median filter, ABP
    clusters, L-shapes → corners (:mod:`hybridloc_cli.features.corners`, Eq. 5–9);
 3. **correct** twice from the same prediction: with the corners matched to the map's corners
@@ -51,7 +51,7 @@ from ..features.corners import CornerParams, Corners, extract_corners, map_corne
 from ..features.scan2d import project_scan
 from ..types import Estimate, Frame, wrap_angle
 from .base import Localizer, MethodContext
-from .motion import odometry_controls, propagate_odometry
+from .motion import fuse_yaw_rate, increment_covariance, propagate_increment
 
 log = logging.getLogger(__name__)
 
@@ -525,25 +525,17 @@ class EKFLocalizer(Localizer):
         self.sources = self.make_pose_sources(self.origin)
 
     def _predict(self, frame: Frame) -> None:
+        """Odometry prediction; a yaw rate (IMU) conditions the odometry's yaw increment first."""
         odo = frame.odometry
         if odo is None:
             log.warning("ekf: frame %d has no odometry; the state is not moved", frame.index)
             return
-        delta = np.asarray(odo.delta, dtype=float).copy()
-        scale = 1.0
+        delta = np.asarray(odo.delta, dtype=float)
+        cov = increment_covariance(delta, self.cfg.motion.alphas)
         if odo.wu is not None and odo.dt_s > 0:
-            u = odometry_controls(delta, self.cfg.motion.alphas)
-            var_odo = u.var_rot1 + u.var_rot2
-            var_imu = (self.cfg.yaw_rate_sigma_rad_s * odo.dt_s) ** 2
-            if var_odo > 0:
-                w = var_imu / (var_odo + var_imu)
-                delta[2] = w * delta[2] + (1 - w) * wrap_angle(odo.wu * odo.dt_s)
-                scale = var_imu / (var_odo + var_imu)
-        alphas = self.cfg.motion.alphas
-        if scale != 1.0:
-            a1, a2, a3, a4 = alphas
-            alphas = (a1 * scale, a2 * scale, a3, a4)
-        self.x, self.P = propagate_odometry(self.x, self.P, delta, alphas)
+            var_gyro = (self.cfg.yaw_rate_sigma_rad_s * odo.dt_s) ** 2
+            delta, cov = fuse_yaw_rate(delta, cov, odo.wu * odo.dt_s, var_gyro)
+        self.x, self.P = propagate_increment(self.x, self.P, delta, cov)
 
     def process(self, frame: Frame) -> Estimate:
         times: dict[str, float] = {}

@@ -331,9 +331,18 @@ class LikelihoodField:
         return flat, ok
 
     def _bbox_ensure(self, pts: np.ndarray) -> None:
-        if self._source is not None and pts.size:
-            x, y = pts[..., 0], pts[..., 1]
-            self.ensure(float(x.min()), float(y.min()), float(x.max()), float(y.max()))
+        """Cover the points' bounding box; when it is larger than the mosaic may be, cover the part around
+        the points' median (a few far-off points must not move the field away from the others)."""
+        if self._source is None or pts.size == 0:
+            return
+        x, y = pts[..., 0].ravel(), pts[..., 1].ravel()
+        lo = np.array([x.min(), y.min()])
+        hi = np.array([x.max(), y.max()])
+        half = 0.5 * (max(2, math.isqrt(self.max_tiles)) - 2) * self.tile_size_m
+        if np.any(hi - lo > 2 * half):
+            c = np.array([np.median(x), np.median(y)])
+            lo, hi = np.maximum(lo, c - half), np.minimum(hi, c + half)
+        self.ensure(float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
 
     # ---- queries ----------------------------------------------------------------------------------------
     def distance(self, points: np.ndarray) -> np.ndarray:

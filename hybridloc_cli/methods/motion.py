@@ -14,7 +14,9 @@ and composes the perturbed motion with the pose. This is also nav2_amcl's differ
 noise by the angle to the nearest of 0 and π, so that reversing is not mistaken for a half turn.
 
 :func:`sample_odometry` draws particles (vectorised over particles); :func:`propagate_odometry` is the EKF's
-linearised version (mean, Jacobians and process noise of the same model).
+linearised version (mean, Jacobians and process noise of the same model); :func:`increment_covariance`,
+:func:`fuse_yaw_rate` and :func:`propagate_increment` split it so that a gyro's yaw increment can condition
+the odometry increment first.
 """
 
 from __future__ import annotations
@@ -153,6 +155,60 @@ def sample_odometry(
     return out
 
 
+def increment_covariance(delta: np.ndarray, alphas: Sequence[float]) -> np.ndarray:
+    """(3, 3) covariance of an odometry increment (dx, dy, dyaw) in the previous robot frame.
+
+    The first-order propagation ``V' M V'ᵀ`` of the (δrot1, δtrans, δrot2) noise variances ``M`` (Thrun et al.
+    2005, Table 5.6) through ``(dx, dy, dyaw) = (δtrans cos δrot1, δtrans sin δrot1, δrot1 + δrot2)``.
+    """
+    u = odometry_controls(delta, alphas)
+    c, s = np.cos(u.rot1), np.sin(u.rot1)
+    V = np.array([[-u.trans * s, c, 0.0], [u.trans * c, s, 0.0], [1.0, 0.0, 1.0]])
+    M = np.diag([u.var_rot1, u.var_trans, u.var_rot2])
+    return V @ M @ V.T
+
+
+def fuse_yaw_rate(
+    delta: np.ndarray, cov: np.ndarray, yaw_increment: float, variance: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Condition an odometry increment on a gyro's yaw increment (``wu·dt``, variance ``variance``).
+
+    A Kalman update of the increment with the measurement ``dyaw``: the yaw increment is pulled towards the
+    gyro's and the position parts move with their correlation to it; the lateral noise that the gyro does not
+    observe stays. Returns the (3,) increment and its (3, 3) covariance.
+    """
+    delta = np.asarray(delta, dtype=float)
+    s = cov[2, 2] + variance
+    if s <= 0:
+        return delta.copy(), cov.copy()
+    k = cov[:, 2] / s
+    out = delta + k * wrap_angle(yaw_increment - delta[2])
+    out[2] = wrap_angle(out[2])
+    c = cov - np.outer(k, cov[2, :])
+    return out, 0.5 * (c + c.T)
+
+
+def propagate_increment(
+    x: np.ndarray, P: np.ndarray, delta: np.ndarray, delta_cov: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """EKF prediction ``x ⊕ delta`` with ``P' = Jₓ P Jₓᵀ + J_δ Σ_δ J_δᵀ``.
+
+    Parameters
+    ----------
+    x, P
+        (3,) state (x m, y m, yaw rad) and (3, 3) covariance.
+    delta, delta_cov
+        (3,) increment in the previous robot frame and its (3, 3) covariance.
+    """
+    x = np.asarray(x, dtype=float)
+    c, s = np.cos(x[2]), np.sin(x[2])
+    dx, dy = float(delta[0]), float(delta[1])
+    Jx = np.array([[1.0, 0.0, -s * dx - c * dy], [0.0, 1.0, c * dx - s * dy], [0.0, 0.0, 1.0]])
+    Jd = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    P_new = Jx @ P @ Jx.T + Jd @ delta_cov @ Jd.T
+    return compose(x, delta), 0.5 * (P_new + P_new.T)
+
+
 def propagate_odometry(
     x: np.ndarray, P: np.ndarray, delta: np.ndarray, alphas: Sequence[float]
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -160,7 +216,8 @@ def propagate_odometry(
 
     Mean ``x ⊕ delta``; covariance ``G P Gᵀ + V M Vᵀ`` with ``G`` the Jacobian with respect to the state,
     ``V`` the Jacobian with respect to (δrot1, δtrans, δrot2) and ``M`` their noise variances (Thrun et al.
-    2005, §7.4 with the odometry model of Table 5.6).
+    2005, §7.4 with the odometry model of Table 5.6), computed as :func:`propagate_increment` of
+    :func:`increment_covariance` (V = J_δ V').
 
     Parameters
     ----------
@@ -178,13 +235,4 @@ def propagate_odometry(
     tuple
         ((3,) predicted state, (3, 3) predicted covariance).
     """
-    x = np.asarray(x, dtype=float)
-    u = odometry_controls(delta, alphas)
-    h = x[2] + u.rot1
-    ch, sh = np.cos(h), np.sin(h)
-    G = np.array([[1.0, 0.0, -u.trans * sh], [0.0, 1.0, u.trans * ch], [0.0, 0.0, 1.0]])
-    V = np.array([[-u.trans * sh, ch, 0.0], [u.trans * ch, sh, 0.0], [1.0, 0.0, 1.0]])
-    M = np.diag([u.var_rot1, u.var_trans, u.var_rot2])
-    x_new = compose(x, delta)
-    P_new = G @ P @ G.T + V @ M @ V.T
-    return x_new, 0.5 * (P_new + P_new.T)
+    return propagate_increment(x, P, delta, increment_covariance(delta, alphas))
