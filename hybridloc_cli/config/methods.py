@@ -166,24 +166,56 @@ class EKFConfig(_Section):
     motion: MotionConfig = Field(default_factory=MotionConfig.outdoor)
 
 
+def _amcl_likelihood() -> LikelihoodConfig:
+    """nav2_amcl's likelihood-field defaults: σ_hit 0.2 m, z_hit = z_rand = 0.5, laser_likelihood_max_dist
+    2 m, max_beams 60; 2D scanner ranges (RPLIDAR: 0.15–16 m)."""
+    return LikelihoodConfig(
+        resolution_m=0.05, sigma_hit_m=0.2, z_hit=0.5, z_rand=0.5, max_distance_m=2.0, beams=60,
+        min_range_m=0.15, max_range_m=16.0,
+    )
+
+
 class AMCLConfig(_Section):
-    """Parameter names follow nav2 AMCL where they fit."""
+    """Adaptive MCL (fusion paper Table 1: 10 000 particles, likelihood field, differential drive).
+
+    Parameter names follow nav2_amcl where they fit. KLD sampling (Fox 2003) sizes the particle set between
+    ``min_particles`` and ``max_particles`` with error ``pf_err`` at quantile ``pf_z`` over bins of
+    ``kld_bin_m`` × ``kld_bin_m`` × ``kld_bin_deg``; the filter updates only after the odometry moved
+    ``update_min_d`` or turned ``update_min_a`` since the last update (nav2 defaults 0.25 m, 0.2 rad).
+    ``likelihood.resolution_m`` applies to building maps; an occupancy grid uses its own resolution.
+    """
 
     min_particles: int = Field(500, ge=1)
     max_particles: int = Field(10000, ge=1)
-    pf_err: float = Field(0.01, gt=0)
-    pf_z: float = Field(0.99, gt=0)
-    resample_interval: int = Field(1, ge=1)
-    recovery_alpha_slow: float = Field(0.001, ge=0)
-    recovery_alpha_fast: float = Field(0.1, ge=0)
+    pf_err: float = Field(0.01, gt=0, lt=1, description="KLD error bound ε")
+    pf_z: float = Field(0.99, gt=0.5, lt=1, description="KLD quantile 1 − δ")
+    resample_interval: int = Field(1, ge=1, description="filter updates between resamplings")
+    recovery_alpha_slow: float = Field(0.001, ge=0, le=1, description="long-term weight average rate (0 = off)")
+    recovery_alpha_fast: float = Field(0.1, ge=0, le=1, description="short-term weight average rate (0 = off)")
+    update_min_d: float = Field(0.25, ge=0, description="translation that triggers a filter update (m)")
+    update_min_a: float = Field(0.2, ge=0, description="rotation that triggers a filter update (rad)")
     kld_bin_m: float = Field(0.5, gt=0)
     kld_bin_deg: float = Field(10.0, gt=0)
-    motion: MotionConfig = Field(default_factory=MotionConfig)
-    likelihood: LikelihoodConfig = Field(default_factory=LikelihoodConfig)
+    estimate: Literal["cluster", "mean"] = Field(
+        "cluster", description="cluster: mean of the heaviest particle cluster (nav2); mean: all particles"
+    )
+    cluster_radius_m: float = Field(0.5, gt=0, description="particles this close to the heaviest bin's mean")
+    init_particles: int | None = Field(None, ge=1, description="particles drawn in the first prior (max)")
+    motion: MotionConfig = Field(default_factory=lambda: MotionConfig(alpha1=0.05, alpha2=0.01, alpha3=0.02, alpha4=0.01))
+    likelihood: LikelihoodConfig = Field(default_factory=_amcl_likelihood)
 
 
 class IAMCLConfig(_Section):
-    base: AMCLConfig = Field(default_factory=AMCLConfig)
+    """Iterative AMCL (Chung & Lin 2022, as the fusion paper describes it): AMCL updated more often, and while
+    its confidence — the weight share of the heaviest particle cluster — is below ``confidence_threshold``,
+    the update is repeated on the same scan (up to ``max_iterations``) with the particle set grown by
+    ``particle_growth`` (up to ``base.max_particles``) and roughened by ``roughening_m`` / ``roughening_deg``."""
+
+    base: AMCLConfig = Field(
+        default_factory=lambda: AMCLConfig(update_min_d=0.05, update_min_a=0.05, min_particles=2000)
+    )
     max_iterations: int = Field(5, ge=1, description="AMCL updates repeated while confidence is low")
     confidence_threshold: float = Field(0.5, gt=0, le=1)
     particle_growth: float = Field(2.0, ge=1)
+    roughening_m: float = Field(0.02, ge=0, description="σ of the jitter added before a repeated update (m)")
+    roughening_deg: float = Field(1.0, ge=0, description="σ of the yaw jitter before a repeated update (deg)")

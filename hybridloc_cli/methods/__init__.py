@@ -6,9 +6,11 @@ is one module and one line here.
 
 from __future__ import annotations
 
+from .amcl import AMCLLocalizer
 from .base import Localizer, MethodContext
 from .ekf import EKFLocalizer
 from .hybrid.localizer import HybridLocalizer, UnboundedLocalizer
+from .iamcl import IAMCLLocalizer
 from .mcl import MCLLocalizer
 from .prior import PriorLocalizer
 
@@ -18,6 +20,8 @@ METHODS: dict[str, type[Localizer]] = {
     "prior": PriorLocalizer,
     "mcl": MCLLocalizer,
     "ekf": EKFLocalizer,
+    "amcl": AMCLLocalizer,
+    "iamcl": IAMCLLocalizer,
 }
 
 __all__ = ["METHODS", "Localizer", "MethodContext"]

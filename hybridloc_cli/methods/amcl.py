@@ -1,0 +1,318 @@
+"""``amcl``: adaptive Monte Carlo localization, the fusion paper's baseline (Table 1: differential-drive motion
+model, likelihood field, up to 10 000 particles), after nav2_amcl.
+
+Per frame (:meth:`AMCLLocalizer.process`):
+
+1. accumulate the frame's odometry; the filter **updates** only when the accumulated motion exceeds
+   ``update_min_d`` (m) or ``update_min_a`` (rad) since the last update (nav2's ``update_min_d/a``);
+   otherwise the estimate is the last one composed with the accumulated odometry;
+2. **predict**: every particle moved by the accumulated increment with the sampled odometry motion model
+   (:func:`~hybridloc_cli.methods.motion.sample_odometry`, shared with ``mcl``);
+3. **weight** with the likelihood field (:mod:`.likelihood`, shared with ``mcl``): of the occupancy grid's
+   wall cells (indoors, nav2's map likelihood field) or of the building map's facades (outdoors, tiled);
+4. **recovery**: short- and long-term averages of the measurement likelihood, ``w_fast`` and ``w_slow``
+   (Thrun et al. 2005, Table 8.3, Augmented MCL); after resampling, a share ``max(0, 1 − w_fast/w_slow)`` of
+   the particles is replaced by poses drawn uniformly in free space (occupancy) or in the frame's prior box
+   (building maps). The averaged likelihood is the per-beam geometric mean ``exp(mean log p)`` of each
+   particle's scan likelihood so that it stays in floating-point range (nav2 uses a sum of cubed beam
+   probabilities instead, for the same reason);
+5. **KLD resampling** every ``resample_interval`` updates (Fox 2003, "Adapting the sample set size using
+   KL-distance sampling"): candidates are drawn i.i.d. from the weights; the set is the shortest prefix of
+   ``n`` candidates with ``n ≥ (k − 1)/(2ε) · (1 − 2/(9(k−1)) + √(2/(9(k−1))) z)³`` where k is the number
+   of histogram bins (``kld_bin_m``², ``kld_bin_deg``) that prefix occupies, clamped to
+   [``min_particles``, ``max_particles``] — computed for every prefix at once (cumulative count of first
+   occurrences), not sample by sample;
+6. **estimate**: the weighted mean of the heaviest cluster (``estimate = "cluster"``: the heaviest KLD bin
+   and every particle within ``cluster_radius_m`` of its mean; nav2 reports its heaviest cluster), or of all
+   particles (``"mean"``).
+
+The first frame's prior initialises the particles uniformly in its box × yaw interval (``init_particles``,
+default ``max_particles``). The filter works in a local frame (map minus the first prior's centre, rounded
+to 1 m) and writes absolute coordinates.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import norm
+
+from ..config.methods import AMCLConfig
+from ..types import Estimate, Frame, wrap_angle
+from .base import Localizer, MethodContext
+from .likelihood import LikelihoodField, LikelihoodParams
+from .mcl import scan_beams
+from .motion import compose, sample_odometry
+from .particles import effective_sample_size, normalize_log_weights, uniform_poses, weighted_mean_pose
+
+log = logging.getLogger(__name__)
+
+
+def kld_bound(k: np.ndarray, pf_err: float, pf_z: float) -> np.ndarray:
+    """Fox's KLD sample bound for k occupied bins (array-valued; k ≤ 1 gives 1).
+
+    ``n = (k − 1)/(2ε) · (1 − 2/(9(k − 1)) + √(2/(9(k − 1))) · z_{1−δ})³`` (Fox 2003, Eq. 13), with
+    ε = ``pf_err`` and z the standard normal quantile of ``pf_z``.
+    """
+    k = np.asarray(k, dtype=float)
+    z = float(norm.ppf(pf_z))
+    km1 = np.maximum(k - 1.0, 1e-12)
+    a = 2.0 / (9.0 * km1)
+    n = km1 / (2.0 * pf_err) * (1.0 - a + np.sqrt(a) * z) ** 3
+    return np.where(k <= 1, 1.0, n)
+
+
+def pose_bins(poses: np.ndarray, bin_m: float, bin_rad: float) -> np.ndarray:
+    """(N,) int64 histogram bin id of each pose (x, y, yaw) for bins bin_m × bin_m × bin_rad."""
+    ix = np.floor(poses[:, 0] / bin_m).astype(np.int64)
+    iy = np.floor(poses[:, 1] / bin_m).astype(np.int64)
+    it = np.floor((wrap_angle(poses[:, 2]) + np.pi) / bin_rad).astype(np.int64)
+    # pack into one integer (offsets keep the fields positive for maps up to ±2^20 bins)
+    return ((ix + (1 << 20)) << 42) | ((iy + (1 << 20)) << 21) | it
+
+
+def kld_sample(
+    poses: np.ndarray,
+    weights: np.ndarray,
+    cfg: AMCLConfig,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, int]:
+    """KLD-sampling resampling (see the module docstring, step 5).
+
+    Parameters
+    ----------
+    poses
+        (N, 3) particles (x m, y m, yaw rad).
+    weights
+        (N,) normalised weights.
+
+    Returns
+    -------
+    ((n, 3) resampled particles with uniform weights, number of occupied bins k)
+    """
+    m = int(cfg.max_particles)
+    cand = rng.choice(len(poses), size=m, p=weights)
+    new = poses[cand]
+    bins = pose_bins(new, cfg.kld_bin_m, np.deg2rad(cfg.kld_bin_deg))
+    _, first = np.unique(bins, return_index=True)
+    is_first = np.zeros(m, dtype=bool)
+    is_first[first] = True
+    k = np.cumsum(is_first)  # bins occupied by the first j + 1 candidates
+    bound = np.clip(kld_bound(k, cfg.pf_err, cfg.pf_z), cfg.min_particles, cfg.max_particles)
+    enough = np.flatnonzero(np.arange(1, m + 1) >= bound)
+    n = int(enough[0]) + 1 if len(enough) else m
+    return new[:n].copy(), int(k[n - 1])
+
+
+@dataclass(frozen=True)
+class ClusterEstimate:
+    """Estimate of a particle set: pose (3,), the weight share of the cluster it comes from, its weighted
+    position standard deviation (m)."""
+
+    pose: np.ndarray
+    weight: float
+    std_m: float
+
+
+def cluster_estimate(poses: np.ndarray, weights: np.ndarray, cfg: AMCLConfig) -> ClusterEstimate:
+    """The heaviest cluster's weighted mean (``cfg.estimate == "cluster"``) or the overall weighted mean."""
+    w = weights / weights.sum()
+    if cfg.estimate == "mean":
+        mean = weighted_mean_pose(poses, w)
+        sel = np.ones(len(w), dtype=bool)
+    else:
+        bins = pose_bins(poses, cfg.kld_bin_m, np.deg2rad(cfg.kld_bin_deg))
+        uniq, inv = np.unique(bins, return_inverse=True)
+        mass = np.bincount(inv, weights=w, minlength=len(uniq))
+        top = int(np.argmax(mass))
+        seed = inv == top
+        centre = weighted_mean_pose(poses[seed], w[seed])
+        d = np.hypot(poses[:, 0] - centre[0], poses[:, 1] - centre[1])
+        dyaw = np.abs(wrap_angle(poses[:, 2] - centre[2]))
+        sel = (d <= cfg.cluster_radius_m) & (dyaw <= 3 * np.deg2rad(cfg.kld_bin_deg))
+        sel |= seed
+        mean = weighted_mean_pose(poses[sel], w[sel])
+    ws = w[sel] / w[sel].sum()
+    var = ws @ ((poses[sel, 0] - mean[0]) ** 2 + (poses[sel, 1] - mean[1]) ** 2)
+    return ClusterEstimate(mean, float(w[sel].sum()), float(np.sqrt(var)))
+
+
+class AMCLLocalizer(Localizer):
+    """Adaptive MCL on an occupancy grid or a building map; see the module docstring."""
+
+    name = "amcl"
+    requires = frozenset({"scan", "prior", "odometry", "map"})
+    stages = ("scan", "predict", "weight", "resample")
+    extra_columns = ("particles", "kld_bins", "updated", "confidence", "std_m", "location")
+    stateful = True
+
+    def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
+        super().__init__(ctx, rng)
+        self.cfg: AMCLConfig = self.config_section(ctx)
+        self.origin: np.ndarray | None = None
+        self.field: LikelihoodField | None = None
+        self.particles: np.ndarray | None = None
+        self.weights: np.ndarray | None = None
+        self.pending = np.zeros(3)  # odometry accumulated since the last filter update (in that frame)
+        self.w_slow = 0.0
+        self.w_fast = 0.0
+        self.updates = 0
+        self.last = None  # ClusterEstimate of the last update (local frame)
+        self._free_xy: np.ndarray | None = None
+
+    @classmethod
+    def config_section(cls, ctx: MethodContext) -> AMCLConfig:
+        return ctx.config.amcl
+
+    # ---- set-up --------------------------------------------------------------------------------------
+    def _make_field(self) -> LikelihoodField:
+        lc = self.cfg.likelihood
+        grid = self.ctx.occupancy
+        if grid is not None and abs(grid.origin[2]) < 1e-9:
+            params = LikelihoodParams(
+                resolution_m=grid.resolution_m,
+                sigma_hit_m=lc.sigma_hit_m,
+                z_hit=lc.z_hit,
+                z_rand=lc.z_rand,
+                max_distance_m=lc.max_distance_m,
+                z_max_m=lc.max_range_m,
+            )
+            corner = (grid.origin[0] - self.origin[0], grid.origin[1] - self.origin[1])
+            # free cells (for recovery particles), local frame
+            r, c = np.nonzero(grid.free)
+            self._free_xy = grid.cell_to_world(r, c) - self.origin
+            return LikelihoodField.from_occupancy(grid.walls, corner, params)
+        params = LikelihoodParams.from_config(lc)
+        return LikelihoodField.from_map(
+            self.ctx.map, params, self.origin, tile_cells=lc.tile_cells, max_tiles=lc.max_tiles
+        )
+
+    def _initialise(self, frame: Frame) -> None:
+        p = frame.prior
+        if p is None:
+            raise ValueError(
+                f"frame {frame.index}: {self.name} draws its particles in a prior, and this frame has none"
+            )
+        self.origin = np.array([round(p.x), round(p.y)], dtype=float)
+        self.field = self._make_field()
+        xmin, ymin, xmax, ymax = p.box()
+        box = (xmin - self.origin[0], ymin - self.origin[1], xmax - self.origin[0], ymax - self.origin[1])
+        n = int(self.cfg.init_particles or self.cfg.max_particles)
+        self.particles = uniform_poses(n, box, p.yaw, p.yaw_radius_rad, self.rng)
+        self.weights = np.full(n, 1.0 / n)
+
+    def _random_poses(self, n: int, frame: Frame) -> np.ndarray:
+        """Recovery particles: uniform over free cells (occupancy) or in the frame's prior box."""
+        if self._free_xy is not None and len(self._free_xy):
+            idx = self.rng.integers(0, len(self._free_xy), n)
+            jitter = (self.rng.random((n, 2)) - 0.5) * self.ctx.occupancy.resolution_m
+            xy = self._free_xy[idx] + jitter
+            return np.column_stack([xy, self.rng.uniform(-np.pi, np.pi, n)])
+        p = frame.prior
+        xmin, ymin, xmax, ymax = p.box()
+        box = (xmin - self.origin[0], ymin - self.origin[1], xmax - self.origin[0], ymax - self.origin[1])
+        return uniform_poses(n, box, p.yaw, p.yaw_radius_rad, self.rng)
+
+    # ---- filter steps ----------------------------------------------------------------------------------
+    def _weight(self, xy: np.ndarray) -> np.ndarray:
+        """Multiply the weights by the scan likelihood; returns each particle's per-beam mean log-likelihood."""
+        if len(xy) == 0:
+            return np.zeros(len(self.particles))
+        if self.field._source is not None:
+            reach = float(np.max(np.abs(xy)))
+            lo = self.particles[:, :2].min(axis=0) - reach
+            hi = self.particles[:, :2].max(axis=0) + reach
+            self.field.ensure(lo[0], lo[1], hi[0], hi[1])
+        ll = self.field.log_likelihood(self.particles, xy)
+        with np.errstate(divide="ignore"):
+            self.weights = normalize_log_weights(np.log(self.weights) + ll)
+        return ll / len(xy)
+
+    def _recovery_update(self, mean_ll: np.ndarray) -> float:
+        """Update w_slow / w_fast with this scan's average likelihood; returns the share to replace."""
+        w_avg = float(np.mean(np.exp(mean_ll)))
+        a_s, a_f = self.cfg.recovery_alpha_slow, self.cfg.recovery_alpha_fast
+        if a_s <= 0 or a_f <= 0:
+            return 0.0
+        if self.w_slow == 0.0:
+            self.w_slow, self.w_fast = w_avg, w_avg
+        else:
+            self.w_slow += a_s * (w_avg - self.w_slow)
+            self.w_fast += a_f * (w_avg - self.w_fast)
+        return max(0.0, 1.0 - self.w_fast / self.w_slow) if self.w_slow > 0 else 0.0
+
+    def _resample(self, frame: Frame, p_random: float) -> int:
+        self.particles, k = kld_sample(self.particles, self.weights, self.cfg, self.rng)
+        n = len(self.particles)
+        n_rand = int(self.rng.binomial(n, min(p_random, 1.0))) if p_random > 0 else 0
+        if n_rand:
+            self.particles[:n_rand] = self._random_poses(n_rand, frame)
+        self.weights = np.full(n, 1.0 / n)
+        return k
+
+    def filter_update(self, frame: Frame, xy: np.ndarray, times: dict) -> dict:
+        """Steps 2–6 for the accumulated motion; returns the extra columns of this update."""
+        t1 = time.perf_counter()
+        if np.any(self.pending != 0):
+            self.particles = sample_odometry(self.particles, self.pending, self.cfg.motion.alphas, self.rng)
+        self.pending = np.zeros(3)
+        t2 = time.perf_counter()
+        times["predict"] = t2 - t1
+        mean_ll = self._weight(xy)
+        p_random = self._recovery_update(mean_ll)
+        t3 = time.perf_counter()
+        times["weight"] = t3 - t2
+        self.updates += 1
+        est_before = cluster_estimate(self.particles, self.weights, self.cfg)
+        k = -1
+        if self.updates % self.cfg.resample_interval == 0:
+            k = self._resample(frame, p_random)
+        times["resample"] = time.perf_counter() - t3
+        self.last = est_before
+        return {"kld_bins": k, "ess": effective_sample_size(self.weights)}
+
+    def moved_enough(self) -> bool:
+        d = float(np.hypot(self.pending[0], self.pending[1]))
+        return d >= self.cfg.update_min_d or abs(float(self.pending[2])) >= self.cfg.update_min_a
+
+    def process(self, frame: Frame) -> Estimate:
+        times: dict[str, float] = {"scan": 0.0, "predict": 0.0, "weight": 0.0, "resample": 0.0}
+        t0 = time.perf_counter()
+        first = self.particles is None
+        if first:
+            self._initialise(frame)
+        elif frame.odometry is not None:
+            self.pending = compose(self.pending, np.asarray(frame.odometry.delta, dtype=float))
+        beams = scan_beams(frame, self.ctx, self.cfg.likelihood)
+        xy = beams.xy()
+        times["scan"] = time.perf_counter() - t0
+        updated = first or self.moved_enough()
+        extra = {}
+        if updated:
+            extra = self.filter_update(frame, xy, times)
+            pose = self.last.pose
+        else:
+            pose = compose(self.last.pose, self.pending)
+        return Estimate(
+            frame=frame.index,
+            timestamp_s=frame.timestamp_s,
+            status="ok",
+            x=float(pose[0] + self.origin[0]),
+            y=float(pose[1] + self.origin[1]),
+            yaw=float(wrap_angle(pose[2])),
+            stages=times,
+            extra={
+                "particles": len(self.particles),
+                "kld_bins": extra.get("kld_bins", ""),
+                "updated": bool(updated),
+                "confidence": self.last.weight,
+                "std_m": self.last.std_m,
+                "location": frame.extras.get("location", ""),
+            },
+        )
+
+
+__all__ = ["AMCLLocalizer", "kld_bound", "kld_sample", "pose_bins", "cluster_estimate", "ClusterEstimate"]
