@@ -124,9 +124,11 @@ class OsmScan:
     osmnx_crashers: set[int] = field(default_factory=set)
     tags: dict[str, tuple[str | None, str | None]] = field(default_factory=dict)  # id → (height, levels)
     area_wkb: dict[str, str] = field(default_factory=dict)  # id → hex WKB (lon, lat) when areas were built
-    # building ways libosmium made no area of (self-intersecting rings): their lon/lat nodes, repaired later
-    way_rings: dict[str, np.ndarray] = field(default_factory=dict)
-    streets: list[np.ndarray] = field(default_factory=list)  # (K, 2) lon, lat
+    # building ways as hex WKB linestrings (lon, lat): the footprint where libosmium made no area (a
+    # self-intersecting ring), repaired with make_valid like osmnx does
+    way_rings: dict[str, str] = field(default_factory=dict)
+    street_wkb: list[str] = field(default_factory=list)  # complete drivable ways, hex WKB (lon, lat)
+    streets: list[np.ndarray] = field(default_factory=list)  # runs of incomplete ones, (K, 2) lon, lat
 
 
 def _is_building(tags) -> bool:
@@ -169,7 +171,11 @@ def scan(path: Path, compression: str | None, *, pbf: bool, areas: bool) -> OsmS
             if obj.is_way():
                 seen_ways.add(obj.id)
                 nodes = obj.nodes
-                n_missing = sum(1 for n in nodes if not n.location.valid())
+                line, n_missing = None, 0
+                try:  # libosmium builds the line in C++ and tells whether a node is missing
+                    line = wkb.create_linestring(obj, osmium.geom.ALL)
+                except (osmium.InvalidLocationError, RuntimeError):  # missing nodes, or fewer than two
+                    n_missing = sum(1 for n in nodes if not n.location.valid())
                 if n_missing:
                     incomplete_ways.add(obj.id)
                 tags = obj.tags
@@ -178,14 +184,14 @@ def scan(path: Path, compression: str | None, *, pbf: bool, areas: bool) -> OsmS
                     problem = way_problem(len(nodes), obj.is_closed(), n_missing)
                     if problem:
                         out.way_problems[obj.id] = problem
-                    elif areas:
-                        out.way_rings[f"way/{obj.id}"] = np.array([(n.lon, n.lat) for n in nodes])
+                    elif areas and line is not None:
+                        out.way_rings[f"way/{obj.id}"] = line
                     out.tags[f"way/{obj.id}"] = (tags.get("height"), tags.get("building:levels"))
                 if tags.get("highway") in DRIVABLE_HIGHWAYS:
                     if n_missing:
                         out.streets.extend(_line_parts(obj))
-                    elif len(nodes) >= 2:
-                        out.streets.append(np.array([(n.lon, n.lat) for n in nodes]))
+                    elif line is not None:
+                        out.street_wkb.append(line)
             elif obj.is_relation():
                 tags = obj.tags
                 if tags.get("type") in _AREA_RELATION_TYPES:
@@ -205,8 +211,8 @@ def scan(path: Path, compression: str | None, *, pbf: bool, areas: bool) -> OsmS
         if "XML" in msg:
             raise MapFormatError(f"{path}: malformed XML ({msg})") from exc
         if "out of order" in msg:
-            raise MapFormatError(f"{path}: OSM data not sorted by type and id ({msg}); libosmium needs sorted "
-                                 "input: run `osmium sort` on it") from exc
+            raise MapFormatError(f"{path}: OSM data not sorted by type and id ({msg}); libosmium needs "
+                                 "sorted input: run `osmium sort` on it") from exc
         raise MapFormatError(f"{path}: cannot read the OSM {kind} data ({msg})") from exc
     for rid, members in area_relations.items():
         missing = [w for w in members if w not in seen_ways]
@@ -237,6 +243,9 @@ def _warn_skipped(sc: OsmScan, source: SourceMap) -> set[str]:
 
 
 def _add_streets(sc: OsmScan, source: SourceMap) -> None:
+    if sc.street_wkb:
+        coords, which = shapely.get_coordinates(shapely.from_wkb(sc.street_wkb), return_index=True)
+        source.streets.extend(np.split(coords, np.flatnonzero(np.diff(which)) + 1))
     source.streets.extend(s for s in sc.streets if len(s) >= 2)
 
 
@@ -352,7 +361,8 @@ def read_osm_pbf(path: Path, compression: str | None, *, crs: str | None, config
     geoms = shapely.from_wkb([sc.area_wkb[k] for k in keys if k in sc.area_wkb]) if keys else []
     geoms = iter(geoms)
     # libosmium builds no area from a self-intersecting way; like osmnx, take the ring and make it valid
-    geoms = [next(geoms) if k in sc.area_wkb else shapely.Polygon(sc.way_rings[k]) for k in keys]
+    geoms = [next(geoms) if k in sc.area_wkb else shapely.Polygon(shapely.get_coordinates(
+        shapely.from_wkb(sc.way_rings[k]))) for k in keys]
     for bid, geom in zip(keys, geoms, strict=True):
         fp = polygonal(geom)
         if fp is None:
