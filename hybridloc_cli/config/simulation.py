@@ -65,7 +65,7 @@ class ClutterConfig(_Section):
     tree_probability: float = Field(0.5, ge=0, le=1)
     hedge_probability: float = Field(0.25, ge=0, le=1, description="building fronts with a hedge")
     moving_vehicle_probability: float = Field(
-        0.3, ge=0, le=1, description="frames in which an oncoming vehicle is near the sensor"
+        0.1, ge=0, le=1, description="share of frames in which an oncoming vehicle passes the sensor"
     )
     clearance_m: float = Field(1.2, ge=0, description="minimum gap between the vehicle path and clutter (m)")
 

@@ -14,7 +14,8 @@ The guarantee, for every published facade p_a → p_b (an edge of a published fo
 the images of true footprint vertices v_a and v_b (Douglas–Peucker keeps a subset of the vertices), and
 
 - |p_a − v_a| and |p_b − v_b| ≤ ``pos_bound`` per axis,
-- the direction of p_b − p_a is within ± ``angle_bound`` of the true wall's v_b − v_a,
+- the direction of p_b − p_a is within ± ``angle_bound`` of the true wall's v_b − v_a, and of every true wall
+  of at least ``MIN_WALL_M`` between v_a and v_b,
 - every true vertex that generalisation removed between v_a and v_b lies within ``pos_bound`` of the published
   segment (the true walls it stands for stay inside the bound).
 
@@ -23,7 +24,9 @@ tolerance τ of the chord; a rigid motion (R, t) about the centre c moves a vert
 whose per-axis size is at most |t|∞ + 2 sin(|δθ|/2)·|v − c|. Each building draws t first (regional +
 jitter) and then δθ within ± min(angle_bound, 2 asin((B − τ − |t|∞) / (2 r_max))), r_max its largest vertex
 distance from c, so every vertex stays within B − τ and every dropped vertex within B of the published
-segment. The chord's direction turns by exactly δθ.
+segment. The chord's direction turns by exactly δθ; the true walls a chord stands for differ from it by the
+generalisation angle γ_g (measured per building), so δθ is drawn within ± (angle_bound − γ_g) — and a building
+whose γ_g would take more than half the angle bound is published without generalisation.
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ from ..config.simulation import MapErrorConfig
 from ..types import Building
 
 _SAFETY = 0.995  # keep the draws a hair inside the bounds (rounding of written coordinates)
+MIN_WALL_M = 1.0  # shorter walls are no facades (MapConfig.min_facade_length_m)
 
 
 @dataclass(frozen=True)
@@ -131,11 +135,18 @@ def publish_map(
                 g = fp
         else:
             g = fp
+        # the generalisation turns the true walls a chord stands for: the rotation gets what is left
+        gen_angle = facade_errors(fp, g, None)["angle_rad"] if g is not fp else 0.0
+        if gen_angle >= 0.5 * np.deg2rad(ang_b) * _SAFETY:
+            g, gen_angle = fp, 0.0
         t = np.clip(r_off, -reg, reg) + rng.uniform(-jit, jit, 2)
         xy = shapely.get_coordinates(g)
         r_max = float(np.max(np.linalg.norm(xy - c, axis=1)))
         rem = max(0.0, budget - float(np.max(np.abs(t))))
-        rot_max = min(np.deg2rad(ang_b) * _SAFETY, 2.0 * np.arcsin(min(1.0, rem / (2.0 * max(r_max, 1e-9)))))
+        rot_max = min(
+            np.deg2rad(ang_b) * _SAFETY - gen_angle,
+            2.0 * np.arcsin(min(1.0, rem / (2.0 * max(r_max, 1e-9)))),
+        )
         err = RigidError(c, float(rng.uniform(-rot_max, rot_max)), t)
         pub = shapely.transform(g, err.apply)
         out.append(Building(b.id, pub, b.height_m, b.ground_z_m, ()))
@@ -161,11 +172,20 @@ def facade_errors(true_fp: Polygon, published_fp: Polygon, error: RigidError | N
 
     Returns
     -------
-    dict with ``pos_m`` (max per-axis endpoint displacement), ``angle_rad`` (max direction error),
+    dict with ``pos_m`` (max per-axis endpoint displacement), ``angle_rad`` (max direction difference between
+    a published facade and any true wall ≥ ``MIN_WALL_M`` it stands for), ``chord_angle_rad`` (the same for
+    the chord v_a → v_b),
     ``dropped_m`` (max distance of a removed true vertex from its published facade), ``match_m`` (max
     distance between a back-mapped published vertex and its true vertex: ~0 unless the correspondence broke).
     """
-    worst = {"pos_m": 0.0, "angle_rad": 0.0, "dropped_m": 0.0, "match_m": 0.0, "facades": 0}
+    worst = {
+        "pos_m": 0.0,
+        "angle_rad": 0.0,
+        "chord_angle_rad": 0.0,
+        "dropped_m": 0.0,
+        "match_m": 0.0,
+        "facades": 0,
+    }
     true_rings = _rings(true_fp)
     all_true = np.concatenate(true_rings)
     ring_of = np.concatenate([np.full(len(r), k) for k, r in enumerate(true_rings)])
@@ -187,13 +207,17 @@ def facade_errors(true_fp: Polygon, published_fp: Polygon, error: RigidError | N
             va, vb = v[e], v[(e + 1) % n]
             ang = np.arctan2(b[1] - a[1], b[0] - a[0]) - np.arctan2(vb[1] - va[1], vb[0] - va[0])
             ang = abs((ang + np.pi) % (2 * np.pi) - np.pi)
-            worst["angle_rad"] = max(worst["angle_rad"], float(ang))
+            worst["chord_angle_rad"] = max(worst["chord_angle_rad"], float(ang))
             i0, i1 = ii[e], ii[(e + 1) % n]
-            span = (
-                (np.arange(i0 + 1, i1 + (len(tr) if i1 <= i0 else 0)) % len(tr))
-                if i1 != (i0 + 1) % len(tr)
-                else []
-            )
+            walls = np.arange(i0, i1 + (len(tr) if i1 <= i0 else 0)) % len(tr)  # true walls i → i+1
+            w0, w1 = tr[walls], tr[(walls + 1) % len(tr)]
+            long = np.linalg.norm(w1 - w0, axis=1) >= MIN_WALL_M
+            if long.any():
+                dw = w1[long] - w0[long]
+                wa = np.arctan2(b[1] - a[1], b[0] - a[0]) - np.arctan2(dw[:, 1], dw[:, 0])
+                wa = np.abs((wa + np.pi) % (2 * np.pi) - np.pi)
+                worst["angle_rad"] = max(worst["angle_rad"], float(wa.max()))
+            span = walls[1:]
             if len(span):
                 seg = shapely.LineString([a, b])
                 dd = shapely.distance(seg, shapely.points(tr[np.asarray(span)]))
