@@ -27,6 +27,7 @@ import numpy as np
 
 from ...features.boxes import Boxes2D
 from ...geometry.interval import Interval
+from . import _kernels
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,7 @@ class HoughParams:
     min_length_m: float
     max_boxes: int = 1000
     max_gap_m: float = 3.0
+    max_thickness_m: float = 0.3
     second_line_fraction: float = 0.3
     max_lines: int = 3
 
@@ -81,7 +83,6 @@ def interval_hough(
     d_win: Interval,
     params: HoughParams,
     facade: int = -1,
-    _depth: int = 0,
     claim_only: bool = False,
 ) -> LocalLine | None:
     """The line with the highest support in a box cluster, or None (not enough support / no peak).
@@ -93,7 +94,10 @@ def interval_hough(
       may be the facade's true wall just as well (two parallel walls, a balcony plane); the result is then
       the hull of all of them — wider, and still containing the true line if it is any of them;
     * *gaps*: supporting boxes separated by more than ``max_gap_m`` along the line are separate structures
-      that line up by chance; each run is extracted again on its own and the runs' lines are hulled.
+      that line up by chance; each run is extracted again on its own and the runs' lines are hulled;
+    * *jogs*: a support thicker than ``max_thickness_m`` across its total-least-squares line (5–95 %
+      quantiles) is two offset parallel walls taken for one tilted line; each side is extracted on its own
+      and the lines are hulled.
 
     The segment's support is the union of the hulled lines' supports; ``primary`` (the peak line's own
     support) feeds the least squares. ``claim_only`` skips the segment-length test (see :class:`LocalLine`).
@@ -120,92 +124,72 @@ def interval_hough(
     phi = boxes.phi[cluster]
     phic = phi.mid
     w = 0.5 * da + np.nextafter(np.maximum(phi.hi - phic, phic - phi.lo), np.inf)
-    cb, sb = np.cos(phic)[:, None], np.sin(phic)[:, None]
-    ca, sa = np.cos(ac)[None, :], np.sin(ac)[None, :]
-    cx = ca * cb + sa * sb  # cos(α_c − φ_c), (B, A)
-    sx = sa * cb - ca * sb  # sin(α_c − φ_c)
-    wb = w[:, None]
-    bound = wb * np.abs(sx) + 0.5 * wb * wb + 1e-14
-    clo, chi = cx - bound, cx + bound
-    rlo, rhi = rho.lo[:, None], rho.hi[:, None]
-    lo = np.where(clo >= 0, clo * rlo, clo * rhi)
-    hi = np.where(chi >= 0, chi * rhi, chi * rlo)
-    # |values| < 1e3 m: the float error of these operations is < 1e-12 m; 1e-9 m encloses it
-    lo -= 1e-9
-    hi += 1e-9
-    k_lo = np.floor((lo - d0) / dd).astype(np.int64)  # (B, A)
-    k_hi = np.floor((hi - d0) / dd).astype(np.int64)
-    valid = (k_hi >= 0) & (k_lo < n_d)
-    k_lo = np.clip(k_lo, 0, n_d - 1)
-    k_hi = np.clip(k_hi, 0, n_d - 1)
-    stride = n_d + 1
-    base = (np.arange(n_a) * stride)[None, :]
-    start_all = base + k_lo
-    stop_all = base + k_hi + 1
+    k_lo, k_hi, valid = _kernels.vote_ranges(rho.lo, rho.hi, phic, w, ac, d0, dd, n_d)
 
-    def accumulate(mask: np.ndarray) -> np.ndarray:
-        m = valid & mask[:, None]
-        diff = np.bincount(start_all[m], minlength=n_a * stride) - np.bincount(stop_all[m], minlength=n_a * stride)
-        return np.cumsum(diff.reshape(n_a, stride), axis=1)[:, :n_d]
+    acc_all, total = _kernels.accumulate(k_lo, k_hi, valid, np.ones(len(cluster), dtype=bool), 0, n_d, 1)
+    mean = total / float(n_a * n_d)
 
-    def supporters(sel: np.ndarray, sel_rows: np.ndarray, pool: np.ndarray) -> np.ndarray:
-        row_kmin = np.where(sel, np.arange(n_d)[None, :], n_d).min(axis=1)
-        row_kmax = np.where(sel, np.arange(n_d)[None, :], -1).max(axis=1)
-        sup = np.zeros(len(cluster), dtype=bool)
-        for j in sel_rows:
-            sup |= valid[:, j] & (k_lo[:, j] <= row_kmax[j]) & (k_hi[:, j] >= row_kmin[j])
-        return sup & pool
+    def extract(mask: np.ndarray, acc: np.ndarray, depth: int, out: list) -> int:
+        """Hypotheses of the boxes in ``mask`` (``acc`` is their accumulator, consumed): appends
+        (alpha, d, support, primary) to ``out``; returns the peak value."""
+        pool = mask.copy()
+        v1 = 0
+        for k in range(params.max_lines):
+            v, row_kmin, row_kmax, r_lo, r_hi, kmin, kmax = _kernels.peak(acc, params.peak_fraction, 0)
+            if k == 0:
+                v1 = v
+                if v < min_support or params.peak_fraction * v < params.significance * mean:
+                    return v
+            elif v < min_support or v < params.second_line_fraction * v1:
+                break
+            sup = _kernels.supporters(k_lo, k_hi, valid, row_kmin, row_kmax, pool)
+            _kernels.subtract(acc, k_lo, k_hi, valid, sup)
+            pool &= ~sup
+            alpha = Interval(_down(a0 + da * r_lo), _up(a0 + da * (r_hi + 1)))
+            d = Interval(_down(d0 + dd * kmin), _up(d0 + dd * (kmax + 1)))
+            idx = np.flatnonzero(sup)
+            if len(idx) < 2:
+                continue
+            am = float(alpha.mid)
+            cen = boxes.centre[cluster[idx]]
+            proj = cen @ np.array([-np.sin(am), np.cos(am)])
+            order = np.argsort(proj)
+            gaps = np.diff(proj[order])
+            runs: list[np.ndarray] = []
+            if depth == 0 and len(gaps) and gaps.max() > params.max_gap_m:
+                # separate structures lined up by chance: every run gets its own extraction
+                runs = np.split(order, np.flatnonzero(gaps > params.max_gap_m) + 1)
+            elif depth == 0 and len(idx) >= min_support:
+                # a thick support is two offset parallel walls (a jog) seen as one tilted line: the sides
+                # of a total-least-squares line through it are extracted on their own
+                mu = cen.mean(axis=0)
+                _, _, vt = np.linalg.svd(cen - mu, full_matrices=False)
+                resid = (cen - mu) @ vt[1]
+                lo_q, hi_q = np.quantile(resid, [0.05, 0.95])
+                if hi_q - lo_q > params.max_thickness_m:
+                    runs = [np.flatnonzero(resid < 0), np.flatnonzero(resid >= 0)]
+            if runs:
+                for run in sorted(runs, key=len, reverse=True):
+                    if len(run) < min_support:
+                        continue
+                    rmask = np.zeros(len(cluster), dtype=bool)
+                    rmask[idx[run]] = True
+                    racc, _ = _kernels.accumulate(k_lo, k_hi, valid, rmask, 0, n_d, 1)
+                    sub: list = []
+                    extract(rmask, racc, depth + 1, sub)
+                    out.extend(sub[:1])  # the run's own line; its competing lines were peeled with it
+                continue
+            out.append((alpha, d, cluster[idx], cluster[idx]))
+        return v1
 
-    pool = np.ones(len(cluster), dtype=bool)
-    acc = accumulate(pool)
-    v1 = int(acc.max())
-    if v1 < min_support:
+    hyps: list = []
+    v1 = extract(np.ones(len(cluster), dtype=bool), acc_all, 0, hyps)
+    if not hyps:
         return None
-    if params.peak_fraction * v1 < params.significance * float(acc.mean()):
-        return None
-    alphas: list[Interval] = []
-    ds: list[Interval] = []
-    supports: list[np.ndarray] = []
-    primary: np.ndarray | None = None
-    for k in range(params.max_lines):
-        if k > 0:
-            acc = accumulate(pool)
-        v = int(acc.max())
-        if k > 0 and (v < min_support or v < params.second_line_fraction * v1):
-            break
-        sel = acc >= params.peak_fraction * v
-        sel_rows = np.flatnonzero(sel.any(axis=1))
-        ks = np.nonzero(sel)[1]
-        sup = supporters(sel, sel_rows, pool)
-        pool &= ~sup
-        alpha = Interval(_down(a0 + da * sel_rows.min()), _up(a0 + da * (sel_rows.max() + 1)))
-        d = Interval(_down(d0 + dd * ks.min()), _up(d0 + dd * (ks.max() + 1)))
-        idx = cluster[sup]
-        if len(idx) < 2:
-            continue
-        am = float(alpha.mid)
-        proj = boxes.centre[idx] @ np.array([-np.sin(am), np.cos(am)])
-        order = np.argsort(proj)
-        gaps = np.diff(proj[order])
-        if len(gaps) and gaps.max() > params.max_gap_m and _depth == 0:
-            runs = np.split(order, np.flatnonzero(gaps > params.max_gap_m) + 1)
-            for run in sorted(runs, key=len, reverse=True):
-                if len(run) < min_support:
-                    continue
-                sub = interval_hough(boxes, np.sort(idx[run]), alpha_win, d_win, params, facade, _depth + 1, claim_only)
-                if sub is None:
-                    continue
-                alphas.append(sub.alpha)
-                ds.append(sub.d)
-                supports.append(sub.support)
-                if primary is None:
-                    primary = sub.primary
-            continue
-        alphas.append(alpha)
-        ds.append(d)
-        supports.append(idx)
-        if primary is None:
-            primary = idx
+    alphas = [h[0] for h in hyps]
+    ds = [h[1] for h in hyps]
+    supports = [h[2] for h in hyps]
+    primary = hyps[0][3]
     if primary is None:
         return None
     support = np.unique(np.concatenate(supports))

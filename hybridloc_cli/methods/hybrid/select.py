@@ -9,9 +9,11 @@ meets the facade's line band, ``n([α_m])·[m_m] ∩ [d_m] ≠ ∅``, and lies b
 ``([a₁] ⊔ [a₂]) ∩ [m_m] ≠ ∅`` (Eq. 4). One box may be associated with several facades; each facade gets its
 cluster.
 
-Cost: boxes are first grouped into polar cells (azimuth × range); the Eq. 4 tests run on the cells' hull
-boxes (C × F instead of N × F), then on the member boxes of the cells that pass. A cell's hull encloses its
-members, so a member can only pass if its cell does: the result is exactly the per-box Eq. 4 association.
+Cost: boxes are first grouped into polar cells (``cell_deg`` × ``cell_m`` of azimuth × horizontal range); the
+Eq. 4 tests run on the cells' hull boxes (C × F tests instead of N × F) and a cell that passes brings all its
+member boxes. A cell's hull encloses its members, so every box that passes Eq. 4 on its own is in its
+facade's cluster; the few extra members of a passing cell are boxes a cell's width away (1° × 1 m, against an
+inflation of the prior's ±10° × ±5 m), which the Hough transform sorts out like any other non-wall box.
 Candidate facades come from the map's STRtree (``BuildingMap.facades_near``), so the cost does not grow
 with the map.
 """
@@ -63,8 +65,8 @@ def select_clusters(
     cell_deg: float = 1.0,
     cell_m: float = 1.0,
 ) -> list[np.ndarray]:
-    """Clusters of box indices, one per facade of ``fp`` (Eq. 3–4). ``tx, ty, theta``: scalar Intervals of
-    the prior pose in the same local frame as ``fp``."""
+    """Clusters of box indices (sorted), one per facade of ``fp`` (Eq. 3–4, at the level of polar cells).
+    ``tx, ty, theta``: scalar Intervals of the prior pose in the same local frame as ``fp``."""
     n = len(boxes)
     if n == 0 or len(fp) == 0:
         return [np.zeros(0, dtype=np.int64) for _ in range(len(fp))]
@@ -84,26 +86,17 @@ def select_clusters(
     np.maximum.at(phi_hi, inv, boxes.phi.hi)
     cx, cy = transform_polar(Interval(rho_lo, rho_hi), Interval(phi_lo, phi_hi), tx, ty, theta)
     cell_ok = _eq4(cx, cy, fp)  # (C, F)
-    cand_cells = np.flatnonzero(cell_ok.any(axis=1))
-    member = np.isin(inv, cand_cells)
-    bidx = np.flatnonzero(member)
-    if len(bidx) == 0:
-        return [np.zeros(0, dtype=np.int64) for _ in range(len(fp))]
-    mx, my = transform_polar(boxes.rho[bidx], boxes.phi[bidx], tx, ty, theta)
-    # test each member only against the facades its cell passed
-    out: list[list[np.ndarray]] = [[] for _ in range(len(fp))]
-    cell_of = inv[bidx]
-    # process in chunks to bound memory (B × F booleans)
-    chunk = max(1, 2_000_000 // max(1, len(fp)))
-    for s in range(0, len(bidx), chunk):
-        sl = slice(s, s + chunk)
-        ok = _eq4(mx[sl], my[sl], fp) & cell_ok[cell_of[sl]]
-        bi, fi = np.nonzero(ok)
-        if len(bi) == 0:
+    # members of each cell, contiguous after sorting by cell
+    order = np.argsort(inv, kind="stable")
+    bounds = np.r_[0, np.cumsum(np.bincount(inv, minlength=c))]
+    out = []
+    for f in range(len(fp)):
+        cells = np.flatnonzero(cell_ok[:, f])
+        if len(cells) == 0:
+            out.append(np.zeros(0, dtype=np.int64))
             continue
-        order = np.argsort(fi, kind="stable")
-        bi, fi = bi[order], fi[order]
-        splits = np.flatnonzero(np.diff(fi)) + 1
-        for part_b, f in zip(np.split(bi, splits), fi[np.r_[0, splits]], strict=True):
-            out[f].append(bidx[sl][part_b])
-    return [np.concatenate(o) if o else np.zeros(0, dtype=np.int64) for o in out]
+        lens = bounds[cells + 1] - bounds[cells]
+        starts = np.repeat(bounds[cells] - np.r_[0, np.cumsum(lens)[:-1]], lens)
+        idx = order[starts + np.arange(lens.sum())]
+        out.append(np.sort(idx))
+    return out

@@ -1,0 +1,185 @@
+"""Compiled kernels of the interval Hough transform (numba).
+
+The accumulator is a scatter-add over (box, angle cell) pairs: each pair adds one vote to a run of distance
+cells. In numpy that takes some thirty passes over (B, A) temporaries per cluster; these kernels do it in one
+pass each, with the same IEEE-754 double arithmetic (no fastmath), so the enclosure argument of
+:mod:`.hough` holds unchanged: the distance interval of a box in a cell is ``[ρ]·(cos x₀ ± (w|sin x₀| +
+w²/2))`` widened by 1e-9 m for the rounding of these few operations, then quantised outward.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def vote_ranges(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d):
+    """Distance-cell range [k_lo, k_hi] of every box (B) in every angle cell (A, centres ``ac``), and
+    whether it meets the window at all. Returns (k_lo, k_hi, valid), each (B, A)."""
+    nb = rho_lo.shape[0]
+    na = ac.shape[0]
+    k_lo = np.empty((nb, na), dtype=np.int32)
+    k_hi = np.empty((nb, na), dtype=np.int32)
+    valid = np.empty((nb, na), dtype=np.bool_)
+    ca = np.cos(ac)
+    sa = np.sin(ac)
+    for b in range(nb):
+        cb = np.cos(phic[b])
+        sb = np.sin(phic[b])
+        wb = w[b]
+        rl = rho_lo[b]
+        rh = rho_hi[b]
+        for j in range(na):
+            cx = ca[j] * cb + sa[j] * sb
+            sx = sa[j] * cb - ca[j] * sb
+            bound = wb * abs(sx) + 0.5 * wb * wb + 1e-14
+            clo = cx - bound
+            chi = cx + bound
+            lo = clo * rl if clo >= 0.0 else clo * rh
+            hi = chi * rh if chi >= 0.0 else chi * rl
+            lo -= 1e-9
+            hi += 1e-9
+            a = int(np.floor((lo - d0) / dd))
+            c = int(np.floor((hi - d0) / dd))
+            ok = c >= 0 and a < n_d
+            if a < 0:
+                a = 0
+            if c > n_d - 1:
+                c = n_d - 1
+            k_lo[b, j] = a
+            k_hi[b, j] = c
+            valid[b, j] = ok
+    return k_lo, k_hi, valid
+
+
+@njit(cache=True, nogil=True)
+def accumulate(k_lo, k_hi, valid, mask, c0, n_cols, factor):
+    """Accumulator (A, n_cols) of the boxes with ``mask`` set, over distance cells grouped ``factor`` at a
+    time, columns ``c0 … c0 + n_cols − 1`` (column c holds fine cells c·factor … c·factor + factor − 1).
+    Also returns the total number of fine (box, cell) votes of the masked boxes."""
+    nb, na = k_lo.shape
+    diff = np.zeros((na, n_cols + 1), dtype=np.int32)
+    total = 0
+    for b in range(nb):
+        if not mask[b]:
+            continue
+        for j in range(na):
+            if valid[b, j]:
+                a = k_lo[b, j]
+                c = k_hi[b, j]
+                total += c - a + 1
+                a = a // factor - c0
+                c = c // factor - c0
+                if c < 0 or a >= n_cols:
+                    continue
+                if a < 0:
+                    a = 0
+                if c > n_cols - 1:
+                    c = n_cols - 1
+                diff[j, a] += 1
+                diff[j, c + 1] -= 1
+    acc = np.empty((na, n_cols), dtype=np.int32)
+    for j in range(na):
+        run = 0
+        for k in range(n_cols):
+            run += diff[j, k]
+            acc[j, k] = run
+    return acc, total
+
+
+@njit(cache=True, nogil=True)
+def supporters(k_lo, k_hi, valid, row_kmin, row_kmax, pool):
+    """Boxes of ``pool`` that voted for a kept cell: in some row j with a kept cell, the box's range meets
+    [row_kmin[j], row_kmax[j]]."""
+    nb, na = k_lo.shape
+    out = np.zeros(nb, dtype=np.bool_)
+    for b in range(nb):
+        if not pool[b]:
+            continue
+        for j in range(na):
+            if row_kmax[j] >= 0 and valid[b, j] and k_lo[b, j] <= row_kmax[j] and k_hi[b, j] >= row_kmin[j]:
+                out[b] = True
+                break
+    return out
+
+
+@njit(cache=True, nogil=True)
+def argmax2(acc):
+    na, nd = acc.shape
+    v, bj, bk = -1, 0, 0
+    for j in range(na):
+        for k in range(nd):
+            if acc[j, k] > v:
+                v, bj, bk = acc[j, k], j, k
+    return v, bj, bk
+
+
+@njit(cache=True, nogil=True)
+def column_hull(acc, level):
+    """Lowest and highest column holding a cell ≥ level (−1, −1 if none)."""
+    na, nd = acc.shape
+    lo, hi = -1, -1
+    for j in range(na):
+        for k in range(nd):
+            if acc[j, k] >= level:
+                if lo < 0 or k < lo:
+                    lo = k
+                if k > hi:
+                    hi = k
+    return lo, hi
+
+
+@njit(cache=True, nogil=True)
+def peak(acc, fraction, shift):
+    """Peak value v and, for the cells ≥ fraction·v: per row the lowest and highest kept distance cell
+    (absolute: column + ``shift``; n_d / −1 where the row keeps none) and the hull (row_lo, row_hi, k_min,
+    k_max)."""
+    na, nd = acc.shape
+    v = 0
+    for j in range(na):
+        for k in range(nd):
+            if acc[j, k] > v:
+                v = acc[j, k]
+    level = fraction * v
+    big = 1 << 40
+    row_kmin = np.full(na, big, dtype=np.int64)
+    row_kmax = np.full(na, -1, dtype=np.int64)
+    row_lo, row_hi, k_min, k_max = na, -1, big, -1
+    for j in range(na):
+        for k in range(nd):
+            if acc[j, k] >= level and v > 0:
+                if k + shift < row_kmin[j]:
+                    row_kmin[j] = k + shift
+                if k + shift > row_kmax[j]:
+                    row_kmax[j] = k + shift
+        if row_kmax[j] >= 0:
+            if j < row_lo:
+                row_lo = j
+            if j > row_hi:
+                row_hi = j
+            if row_kmin[j] < k_min:
+                k_min = row_kmin[j]
+            if row_kmax[j] > k_max:
+                k_max = row_kmax[j]
+    return v, row_kmin, row_kmax, row_lo, row_hi, k_min, k_max
+
+
+@njit(cache=True, nogil=True)
+def subtract(acc, k_lo, k_hi, valid, mask):
+    """acc −= the votes of the boxes with ``mask`` set (in place)."""
+    nb, na = k_lo.shape
+    nd = acc.shape[1]
+    diff = np.zeros((na, nd + 1), dtype=np.int32)
+    for b in range(nb):
+        if not mask[b]:
+            continue
+        for j in range(na):
+            if valid[b, j]:
+                diff[j, k_lo[b, j]] += 1
+                diff[j, k_hi[b, j] + 1] -= 1
+    for j in range(na):
+        run = 0
+        for k in range(nd):
+            run += diff[j, k]
+            acc[j, k] -= run
