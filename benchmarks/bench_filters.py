@@ -45,27 +45,33 @@ def _kitti_scans(data_root: Path) -> list[np.ndarray]:
 
 
 def _time_method(cls, ctx, frames, repeat: int) -> dict:
-    per_frame, stages = [], {s: [] for s in cls.stages}
+    """Wall and CPU time per frame (the CPU time of this process leaves out time-slicing by other
+    processes on a shared machine; both are reported)."""
+    wall, cpu, stages = [], [], {s: [] for s in cls.stages}
+    first = float("nan")
     for r in range(repeat):
         loc = cls(ctx, np.random.default_rng(r))
         for f in frames:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             est = loc.process(f)
-            dt = time.perf_counter() - t0
+            dt, dc = time.perf_counter() - t0, time.process_time() - c0
             if f.index > 0:  # frame 0 builds the initial field tiles / corner map: reported apart
-                per_frame.append(dt)
+                wall.append(dt)
+                cpu.append(dc)
                 for s in cls.stages:
                     stages[s].append(est.stages.get(s, 0.0))
             else:
                 first = dt
-    a = np.asarray(per_frame)
+    a, c = np.asarray(wall), np.asarray(cpu)
     return {
         "frames_timed": len(a),
         "mean_ms": 1e3 * float(a.mean()),
         "median_ms": 1e3 * float(np.median(a)),
         "p95_ms": 1e3 * float(np.percentile(a, 95)),
+        "cpu_mean_ms": 1e3 * float(c.mean()),
+        "cpu_median_ms": 1e3 * float(np.median(c)),
         "first_frame_ms": 1e3 * first,
-        "stages_mean_ms": {s: 1e3 * float(np.mean(v)) for s, v in stages.items()},
+        "stages_median_ms": {s: 1e3 * float(np.median(v)) for s, v in stages.items()},
     }
 
 
@@ -82,7 +88,11 @@ def run_benchmark(frames: int = 10, repeat: int = 3, data_root: Path | None = No
     W = _world()
     bmap = W.make_map()
     ctx = W.make_context(bmap)
-    out: dict = {"particles": ctx.config.mcl.particles, "beams": ctx.config.mcl.likelihood.beams}
+    out: dict = {
+        "particles": ctx.config.mcl.particles,
+        "beams": ctx.config.mcl.likelihood.beams,
+        "load_average_1min": os.getloadavg()[0],
+    }
     root = Path(data_root or os.environ.get("HYBRIDLOC_DATA", ROOT.parent / "shared" / "data"))
     try:
         scans = _kitti_scans(root)[:frames]
@@ -117,6 +127,7 @@ def run_benchmark(frames: int = 10, repeat: int = 3, data_root: Path | None = No
 
 
 def _print_text(res: dict) -> None:
+    print(f"load average (1 min) at the start: {res['load_average_1min']:.2f}")
     for key in ("kitti", "fabricated"):
         r = res[key]
         if "skipped" in r:
@@ -125,10 +136,12 @@ def _print_text(res: dict) -> None:
         print(f"{key}: {r['points_per_scan']} points/scan")
         for m in ("mcl", "ekf"):
             t = r[m]
-            st = ", ".join(f"{s} {v:.2f}" for s, v in t["stages_mean_ms"].items())
+            st = ", ".join(f"{s} {v:.2f}" for s, v in t["stages_median_ms"].items())
             print(
-                f"  {m}: mean {t['mean_ms']:.2f} ms, median {t['median_ms']:.2f}, p95 {t['p95_ms']:.2f}, "
-                f"first frame {t['first_frame_ms']:.1f} ms ({t['frames_timed']} frames; {st})"
+                f"  {m}: wall mean {t['mean_ms']:.2f} ms, median {t['median_ms']:.2f}, "
+                f"p95 {t['p95_ms']:.2f}; "
+                f"CPU mean {t['cpu_mean_ms']:.2f}, median {t['cpu_median_ms']:.2f}; first frame "
+                f"{t['first_frame_ms']:.1f} ms ({t['frames_timed']} frames; stage medians {st})"
             )
 
 

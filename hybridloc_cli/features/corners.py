@@ -276,6 +276,10 @@ class LShapes:
         return np.arctan2(b[:, 1], b[:, 0])
 
 
+#: points per cluster the L-shape direction search looks at (strided); the leg fits use all points
+SEARCH_POINTS = 48
+
+
 def _seg_sum(values: np.ndarray, starts: np.ndarray) -> np.ndarray:
     """Sums over contiguous segments along the last axis (``np.add.reduceat``)."""
     return np.add.reduceat(values, starts, axis=-1)
@@ -365,18 +369,26 @@ def fit_lshapes(clusters: Clusters, step_rad: float) -> LShapes:
         )
     lab = clusters.labels
     counts = clusters.counts
+    # the direction search runs on at most SEARCH_POINTS evenly strided points per cluster (it only decides
+    # which points go to which leg; the legs are then fitted to every point)
+    stride = np.maximum(1, -(-counts // SEARCH_POINTS))
+    pos = np.arange(len(lab)) - starts[lab]
+    sub = np.flatnonzero(pos % stride[lab] == 0)
+    s_counts = np.bincount(lab[sub], minlength=nc)
+    s_starts = np.cumsum(s_counts) - s_counts
+    s_pts, s_lab = pts[sub], lab[sub]
     # coarse-to-fine search of the variance criterion: a grid of 4 steps, then ±2 steps around its best
     coarse = 4.0 * step_rad
     if coarse < np.pi / 4:
         grid = np.arange(0.0, np.pi / 2, coarse)[:, None]  # (A, 1): the same angles for every point
-        cost, _ = _rectangle_cost(pts, starts, counts, grid)
+        cost, _ = _rectangle_cost(s_pts, s_starts, s_counts, grid)
         th0 = grid[np.argmin(cost, axis=0), 0]  # (C,)
-        fine = th0[lab][None, :] + (np.arange(-2, 3) * step_rad)[:, None]  # (5, K)
+        fine = th0[s_lab][None, :] + (np.arange(-2, 3) * step_rad)[:, None]  # (5, K')
     else:
         fine = np.arange(0.0, np.pi / 2, step_rad)[:, None]
-    cost, _ = _rectangle_cost(pts, starts, counts, fine)
+    cost, _ = _rectangle_cost(s_pts, s_starts, s_counts, fine)
     best = np.argmin(cost, axis=0)
-    th = np.mod(fine[best, starts] if fine.shape[1] > 1 else fine[best, 0], np.pi / 2)  # (C,)
+    th = np.mod(fine[best, s_starts] if fine.shape[1] > 1 else fine[best, 0], np.pi / 2)  # (C,)
     _, (d1max, d1min, d2max, d2min) = _rectangle_cost(pts, starts, counts, th[lab][None, :])
     d1 = np.minimum(d1max, d1min)[0]
     d2 = np.minimum(d2max, d2min)[0]
@@ -400,9 +412,11 @@ def fit_lshapes(clusters: Clusters, step_rad: float) -> LShapes:
         d0 = np.abs(nx_[2 * lab] * pts[:, 0] + ny_[2 * lab] * pts[:, 1] - off[2 * lab])
         d1_ = np.abs(nx_[2 * lab + 1] * pts[:, 0] + ny_[2 * lab + 1] * pts[:, 1] - off[2 * lab + 1])
         ok_c = np.isfinite(off[0::2]) & np.isfinite(off[1::2])
-        new_leg = np.where(d1_ < d0, 1, 0)
-        leg = np.where(ok_c[lab], new_leg, leg)
-        use = np.where(ok_c[lab], True, use)
+        new_leg = np.where(ok_c[lab], np.where(d1_ < d0, 1, 0), leg)
+        new_use = np.where(ok_c[lab], True, use)
+        if np.array_equal(new_leg, leg) and np.array_equal(new_use, use):
+            break
+        leg, use = new_leg, new_use
         key = lab * 2 + leg
     ux, uy = ny_, -nx_
     # intersection of the two lines of each cluster (Cramer's rule)

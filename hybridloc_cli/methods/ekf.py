@@ -366,6 +366,8 @@ class CornerObserver:
     ) -> None:
         self.corners = corners
         self.a1, self.a2 = (np.asarray(a, dtype=float) for a in facades)
+        self._lo = np.minimum(self.a1, self.a2)  # facade bounding boxes, to test only nearby facades
+        self._hi = np.maximum(self.a1, self.a2)
         self.n_in = np.asarray(normals_in, dtype=float)
         self.n_out = np.asarray(normals_out, dtype=float)
         self.cfg = cfg
@@ -390,9 +392,16 @@ class CornerObserver:
         cand = np.flatnonzero(front & (rng_ <= self.cfg.max_range_m) & (rng_ > self.cfg.min_range_m))
         if len(cand) == 0 or len(self.a1) == 0:
             return cand
-        # line of sight p → corner (shortened by 5 cm at the corner end) against every facade
+        # line of sight p → corner (shortened by 5 cm at the corner end) against the facades within range
+        reach = self.cfg.max_range_m
+        near = np.flatnonzero(
+            (self._hi[:, 0] >= p[0] - reach)
+            & (self._lo[:, 0] <= p[0] + reach)
+            & (self._hi[:, 1] >= p[1] - reach)
+            & (self._lo[:, 1] <= p[1] + reach)
+        )
         q = c[cand] + 0.05 * (p - c[cand]) / rng_[cand, None]
-        blocked = _segments_cross(np.broadcast_to(p, q.shape), q, self.a1, self.a2)
+        blocked = _segments_cross(np.broadcast_to(p, q.shape), q, self.a1[near], self.a2[near])
         return cand[~blocked]
 
     def measure(self, x: np.ndarray, P: np.ndarray, scan_corners: Corners) -> CornerMeasurement | None:
