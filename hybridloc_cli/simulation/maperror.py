@@ -187,17 +187,18 @@ def facade_errors(true_fp: Polygon, published_fp: Polygon, error: RigidError | N
         "facades": 0,
     }
     true_rings = _rings(true_fp)
-    all_true = np.concatenate(true_rings)
-    ring_of = np.concatenate([np.full(len(r), k) for k, r in enumerate(true_rings)])
-    idx_in = np.concatenate([np.arange(len(r)) for r in true_rings])
     for ring in _rings(published_fp):
         back = error.inverse(ring) if error is not None else ring
-        d = np.linalg.norm(back[:, None, :] - all_true[None, :, :], axis=-1)
-        j = np.argmin(d, axis=1)
-        worst["match_m"] = max(worst["match_m"], float(d[np.arange(len(j)), j].max()))
-        k = ring_of[j[0]]
-        tr = true_rings[k]
-        ii = idx_in[j]
+        # the true ring this one came from: the one whose vertices it matches best
+        best = None
+        for tr in true_rings:
+            d = np.linalg.norm(back[:, None, :] - tr[None, :, :], axis=-1)
+            jj = np.argmin(d, axis=1)
+            m = float(d[np.arange(len(jj)), jj].max())
+            if best is None or m < best[0]:
+                best = (m, tr, jj)
+        m, tr, ii = best
+        worst["match_m"] = max(worst["match_m"], m)
         v = tr[ii]
         disp = np.abs(ring - v)
         worst["pos_m"] = max(worst["pos_m"], float(disp.max()))

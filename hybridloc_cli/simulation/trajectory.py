@@ -76,22 +76,39 @@ def street_graph(streets, buildings_union, clearance_m: float) -> nx.Graph:
 def medial_axis(buildings_union, extent, spacing_m: float, clearance_m: float) -> list[np.ndarray]:
     """Centre lines of the free space between buildings ((K, 2) arrays, map frame).
 
-    The Voronoi edges of points sampled every ``spacing_m`` on the footprint boundaries (and the extent's
-    border) approximate the medial axis; edges closer than ``clearance_m`` to a building are dropped.
+    Points are sampled every ``spacing_m`` on each building's outline and on the border of ``extent``; the
+    Voronoi ridges between points of *different* objects (two buildings, or a building and the border)
+    approximate the medial axis of the corridors between them. Ridges closer than ``clearance_m`` to a
+    building are dropped.
     """
+    from scipy.spatial import Voronoi
+
     xmin, ymin, xmax, ymax = extent
     frame = shapely.box(xmin, ymin, xmax, ymax)
-    boundary = shapely.union(shapely.boundary(buildings_union), frame.exterior)
-    pts = shapely.segmentize(boundary, spacing_m)
-    mp = shapely.multipoints(shapely.get_coordinates(pts))
-    edges = shapely.voronoi_diagram(mp, envelope=frame, edges=True)
+    objects = [frame.exterior] + [
+        p.exterior for p in shapely.get_parts(buildings_union) if p.geom_type == "Polygon"
+    ]
+    sites, owner = [], []
+    for k, ring in enumerate(objects):
+        xy = shapely.get_coordinates(shapely.segmentize(ring, spacing_m))[:-1]
+        sites.append(xy)
+        owner.append(np.full(len(xy), k))
+    pts = np.concatenate(sites)
+    own = np.concatenate(owner)
+    vor = Voronoi(pts)
+    rp = np.asarray(vor.ridge_points)
+    rv = np.asarray(vor.ridge_vertices)
+    keep = (own[rp[:, 0]] != own[rp[:, 1]]) & np.all(rv >= 0, axis=1)
+    segs = vor.vertices[rv[keep]]  # (M, 2, 2)
+    lines = shapely.linestrings(segs)
     free = frame.buffer(-clearance_m).difference(buildings_union.buffer(clearance_m))
-    kept = shapely.intersection(edges, free)
-    merged = shapely.line_merge(shapely.union_all(shapely.get_parts(kept)))
+    kept = shapely.intersection(lines, free)
+    kept = kept[~shapely.is_empty(kept)]
+    merged = shapely.line_merge(shapely.union_all(kept))
     return [
         np.asarray(p.coords)
         for p in shapely.get_parts(merged)
-        if p.geom_type == "LineString" and p.length > 1
+        if p.geom_type == "LineString" and p.length > 0.5
     ]
 
 

@@ -263,7 +263,8 @@ def write_citygml(src_path: Path, out_path: Path, errors: dict, source_crs: str,
     ``errors``: building ``gml:id`` → :class:`~hybridloc_cli.simulation.maperror.RigidError` (map frame). Each
     ``gml:posList`` / ``gml:pos`` / ``gml:coordinates`` inside the building is taken to the map frame,
     moved, and taken back to ``source_crs`` (x, y in the file's axis order, always_xy; heights unchanged),
-    so the file's format, CRS and everything else stay as they were.
+    so the file's format, CRS and everything else stay as they were — except that a file naming no CRS gets
+    ``srsName`` = ``source_crs`` on its envelope (the scenario must be readable without ``--map-crs``).
     """
     parser = etree.XMLParser(remove_blank_text=False, huge_tree=True)
     tree = etree.parse(str(src_path), parser)
@@ -301,6 +302,18 @@ def write_citygml(src_path: Path, out_path: Path, errors: dict, source_crs: str,
                 c.text = " ".join(",".join(f"{v:.{prec}f}" for v in row) for row in vals)
             else:
                 c.text = " ".join(f"{v:.{prec if j < 2 else 4}f}" for row in vals for j, v in enumerate(row))
+    root = tree.getroot()
+    if not root.xpath("//@*[local-name()='srsName']"):
+        # a file that relied on --map-crs names its CRS now, so the scenario needs nothing else
+        envs = [e for e in root.iter() if isinstance(e.tag, str) and etree.QName(e).localname == "Envelope"]
+        targets = envs[:1] or [
+            e
+            for e in root.iter()
+            if isinstance(e.tag, str)
+            and etree.QName(e).localname in ("MultiSurface", "Solid", "CompositeSurface")
+        ]
+        for e in targets:
+            e.set("srsName", source_crs)
     tree.write(str(out_path), xml_declaration=True, encoding="UTF-8")
     return out_path
 
