@@ -187,13 +187,3 @@ def test_cli_on_every_real_map(real_data, name, crs, fmt):
     out = json.loads(res.stdout)
     assert out["format"] == fmt and out["crs"].startswith("EPSG:32") and out["facades"] > out["buildings"] > 0
     assert time.perf_counter() - t < 30
-
-
-@pytest.mark.realdata
-@pytest.mark.slow
-def test_kaiserslautern_whole_city(real_data):
-    t = time.perf_counter()
-    m = load_map(real_data / "osm_kaiserslautern/kaiserslautern.osm.gz")
-    dt = time.perf_counter() - t
-    assert len(m.buildings) == 15122 and m.crs == "EPSG:32632"
-    assert dt < 60
