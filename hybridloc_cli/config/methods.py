@@ -14,7 +14,7 @@ class _Section(BaseModel):
 class HoughConfig(_Section):
     """Interval Hough transform (interval paper §V-B). ``preset`` fills the values not given explicitly."""
 
-    preset: Literal["paper", "authors-code"] = "paper"
+    preset: Literal["paper", "authors-code"] = "authors-code"
     angle_cell_deg: float | None = Field(None, gt=0)
     distance_cell_m: float | None = Field(None, gt=0)
     peak_fraction: float | None = Field(None, gt=0, le=1, description="cells ≥ this × the peak are kept")
