@@ -158,7 +158,7 @@ def render_frame(
     ax.set_xlabel(f"easting − {pose.x:.1f} (m)")
     ax.set_ylabel(f"northing − {pose.y:.1f} (m)")
     ax.set_title(f"{ds.name} frame {frame} ({len(fr.scan)} points, {crs})", fontsize=10)
-    ax.legend(loc="upper right", fontsize=8)
+    ax.legend(loc="upper right", fontsize=8, markerscale=6)
     fig.tight_layout()
     out = Path(out_path)
     out.parent.mkdir(parents=True, exist_ok=True)
