@@ -1,4 +1,4 @@
-"""``hybridloc show``: a frame's points over the map as a PNG, for a scenario and for a plain KITTI raw drive."""
+"""``hybridloc show``: a frame's points over the map as a PNG, for a scenario and a plain KITTI raw drive."""
 
 from __future__ import annotations
 

@@ -9,9 +9,9 @@ import yaml
 from click.testing import CliRunner
 
 from hybridloc_cli.cli.main import cli, main
+from hybridloc_cli.config.simulation import load_simulation_config
 from hybridloc_cli.simulation.maperror import facade_errors
 from hybridloc_cli.simulation.simulate import build_scenario
-from hybridloc_cli.config.simulation import load_simulation_config
 
 SMALL = {"city": {"blocks_x": 2, "blocks_y": 2}, "clutter": {"moving_vehicle_probability": 0.0}}
 
