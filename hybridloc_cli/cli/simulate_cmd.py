@@ -143,9 +143,8 @@ def simulate_cmd(
     timings: dict = {}
     out = simulate(cfg, out_dir, progress=progress_enabled(ctx), timings=timings)
     if not (ctx.find_root().obj or {}).get("quiet"):
-        stages = ", ".join(
-            f"{k} {v:.2f} s" for k, v in timings.items() if k.endswith("_s") is False and isinstance(v, float)
-        )
+        names = ("city", "trajectory", "world", "map_error", "lidar", "write_scans", "priors")
+        stages = ", ".join(f"{k} {timings[k]:.2f} s" for k in names if k in timings)
         click.echo(
             f"{cfg.frames} frames in {out} ({time.perf_counter() - t0:.1f} s: {stages}; "
             f"{timings['per_frame_lidar_s'] * 1e3:.0f} ms per sweep)"
