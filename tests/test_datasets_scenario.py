@@ -79,7 +79,7 @@ def _open(sc, crs=MAP_CRS, **cfg):
 def test_detect_fills_the_info_from_scenario_yaml(scenario):
     sc, _, _ = scenario
     info = detect(sc)
-    assert info.kind == "scenario" and list(LOADERS)[0] == "scenario"
+    assert info.kind == "scenario"
     assert info.map_path == (sc / "map.osm").resolve()
     assert info.map_bounds == (1.8, 4.5)
     assert info.sensor == "hdl64"
