@@ -25,6 +25,7 @@ from ..config import RunConfig, build_config, dump_config, read_yaml
 from ..datasets.base import Dataset, DatasetInfo
 from ..errors import ConfigError, ResultsError
 from ..methods import METHODS, Localizer, MethodContext
+from ..methods.base import REUSED_KEY
 from ..results import EstimatesWriter, finished_frames, read_run_json, write_json
 from ..sensors import LidarProfile, get_profile
 from ..types import Estimate, Frame
@@ -323,6 +324,9 @@ def _loop(inputs: RunInputs, out_dir: Path, *, progress: bool) -> dict[str, dict
                 elapsed = time.perf_counter() - t0
                 if replay:
                     continue
+                # work another method did for this frame and this one reused (the interval part shared by
+                # hybrid and unbounded) counts in both, so that runtimes compare methods, not run orders
+                elapsed += float(est.extra.get(REUSED_KEY, 0.0))
                 est = Estimate(**{**est.__dict__, "runtime_s": elapsed})
                 writers[name].write(est, frame.truth)
                 counts[name][est.status] = counts[name].get(est.status, 0) + 1

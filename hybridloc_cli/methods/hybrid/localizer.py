@@ -32,7 +32,7 @@ from ...geometry.interval import Interval
 from ...geometry.polygon import HalfPlanes, halfplanes_of_polygon, polygon_centroid
 from ...sensors import LidarProfile
 from ...types import BuildingMap, Estimate, Frame, Prior
-from ..base import Localizer, MethodContext
+from ..base import REUSED_KEY, Localizer, MethodContext
 from ..prior import prior_estimate
 from .bounded_lm import Problem, bounded_lm, unbounded_lm
 from .facades import facade_params
@@ -263,13 +263,17 @@ class _IntervalMethod(Localizer):
     def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
         super().__init__(ctx, rng)
         self.pipeline = HybridPipeline(ctx.map, ctx.sensor, ctx.config.hybrid)
+        self._reused = 0.0
 
     def _feasible(self, frame: Frame) -> FeasibleSet:
         """The feasible set of a frame, shared between ``hybrid`` and ``unbounded`` in the same process."""
         cache = _cache(self.ctx)
         key = (frame.index, frame.timestamp_s)
+        self._reused = 0.0
         if key in cache:
-            return cache[key]
+            fs = cache[key]
+            self._reused = float(sum(fs.stages.values()))
+            return fs
         fs = self.pipeline.feasible_set(frame)
         cache[key] = fs
         while len(cache) > 4:
@@ -278,6 +282,7 @@ class _IntervalMethod(Localizer):
 
     def _extra(self, fs: FeasibleSet, iters: int = 0, cost: float = float("nan")) -> dict[str, Any]:
         return {
+            REUSED_KEY: self._reused,
             "matches": len(fs.matches),
             "candidates": fs.candidates,
             "boxes": len(fs.boxes) if fs.boxes is not None else 0,
