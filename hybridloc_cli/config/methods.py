@@ -164,6 +164,7 @@ class EKFConfig(_Section):
     yaw_rate_sigma_rad_s: float = Field(0.005, gt=0, description="σ of the yaw rate (IMU) when there is one")
     disagreement_threshold_m: float = Field(2.0, gt=0, description="D_ther of the fusion switch (0.2 indoor)")
     motion: MotionConfig = Field(default_factory=MotionConfig.outdoor)
+    indoor: EKFIndoorConfig = Field(default_factory=lambda: EKFIndoorConfig())
 
 
 def _amcl_likelihood() -> LikelihoodConfig:
@@ -172,6 +173,38 @@ def _amcl_likelihood() -> LikelihoodConfig:
     return LikelihoodConfig(
         resolution_m=0.05, sigma_hit_m=0.2, z_hit=0.5, z_rand=0.5, max_distance_m=2.0, beams=60,
         min_range_m=0.15, max_range_m=16.0,
+    )
+
+
+class EKFIndoorConfig(_Section):
+    """The indoor pose sources of the ``ekf`` (fusion paper §3, ``methods/ekf_sources.py``), used when the run has
+    a landmark file: the RGB-D camera's QR codes (Eq. 3, 4, 11) and the LiDAR corner selected by the code
+    (Eq. 9, 10). ``use_camera`` / ``use_lidar`` switch the sources for the ablations of Fig. 13."""
+
+    use_camera: bool = Field(True, description="QR-code pose source (RGB-D)")
+    use_lidar: bool = Field(True, description="LiDAR corner source")
+    qr_heading: Literal["plane", "motion", "state"] = Field(
+        "plane",
+        description="heading of the QR pose: from the code's plane (depth at its corners), Eq. 11c "
+        "(consecutive positions), or the predicted state",
+    )
+    depth_sigma_k: float = Field(1.5e-3, ge=0, description="depth σ = k·d² (1/m) of the code's centre")
+    depth_bias_sigma_m: float = Field(0.02, ge=0, description="allowance for view-dependent depth bias (m)")
+    pixel_sigma_px: float = Field(1.0, gt=0, description="σ of the code's centre pixel")
+    qr_yaw_sigma_deg: float = Field(3.0, gt=0, description="σ of the heading from the code's plane")
+    max_qr_corner_distance_m: float = Field(
+        1.0, gt=0, description="Eq. 9: the nearest scan corner must be within this of the code's centre"
+    )
+    corner_fallback: bool = Field(
+        True, description="without a decoded code, associate corners by the gated nearest-neighbour rule"
+    )
+    landmark_snap_m: float = Field(
+        0.15, ge=0, description="map corners within this of a landmark-file corner take its coordinates"
+    )
+    switch_on_measurements: bool = Field(
+        True,
+        description="the fusion switch compares the positions the sensors measured (Eq. 10, Eq. 11; "
+        "Algorithm 1 line 28) rather than the two corrected states",
     )
 
 

@@ -583,6 +583,23 @@ def rasterize_segments(
 # ------------------------------------------------------------------------------------------------------
 # Occupancy → wall segments
 # ------------------------------------------------------------------------------------------------------
+def _miter_offset(xy: np.ndarray, dist: float) -> np.ndarray:
+    """Vertices (K, 2) of a closed ring (no repeated last vertex) moved by ``dist`` to the right of the
+    direction of travel, each edge parallel to itself (miter joins, limited to 2 × dist)."""
+    d_next = np.roll(xy, -1, axis=0) - xy
+    d_next /= np.maximum(np.linalg.norm(d_next, axis=1, keepdims=True), 1e-12)
+    d_prev = np.roll(d_next, 1, axis=0)
+    n_next = np.stack([d_next[:, 1], -d_next[:, 0]], axis=1)
+    n_prev = np.stack([d_prev[:, 1], -d_prev[:, 0]], axis=1)
+    m = n_prev + n_next
+    denom = 1.0 + np.einsum("kd,kd->k", n_prev, n_next)
+    scale = np.where(denom > 0.5, 1.0 / np.maximum(denom, 1e-12), 0.0)
+    off = m * scale[:, None]
+    bad = denom <= 0.5  # turns sharper than 120°: plain normal offset
+    off[bad] = n_next[bad]
+    return xy + dist * off
+
+
 def walls_to_building_map(
     grid: OccupancyGrid,
     min_segment_length_m: float = 0.3,
@@ -591,14 +608,17 @@ def walls_to_building_map(
 ) -> BuildingMap:
     """Wall cells → straight wall segments with outward normals facing free space.
 
-    Each 8-connected blob of wall cells (after a 3 × 3 morphological closing that bridges one-cell gaps)
-    becomes one :class:`~hybridloc_cli.types.Building` whose footprint is the blob's outline (OpenCV
-    ``findContours`` with the blob's holes, i.e. the rooms it encloses), simplified by Douglas–Peucker
-    (``approxPolyDP``, tolerance default 1.5 cells). Footprints are oriented exterior counter-clockwise, holes
-    clockwise (shapely ``orient``), so every edge's outward normal — ``(a2 − a1)`` rotated by −90° — points
-    away from the wall material into the space a laser sees it from. Edges shorter than
-    ``min_segment_length_m`` are dropped; blobs smaller than ``min_blob_area_m2`` (default 4 cells: speckle)
-    are skipped.
+    Each 8-connected blob of wall cells (after a 3 × 3 morphological closing that bridges one-cell gaps) gives
+    one :class:`~hybridloc_cli.types.Building` (footprint: its outer outline). Every contour of the blob —
+    its outline and each hole (a room it encloses) — is traced by OpenCV ``findContours``, simplified by
+    Douglas–Peucker (``approxPolyDP``, tolerance default 1.5 cells) and oriented so that the material is on
+    the left of travel: outlines counter-clockwise, holes clockwise. Every edge's outward normal, ``(a2 − a1)``
+    rotated by −90°, then points away from the material into the space a laser sees the wall from. The rings
+    run through the centres of the boundary cells; each is moved half a cell towards free space (a miter
+    offset, edges kept parallel) so that segments lie on the cells' outer edges, where the wall surface is.
+    Contours are handled one by one (not as polygons with holes) because thin walls, one or two cells thick,
+    make outline and hole nearly coincide and a polygon with holes invalid. Edges shorter than
+    ``min_segment_length_m`` are dropped; blobs smaller than ``min_blob_area_m2`` (default 4 cells) skipped.
 
     Returns
     -------
@@ -607,83 +627,81 @@ def walls_to_building_map(
     """
     import cv2
     from shapely.geometry import Polygon
-    from shapely.geometry.polygon import orient
 
     res = grid.resolution_m
     tol_px = 1.5 if simplify_tolerance_m is None else simplify_tolerance_m / res
     min_area = 4 * res * res if min_blob_area_m2 is None else min_blob_area_m2
     mask = grid.walls.astype(np.uint8)
     mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
-    # pad so that contours of blobs touching the border are closed
-    padded = np.pad(mask, 1)
+    padded = np.pad(mask, 1)  # contours of blobs touching the border stay closed
+    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(padded, connectivity=8)
     contours, hierarchy = cv2.findContours(padded, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
     buildings: list[Building] = []
     a1s: list[np.ndarray] = []
     a2s: list[np.ndarray] = []
     bidx: list[np.ndarray] = []
     if hierarchy is None:
-        contours, hierarchy = (), np.zeros((1, 0, 4), dtype=int)
+        return BuildingMap(
+            LOCAL_CRS,
+            grid.source,
+            "occupancy-walls",
+            (),
+            Facades(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=np.int64)),
+            source_crs=LOCAL_CRS,
+        )
     hier = hierarchy[0]
 
-    def ring_xy(cnt: np.ndarray) -> np.ndarray:
+    def ring(cnt: np.ndarray, material_left_ccw: bool) -> np.ndarray | None:
         approx = cv2.approxPolyDP(cnt, tol_px, True)[:, 0, :].astype(float)
-        # contour pixel (col, row) of the padded image → cell centre in the map frame; the boundary of the
-        # material lies half a cell outside the outermost centres, approximated by the centres themselves
-        return grid.cell_to_world(approx[:, 1] - 1.0, approx[:, 0] - 1.0)
+        if len(approx) < 3:
+            return None
+        xy = grid.cell_to_world(approx[:, 1] - 1.0, approx[:, 0] - 1.0)
+        area2 = np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1])
+        ccw = area2 > 0
+        if ccw != material_left_ccw:
+            xy = xy[::-1]
+        return _miter_offset(xy, 0.5 * res)
 
     for i, cnt in enumerate(contours):
         if hier[i][3] != -1:  # a hole: handled with its parent
             continue
-        if len(cnt) < 3:  # speckle of one or two cells
+        x, y = int(cnt[0, 0, 0]), int(cnt[0, 0, 1])
+        blob_cells = int(stats[labels[y, x], cv2.CC_STAT_AREA]) if n_lab > 1 else len(cnt)
+        if blob_cells * res * res < min_area:
             continue
-        ext = ring_xy(cnt)
-        if len(ext) < 3:
-            # a thin straight blob: its two extreme points make one wall line seen from both sides
+        outline = ring(cnt, True)
+        if outline is None:
+            # a straight thin blob: its two farthest contour points make a wall seen from both sides
             pts = grid.cell_to_world(cnt[:, 0, 1] - 1.0, cnt[:, 0, 0] - 1.0)
-            if len(pts) >= 2:
-                d = np.linalg.norm(pts[:, None] - pts[None], axis=2)
-                j, k = np.unravel_index(np.argmax(d), d.shape)
-                ext = np.array([pts[j], pts[k] + 1e-6 * np.array([1.0, 1.0]), pts[k]])
-            else:
+            d = np.linalg.norm(pts[:, None] - pts[None], axis=2)
+            j, k = np.unravel_index(np.argmax(d), d.shape)
+            if d[j, k] < min_segment_length_m:
                 continue
-        holes = []
+            outline = np.array([pts[j], pts[k]])
+        rings = [outline]
         child = hier[i][2]
         while child != -1:
-            hole = ring_xy(contours[child])
-            if len(hole) >= 3:
-                holes.append(hole)
+            h = ring(contours[child], False)
+            if h is not None:
+                rings.append(h)
             child = hier[child][0]
-        poly = Polygon(ext, holes)
-        if not poly.is_valid:
-            poly = poly.buffer(0)
-        if poly.is_empty:
-            log.warning("occupancy blob %d of %s: degenerate outline, skipped", i, grid.source or "grid")
-            continue
-        polys = list(poly.geoms) if poly.geom_type == "MultiPolygon" else [poly]
-        for pg in polys:
-            if pg.area < min_area and pg.length < 2 * min_segment_length_m:
-                continue
-            # the material's boundary is the cells' outer edge, half a cell beyond the outermost centres
-            pg = orient(pg.buffer(0.5 * res, join_style="mitre", mitre_limit=2.0), 1.0)
-            if pg.geom_type != "Polygon":
-                continue
-            b = len(buildings)
-            buildings.append(Building(id=f"blob{i}" if len(polys) == 1 else f"blob{i}.{b}", footprint=pg))
-            for ring in [pg.exterior, *pg.interiors]:
-                xy = np.asarray(ring.coords)[:, :2]
-                p, q = xy[:-1], xy[1:]
-                keep = np.linalg.norm(q - p, axis=1) >= min_segment_length_m
-                a1s.append(p[keep])
-                a2s.append(q[keep])
-                bidx.append(np.full(int(keep.sum()), b, dtype=np.int64))
+        b = len(buildings)
+        fp = Polygon(outline) if len(outline) >= 3 else Polygon(np.vstack([outline, outline[::-1] + 1e-6]))
+        if not fp.is_valid:
+            fp = fp.buffer(0)
+        buildings.append(Building(id=f"blob{i}", footprint=fp))
+        for xy in rings:
+            p, q = xy, np.roll(xy, -1, axis=0)
+            if len(xy) == 2:  # the thin-blob line, both directions
+                p, q = xy, xy[::-1]
+            keep = np.linalg.norm(q - p, axis=1) >= min_segment_length_m
+            a1s.append(p[keep])
+            a2s.append(q[keep])
+            bidx.append(np.full(int(keep.sum()), b, dtype=np.int64))
     if a1s:
-        a1 = np.concatenate(a1s)
-        a2 = np.concatenate(a2s)
-        bi = np.concatenate(bidx)
+        a1, a2, bi = np.concatenate(a1s), np.concatenate(a2s), np.concatenate(bidx)
     else:
-        a1 = np.zeros((0, 2))
-        a2 = np.zeros((0, 2))
-        bi = np.zeros(0, dtype=np.int64)
+        a1, a2, bi = np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=np.int64)
     return BuildingMap(
         crs=LOCAL_CRS,
         source=grid.source,

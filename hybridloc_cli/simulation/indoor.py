@@ -22,8 +22,9 @@ Sensors
   shorter range), 0.5 % dropouts (``inf``). Beams are cast from the frame's true pose (no motion skew).
 * RGB-D camera (:mod:`.indoor_camera`), every ``camera_every``-th frame.
 * Malfunction at ``malfunction_location`` (default C, the paper's Fig. 11): the codes' depth is off by up to
-  40 mm depending on the viewing angle, and a low box in front of the wall (seen by the LiDAR only) appears in
-  bursts, adding spurious corners closer to the code than the true corner (§5.2).
+  40 mm depending on the viewing angle, and clutter against the wall between the code and its corner (a cart,
+  seen by the LiDAR only) comes and goes (toggling on average every 2 s), adding corners closer to the code
+  than the true corner (§5.2), which Eq. 9 then selects.
 
 Output directory
 ----------------
@@ -254,21 +255,14 @@ def simulate_imu(w: np.ndarray, dt: float, imu: ImuParams, rng: np.random.Genera
 # ------------------------------------------------------------------------------------------------------
 # LiDAR
 # ------------------------------------------------------------------------------------------------------
-def spurious_box(world: IndoorWorld, qr_id: str, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Segments (4, 2) × 2 of a low 0.3 m box in front of the wall next to code ``qr_id``, its near corner
-    closer to the code than the code's true corner (so Eq. 9 picks it)."""
-    q = world.landmarks.qr_by_id[qr_id]
-    corner = world.corner_of(qr_id)
-    n = np.array([np.cos(q.normal), np.sin(q.normal)])
-    along = np.array([corner.x - q.x, corner.y - q.y])
-    d_true = float(np.linalg.norm(along))
-    along = along / max(d_true, 1e-9)
-    # near corner: 0.25–0.32 m in front of the wall, shifted along the wall away from the true corner
-    depth = rng.uniform(0.25, 0.32)
-    shift = rng.uniform(-0.18, -0.08)
-    c0 = np.array([q.x, q.y]) + n * depth + along * shift
-    size = 0.3
-    pts = np.array([c0, c0 - along * size, c0 - along * size + n * -(depth - 0.02), c0 + n * -(depth - 0.02)])
+def spurious_box(
+    world: IndoorWorld, location: str, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Segments (4, 2) × 2 of the location's fault box (``world.fault_boxes``), each side jittered by ≤ 2 cm:
+    clutter against the wall next to the code whose corners lie closer to the code than its true corner, so
+    Eq. 9 picks a wrong corner (the fusion paper's location C, Fig. 11)."""
+    x0, y0, x1, y1 = np.asarray(world.fault_boxes[location], dtype=float) + rng.uniform(-0.02, 0.02, 4)
+    pts = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
     return pts, np.roll(pts, -1, axis=0)
 
 
@@ -372,7 +366,8 @@ def simulate_indoor(
         if faulty:
             if rng_fault.uniform() < 1.0 / (2.0 * cfg.rate_hz):  # toggle on average every 2 s
                 box_on = not box_on and rng_fault.uniform() < cfg.spurious_burst_prob * 2
-                box_segments = spurious_box(world, world.location_qr[loc], rng_fault) if box_on else None
+                has_box = box_on and loc in world.fault_boxes
+                box_segments = spurious_box(world, loc, rng_fault) if has_box else None
             extra = box_segments
         else:
             box_on, box_segments = False, None

@@ -1,6 +1,6 @@
 """Indoor floor plans for the simulator: free space, wall segments, corners, QR codes and test locations.
 
-The default scenario ``ubot-lab`` follows the fusion paper's Fig. 6: a lab room with a partition wall, a bench,
+The default scenario ``ubot-lab`` follows the fusion paper's Fig. 6: a lab room with a partition wall, cabinets,
 a free-standing pillar, a door niche and an alcove, QR codes placed on walls next to corners, and the four test
 locations A–D, each ≈ 1.8 m in front of "its" code so that the round trips along ±Y (+1 m, −2 m) stay in the
 room. The map frame is local (m); walls are 2.5 m high.
@@ -52,6 +52,7 @@ class IndoorWorld:
     wall_height_m: float = 2.5
     route: tuple[str, ...] = ()
     waypoints: dict[str, tuple[tuple[float, float], ...]] = field(default_factory=dict)
+    fault_boxes: dict[str, tuple[float, float, float, float]] = field(default_factory=dict)
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
@@ -107,26 +108,30 @@ def ubot_lab() -> IndoorWorld:
     niche = box(5.0, 7.0, 6.0, 7.3)  # door niche in the north wall: four adjacent corners (location C)
     alcove = box(10.0, 2.0, 11.5, 3.2)  # doorway to an alcove in the east wall
     partition = box(2.95, 5.4, 3.05, 7.0)  # thin partition wall hanging from the north wall
-    bench = box(0.0, 4.35, 1.8, 4.45)  # bench / cabinet row on the west wall
+    cabinets = box(0.0, 4.35, 1.8, 4.95)  # row of cabinets on the west wall
     pillar = box(5.5, 1.0, 6.5, 2.0)  # free-standing pillar
-    free = unary_union([room, niche, alcove]).difference(unary_union([partition, bench, pillar]))
+    free = unary_union([room, niche, alcove]).difference(unary_union([partition, cabinets, pillar]))
     free = orient(free.simplify(0.0), -1.0)
     a1, a2 = wall_segments(free)
     qr = (
         QRLandmark("QR1", 2.50, 7.0, float(np.deg2rad(-90.0)), 0.45, 0.30),
         QRLandmark("QR2", 9.60, 7.0, float(np.deg2rad(-90.0)), 0.45, 0.30),
-        QRLandmark("QR3", 4.60, 7.0, float(np.deg2rad(-90.0)), 0.45, 0.30),
-        QRLandmark("QR4", 1.45, 4.35, float(np.deg2rad(-90.0)), 0.45, 0.30),
+        QRLandmark("QR3", 3.45, 7.0, float(np.deg2rad(-90.0)), 0.45, 0.30),
+        QRLandmark("QR4", 1.55, 4.35, float(np.deg2rad(-90.0)), 0.45, 0.30),
     )
     landmarks = LandmarkMap(qr=qr, corners=tuple(corners_of(free)), frame="local", source="ubot-lab")
-    locations = {"A": (2.45, 5.2), "B": (9.5, 5.2), "C": (4.65, 5.2), "D": (1.35, 2.55)}
+    locations = {"A": (2.45, 5.2), "B": (9.5, 5.2), "C": (3.6, 5.2), "D": (2.3, 2.55)}
     location_qr = {"A": "QR1", "B": "QR2", "C": "QR3", "D": "QR4"}
     # route through the room: D → A → C → B with waypoints that keep ≥ 0.4 m from walls
     waypoints = {
-        "A": ((2.45, 2.55),),
-        "C": ((2.45, 4.6), (4.65, 4.6)),
+        "A": (),
+        "C": ((2.45, 4.6), (3.6, 4.6)),
         "B": (),
     }
+    # location C's malfunction (fusion paper Fig. 11): a low cart (below the code) pushed into the corner of the
+    # partition and the north wall, seen by the LiDAR only: it hides the true corner and adds three adjacent
+    # L-shapes, one right under the code, which Eq. 9 then selects
+    fault_boxes = {"C": (3.06, 6.55, 3.38, 6.99)}
     return IndoorWorld(
         name="ubot-lab",
         free=free,
@@ -137,6 +142,7 @@ def ubot_lab() -> IndoorWorld:
         location_qr=location_qr,
         route=("D", "A", "C", "B"),
         waypoints=waypoints,
+        fault_boxes=fault_boxes,
     )
 
 
