@@ -159,6 +159,7 @@ def fuse_states(
     Ps: Sequence[Sequence[np.ndarray]],
     x_pred: np.ndarray,
     threshold_m: float,
+    positions: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Fusion:
     """Robust state-vector fusion of two estimates (fusion paper Eq. 12–14 and Algorithm 1, lines 26–38).
 
@@ -182,10 +183,13 @@ def fuse_states(
         estimate that moved farther from the prediction gets α = 0.
     """
     x1, x2 = (np.asarray(v, dtype=float) for v in xs)
-    dist = float(np.hypot(*(x1[:2] - x2[:2])))
+    # the positions the switch compares: the estimates' own, or (indoors) the poses each sensor measured
+    # (Eq. 10 and Eq. 11, Algorithm 1 line 28), passed as ``positions``
+    p1, p2 = (x1[:2], x2[:2]) if positions is None else (np.asarray(v, dtype=float)[:2] for v in positions)
+    dist = float(np.hypot(*(p1 - p2)))
     switched = dist > threshold_m
     if switched:
-        move = [np.hypot(*(v[:2] - x_pred[:2])) for v in (x1, x2)]
+        move = [np.hypot(*(v - x_pred[:2])) for v in (p1, p2)]
         alpha = np.array([0.0, 1.0]) if move[0] > move[1] else np.array([1.0, 0.0])
     else:
         Rm = np.array([[np.trace(Ps[i][j]) for j in range(2)] for i in range(2)])
@@ -221,6 +225,11 @@ class PoseSource(abc.ABC):
         self, frame: Frame, state: np.ndarray, cov: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray] | None:
         """The pose measurement of this frame, or None."""
+
+    def prepare(self, frame: Frame) -> None:
+        """Called once per frame before the corner association (the indoor QR source decodes its image here:
+        Eq. 9 selects the LiDAR corner nearest to the decoded code). Default: nothing."""
+        return None
 
 
 class GnssPoseSource(PoseSource):
@@ -284,6 +293,16 @@ class CornerMeasurement:
 
     def __len__(self) -> int:
         return len(self.pairs)
+
+    def implied_position(self, x: np.ndarray) -> np.ndarray:
+        """(2,) Eq. 10: the position the matched corners imply at heading ``x[2]`` — each map corner minus its
+        measured range/bearing rotated by the heading, minus the lever arm — averaged over the corners."""
+        mc = self.observer.corners.subset(self.pairs[:, 1])
+        th = float(x[2])
+        a = self.z[:, 1] + th
+        p = mc.xy - self.z[:, 0:1] * np.stack([np.cos(a), np.sin(a)], axis=1)
+        p -= self.observer.cfg.lever_arm_m * np.array([np.cos(th), np.sin(th)])
+        return p.mean(axis=0)
 
 
 def corner_model(
@@ -499,8 +518,9 @@ class EKFLocalizer(Localizer):
 
     name = "ekf"
     requires = frozenset({"scan", "prior", "odometry", "map"})
-    stages = ("scan", "features", "predict", "correct")
-    extra_columns = ("corners", "matched", "alpha_lidar", "switched")
+    stages = ("scan", "features", "predict", "camera", "correct")
+    # alpha_camera: weight of the second pose source (the camera's QR codes indoors, GNSS outdoors)
+    extra_columns = ("corners", "matched", "alpha_lidar", "switched", "alpha_camera", "location")
     stateful = True
 
     def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
@@ -514,10 +534,20 @@ class EKFLocalizer(Localizer):
         self.sources: list[PoseSource] = []
 
     def make_pose_sources(self, origin: np.ndarray) -> list[PoseSource]:
-        """The second pose source(s); outdoors the GNSS prior."""
+        """The second pose source(s); outdoors the GNSS prior, indoors (a landmark file) the camera's QR codes
+        (:mod:`.ekf_sources`, made with the corner observer)."""
+        if self.ctx.landmarks is not None:
+            return list(self._indoor_sources)
         return [GnssPoseSource(origin, self.cfg.gnss_sigma_scale)]
 
     def make_corner_observer(self, origin: np.ndarray) -> CornerObserver:
+        if self.ctx.landmarks is not None:
+            from .ekf_sources import indoor_observer_and_sources
+
+            observer, self._indoor_sources = indoor_observer_and_sources(
+                self.ctx.map, self.ctx.landmarks, origin, self.cfg
+            )
+            return observer
         return corner_observer_from_map(self.ctx.map, origin, self.cfg)
 
     def _initialise(self, frame: Frame) -> None:
@@ -571,6 +601,10 @@ class EKFLocalizer(Localizer):
         t3 = time.perf_counter()
         times["predict"] = t3 - t2
         x_pred, P_pred = self.x.copy(), self.P.copy()
+        for src in self.sources:  # e.g. decode the frame's QR codes before the corner association (Eq. 9)
+            src.prepare(frame)
+        t4 = time.perf_counter()
+        times["camera"] = t4 - t3
         # X_Lidar: correction with the matched corners (Eq. 10)
         lidar = None
         meas = self.observer.measure(x_pred, P_pred, scan_corners)
@@ -578,22 +612,28 @@ class EKFLocalizer(Localizer):
             lidar = iterated_update(x_pred, P_pred, meas.linearise, cfg.iterations)
         # X_2: correction with the second pose source (the first frame's prior initialised the filter)
         second = None
+        z_second = None
         if not first:
             for src in self.sources:
                 m = src.measure(frame, x_pred, P_pred)
                 if m is not None:
                     second = pose_update(x_pred, P_pred, *m)
+                    z_second = m[0]
                     break
         # robust state-vector fusion (Eq. 12–14)
         alpha_lidar, switched = float("nan"), False
         if lidar is not None and second is not None:
             A1, A2 = lidar.error_map(), second.error_map()
             cross = A1 @ P_pred @ A2.T
+            positions = None
+            if self.ctx.landmarks is not None and cfg.indoor.switch_on_measurements:
+                positions = (meas.implied_position(x_pred), z_second[:2])
             fus = fuse_states(
                 (lidar.x, second.x),
                 ((lidar.P, cross), (cross.T, second.P)),
                 x_pred,
                 cfg.disagreement_threshold_m,
+                positions,
             )
             self.x, self.P = fus.x, fus.P
             alpha_lidar, switched = float(fus.alpha[0]), fus.switched
@@ -603,7 +643,7 @@ class EKFLocalizer(Localizer):
         elif second is not None:
             self.x, self.P = second.x, second.P
             alpha_lidar = 0.0
-        times["correct"] = time.perf_counter() - t3
+        times["correct"] = time.perf_counter() - t4
         return Estimate(
             frame=frame.index,
             timestamp_s=frame.timestamp_s,
@@ -617,5 +657,7 @@ class EKFLocalizer(Localizer):
                 "matched": 0 if meas is None else len(meas.pairs),
                 "alpha_lidar": alpha_lidar,
                 "switched": switched,
+                "alpha_camera": 1.0 - alpha_lidar if np.isfinite(alpha_lidar) else float("nan"),
+                "location": frame.extras.get("location", ""),
             },
         )
