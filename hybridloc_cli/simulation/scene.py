@@ -335,7 +335,6 @@ def assemble_world(
     clutter: ClutterConfig,
     lane_offset_m: float,
     max_range_m: float,
-    seed: int,
     rng: np.random.Generator,
 ) -> World:
     """Build the world around the trajectory (buildings within ``max_range_m`` of it, clutter within 80 m)."""

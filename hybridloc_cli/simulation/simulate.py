@@ -210,7 +210,6 @@ def build_scenario(params: SimulationConfig, rng: np.random.Generator | int | No
         params.clutter,
         params.trajectory.lane_offset_m,
         profile.max_range_m,
-        params.seed,
         streams["world"],
     )
     caster = RayCaster(world)

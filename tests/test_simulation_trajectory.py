@@ -1,0 +1,47 @@
+"""The drive: along the streets in the right-hand lane, 10 Hz, speeds in range, smooth yaw, turns and stops,
+clear of the buildings; the CityGML medial axis gives a street loop."""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+
+from hybridloc_cli.config.simulation import CityConfig, TrajectoryConfig
+from hybridloc_cli.simulation.city import procedural_city
+from hybridloc_cli.simulation.trajectory import medial_axis, plan_trajectory, street_graph
+
+
+def test_drive_turns_stops_and_keeps_clear():
+    city = procedural_city(CityConfig(blocks_x=3, blocks_y=3), np.random.default_rng(1))
+    union = shapely.union_all([b.footprint for b in city.buildings])
+    cfg = TrajectoryConfig(stop_probability=1.0)
+    tr = plan_trajectory(city.streets, union, 400, cfg, np.random.default_rng(2))
+    assert np.allclose(np.diff(tr.t), 0.1)
+    assert tr.speed.min() >= 0 and tr.speed.max() <= cfg.speed_range_mps[1] + 1e-6
+    assert tr.stopped.sum() >= 10  # stopped at a junction for ≥ 1 s
+    assert np.ptp(tr.yaw) > np.deg2rad(60)  # turned at a junction
+    # smooth: bounded yaw rate and yaw acceleration, consistent with the poses
+    dyaw = np.diff(tr.yaw) / 0.1
+    assert np.abs(dyaw).max() < 1.0
+    assert np.abs(np.diff(dyaw)).max() < 0.5
+    assert np.allclose(0.5 * (tr.yaw_rate[1:] + tr.yaw_rate[:-1]), dyaw, atol=0.05)
+    step = np.linalg.norm(np.diff(tr.xy, axis=0), axis=1) / 0.1
+    assert np.allclose(step, 0.5 * (tr.speed[1:] + tr.speed[:-1]), atol=0.3)
+    assert shapely.distance(union, shapely.points(tr.xy)).min() >= cfg.min_clearance_m
+    # the right-hand lane: the path is lane_offset_m to the right of the street centre line
+    streets = shapely.union_all([shapely.LineString(s) for s in city.streets])
+    d = shapely.distance(streets, shapely.points(tr.xy[~tr.stopped]))
+    assert abs(np.median(d) - cfg.lane_offset_m) < 0.2
+
+
+def test_medial_axis_of_buildings_is_a_loop_between_them():
+    blocks = [shapely.box(x, y, x + 30, y + 20) for x in (0, 50, 100) for y in (0, 45)]
+    union = shapely.union_all(blocks)
+    lines = medial_axis(union, (-25, -25, 155, 90), 2.0, 4.8)
+    g = street_graph(lines, union, 4.8)
+    assert g.number_of_edges() > 0
+    pts = np.array(g.nodes)
+    # the network runs between the buildings: through the 15 m wide corridors at y ≈ 32.5 and x ≈ 40, 90
+    assert np.any(np.abs(pts[:, 1] - 32.5) < 1.0)
+    cyc = len(g.edges) - len(g.nodes) + 1
+    assert cyc >= 2
