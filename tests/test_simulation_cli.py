@@ -133,7 +133,7 @@ def test_citygml_lod2_walls_as_they_are(real_data, tmp_path):
     surf = {tuple(np.round(s.vertices[0], 6)) for b in sc.source.buildings for s in b.surfaces}
     assert facets and all(tuple(np.round(f.vertices[0], 6)) in surf for f in facets)
     # the published map.gml (read by the maps loader) is inside the lod2 bounds, building by building
-    from hybridloc_cli.maps.loader import load_map
+    from hybridloc_cli.maps import load_map
 
     pub = {b.id: b for b in load_map(out / "map.gml").buildings}
     truth = {b.id: b for b in sc.source.buildings}

@@ -51,7 +51,7 @@ def render_frame(
     from ..config import RunConfig
     from ..config.core import MapConfig
     from ..datasets import dataset_crs, detect, open_dataset
-    from ..maps.loader import load_map
+    from ..maps import load_map
 
     info = detect(dataset_path)
     cfg = RunConfig()

@@ -70,7 +70,7 @@ def load_source_map(cfg: SimulationConfig) -> SourceMap:
     if cfg.map_path is None:
         raise ConfigError("simulation: map_path is None; use procedural_city")
     from ..config.core import MapConfig
-    from ..maps.loader import load_map
+    from ..maps import load_map
 
     bmap = load_map(cfg.map_path, crs=cfg.map_crs, config=MapConfig(crs=cfg.map_crs))
     fmt = "citygml" if bmap.format.startswith("citygml") else "osm"
