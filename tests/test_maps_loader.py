@@ -57,7 +57,7 @@ def test_detection_ignores_the_file_name(tmp_path, osm_file, gml_file):
      r"XML root <svg>; expected OSM XML"),
     (b"\x89PNG\r\n\x1a\n" + bytes(100), r"neither XML nor OSM PBF; expected .*CityGML"),
     (b"", r"neither XML nor OSM PBF"),
-    (gzip.compress(b"hello world"), r"gzip-compressed data is neither XML nor OSM PBF"),
+    (gzip.compress(b"hello world", mtime=0), r"gzip-compressed data is neither XML nor OSM PBF"),
 ])
 def test_unknown_formats_say_what_was_looked_for(tmp_path, content, pattern):
     p = tmp_path / "thing.osm"
