@@ -43,7 +43,9 @@ def test_label_map_has_the_seen_buildings(seq00):
 @pytest.mark.slow
 def test_extracted_lines_are_building_points_and_sets_hold_the_truth(seq00):
     cfg, crs, frames, labels = seq00
-    bmap = label_map([f.scan.points for f in frames], labels, [f.truth for f in frames], crs)
+    # the outline simplification of the label map (0.3 m) turns short edges by a few degrees
+    bmap = label_map([f.scan.points for f in frames], labels, [f.truth for f in frames], crs,
+                     pos_bound_m=0.5, angle_bound_deg=5.0)
     pipe = HybridPipeline(bmap, get_profile("hdl64"), cfg.hybrid)
     fractions, ok, inside = [], 0, 0
     for f, lab in zip(frames, labels, strict=True):
@@ -57,6 +59,6 @@ def test_extracted_lines_are_building_points_and_sets_hold_the_truth(seq00):
     fractions = np.asarray(fractions)
     assert len(fractions) >= 20
     # most extracted lines are supported by building-labelled points
-    assert np.mean(fractions >= 0.5) >= 0.75, fractions
-    assert ok >= 6
+    assert np.mean(fractions >= 0.5) >= 0.9, fractions
+    assert ok >= 8
     assert inside >= 0.9 * ok

@@ -53,7 +53,10 @@ class HybridConfig(_Section):
     """The interval method (``hybrid`` and ``unbounded``)."""
 
     ground_band_m: tuple[float, float] = Field(
-        (0.5, 3.5), description="keep points whose height above the ground under the sensor is in this band (m)"
+        (1.8, 4.0),
+        description="keep points whose height above the ground under the sensor is in this band (m); above "
+        "cars and hedges, below most eaves (on the SemanticKITTI scans 45-54 % of nearest returns in it are "
+        "buildings, 5-14 % in 0.5-3.5 m)",
     )
     max_range_m: float = Field(60.0, gt=0, description="ignore returns farther than this (m)")
     max_boxes: int = Field(20000, ge=100, description="keep at most this many boxes (a subset, never shrunk)")
