@@ -54,11 +54,11 @@ def vote_ranges(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d):
 
 
 @njit(cache=True, nogil=True)
-def accumulate(k_lo, k_hi, valid, mask, c0, n_cols, factor):
-    """Accumulator (A, n_cols) of the boxes with ``mask`` set, over distance cells grouped ``factor`` at a
-    time, columns ``c0 … c0 + n_cols − 1`` (column c holds fine cells c·factor … c·factor + factor − 1).
-    Also returns the total number of fine (box, cell) votes of the masked boxes."""
+def accumulate(k_lo, k_hi, valid, mask, n_d):
+    """The dense accumulator (A, n_d) of the boxes with ``mask`` set and their total number of votes — the
+    reference :func:`fine_peak` must agree with (tests)."""
     nb, na = k_lo.shape
+    n_cols = n_d
     diff = np.zeros((na, n_cols + 1), dtype=np.int32)
     total = 0
     for b in range(nb):
@@ -69,14 +69,6 @@ def accumulate(k_lo, k_hi, valid, mask, c0, n_cols, factor):
                 a = k_lo[b, j]
                 c = k_hi[b, j]
                 total += c - a + 1
-                a = a // factor - c0
-                c = c // factor - c0
-                if c < 0 or a >= n_cols:
-                    continue
-                if a < 0:
-                    a = 0
-                if c > n_cols - 1:
-                    c = n_cols - 1
                 diff[j, a] += 1
                 diff[j, c + 1] -= 1
     acc = np.empty((na, n_cols), dtype=np.int32)
@@ -105,36 +97,10 @@ def supporters(k_lo, k_hi, valid, row_kmin, row_kmax, pool):
 
 
 @njit(cache=True, nogil=True)
-def argmax2(acc):
-    na, nd = acc.shape
-    v, bj, bk = -1, 0, 0
-    for j in range(na):
-        for k in range(nd):
-            if acc[j, k] > v:
-                v, bj, bk = acc[j, k], j, k
-    return v, bj, bk
-
-
-@njit(cache=True, nogil=True)
-def column_hull(acc, level):
-    """Lowest and highest column holding a cell ≥ level (−1, −1 if none)."""
-    na, nd = acc.shape
-    lo, hi = -1, -1
-    for j in range(na):
-        for k in range(nd):
-            if acc[j, k] >= level:
-                if lo < 0 or k < lo:
-                    lo = k
-                if k > hi:
-                    hi = k
-    return lo, hi
-
-
-@njit(cache=True, nogil=True)
 def peak(acc, fraction, shift):
-    """Peak value v and, for the cells ≥ fraction·v: per row the lowest and highest kept distance cell
-    (absolute: column + ``shift``; n_d / −1 where the row keeps none) and the hull (row_lo, row_hi, k_min,
-    k_max)."""
+    """Peak value v of a dense accumulator and, for the cells ≥ fraction·v: per row the lowest and highest
+    kept distance cell (absolute: column + ``shift``; 2⁴⁰ / −1 where the row keeps none) and the hull
+    (row_lo, row_hi, k_min, k_max) — the reference of :func:`fine_peak`."""
     na, nd = acc.shape
     v = 0
     for j in range(na):
@@ -166,20 +132,117 @@ def peak(acc, fraction, shift):
 
 
 @njit(cache=True, nogil=True)
-def subtract(acc, k_lo, k_hi, valid, mask):
-    """acc −= the votes of the boxes with ``mask`` set (in place)."""
+def fine_peak(k_lo, k_hi, valid, mask, n_d, fraction, shift):
+    """The peak of the fine accumulator of the masked boxes and its kept cells (≥ fraction·v), exactly as a
+    full fine accumulator would give them, without building one:
+
+    1. a coarse accumulator (cells of 2**shift fine cells) — a coarse cell's count bounds every fine cell
+       inside it from above;
+    2. a fine pass over the coarse maximum's column and its neighbours gives v₀ ≤ v;
+    3. a fine cell ≥ fraction·v ≥ fraction·v₀ can only lie in a coarse column with a cell ≥ fraction·v₀: the
+       fine pass over the hull of those columns holds the true maximum and every kept cell.
+
+    Returns (v, total votes, row_kmin, row_kmax, row_lo, row_hi, k_min, k_max) like :func:`peak`.
+    """
     nb, na = k_lo.shape
-    nd = acc.shape[1]
-    diff = np.zeros((na, nd + 1), dtype=np.int32)
+    n_c = ((n_d - 1) >> shift) + 1
+    coarse = np.zeros((na, n_c + 1), dtype=np.int32)
+    total = 0
     for b in range(nb):
         if not mask[b]:
             continue
         for j in range(na):
             if valid[b, j]:
-                diff[j, k_lo[b, j]] += 1
-                diff[j, k_hi[b, j] + 1] -= 1
+                a = k_lo[b, j]
+                c = k_hi[b, j]
+                total += c - a + 1
+                coarse[j, a >> shift] += 1
+                coarse[j, (c >> shift) + 1] -= 1
+    vc, kc = 0, 0
     for j in range(na):
         run = 0
-        for k in range(nd):
+        for k in range(n_c):
+            run += coarse[j, k]
+            coarse[j, k] = run
+            if run > vc:
+                vc, kc = run, k
+    big = 1 << 40
+    row_kmin = np.full(na, big, dtype=np.int64)
+    row_kmax = np.full(na, -1, dtype=np.int64)
+    if vc == 0:
+        return 0, total, row_kmin, row_kmax, na, -1, big, -1
+    # 2. fine pass around the coarse maximum
+    f0 = max(0, (kc - 1) << shift)
+    f1 = min(n_d, (kc + 2) << shift)
+    acc0 = _fine(k_lo, k_hi, valid, mask, f0, f1)
+    v0 = 0
+    for j in range(na):
+        for k in range(f1 - f0):
+            if acc0[j, k] > v0:
+                v0 = acc0[j, k]
+    # 3. columns that may hold kept cells
+    level0 = fraction * v0
+    clo, chi = -1, -1
+    for j in range(na):
+        for k in range(n_c):
+            if coarse[j, k] >= level0:
+                if clo < 0 or k < clo:
+                    clo = k
+                if k > chi:
+                    chi = k
+    g0 = clo << shift
+    g1 = min(n_d, (chi + 1) << shift)
+    acc = _fine(k_lo, k_hi, valid, mask, g0, g1)
+    v = 0
+    for j in range(na):
+        for k in range(g1 - g0):
+            if acc[j, k] > v:
+                v = acc[j, k]
+    level = fraction * v
+    row_lo, row_hi, k_min, k_max = na, -1, big, -1
+    for j in range(na):
+        for k in range(g1 - g0):
+            if acc[j, k] >= level and v > 0:
+                kk = k + g0
+                if kk < row_kmin[j]:
+                    row_kmin[j] = kk
+                if kk > row_kmax[j]:
+                    row_kmax[j] = kk
+        if row_kmax[j] >= 0:
+            if j < row_lo:
+                row_lo = j
+            if j > row_hi:
+                row_hi = j
+            if row_kmin[j] < k_min:
+                k_min = row_kmin[j]
+            if row_kmax[j] > k_max:
+                k_max = row_kmax[j]
+    return v, total, row_kmin, row_kmax, row_lo, row_hi, k_min, k_max
+
+
+@njit(cache=True, nogil=True)
+def _fine(k_lo, k_hi, valid, mask, f0, f1):
+    """Fine accumulator of the masked boxes over distance cells f0 … f1 − 1."""
+    nb, na = k_lo.shape
+    n = f1 - f0
+    diff = np.zeros((na, n + 1), dtype=np.int32)
+    for b in range(nb):
+        if not mask[b]:
+            continue
+        for j in range(na):
+            if valid[b, j]:
+                a = k_lo[b, j]
+                c = k_hi[b, j]
+                if c < f0 or a >= f1:
+                    continue
+                a = max(a, f0) - f0
+                c = min(c, f1 - 1) - f0
+                diff[j, a] += 1
+                diff[j, c + 1] -= 1
+    acc = np.empty((na, n), dtype=np.int32)
+    for j in range(na):
+        run = 0
+        for k in range(n):
             run += diff[j, k]
-            acc[j, k] -= run
+            acc[j, k] = run
+    return acc

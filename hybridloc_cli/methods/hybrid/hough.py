@@ -68,6 +68,10 @@ class LocalLine:
     claim_only: bool = False
 
 
+#: coarse distance cells of the two-level peak search hold 2**_COARSE_SHIFT fine cells
+_COARSE_SHIFT = 4
+
+
 def _down(x):
     return np.nextafter(x, -np.inf)
 
@@ -126,16 +130,20 @@ def interval_hough(
     w = 0.5 * da + np.nextafter(np.maximum(phi.hi - phic, phic - phi.lo), np.inf)
     k_lo, k_hi, valid = _kernels.vote_ranges(rho.lo, rho.hi, phic, w, ac, d0, dd, n_d)
 
-    acc_all, total = _kernels.accumulate(k_lo, k_hi, valid, np.ones(len(cluster), dtype=bool), 0, n_d, 1)
-    mean = total / float(n_a * n_d)
+    mean = -1.0  # mean cell value of the whole cluster's accumulator (the significance test)
 
-    def extract(mask: np.ndarray, acc: np.ndarray, depth: int, out: list) -> int:
-        """Hypotheses of the boxes in ``mask`` (``acc`` is their accumulator, consumed): appends
-        (alpha, d, support, primary) to ``out``; returns the peak value."""
+    def extract(mask: np.ndarray, depth: int, out: list) -> int:
+        """Hypotheses of the boxes in ``mask``: appends (alpha, d, support, primary) to ``out``; returns the
+        peak value."""
+        nonlocal mean
         pool = mask.copy()
         v1 = 0
         for k in range(params.max_lines):
-            v, row_kmin, row_kmax, r_lo, r_hi, kmin, kmax = _kernels.peak(acc, params.peak_fraction, 0)
+            v, total, row_kmin, row_kmax, r_lo, r_hi, kmin, kmax = _kernels.fine_peak(
+                k_lo, k_hi, valid, pool, n_d, params.peak_fraction, _COARSE_SHIFT
+            )
+            if mean < 0:
+                mean = total / float(n_a * n_d)
             if k == 0:
                 v1 = v
                 if v < min_support or params.peak_fraction * v < params.significance * mean:
@@ -143,7 +151,6 @@ def interval_hough(
             elif v < min_support or v < params.second_line_fraction * v1:
                 break
             sup = _kernels.supporters(k_lo, k_hi, valid, row_kmin, row_kmax, pool)
-            _kernels.subtract(acc, k_lo, k_hi, valid, sup)
             pool &= ~sup
             alpha = Interval(_down(a0 + da * r_lo), _up(a0 + da * (r_hi + 1)))
             d = Interval(_down(d0 + dd * kmin), _up(d0 + dd * (kmax + 1)))
@@ -174,16 +181,15 @@ def interval_hough(
                         continue
                     rmask = np.zeros(len(cluster), dtype=bool)
                     rmask[idx[run]] = True
-                    racc, _ = _kernels.accumulate(k_lo, k_hi, valid, rmask, 0, n_d, 1)
                     sub: list = []
-                    extract(rmask, racc, depth + 1, sub)
+                    extract(rmask, depth + 1, sub)
                     out.extend(sub[:1])  # the run's own line; its competing lines were peeled with it
                 continue
             out.append((alpha, d, cluster[idx], cluster[idx]))
         return v1
 
     hyps: list = []
-    v1 = extract(np.ones(len(cluster), dtype=bool), acc_all, 0, hyps)
+    v1 = extract(np.ones(len(cluster), dtype=bool), 0, hyps)
     if not hyps:
         return None
     alphas = [h[0] for h in hyps]
