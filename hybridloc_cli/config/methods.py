@@ -218,6 +218,8 @@ class AMCLConfig(_Section):
     ``min_particles`` and ``max_particles`` with error ``pf_err`` at quantile ``pf_z`` over bins of
     ``kld_bin_m`` × ``kld_bin_m`` × ``kld_bin_deg``; the filter updates only after the odometry moved
     ``update_min_d`` or turned ``update_min_a`` since the last update (nav2 defaults 0.25 m, 0.2 rad).
+    Random-particle recovery is off by default, as in nav2 (``recovery_alpha_slow = recovery_alpha_fast = 0``);
+    on the Intel log it lets a few lucky random particles capture the estimate.
     ``likelihood.resolution_m`` applies to building maps; an occupancy grid uses its own resolution.
     """
 
@@ -226,8 +228,8 @@ class AMCLConfig(_Section):
     pf_err: float = Field(0.01, gt=0, lt=1, description="KLD error bound ε")
     pf_z: float = Field(0.99, gt=0.5, lt=1, description="KLD quantile 1 − δ")
     resample_interval: int = Field(1, ge=1, description="filter updates between resamplings")
-    recovery_alpha_slow: float = Field(0.001, ge=0, le=1, description="long-term weight average rate (0 = off)")
-    recovery_alpha_fast: float = Field(0.1, ge=0, le=1, description="short-term weight average rate (0 = off)")
+    recovery_alpha_slow: float = Field(0.0, ge=0, le=1, description="long-term likelihood average rate (0 = off)")
+    recovery_alpha_fast: float = Field(0.0, ge=0, le=1, description="short-term likelihood average rate (0 = off)")
     update_min_d: float = Field(0.25, ge=0, description="translation that triggers a filter update (m)")
     update_min_a: float = Field(0.2, ge=0, description="rotation that triggers a filter update (rad)")
     kld_bin_m: float = Field(0.5, gt=0)
@@ -237,7 +239,10 @@ class AMCLConfig(_Section):
     )
     cluster_radius_m: float = Field(0.5, gt=0, description="particles this close to the heaviest bin's mean")
     init_particles: int | None = Field(None, ge=1, description="particles drawn in the first prior (max)")
-    motion: MotionConfig = Field(default_factory=lambda: MotionConfig(alpha1=0.05, alpha2=0.01, alpha3=0.02, alpha4=0.01))
+    motion: MotionConfig = Field(
+        default_factory=lambda: MotionConfig(alpha1=0.2, alpha2=0.2, alpha3=0.2, alpha4=0.2),
+        description="nav2_amcl's default alpha1..alpha4 (0.2 each)",
+    )
     likelihood: LikelihoodConfig = Field(default_factory=_amcl_likelihood)
 
 

@@ -461,8 +461,9 @@ def build_from_scans(
 
     Each beam marks the cells along its ray as free (``l_free``) and its end cell as occupied (``l_occ``);
     beams without a return (``inf``) or longer than ``max_range_m`` mark free space up to ``max_range_m`` only.
-    Ray cells are sampled at half-cell steps for all beams at once (a vectorised equivalent of Bresenham's
-    line drawing) and accumulated with ``numpy.add.at``, each cell counted once per beam.
+    Rays are sampled every 0.7 cell, all beams of a chunk at once (a vectorised stand-in for Bresenham's line
+    drawing that may skip a cell the ray only grazes), and accumulated with ``numpy.bincount``, each cell
+    counted once per beam (its end cell once per scan).
 
     Parameters
     ----------
@@ -488,30 +489,47 @@ def build_from_scans(
     w = int(np.ceil((xs.max() + margin_m - x0) / resolution_m))
     h = int(np.ceil((ys.max() + margin_m - y0) / resolution_m))
     logodds = np.zeros((h, w), dtype=np.float32)
-    step = 0.5 * resolution_m
+    step = 0.7 * resolution_m
 
-    def cell(x, y):
-        c = np.floor((x - x0) / resolution_m).astype(np.int64)
-        r = np.floor((y - y0) / resolution_m).astype(np.int64)
-        ok = (r >= 0) & (r < h) & (c >= 0) & (c < w)
-        return r[ok], c[ok]
-
-    # free space: per scan, all beams together (memory stays at M × samples)
-    for k in range(n):
-        lengths = rr[k] - resolution_m  # stop short of the hit cell
-        ns = int(np.ceil(max(lengths.max(), 0.0) / step))
-        if ns == 0:
-            continue
-        t = np.arange(ns) * step
-        mask = t[None, :] < lengths[:, None]
-        px = poses[k, 0] + t[None, :] * np.cos(world_ang[k])[:, None]
-        py = poses[k, 1] + t[None, :] * np.sin(world_ang[k])[:, None]
-        r, c = cell(px[mask], py[mask])
-        flat = np.unique(r * w + c)
-        logodds.ravel()[flat] += l_free
-        rh, ch = cell(ex[k][hit[k]], ey[k][hit[k]])
-        flat_h = np.unique(rh * w + ch)
-        logodds.ravel()[flat_h] += l_occ
+    # free space: every beam sampled every 0.7 cell up to one cell short of its end, in chunks of beams
+    # (np.repeat lays the variable-length rays end to end); a sample counts when it enters a new cell of its beam
+    hw = h * w
+    lengths = np.maximum(rr - resolution_m, 0.0).ravel()
+    counts = np.ceil(lengths / step).astype(np.int64)
+    ang_flat = world_ang.ravel()
+    free_hits = np.zeros(hw, dtype=np.int64)
+    budget = 4_000_000
+    b0 = 0
+    cum = np.cumsum(counts)
+    while b0 < len(counts):
+        base = cum[b0 - 1] if b0 else 0
+        b1 = int(np.searchsorted(cum, base + budget, side="right"))
+        b1 = max(b1, b0 + 1)
+        cnt = counts[b0:b1]
+        tot = int(cnt.sum())
+        if tot:
+            seg = np.repeat(np.arange(b0, b1), cnt)
+            starts = np.repeat(np.cumsum(cnt) - cnt, cnt)
+            t = (np.arange(tot) - starts) * step
+            k = seg // m
+            px = poses[k, 0] + t * np.cos(ang_flat[seg])
+            py = poses[k, 1] + t * np.sin(ang_flat[seg])
+            c = np.floor((px - x0) / resolution_m).astype(np.int64)
+            r = np.floor((py - y0) / resolution_m).astype(np.int64)
+            ok = (r >= 0) & (r < h) & (c >= 0) & (c < w)
+            flat = r * w + c
+            new = np.ones(tot, dtype=bool)
+            new[1:] = (flat[1:] != flat[:-1]) | (seg[1:] != seg[:-1])
+            free_hits += np.bincount(flat[ok & new], minlength=hw)
+        b0 = b1
+    logodds += (l_free * free_hits).reshape(h, w).astype(np.float32)
+    # end cells: once per scan
+    ks, bs = np.nonzero(hit)
+    hc = np.floor((ex[ks, bs] - x0) / resolution_m).astype(np.int64)
+    hr = np.floor((ey[ks, bs] - y0) / resolution_m).astype(np.int64)
+    ok = (hr >= 0) & (hr < h) & (hc >= 0) & (hc < w)
+    keys = np.unique(ks[ok] * hw + hr[ok] * w + hc[ok])
+    logodds += (l_occ * np.bincount(keys % hw, minlength=hw)).reshape(h, w).astype(np.float32)
     np.clip(logodds, -l_clamp, l_clamp, out=logodds)
     seen = logodds != 0
     p = 1.0 - 1.0 / (1.0 + np.exp(logodds))
@@ -558,15 +576,13 @@ def rasterize_segments(
         return np.round((np.asarray(p) - [x0, y0]) * scale - 0.5 * (1 << shift)).astype(np.int64)
 
     if free_polygons is not None:
-        from shapely.geometry import MultiPolygon, Polygon
+        import shapely
 
-        geoms = free_polygons.geoms if isinstance(free_polygons, MultiPolygon) else [free_polygons]
-        for g in geoms:
-            if not isinstance(g, Polygon) or g.is_empty:
-                continue
-            cv2.fillPoly(free, [to_px(np.asarray(g.exterior.coords)[:, :2]).astype(np.int32)], 1, shift=shift)
-            for ring in g.interiors:
-                cv2.fillPoly(free, [to_px(np.asarray(ring.coords)[:, :2]).astype(np.int32)], 0, shift=shift)
+        # exactly the cells whose centre lies inside the free space (cv2.fillPoly would add its edge pixels)
+        cx = x0 + (np.arange(w) + 0.5) * resolution_m
+        cy = y0 + (np.arange(h) + 0.5) * resolution_m
+        gx, gy = np.meshgrid(cx, cy)
+        free = shapely.contains_xy(free_polygons, gx, gy).astype(np.uint8)
     thick = max(1, int(round(thickness_m / resolution_m)))
     for p, q in zip(to_px(a1), to_px(a2), strict=True):
         cv2.line(occ, tuple(int(v) for v in p), tuple(int(v) for v in q), 1, thickness=thick, shift=shift)
@@ -598,6 +614,39 @@ def _miter_offset(xy: np.ndarray, dist: float) -> np.ndarray:
     bad = denom <= 0.5  # turns sharper than 120°: plain normal offset
     off[bad] = n_next[bad]
     return xy + dist * off
+
+
+def _refined_polygon(contour: np.ndarray, approx: np.ndarray) -> np.ndarray | None:
+    """Vertices (K, 2) of a Douglas–Peucker polygon refined to sub-cell accuracy: each edge is replaced by the
+    total-least-squares line of the contour pixels it simplifies, each vertex by the intersection of its two
+    edges' lines (kept as is where they are nearly parallel or the intersection moves it by > 2 cells).
+    ``contour`` (N, 2) and ``approx`` (K, 2) in pixel coordinates (col, row)."""
+    n, k = len(contour), len(approx)
+    if k < 3:
+        return approx.astype(float) if k else None
+    key = {(int(c), int(r)): i for i, (c, r) in enumerate(contour)}
+    idx = np.array([key.get((int(c), int(r)), -1) for c, r in approx])
+    if np.any(idx < 0):
+        return approx.astype(float)
+    lines = []
+    for e in range(k):  # a loop over the polygon's edges (tens), not over points
+        i0, i1 = idx[e], idx[(e + 1) % k]
+        seg = np.arange(i0, i1 + 1) if i1 >= i0 else np.r_[np.arange(i0, n), np.arange(0, i1 + 1)]
+        pts = contour[seg].astype(float)
+        c = pts.mean(axis=0)
+        _, _, vt = np.linalg.svd(pts - c, full_matrices=False)
+        lines.append((c, vt[0]))  # point on the line, direction
+    out = approx.astype(float).copy()
+    for v in range(k):
+        (p1, d1), (p2, d2) = lines[v - 1], lines[v]
+        a = np.array([d1, -d2]).T
+        if abs(np.linalg.det(a)) < 0.1:  # nearly parallel edges: keep the DP vertex
+            continue
+        t = np.linalg.solve(a, p2 - p1)[0]
+        q = p1 + t * d1
+        if np.linalg.norm(q - out[v]) <= 2.0:
+            out[v] = q
+    return out
 
 
 def walls_to_building_map(
@@ -652,8 +701,8 @@ def walls_to_building_map(
     hier = hierarchy[0]
 
     def ring(cnt: np.ndarray, material_left_ccw: bool) -> np.ndarray | None:
-        approx = cv2.approxPolyDP(cnt, tol_px, True)[:, 0, :].astype(float)
-        if len(approx) < 3:
+        approx = _refined_polygon(cnt[:, 0, :], cv2.approxPolyDP(cnt, tol_px, True)[:, 0, :])
+        if approx is None or len(approx) < 3:
             return None
         xy = grid.cell_to_world(approx[:, 1] - 1.0, approx[:, 0] - 1.0)
         area2 = np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1])
