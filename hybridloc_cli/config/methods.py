@@ -248,7 +248,8 @@ class AMCLConfig(_Section):
 
 class IAMCLConfig(_Section):
     """Iterative AMCL (Chung & Lin 2022, as the fusion paper describes it): AMCL updated more often, and while
-    its confidence — the weight share of the heaviest particle cluster — is below ``confidence_threshold``,
+    its confidence — the normalised effective sample size ESS/N of the weighted particles — is below
+    ``confidence_threshold``,
     the update is repeated on the same scan (up to ``max_iterations``) with the particle set grown by
     ``particle_growth`` (up to ``base.max_particles``) and roughened by ``roughening_m`` / ``roughening_deg``."""
 

@@ -146,7 +146,7 @@ class AMCLLocalizer(Localizer):
     name = "amcl"
     requires = frozenset({"scan", "prior", "odometry", "map"})
     stages = ("scan", "predict", "weight", "resample")
-    extra_columns = ("particles", "kld_bins", "updated", "confidence", "std_m", "location")
+    extra_columns = ("particles", "kld_bins", "updated", "confidence", "ess_fraction", "std_m", "location")
     stateful = True
 
     def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
@@ -161,6 +161,7 @@ class AMCLLocalizer(Localizer):
         self.w_fast = 0.0
         self.updates = 0
         self.last = None  # ClusterEstimate of the last update (local frame)
+        self.ess_fraction = 1.0  # effective sample size / N of the last update, before resampling
         self._free_xy: np.ndarray | None = None
 
     @classmethod
@@ -267,12 +268,13 @@ class AMCLLocalizer(Localizer):
         times["weight"] = t3 - t2
         self.updates += 1
         est_before = cluster_estimate(self.particles, self.weights, self.cfg)
+        self.ess_fraction = effective_sample_size(self.weights) / len(self.weights)
         k = -1
         if self.updates % self.cfg.resample_interval == 0:
             k = self._resample(frame, p_random)
         times["resample"] = time.perf_counter() - t3
         self.last = est_before
-        return {"kld_bins": k, "ess": effective_sample_size(self.weights)}
+        return {"kld_bins": k, "ess_fraction": self.ess_fraction}
 
     def moved_enough(self) -> bool:
         d = float(np.hypot(self.pending[0], self.pending[1]))
@@ -309,6 +311,7 @@ class AMCLLocalizer(Localizer):
                 "kld_bins": extra.get("kld_bins", ""),
                 "updated": bool(updated),
                 "confidence": self.last.weight,
+                "ess_fraction": self.ess_fraction,
                 "std_m": self.last.std_m,
                 "location": frame.extras.get("location", ""),
             },

@@ -5,15 +5,16 @@ confidence is low, at a computational cost the paper measures as ≈ 19× AMCL's
 Here, on top of :class:`~hybridloc_cli.methods.amcl.AMCLLocalizer` with its own configuration
 (``iamcl.base``, by default updating every 5 cm / 0.05 rad instead of 25 cm / 0.2 rad):
 
-* after each AMCL update, the confidence is the weight share of the heaviest particle cluster
-  (:func:`~hybridloc_cli.methods.amcl.cluster_estimate`);
+* after each AMCL update, the confidence is the normalised effective sample size ``ESS / N`` of the weighted
+  particles (Kish's ``1 / Σ w²``, before resampling): close to 1 when the particles agree with the scan as the
+  motion model predicted, small when the scan picks out few of them (a surprise, an ambiguity);
 * while it is below ``confidence_threshold`` and fewer than ``max_iterations`` updates were made on this scan,
   the particle set is grown by ``particle_growth`` (resampled from the current weights, up to
   ``base.max_particles``), roughened (Gaussian jitter ``roughening_m`` / ``roughening_deg``, so that
   repeated updates on one scan explore instead of collapsing), weighted with the same scan and KLD-resampled.
 
-The original IAMCL's exact trigger is not given in the fusion paper; the cluster-weight confidence is our
-reading (docs/indoor.md).
+The original IAMCL's exact trigger is not given in the fusion paper; the ESS confidence is our reading
+(docs/indoor.md).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import numpy as np
 from ..config.methods import AMCLConfig, IAMCLConfig
 from ..types import Frame, wrap_angle
 from .amcl import AMCLLocalizer, cluster_estimate
+from .particles import effective_sample_size
 from .base import MethodContext
 
 
@@ -47,7 +49,7 @@ class IAMCLLocalizer(AMCLLocalizer):
         ic = self.icfg
         it = 1
         t0 = time.perf_counter()
-        while self.last.weight < ic.confidence_threshold and it < ic.max_iterations:
+        while self.ess_fraction < ic.confidence_threshold and it < ic.max_iterations:
             n = min(int(np.ceil(len(self.particles) * ic.particle_growth)), self.cfg.max_particles)
             idx = self.rng.choice(len(self.particles), size=n, p=self.weights)
             p = self.particles[idx].copy()
@@ -57,6 +59,7 @@ class IAMCLLocalizer(AMCLLocalizer):
             self.weights = np.full(n, 1.0 / n)
             self._weight(xy)
             self.last = cluster_estimate(self.particles, self.weights, self.cfg)
+            self.ess_fraction = effective_sample_size(self.weights) / n
             self._resample(frame, 0.0)
             it += 1
         times["weight"] = times.get("weight", 0.0) + time.perf_counter() - t0

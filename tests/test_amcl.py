@@ -1,0 +1,186 @@
+"""AMCL / IAMCL: the KLD bound and the particle count it gives, tracking on an occupancy grid and on a facade map,
+the real Intel log's reference poses, the per-update time at 10 000 particles."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.stats import norm
+from shapely.geometry import box
+
+from hybridloc_cli.config import RunConfig, build_config
+from hybridloc_cli.maps.occupancy import occupancy_to_building_map, rasterize_segments
+from hybridloc_cli.methods import METHODS, MethodContext
+from hybridloc_cli.methods.amcl import AMCLLocalizer, kld_bound, kld_sample
+from hybridloc_cli.methods.iamcl import IAMCLLocalizer
+from hybridloc_cli.sensors import get_profile
+from hybridloc_cli.simulation.indoor_world import cast_rays, wall_segments
+from hybridloc_cli.types import Building, BuildingMap, Facades, Frame, Odometry, Pose2, Prior, Scan
+
+
+def test_kld_bound_by_hand():
+    z = norm.ppf(0.99)
+    for k in (2, 10, 100):
+        a = 2 / (9 * (k - 1))
+        assert kld_bound(k, 0.05, 0.99) == pytest.approx((k - 1) / 0.1 * (1 - a + np.sqrt(a) * z) ** 3)
+    assert kld_bound(1, 0.05, 0.99) == 1.0
+    assert np.all(np.diff(kld_bound(np.arange(1, 500), 0.01, 0.99)) > 0)
+
+
+def test_particle_count_adapts_to_the_spread():
+    cfg = RunConfig().amcl
+    rng = np.random.default_rng(0)
+    # a cloud inside one KLD bin (0.5 m × 0.5 m × 10°, yaw bins counted from −π)
+    yc = -np.pi + 18.5 * np.deg2rad(cfg.kld_bin_deg)
+    tight = np.column_stack(
+        [rng.normal(0.25, 0.03, 5000), rng.normal(0.25, 0.03, 5000), rng.normal(yc, 0.01, 5000)]
+    )
+    wide = np.column_stack([rng.uniform(-10, 10, 5000), rng.uniform(-10, 10, 5000), rng.uniform(-3, 3, 5000)])
+    w = np.full(5000, 1 / 5000)
+    n_tight = len(kld_sample(tight, w, cfg, rng)[0])
+    n_wide, k_wide = kld_sample(wide, w, cfg, rng)
+    assert n_tight == cfg.min_particles  # one bin: the lower clamp
+    assert len(n_wide) == cfg.max_particles  # > 1000 bins: the bound exceeds the maximum
+    mid = np.column_stack([rng.normal(0, 0.3, 5000), rng.normal(0, 0.3, 5000), rng.normal(0, 0.1, 5000)])
+    n_mid, k_mid = kld_sample(mid, w, cfg, rng)
+    assert cfg.min_particles < len(n_mid) < cfg.max_particles
+    # the prefix is exactly the first one that meets the bound of the bins it occupies
+    assert len(n_mid) >= kld_bound(k_mid, cfg.pf_err, cfg.pf_z) - 1
+
+
+# ---- a small world: a room with a pillar, scans ray-cast from a known trajectory -------------------------
+FREE = box(0, 0, 8, 5).difference(box(3.0, 2.0, 3.6, 2.6))
+A1, A2 = wall_segments(FREE)
+ANG = np.deg2rad(np.arange(-180.0, 180.0, 1.0))
+
+
+def _frames(n=40, seed=0, noise=0.01):
+    rng = np.random.default_rng(seed)
+    out, prev = [], None
+    for i in range(n):
+        t = i / n
+        pose = np.array([1.5 + 5.0 * t, 1.0 + 0.8 * np.sin(3 * t), 0.3 * np.cos(3 * t)])
+        r, _ = cast_rays(pose[:2], np.c_[np.cos(pose[2] + ANG), np.sin(pose[2] + ANG)], A1, A2, max_range=16)
+        r = r + rng.normal(0, noise, len(r))
+        ok = np.isfinite(r)
+        pts = np.zeros((ok.sum(), 3))
+        pts[:, 0], pts[:, 1] = r[ok] * np.cos(ANG[ok]), r[ok] * np.sin(ANG[ok])
+        odo = None
+        if prev is not None:
+            c, s = np.cos(prev[2]), np.sin(prev[2])
+            d = pose[:2] - prev[:2]
+            odo = Odometry(np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], pose[2] - prev[2]]), 0.2)
+        prior = Prior(i, 0.2 * i, pose[0] + 0.2, pose[1] - 0.15, pose[2] + 0.05, 0.5, np.deg2rad(10))
+        out.append(Frame(i, 0.2 * i, Scan(pts, 0.2 * i, ranges=r, angles=ANG), prior, Pose2(*pose), odo))
+        prev = pose
+    return out
+
+
+def _ctx(cfg=None, occupancy=True):
+    cfg = cfg or RunConfig()
+    grid = rasterize_segments(A1, A2, (-0.5, -0.5, 8.5, 5.5), 0.05, free_polygons=FREE)
+    bmap = occupancy_to_building_map(grid, cfg.map)
+    if not occupancy:  # a facade map (the outdoor path): the same walls as Facades, no grid
+        bmap = BuildingMap(
+            "local", "test", "test", (Building("b", FREE),), Facades(A1, A2, np.zeros(len(A1), int))
+        )
+    return MethodContext(
+        cfg,
+        get_profile("rplidar"),
+        "local",
+        frozenset({"scan", "prior", "odometry", "truth"}),
+        map=bmap,
+        occupancy=grid if occupancy else None,
+    )
+
+
+@pytest.mark.parametrize("occupancy", [True, False], ids=["occupancy-grid", "facade-map"])
+def test_amcl_tracks_and_shrinks_its_particle_set(occupancy):
+    cfg = build_config({"amcl": {"update_min_d": 0.0, "update_min_a": 0.0}})
+    loc = AMCLLocalizer(_ctx(cfg, occupancy), np.random.default_rng(1))
+    errs, counts = [], []
+    frames = _frames()
+    loc._initialise(frames[0])
+    assert len(loc.particles) == cfg.amcl.max_particles  # drawn uniformly in the first prior
+    loc.particles = None
+    for f in frames:
+        e = loc.process(f)
+        errs.append(np.hypot(e.x - f.truth.x, e.y - f.truth.y))
+        counts.append(e.extra["particles"])
+    assert counts[-1] < 0.3 * cfg.amcl.max_particles  # KLD shrinks the set once it has converged
+    assert np.mean(errs[10:]) < 0.05 and np.max(errs[10:]) < 0.15
+
+
+def test_amcl_waits_for_update_min_d():
+    cfg = build_config({"amcl": {"update_min_d": 0.5, "update_min_a": 1.0}})
+    loc = AMCLLocalizer(_ctx(cfg), np.random.default_rng(1))
+    updated = [loc.process(f).extra["updated"] for f in _frames(20)]
+    # 0.13–0.3 m per frame: an update every two to four frames, the first frame always
+    assert updated[0] and 3 <= sum(updated) <= 10
+
+
+def test_iamcl_repeats_updates_while_confidence_is_low():
+    cfg = build_config({"iamcl": {"base": {"update_min_d": 0.0, "update_min_a": 0.0}}})
+    loc = IAMCLLocalizer(_ctx(cfg), np.random.default_rng(2))
+    frames = [replace(f, prior=replace(f.prior, pos_radius_m=1.5, yaw_radius_rad=0.6)) for f in _frames(15)]
+    est = [loc.process(f) for f in frames]
+    it = [e.extra["iterations"] for e in est]
+    # the first scan picks out a few of the particles spread over the prior box: low ESS, repeated updates
+    assert it[0] > 1
+    # every repetition stops at the confidence threshold or at max_iterations
+    for e in est:
+        assert e.extra["ess_fraction"] >= cfg.iamcl.confidence_threshold or (
+            e.extra["iterations"] == cfg.iamcl.max_iterations
+        )
+    assert np.hypot(est[-1].x - 1.5 - 5.0 * 14 / 15, 0) < 1.0
+    assert METHODS["amcl"] is AMCLLocalizer and METHODS["iamcl"] is IAMCLLocalizer
+
+
+def test_update_time_at_10000_particles():
+    """Brief target: ≤ 40 ms per AMCL update at 10 000 particles (60 beams, likelihood field)."""
+    cfg = build_config({"amcl": {"update_min_d": 0.0, "update_min_a": 0.0, "min_particles": 10000}})
+    loc = AMCLLocalizer(_ctx(cfg), np.random.default_rng(3))
+    frames = _frames(12)
+    loc.process(frames[0])
+    times = []
+    for f in frames[1:]:
+        t = time.perf_counter()
+        e = loc.process(f)
+        times.append(time.perf_counter() - t)
+        assert e.extra["particles"] == 10000
+    assert np.median(times) <= 0.040, f"median update {np.median(times) * 1e3:.1f} ms"
+
+
+def test_amcl_tracks_the_intel_reference(real_data):
+    """AMCL on the real Intel log, map built from its SLAM-corrected reference poses, odometry = reference
+    motion + the default seeded noise: it follows the reference (measured: mean 0.10 m, median 0.07 m over
+    all 910 scans, seed 0); here the first 300 scans."""
+    from hybridloc_cli.datasets import detect, open_dataset
+
+    cfg = RunConfig()
+    ds = open_dataset(
+        detect(real_data / "radish_carmen_corrected_logs" / "intel-corrected.log.gz"),
+        cfg,
+        "local",
+        np.random.default_rng(0),
+    )
+    grid = ds.occupancy
+    ctx = MethodContext(
+        cfg,
+        get_profile("rplidar"),
+        "local",
+        ds.provides,
+        map=occupancy_to_building_map(grid, cfg.map),
+        occupancy=grid,
+    )
+    loc = AMCLLocalizer(ctx, np.random.default_rng(0))
+    err = []
+    for i in range(300):
+        f = ds[i]
+        e = loc.process(f)
+        err.append(np.hypot(e.x - f.truth.x, e.y - f.truth.y))
+    err = np.asarray(err)
+    assert np.median(err) < 0.12 and np.mean(err[20:]) < 0.25 and (err[20:] < 0.5).mean() > 0.95
