@@ -60,6 +60,7 @@ class HybridConfig(_Section):
     )
     max_range_m: float = Field(60.0, gt=0, description="ignore returns farther than this (m)")
     max_boxes: int = Field(20000, ge=100, description="keep at most this many boxes (a subset, never shrunk)")
+    max_boxes_per_facade: int = Field(1000, ge=50, description="iHT on at most this many boxes of a cluster")
     max_facade_distance_m: float = Field(70.0, gt=0)
     polygon_mode: Literal["paper", "rigorous"] = Field(
         "rigorous", description="paper: stripes at α_mid; rigorous: widened for the lever arm of [θ]"

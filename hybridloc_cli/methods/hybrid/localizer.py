@@ -69,6 +69,7 @@ def hough_params(cfg: HybridConfig) -> HoughParams:
         significance=float(h["significance"]),
         min_support=int(h["min_support"]),
         min_length_m=float(h["min_facade_length_m"]),
+        max_boxes=int(cfg.max_boxes_per_facade),
     )
 
 
