@@ -71,6 +71,9 @@ class HybridConfig(_Section):
     lm_initial_damping: float = Field(1e-3, gt=0)
     lm_damping_increase: float = Field(10.0, gt=1)
     lm_max_damping: float = Field(1e12, gt=0)
+    unbounded_solver: Literal["lm", "scipy-lm"] = Field(
+        "lm", description="unbounded: the bounded LM without bounds, or MINPACK (scipy least_squares 'lm')"
+    )
     max_points_per_facade: int = Field(400, ge=10, description="residual points kept per matched facade")
 
 

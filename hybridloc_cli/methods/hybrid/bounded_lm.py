@@ -10,8 +10,13 @@ the local frame)::
 * :func:`bounded_lm` — Levenberg–Marquardt whose every iterate stays in the feasible set Φ × [θ]: a step
   that would leave it is recomputed with a higher damping factor (the paper's modification), until it fits or
   the damping exceeds its limit (then the iterate stays where it is). Starts inside the set.
-* :func:`unbounded_lm` — the same residuals and association, solved by plain LM
-  (``scipy.optimize.least_squares(method="lm")``, MINPACK), the paper's comparison.
+* :func:`unbounded_lm` — the same residuals and association, solved by plain LM, the paper's comparison:
+  by default the very same iteration as :func:`bounded_lm` with the bound check removed (so the two differ
+  only in the bounds, as in the paper's Tables I–III), or ``solver="scipy-lm"``:
+  ``scipy.optimize.least_squares(method="lm")`` (MINPACK). With a single matched facade the position along it
+  is unobservable; MINPACK then drifts along that null direction (measured: 0.9–136 km on frames of a
+  simulated drive), which says more about MINPACK's handling of rank deficiency than about bounds, so it is
+  not the default. Marquardt's damping by ``diag(JᵀJ)`` does not move in directions with no gradient.
 """
 
 from __future__ import annotations
@@ -57,7 +62,7 @@ class LMResult:
 def bounded_lm(
     problem: Problem,
     p0: np.ndarray,
-    region: HalfPlanes,
+    region: HalfPlanes | None,
     theta_lo: float,
     theta_hi: float,
     *,
@@ -67,9 +72,12 @@ def bounded_lm(
     max_damping: float = 1e12,
     tol: float = 1e-10,
 ) -> LMResult:
-    """LM inside ``region`` (position half-planes) × [theta_lo, theta_hi]; ``p0`` must lie inside."""
+    """LM inside ``region`` (position half-planes) × [theta_lo, theta_hi]; ``p0`` must lie inside.
+    ``region=None`` removes the bounds (plain LM)."""
 
     def inside(p):
+        if region is None:
+            return True
         return bool(region.contains(p[None, :2])[0]) and theta_lo <= p[2] <= theta_hi
 
     p = np.asarray(p0, dtype=float).copy()
@@ -111,8 +119,12 @@ def bounded_lm(
     return LMResult(p, cost, it, outside)
 
 
-def unbounded_lm(problem: Problem, p0: np.ndarray, *, max_iterations: int = 50) -> LMResult:
-    """Plain LM (MINPACK via scipy) on the same residuals."""
+def unbounded_lm(problem: Problem, p0: np.ndarray, *, max_iterations: int = 50, solver: str = "lm",
+                 **lm_options) -> LMResult:
+    """Plain LM on the same residuals: ``solver="lm"`` (the bounded iteration without bounds) or
+    ``"scipy-lm"`` (MINPACK)."""
+    if solver == "lm":
+        return bounded_lm(problem, p0, None, -np.inf, np.inf, max_iterations=max_iterations, **lm_options)
     if len(problem.points) < 3:
         return LMResult(np.asarray(p0, float), float("nan"), 0, 0)
     res = least_squares(

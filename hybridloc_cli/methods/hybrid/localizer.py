@@ -252,6 +252,10 @@ def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int) -> tuple[list[Mat
     return matches, dropped
 
 
+def _lm_options(h: HybridConfig) -> dict[str, float]:
+    return {"damping": h.lm_initial_damping, "increase": h.lm_damping_increase, "max_damping": h.lm_max_damping}
+
+
 def _cache(ctx: MethodContext) -> OrderedDict:
     return ctx.extra.setdefault("_hybrid_sets", OrderedDict())
 
@@ -317,10 +321,7 @@ class HybridLocalizer(_IntervalMethod):
         res = bounded_lm(
             self.pipeline.problem(fs, p0), p0, HalfPlanes(region.normals, region.offsets),
             float(theta_iv.lo), float(theta_iv.hi),
-            max_iterations=self.ctx.config.hybrid.lm_max_iterations,
-            damping=self.ctx.config.hybrid.lm_initial_damping,
-            increase=self.ctx.config.hybrid.lm_damping_increase,
-            max_damping=self.ctx.config.hybrid.lm_max_damping,
+            max_iterations=self.ctx.config.hybrid.lm_max_iterations, **_lm_options(self.ctx.config.hybrid),
         )
         stages["optimize"] = time.perf_counter() - t0
         lo = fs.theta.normalized()
@@ -352,7 +353,9 @@ class UnboundedLocalizer(_IntervalMethod):
             p0 = np.array([c[0], c[1], float(theta_iv.mid)])
         else:  # the set is empty, but the association exists: start from the prior
             p0 = np.array([0.0, 0.0, fs.prior.yaw])
-        res = unbounded_lm(self.pipeline.problem(fs, p0), p0, max_iterations=self.ctx.config.hybrid.lm_max_iterations)
+        h = self.ctx.config.hybrid
+        res = unbounded_lm(self.pipeline.problem(fs, p0), p0, max_iterations=h.lm_max_iterations,
+                           solver=h.unbounded_solver, **_lm_options(h) if h.unbounded_solver == "lm" else {})
         stages["optimize"] = time.perf_counter() - t0
         return Estimate(
             frame.index, frame.timestamp_s, "ok",
