@@ -248,7 +248,8 @@ def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int) -> tuple[list[Mat
             continue
         # the line belongs to one facade of the group, and any member's line may be the true one: hull them
         best = usable[int(np.argmax([lines[i].votes for i in usable]))]
-        matches.append(Match(tuple(sorted(set(fids))), _merge([lines[i] for i in members], lines[best])))
+        others = sorted(set(fids) - {lines[best].facade})
+        matches.append(Match((lines[best].facade, *others), _merge([lines[i] for i in members], lines[best])))
     return matches, dropped
 
 

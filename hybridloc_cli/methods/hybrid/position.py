@@ -54,7 +54,8 @@ HALF_PI = Interval(np.nextafter(0.5 * np.pi, -np.inf), np.nextafter(0.5 * np.pi,
 
 @dataclass(frozen=True)
 class Match:
-    """A local line and the facade(s) it belongs to (indices into the map's facades; one of them is right)."""
+    """A local line and the facade(s) it belongs to (indices into the map's facades; one of them is right;
+    the first is the one the line was extracted for)."""
 
     facades: tuple[int, ...]
     line: LocalLine
@@ -182,7 +183,9 @@ def _stripes_rigorous(
 
 
 def _stripes_paper(facades: Facades, matches: list[Match], boxes: Boxes2D, origin: np.ndarray) -> HalfPlanes:
-    owner, fids = _pairs(matches)
+    # one line, one facade, as in the paper: the facade the line was extracted for
+    owner = np.arange(len(matches))
+    fids = np.array([m.facade for m in matches], dtype=np.int64)
     fp = facade_params(facades, fids, origin)
     dl = _line_intervals(matches, "d", owner)
     au = _line_intervals(matches, "alpha", owner) + HALF_PI
