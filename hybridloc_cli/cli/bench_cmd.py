@@ -1,0 +1,59 @@
+"""``hybridloc bench``: wall and CPU time per frame and per stage of each method, beside our targets and the
+papers' timings (a benchmark: it measures and prints, it does not fail on a slow machine)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+
+def _names(value: str | None, param: str) -> list[str] | None:
+    if value is None:
+        return None
+    names = [v.strip() for v in value.split(",") if v.strip()]
+    if not names:
+        raise click.BadParameter("expected at least one name", param_hint=param)
+    return names
+
+
+@click.command("bench")
+@click.option("--format", "fmt", type=click.Choice(["text", "json"]), default="text", show_default=True,
+              help="Text tables, or one JSON object for machines.")
+@click.option("--frames", type=click.IntRange(min=1), default=10, show_default=True,
+              help="Timed frames per suite (the real KITTI scans give at most 9).")
+@click.option("--methods", help="Comma-separated subset of hybrid, unbounded, mcl, ekf, amcl, iamcl.")
+@click.option("--suites", help="Comma-separated subset of kitti, simulated, indoor (default: all).")
+@click.option("--repeat", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Passes over the frames (a fresh localizer each).")
+@click.option("--data", "data_dir", type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="Root of the real data (default: $HYBRIDLOC_DATA, else ../shared/data).")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.pass_context
+def bench_cmd(ctx, fmt, frames, methods, suites, repeat, data_dir, seed):
+    """Time every method and its stages on real KITTI scans, simulated HDL-64 frames and the indoor
+    scenario; print the medians next to the targets and the papers' values."""
+    from ..errors import ConfigError
+    from ..evaluation.bench import bench, render_text
+
+    quiet = (ctx.find_root().obj or {}).get("quiet", False)
+    try:
+        res = bench(
+            frames=frames,
+            methods=_names(methods, "--methods"),
+            suites=_names(suites, "--suites"),
+            repeat=repeat,
+            data=data_dir,
+            seed=seed,
+            progress=None if quiet else (lambda line: click.echo(line, err=True)),
+        )
+    except ConfigError as exc:
+        opt = str(exc).split(":", 1)[0]
+        if opt in ("--methods", "--suites"):
+            raise click.BadParameter(str(exc).split(": ", 1)[-1], param_hint=opt) from None
+        raise
+    if fmt == "json":
+        click.echo(json.dumps(res, indent=2))
+    else:
+        click.echo(render_text(res), nl=False)
