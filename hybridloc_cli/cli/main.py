@@ -25,6 +25,8 @@ COMMANDS: dict[str, str] = {
     "simulate": "hybridloc_cli.cli.simulate_cmd:simulate_cmd",
     "simulate-indoor": "hybridloc_cli.cli.simulate_indoor_cmd:simulate_indoor_cmd",
     "show": "hybridloc_cli.cli.show_cmd:show_cmd",
+    "reproduce": "hybridloc_cli.cli.reproduce_cmd:reproduce_cmd",
+    "bench": "hybridloc_cli.cli.bench_cmd:bench_cmd",
 }
 
 
