@@ -19,16 +19,36 @@ def _names(value: str | None, param: str) -> list[str] | None:
 
 
 @click.command("bench")
-@click.option("--format", "fmt", type=click.Choice(["text", "json"]), default="text", show_default=True,
-              help="Text tables, or one JSON object for machines.")
-@click.option("--frames", type=click.IntRange(min=1), default=10, show_default=True,
-              help="Timed frames per suite (the real KITTI scans give at most 9).")
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(["text", "json"]),
+    default="text",
+    show_default=True,
+    help="Text tables, or one JSON object for machines.",
+)
+@click.option(
+    "--frames",
+    type=click.IntRange(min=1),
+    default=10,
+    show_default=True,
+    help="Timed frames per suite (the real KITTI scans give at most 9).",
+)
 @click.option("--methods", help="Comma-separated subset of hybrid, unbounded, mcl, ekf, amcl, iamcl.")
 @click.option("--suites", help="Comma-separated subset of kitti, simulated, indoor (default: all).")
-@click.option("--repeat", type=click.IntRange(min=1), default=1, show_default=True,
-              help="Passes over the frames (a fresh localizer each).")
-@click.option("--data", "data_dir", type=click.Path(exists=True, file_okay=False, path_type=Path),
-              help="Root of the real data (default: $HYBRIDLOC_DATA, else ../shared/data).")
+@click.option(
+    "--repeat",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Passes over the frames (a fresh localizer each).",
+)
+@click.option(
+    "--data",
+    "data_dir",
+    type=click.Path(exists=True, file_okay=False, path_type=Path),
+    help="Root of the real data (default: $HYBRIDLOC_DATA, else ../shared/data).",
+)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.pass_context
 def bench_cmd(ctx, fmt, frames, methods, suites, repeat, data_dir, seed):

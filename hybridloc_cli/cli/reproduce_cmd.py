@@ -31,8 +31,13 @@ from .options import progress_enabled
     type=click.Path(exists=True, file_okay=False, path_type=Path),
     help="Root of the real data (default: $HYBRIDLOC_DATA, else ../shared/data next to the repository).",
 )
-@click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True,
-              help="Processes per run (methods are split over them).")
+@click.option(
+    "--jobs",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Processes per run (methods are split over them).",
+)
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of every simulation and run.")
 @click.option(
     "--scenarios",

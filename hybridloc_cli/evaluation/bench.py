@@ -1,21 +1,23 @@
 """``hybridloc bench``: wall and CPU time per frame of each method and of each of its stages.
 
-A benchmark, not a timed test (DESIGN §2): it measures and prints; nothing fails on a slow machine. Three suites:
+A benchmark, not a timed test (DESIGN §2): it measures and prints; nothing fails on a slow machine. Three
+suites:
 
-* ``kitti`` — the real KITTI odometry seq. 00 scans (``kitti_odometry_seq00_drive0027``: frames 0–9, ~120 k
-  points each, HDL-64E) through the seq-00 loader of ``configs/kitti_odometry_00.yaml`` (UTM, seeded ±5 m / ±10°
-  priors, derived odometry). No building map of that area ships with the data, so the map is made from the
-  SemanticKITTI building labels (class 50) of the same scans (:func:`label_building_map`): real facade
-  geometry and counts for the timings, **not** a map to measure accuracy against.
-* ``simulated`` — a small procedural scenario simulated on the fly (HDL-64, map error ``lod2``) into a temporary
-  directory and read back through the runner like any scenario.
+* ``kitti`` — the real KITTI odometry seq. 00 scans (``kitti_odometry_seq00_drive0027``: frames 0–9,
+  ~120 k points each, HDL-64E) through the seq-00 loader of ``configs/kitti_odometry_00.yaml`` (UTM, seeded
+  ±5 m / ±10° priors, derived odometry). No building map of that area ships with the data, so the map is
+  made from the SemanticKITTI building labels (class 50) of the same scans (:func:`label_building_map`):
+  real facade geometry and counts for the timings, **not** a map to measure accuracy against.
+* ``simulated`` — a small procedural scenario simulated on the fly (HDL-64, map error ``lod2``) into a
+  temporary directory and read back through the runner like any scenario.
 * ``indoor`` — the fusion paper's targets on a short ``simulate-indoor`` drive (location A, one round trip):
   the EKF step with the images already decoded (and without the camera stage), QR detection per 640 × 480
   image, AMCL at 10 000 particles updating on every frame, and the ``indoor_all.yaml`` methods per frame.
 
-Per method the first frame is reported apart (it builds likelihood tiles, corner maps, the first particle set).
-Times are ``time.perf_counter`` (wall) and ``time.process_time`` (CPU of this process, all its threads): on a
-shared machine the wall time is inflated by other load, the CPU time much less; both are reported.
+Per method the first frame is reported apart (it builds likelihood tiles, corner maps, the first particle
+set). Times are ``time.perf_counter`` (wall) and ``time.process_time`` (CPU of this process, all its
+threads): on a shared machine the wall time is inflated by other load, the CPU time much less; both are
+reported.
 
 Library use::
 
@@ -65,25 +67,80 @@ class Target:
 
 #: Our budgets (the brief of this project) beside the papers' measurements.
 TARGETS = (
-    Target("hybrid", "hybrid per frame (HDL-64, real scans)", "kitti", "hybrid", 0.025, 0.098,
-           "interval paper §VII-A, i7-9850H, Cepton Vista drive T_1"),
-    Target("hybrid_sim", "hybrid per frame (HDL-64, simulated)", "simulated", "hybrid", 0.025, 0.098,
-           "interval paper §VII-A"),
-    Target("mcl", "mcl per frame, 400 particles (real scans)", "kitti", "mcl", 0.015, 1.3,
-           "interval paper §VII-A, MCL with 400 particles"),
-    Target("mcl_sim", "mcl per frame, 400 particles (simulated)", "simulated", "mcl", 0.015, 1.3,
-           "interval paper §VII-A"),
+    Target(
+        "hybrid",
+        "hybrid per frame (HDL-64, real scans)",
+        "kitti",
+        "hybrid",
+        0.025,
+        0.098,
+        "interval paper §VII-A, i7-9850H, Cepton Vista drive T_1",
+    ),
+    Target(
+        "hybrid_sim",
+        "hybrid per frame (HDL-64, simulated)",
+        "simulated",
+        "hybrid",
+        0.025,
+        0.098,
+        "interval paper §VII-A",
+    ),
+    Target(
+        "mcl",
+        "mcl per frame, 400 particles (real scans)",
+        "kitti",
+        "mcl",
+        0.015,
+        1.3,
+        "interval paper §VII-A, MCL with 400 particles",
+    ),
+    Target(
+        "mcl_sim",
+        "mcl per frame, 400 particles (simulated)",
+        "simulated",
+        "mcl",
+        0.015,
+        1.3,
+        "interval paper §VII-A",
+    ),
     Target("ekf", "ekf per frame (real scans)", "kitti", "ekf", 0.005, None),
     Target("ekf_sim", "ekf per frame (simulated)", "simulated", "ekf", 0.005, None),
-    Target("indoor_ekf_step", "indoor EKF step (no image decoding, no camera stage)", "indoor", "ekf_step",
-           0.002, None),
-    Target("indoor_ekf_frame", "indoor EKF per frame, images decoded, QR detection in", "indoor",
-           "ekf_decoded", None, 0.036, "fusion paper Table 2 (feature extraction to output)"),
+    Target(
+        "indoor_ekf_step",
+        "indoor EKF step (no image decoding, no camera stage)",
+        "indoor",
+        "ekf_step",
+        0.002,
+        None,
+    ),
+    Target(
+        "indoor_ekf_frame",
+        "indoor EKF per frame, images decoded, QR detection in",
+        "indoor",
+        "ekf_decoded",
+        None,
+        0.036,
+        "fusion paper Table 2 (feature extraction to output)",
+    ),
     Target("qr", "QR detection per 640 × 480 image", "indoor", "qr_detection", 0.030, None),
-    Target("amcl_10k", "AMCL update at 10 000 particles", "indoor", "amcl_10000", 0.040, 0.112,
-           "fusion paper Table 2 (AMCL)"),
-    Target("iamcl", "IAMCL per frame (indoor_all.yaml)", "indoor", "iamcl", None, 2.09,
-           "fusion paper Table 2 (IAMCL)"),
+    Target(
+        "amcl_10k",
+        "AMCL update at 10 000 particles",
+        "indoor",
+        "amcl_10000",
+        0.040,
+        0.112,
+        "fusion paper Table 2 (AMCL)",
+    ),
+    Target(
+        "iamcl",
+        "IAMCL per frame (indoor_all.yaml)",
+        "indoor",
+        "iamcl",
+        None,
+        2.09,
+        "fusion paper Table 2 (IAMCL)",
+    ),
 )
 
 
@@ -175,11 +232,12 @@ def label_building_map(
 ):
     """A building map from labelled scans at known poses (for timings only).
 
-    The points labelled building (SemanticKITTI class 50) whose height above the ground under the sensor is in
-    ``band_m`` are placed in the map frame with each frame's true 2D pose (level sensor assumed), rasterised at
-    ``resolution_m`` (cells hit at least ``min_hits`` times are walls, the rest free) and traced into wall
-    segments by :func:`~hybridloc_cli.maps.occupancy.walls_to_building_map`; of each thin wall's two outlines
-    only the segments whose outward normal faces some sensor pose are kept. Facade bounds: ``map_cfg``'s.
+    The points labelled building (SemanticKITTI class 50) whose height above the ground under the sensor is
+    in ``band_m`` are placed in the map frame with each frame's true 2D pose (level sensor assumed),
+    rasterised at ``resolution_m`` (cells hit at least ``min_hits`` times are walls, the rest free) and
+    traced into wall segments by :func:`~hybridloc_cli.maps.occupancy.walls_to_building_map`; of each thin
+    wall's two outlines only the segments whose outward normal faces some sensor pose are kept. Facade
+    bounds: ``map_cfg``'s.
 
     Parameters
     ----------
@@ -198,7 +256,9 @@ def label_building_map(
         keep = ((lab & 0xFFFF) == BUILDING_CLASS) & (h >= band_m[0]) & (h <= band_m[1])
         q = p[keep, :2]
         c, s = np.cos(f.truth.yaw), np.sin(f.truth.yaw)
-        pts.append(np.column_stack([c * q[:, 0] - s * q[:, 1] + f.truth.x, s * q[:, 0] + c * q[:, 1] + f.truth.y]))
+        pts.append(
+            np.column_stack([c * q[:, 0] - s * q[:, 1] + f.truth.x, s * q[:, 0] + c * q[:, 1] + f.truth.y])
+        )
     xy = np.concatenate(pts)
     if len(xy) == 0:
         raise ConfigError("no building points in the labelled scans")
@@ -208,18 +268,29 @@ def label_building_map(
     h, w = int(rows.max()) + 3, int(cols.max()) + 3
     hits = np.bincount(rows * w + cols, minlength=h * w).reshape(h, w)
     prob = np.where(hits >= min_hits, 1.0, 0.0).astype(np.float32)
-    grid = OccupancyGrid(prob, resolution_m, (float(x0), float(y0), 0.0), source="SemanticKITTI building labels",
-                         format="labels-raster")
+    grid = OccupancyGrid(
+        prob,
+        resolution_m,
+        (float(x0), float(y0), 0.0),
+        source="SemanticKITTI building labels",
+        format="labels-raster",
+    )
     bmap = walls_to_building_map(grid, min_segment_length_m=1.0, simplify_tolerance_m=0.3)
-    # a thin wall blob has an outline on both sides; keep the segments whose outward normal faces a sensor pose
+    # a thin wall blob has an outline on both sides: keep the segments whose outward normal faces a pose
     poses = np.array([[f.truth.x, f.truth.y] for f in frames])
     fac = bmap.facades
     mid = 0.5 * (fac.a1 + fac.a2)
     facing = np.einsum("fk,fpk->fp", fac.normal, poses[None, :, :] - mid[:, None, :]) > 0
     fac = fac.subset(np.flatnonzero(facing.any(axis=1)))
     fac = fac.with_bounds(float(map_cfg.pos_bound_m), float(np.deg2rad(map_cfg.angle_bound_deg)))
-    return replace(bmap, crs=crs, source_crs=crs, facades=fac, source="SemanticKITTI building labels (class 50)",
-                   format="labels-raster")
+    return replace(
+        bmap,
+        crs=crs,
+        source_crs=crs,
+        facades=fac,
+        source="SemanticKITTI building labels (class 50)",
+        format="labels-raster",
+    )
 
 
 def _kitti_suite(data_root: Path, frames: int, repeat: int, methods: Sequence[str]) -> dict[str, Any]:
@@ -250,12 +321,16 @@ def _kitti_suite(data_root: Path, frames: int, repeat: int, methods: Sequence[st
     t_map = time.perf_counter() - t0
     ctx = MethodContext(cfg, get_profile("hdl64"), crs, frozenset(ds.provides), map=bmap)
     out: dict[str, Any] = {
-        "description": "real KITTI seq. 00 scans (HDL-64E) with a map from their SemanticKITTI building labels",
+        "description": "real KITTI seq. 00 scans (HDL-64E), map from their SemanticKITTI building labels",
         "frames_available": len(ds),
         "frames_used": n,
         "points_per_scan": int(np.mean([len(f.scan.points) for f in fr])),
-        "map": {"facades": len(bmap.facades), "buildings": len(bmap.buildings), "build_s": t_map,
-                "note": "made from the same scans: for timings, not for accuracy"},
+        "map": {
+            "facades": len(bmap.facades),
+            "buildings": len(bmap.buildings),
+            "build_s": t_map,
+            "note": "made from the same scans: for timings, not for accuracy",
+        },
         "methods": {},
     }
     for m in methods:
@@ -279,8 +354,14 @@ def _simulated_suite(frames: int, repeat: int, methods: Sequence[str], seed: int
     with tempfile.TemporaryDirectory(prefix="hybridloc-bench-") as tmp:
         scfg = load_simulation_config(
             None,
-            {"frames": frames + 1, "sensor": "hdl64", "seed": seed, "map_error.model": "lod2",
-             "city.blocks_x": 2, "city.blocks_y": 2},
+            {
+                "frames": frames + 1,
+                "sensor": "hdl64",
+                "seed": seed,
+                "map_error.model": "lod2",
+                "city.blocks_x": 2,
+                "city.blocks_y": 2,
+            },
         )
         t0 = time.perf_counter()
         simulate(scfg, Path(tmp) / "scenario")
@@ -377,8 +458,13 @@ def _indoor_suite(frames: int, repeat: int, methods: Sequence[str], seed: int) -
             out["methods"]["qr_detection"] = {"skipped": "no camera images in the frames used"}
         if "amcl" in methods:
             data = cfg.model_dump()
-            data["amcl"].update(min_particles=10000, max_particles=10000, init_particles=10000,
-                                update_min_d=0.0, update_min_a=0.0)
+            data["amcl"].update(
+                min_particles=10000,
+                max_particles=10000,
+                init_particles=10000,
+                update_min_d=0.0,
+                update_min_a=0.0,
+            )
             from ..config import build_config
             from ..methods.base import MethodContext
 
@@ -424,12 +510,20 @@ def bench(
     methods = list(methods) if methods else list(known)
     bad = [m for m in methods if m not in known]
     if bad:
-        raise ConfigError(f"--methods: unknown method(s) {', '.join(bad)}; expected some of: {', '.join(known)}")
+        raise ConfigError(
+            f"--methods: unknown method(s) {', '.join(bad)}; expected some of: {', '.join(known)}"
+        )
     suites = list(suites) if suites else list(SUITES)
     bad = [s for s in suites if s not in SUITES]
     if bad:
-        raise ConfigError(f"--suites: unknown suite(s) {', '.join(bad)}; expected some of: {', '.join(SUITES)}")
-    root = Path(data) if data is not None else Path(os.environ.get("HYBRIDLOC_DATA", REPO_ROOT.parent / "shared" / "data"))
+        raise ConfigError(
+            f"--suites: unknown suite(s) {', '.join(bad)}; expected some of: {', '.join(SUITES)}"
+        )
+    root = (
+        Path(data)
+        if data is not None
+        else Path(os.environ.get("HYBRIDLOC_DATA", REPO_ROOT.parent / "shared" / "data"))
+    )
     say = progress or (lambda s: None)
     res: dict[str, Any] = {
         "machine": {
@@ -473,8 +567,10 @@ def target_rows(res: Mapping[str, Any]) -> list[dict[str, Any]]:
         cpu = (m.get("cpu_s") or {}).get("median")
         why = None
         if wall is None:
-            why = suite.get("skipped") or m.get("skipped") or (
-                "not run" if t.suite not in res["settings"]["suites"] else "not available"
+            why = (
+                suite.get("skipped")
+                or m.get("skipped")
+                or ("not run" if t.suite not in res["settings"]["suites"] else "not available")
             )
         rows.append(
             {
@@ -504,10 +600,14 @@ def render_text(res: Mapping[str, Any]) -> str:
     lines = [
         f"hybridloc bench — {mc['platform']}, {mc['cpus']} CPUs, load average {mc['load_average_1min']:.2f} "
         f"(start) / {mc.get('load_average_1min_end', float('nan')):.2f} (end); {res['seconds']:.0f} s",
-        "Times in ms per frame (first frame of each method excluded); wall = perf_counter, cpu = process_time.",
+        "Times in ms per frame (first frame of each method excluded); wall = perf_counter, cpu = "
+        "process_time.",
         "",
     ]
-    head = f"{'suite / method':<28}{'n':>5}{'wall med':>10}{'mean':>9}{'p90':>9}{'cpu med':>10}{'mean':>9}{'first':>9}"
+    head = (
+        f"{'suite / method':<28}{'n':>5}{'wall med':>10}{'mean':>9}{'p90':>9}{'cpu med':>10}{'mean':>9}"
+        f"{'first':>9}"
+    )
     for name, suite in res["suites"].items():
         if "skipped" in suite:
             lines += [f"{name}: not available ({suite['skipped']})", ""]
@@ -517,7 +617,10 @@ def render_text(res: Mapping[str, Any]) -> str:
             extra.append(f"{suite['points_per_scan']} points/scan")
         if "map" in suite:
             extra.append(f"map {suite['map']['facades']} facades")
-        lines += [f"{name}: {suite.get('description', '')}" + (f" ({', '.join(extra)})" if extra else ""), head]
+        lines += [
+            f"{name}: {suite.get('description', '')}" + (f" ({', '.join(extra)})" if extra else ""),
+            head,
+        ]
         for m, t in suite["methods"].items():
             if "skipped" in t:
                 lines.append(f"  {m:<26}not available ({t['skipped']})")
@@ -530,7 +633,9 @@ def render_text(res: Mapping[str, Any]) -> str:
             )
             for s, st in (t.get("stages_s") or {}).items():
                 lines.append(
-                    f"    {'t_' + s:<24}{st['n']:>5}{_ms(st['median']):>10}{_ms(st['mean']):>9}{_ms(st['p90']):>9}"
+                    "    "
+                    f"{'t_' + s:<24}{st['n']:>5}{_ms(st['median']):>10}{_ms(st['mean']):>9}"
+                    f"{_ms(st['p90']):>9}"
                 )
         lines.append("")
     lines += [
@@ -543,8 +648,10 @@ def render_text(res: Mapping[str, Any]) -> str:
         elif r["within_target"] is None:
             verdict = "no target (paper value for comparison)"
         else:
-            verdict = "within target" if r["within_target"] else (
-                "over target" + (" (CPU within)" if r["within_target_cpu"] else "")
+            verdict = (
+                "within target"
+                if r["within_target"]
+                else ("over target" + (" (CPU within)" if r["within_target_cpu"] else ""))
             )
         lines.append(
             f"{r['what']:<62}{_ms(r['wall_median_s']):>9}{_ms(r['cpu_median_s']):>9}{_ms(r['target_s']):>9}"
@@ -556,5 +663,13 @@ def render_text(res: Mapping[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-__all__ = ["TARGETS", "Target", "bench", "label_building_map", "render_text", "target_rows", "time_calls",
-           "time_localizer"]
+__all__ = [
+    "TARGETS",
+    "Target",
+    "bench",
+    "label_building_map",
+    "render_text",
+    "target_rows",
+    "time_calls",
+    "time_localizer",
+]

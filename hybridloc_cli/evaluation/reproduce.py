@@ -2,10 +2,10 @@
 
 For each benchmark scenario :func:`reproduce` simulates the data into ``DIR/<scenario>/data``, runs every
 applicable method with the scenario's configuration (``configs/paper_*.yaml``, ``configs/indoor_*.yaml``) into
-``DIR/<scenario>/results*``, evaluates them there (``metrics.json``, ``report.md``, ``plots/``) and finally
-writes ``DIR/summary.md`` (and ``DIR/summary.json``): per scenario its setting, our numbers in the layout of the
-interval paper's Tables I–III beside the paper's (quoted), and for the indoor experiment the fusion paper's
-Table 2, Fig. 10 and Fig. 13 settings with our numbers.
+``DIR/<scenario>/results*``, evaluates them there (``metrics.json``, ``report.md``, ``plots/``) and
+finally writes ``DIR/summary.md`` (and ``DIR/summary.json``): per scenario its setting, our numbers in the
+layout of the interval paper's Tables I–III beside the paper's (quoted), and for the indoor experiment the
+fusion paper's Table 2, Fig. 10 and Fig. 13 settings with our numbers.
 
 Scenarios (:func:`plan`)
 ------------------------
@@ -19,10 +19,10 @@ With the real data (``--data``, else ``$HYBRIDLOC_DATA``, else ``../shared/data`
   no OSM of that area is in the data (and only 10 of its scans), so this is a stand-in.
 
 Without the data the three settings run on the procedural city (``procedural_lod2``, ``procedural_osm``,
-``procedural_kitti_osm``). The indoor experiment (``indoor_ubot_lab``: ``simulate-indoor --scenario ubot-lab``,
-methods ekf / amcl / iamcl, plus the EKF sensor ablations of Fig. 13) runs when its pieces are installed; what
-is left out, and why, is written in the summary. Every scenario's drive uses the same seed, so the two Karlsruhe
-scenarios are one drive evaluated with two maps, as T_1 is in Tables I and II.
+``procedural_kitti_osm``). The indoor experiment (``indoor_ubot_lab``: ``simulate-indoor --scenario
+ubot-lab``, methods ekf / amcl / iamcl, plus the EKF sensor ablations of Fig. 13) runs when its pieces are
+installed; what is left out, and why, is written in the summary. Every scenario's drive uses the same seed,
+so the two Karlsruhe scenarios are one drive evaluated with two maps, as T_1 is in Tables I and II.
 
 Resuming
 --------
@@ -73,9 +73,10 @@ DEFAULT_FRAMES = 300
 SHORT_FRAMES = 20
 
 KARLSRUHE_GML = "citygml_karlsruhe_g3m/lindenallee_kranichweg_v1.gml"
-KARLSRUHE_CRS = "EPSG:31467"  # the file names no srsName; DHDN / 3-degree Gauss-Krüger zone 3 (PROVENANCE.md)
-# The city-centre extract: 1 961 buildings on 1.2 × 1.1 km, a building within 20 m of 99-100 % of the frames of
-# 300-frame drives (seeds 0-3); the campus extract (kaiserslautern_uni) leaves 6-18 % of them farther away.
+# the file names no srsName: DHDN / 3-degree Gauss-Krüger zone 3 (its PROVENANCE.md)
+KARLSRUHE_CRS = "EPSG:31467"
+# The city-centre extract: 1 961 buildings on 1.2 × 1.1 km, a building within 20 m of 99-100 % of the frames
+# of 300-frame drives (seeds 0-3); the campus extract (kaiserslautern_uni) leaves 6-18 % of them farther.
 KAISERSLAUTERN_OSM = "osm_kaiserslautern/kaiserslautern_cc.osm.gz"
 
 
@@ -157,7 +158,8 @@ PAPER_TABLES: dict[str, PaperTable] = {
 PAPER_RUNTIME_S = {"hybrid": 0.098, "mcl": 1.3}
 PAPER_RUNTIME_TEXT = (
     "The proposed method has an average execution time of 0.098 s. [...] the orientation contraction and "
-    "polygon estimation only needs 44 ms while the map line selection with 0.041 s and the iHT with 0.046 s take "
+    "polygon estimation only needs 44 ms while the map line selection with 0.041 s and the iHT with 0.046 s "
+    "take "
     "the most time. In contrast to our method, the MCL with 400 particles needs 1.3 s for the same dataset"
 )
 #: Fusion paper, Table 2 (mean computation time per method), quoted, seconds.
@@ -170,15 +172,18 @@ FUSION_FIG10_TEXT = (
 FUSION_FIG10_MAX_M = {"x": 0.052, "y": 0.105}
 #: Fusion paper §5.3 on Fig. 13 (sensor ablation; the figure's bars are not in the text), summarised quotes.
 FUSION_FIG13_TEXT = (
-    "IMU+Enc, demonstrates increased X and Y errors across all locations [...] the IMU+Enc+RGB-D configuration "
+    "IMU+Enc, demonstrates increased X and Y errors across all locations [...] the IMU+Enc+RGB-D "
+    "configuration "
     "significantly reduces localization errors, it still faces challenges in depth perception [...] the "
     "IMU+Enc+LiDAR setup illustrates improved localization accuracy [...] However, this setup lacks detailed "
     "feature recognition and fails to provide precise measurements at location C."
 )
 FUSION_SETTING = (
     "real robot Ubot in a lab (Fig. 6: SLAM map refined by hand; QR codes and corners as landmarks); test "
-    "locations A–D; at each the robot rotates (ω = 0.3–0.8 rad/s) until it finds a landmark, then round trips "
-    "along +Y (> 1 m and back) and −Y (2 m and back), five times; AMCL / IAMCL: differential-drive motion model, "
+    "locations A–D; at each the robot rotates (ω = 0.3–0.8 rad/s) until it finds a landmark, then round "
+    "trips "
+    "along +Y (> 1 m and back) and −Y (2 m and back), five times; AMCL / IAMCL: differential-drive motion "
+    "model, "
     "likelihood-field laser model, 10 000 particles (Table 1); fusion switch D_ther = 200 mm; sensor "
     "malfunction (depth error, spurious corners) at C (Fig. 11, 12)"
 )
@@ -282,12 +287,16 @@ def _karlsruhe(name: str, table: str, config: str, error: str, gml: Path) -> Out
         "cepton-vista",
         gml,
         KARLSRUHE_CRS,
-        "Karlsruhe-Daxlanden CityGML LoD2 (`citygml_karlsruhe_g3m/lindenallee_kranichweg_v1.gml`, CityGML 1.0, "
+        "Karlsruhe-Daxlanden CityGML LoD2 (`citygml_karlsruhe_g3m/lindenallee_kranichweg_v1.gml`, CityGML "
+        "1.0, "
         "EPSG:31467, 95 buildings on ≈ 250 × 260 m, real official LoD2)",
         (
-            "The drive is simulated over the real Karlsruhe-Daxlanden footprints (exact truth; a Cepton Vista "
-            "with its ±30° field of view); the paper's T_1 is a real drive in Hanover with the authors' maps.",
-            f"The published map is the true map perturbed by our `{error}` error model inside the stated bounds "
+            "The drive is simulated over the real Karlsruhe-Daxlanden footprints (exact truth; a Cepton "
+            "Vista "
+            "with its ±30° field of view); the paper's T_1 is a real drive in Hanover with the authors' "
+            "maps.",
+            f"The published map is the true map perturbed by our `{error}` error model inside the stated "
+            "bounds "
             "(docs/simulation.md), not a second real map of the area.",
         ),
     )
@@ -304,9 +313,11 @@ def _procedural(name: str, table: str, config: str, error: str, sensor: str) -> 
         None,
         "procedural city (`simulate --procedural`: 4 × 4 blocks of varied footprints, seeded)",
         (
-            "No real map was found (see 'Data'), so the drive and its map are procedural; the paper's data are "
+            "No real map was found (see 'Data'), so the drive and its map are procedural; the paper's data "
+            "are "
             "real drives (T_1 in Hanover, KITTI 0027).",
-            f"The published map is the true map perturbed by our `{error}` error model inside the stated bounds.",
+            f"The published map is the true map perturbed by our `{error}` error model inside the stated "
+            "bounds.",
         ),
     )
 
@@ -318,7 +329,11 @@ def _indoor_status(configs_dir: Path) -> tuple[tuple[IndoorRun, ...], list[tuple
 
     missing = [m for m in INDOOR_METHODS if m not in METHODS]
     if importlib.util.find_spec("hybridloc_cli.simulation.indoor") is None:
-        return (), [], "the indoor simulator (hybridloc_cli.simulation.indoor, `simulate-indoor`) is not installed"
+        return (
+            (),
+            [],
+            "the indoor simulator (hybridloc_cli.simulation.indoor, `simulate-indoor`) is not installed",
+        )
     if "indoor" not in LOADERS:
         return (), [], "the indoor scenario loader (datasets LOADERS['indoor']) is not registered"
     if missing:
@@ -350,7 +365,9 @@ def plan(
     have_gml = gml is not None and gml.is_file()
     have_osm = osm is not None and osm.is_file()
     if data_root is not None and not have_gml:
-        skipped.append(("Karlsruhe CityGML (Tables I, II)", f"{gml} not found: the procedural city stands in"))
+        skipped.append(
+            ("Karlsruhe CityGML (Tables I, II)", f"{gml} not found: the procedural city stands in")
+        )
     if data_root is not None and not have_osm:
         skipped.append(("Kaiserslautern OSM (Table III)", f"{osm} not found: the procedural city stands in"))
     if have_gml:
@@ -373,15 +390,19 @@ def plan(
                 "hdl64",
                 osm,
                 None,
-                "Kaiserslautern city-centre OpenStreetMap (`osm_kaiserslautern/kaiserslautern_cc.osm.gz`, 2013, "
+                "Kaiserslautern city-centre OpenStreetMap (`osm_kaiserslautern/kaiserslautern_cc.osm.gz`, "
+                "2013, "
                 "1 961 buildings on ≈ 1.2 × 1.1 km)",
                 (
                     "The paper's Table III is KITTI 2011_10_03_drive_0027 with OSM. Our data has no OSM (or "
                     "CityGML) of the KITTI 0027 area and only 10 of its scans, so the setting — HDL-64, OSM, "
-                    "± 2.5 m / ± 6° — is reproduced with a simulated HDL-64 drive over real OSM footprints of "
+                    "± 2.5 m / ± 6° — is reproduced with a simulated HDL-64 drive over real OSM footprints "
+                    "of "
                     "Kaiserslautern instead.",
-                    "The published map is the true OSM map perturbed by our `kitti-osm` error model inside the "
-                    "stated bounds; the real KITTI-vs-OSM inconsistencies the paper describes are not modelled "
+                    "The published map is the true OSM map perturbed by our `kitti-osm` error model inside "
+                    "the "
+                    "stated bounds; the real KITTI-vs-OSM inconsistencies the paper describes are not "
+                    "modelled "
                     "beyond that.",
                 ),
             )
@@ -396,9 +417,6 @@ def plan(
     if why is not None:
         skipped.append(("indoor_ubot_lab (fusion paper Fig. 10, 13, Table 2)", why))
     else:
-        if short:
-            run_skips = [(f"indoor_ubot_lab: {r.label}", "--short runs the full system only") for r in runs[1:]]
-            runs = runs[:1]
         skipped += run_skips
         chosen.append(
             IndoorScenario(
@@ -409,15 +427,22 @@ def plan(
                 runs,
                 (
                     "Simulated: our reconstruction of the lab of the fusion paper's Fig. 6 (`ubot-lab`), "
-                    "encoders + IMU, an RPLIDAR, an RGB-D camera rendering the QR codes, exact truth; the paper's "
+                    "encoders + IMU, an RPLIDAR, an RGB-D camera rendering the QR codes, exact truth; the "
+                    "paper's "
                     "numbers are from the real robot Ubot with grid-marker ground truth.",
+                    "Fig. 10's MAE is over the five poses the robot returned after its round trips; ours is "
+                    "over "
+                    "every frame at the location (rotation, round trips, pauses), as `hybridloc eval` "
+                    "computes it.",
                 ),
             )
         )
     if short:
-        drop = {"karlsruhe_osm": "--short: one map-error model per map (the LoD2 drive is kept)",
-                "procedural_osm": "--short: one map-error model per map",
-                "procedural_kitti_osm": "--short: one map-error model per map"}
+        drop = {
+            "karlsruhe_osm": "--short: one map-error model per map (the LoD2 drive is kept)",
+            "procedural_osm": "--short: one map-error model per map",
+            "procedural_kitti_osm": "--short: one map-error model per map",
+        }
         for s in list(chosen):
             if s.name in drop:
                 chosen.remove(s)
@@ -530,9 +555,13 @@ def _read_stamp(sc_dir: Path) -> dict[str, Any] | None:
     try:
         data = json.loads(p.read_text())
     except json.JSONDecodeError as exc:
-        raise ConfigError(f"{p}: not valid JSON ({exc.msg}); remove the scenario directory to recompute") from None
+        raise ConfigError(
+            f"{p}: not valid JSON ({exc.msg}); remove the scenario directory to recompute"
+        ) from None
     if not isinstance(data, dict) or "spec" not in data:
-        raise ConfigError(f"{p}: expected a JSON object with 'spec'; remove the scenario directory to recompute")
+        raise ConfigError(
+            f"{p}: expected a JSON object with 'spec'; remove the scenario directory to recompute"
+        )
     return data
 
 
@@ -600,8 +629,10 @@ class _Runner:
             "scenario": sc.scenario,
             "locations": list(sc.locations),
             "repeats": sc.repeats,
-            "runs": {k: {"config": r.config, "digest": _digest(cfgs[k].model_dump(mode="json"))}
-                     for k, r in zip(cfgs, sc.runs, strict=True)},
+            "runs": {
+                k: {"config": r.config, "digest": _digest(cfgs[k].model_dump(mode="json"))}
+                for k, r in zip(cfgs, sc.runs, strict=True)
+            },
         }
 
     # -- one scenario -------------------------------------------------------------------------------
@@ -617,7 +648,8 @@ class _Runner:
             )
         results = self._results_dirs(sc)
         if stamp is not None and stamp["spec"] != spec:
-            changed = sorted(k for k in set(spec) | set(stamp["spec"]) if spec.get(k) != stamp["spec"].get(k))
+            old = stamp["spec"]
+            changed = sorted(key for key in set(spec) | set(old) if spec.get(key) != old.get(key))
             self.echo(f"{tag}: settings changed ({', '.join(changed)}): recomputing")
             for d in [sc_dir / "data", *results.values()]:
                 if d.exists():
@@ -709,11 +741,17 @@ class _Runner:
                 f"{tag}: simulate-indoor {sc.scenario}, locations {','.join(sc.locations)}, "
                 f"{sc.repeats} round trip(s) each → {data}"
             )
-            icfg = IndoorSimConfig(scenario=sc.scenario, seed=self.seed, locations=sc.locations, repeats=sc.repeats)
-            self._timed(stamp, sc_dir, "simulate", lambda: simulate_indoor(data, icfg, progress=self.progress))
+            icfg = IndoorSimConfig(
+                scenario=sc.scenario, seed=self.seed, locations=sc.locations, repeats=sc.repeats
+            )
+            self._timed(
+                stamp, sc_dir, "simulate", lambda: simulate_indoor(data, icfg, progress=self.progress)
+            )
         for r in sc.runs:
             res = sc_dir / r.subdir
-            self._run(tag, sc_dir, stamp, f"run_{r.key}", data, self.configs_dir / r.config, res, None, r.label)
+            self._run(
+                tag, sc_dir, stamp, f"run_{r.key}", data, self.configs_dir / r.config, res, None, r.label
+            )
             self._eval(tag, sc_dir, stamp, f"eval_{r.key}", res)
 
     def _run(self, tag, sc_dir, stamp, stage, data, cfg_path, res, methods, label: str | None = None) -> None:
@@ -726,7 +764,9 @@ class _Runner:
             return
         if state == "partial":
             self.echo(f"{tag}: run{what}: continuing the interrupted run in {res}")
-            self._timed(stamp, sc_dir, stage, lambda: run(data, None, res, resume=True, progress=self.progress))
+            self._timed(
+                stamp, sc_dir, stage, lambda: run(data, None, res, resume=True, progress=self.progress)
+            )
             return
         if res.exists():
             shutil.rmtree(res)
@@ -771,7 +811,7 @@ def reproduce(
     out_dir : the reproduction's directory (``DIR``; one sub-directory per scenario).
     frames : frames per outdoor drive (default 300, ``short``: 20). The indoor drive's length is set by its
         protocol (locations × round trips), not by ``frames``.
-    short : the CI reproduction: one map-error model per map, indoor at two locations once, no ablations.
+    short : the CI reproduction: one map-error model per map, indoor at two locations with one round trip.
     data : the data root (default: ``$HYBRIDLOC_DATA``, else ``../shared/data`` next to the repository).
     jobs : processes per run (the methods are split over them).
     seed : seed of every simulation and run.
@@ -811,8 +851,10 @@ def reproduce(
         methods=_methods,
         plots=_plots,
     )
-    echo(f"reproduce → {out}: data {note}; {len(the_plan.scenarios)} scenario(s)"
-         + (", short mode" if short else ""))
+    echo(
+        f"reproduce → {out}: data {note}; {len(the_plan.scenarios)} scenario(s)"
+        + (", short mode" if short else "")
+    )
     outcomes: list[Outcome] = []
     n = len(the_plan.scenarios)
     for k, sc in enumerate(the_plan.scenarios, start=1):
@@ -824,9 +866,13 @@ def reproduce(
             outcomes.append(Outcome(sc.name, "failed", time.perf_counter() - t_sc, str(exc)))
         except Exception as exc:  # noqa: BLE001 - one broken scenario must not lose the others' summary
             log.error("%s failed", sc.name, exc_info=True)
-            outcomes.append(Outcome(sc.name, "failed", time.perf_counter() - t_sc, f"{type(exc).__name__}: {exc}"))
+            outcomes.append(
+                Outcome(sc.name, "failed", time.perf_counter() - t_sc, f"{type(exc).__name__}: {exc}")
+            )
     seconds = time.perf_counter() - t0
-    summary = build_summary(out, the_plan, outcomes, frames=frames, seed=seed, short=short, seconds=seconds)
+    summary = build_summary(
+        out, the_plan, outcomes, frames=frames, seed=seed, short=short, seconds=seconds, jobs=jobs
+    )
     md, js = out / "summary.md", out / "summary.json"
     md.write_text(render_summary(summary))
     write_json(js, summary)
@@ -868,8 +914,20 @@ def _scenario_facts(sc: Scenario, sc_dir: Path) -> dict[str, Any]:
     p = data / "scenario.yaml"
     if p.exists():
         meta = yaml.safe_load(p.read_text()) or {}
-        keys = ("map_error", "sensor", "prior_bounds", "map_bounds", "prior", "frames", "frames_count",
-                "duration_s", "seed", "map_crs", "crs", "parameters")
+        keys = (
+            "map_error",
+            "sensor",
+            "prior_bounds",
+            "map_bounds",
+            "prior",
+            "frames",
+            "frames_count",
+            "duration_s",
+            "seed",
+            "map_crs",
+            "crs",
+            "parameters",
+        )
         facts["scenario_yaml"] = {k: meta.get(k) for k in keys if k in meta}
     s = data / "statistics.yaml"
     if s.exists():
@@ -886,6 +944,7 @@ def build_summary(
     seed: int,
     short: bool,
     seconds: float,
+    jobs: int = 1,
 ) -> dict[str, Any]:
     """The content of ``summary.json`` (and what :func:`render_summary` lays out): settings, our metrics and
     the papers' numbers per scenario."""
@@ -924,9 +983,12 @@ def build_summary(
                     r["methods"] = _metrics_dict(met)
                     r["locations"] = met.to_dict()["locations"]
                     cfg = met.run.config or {}
-                    r["bounds"] = {"map": {k: (cfg.get("map") or {}).get(k) for k in ("pos_bound_m", "angle_bound_deg")},
-                                   "prior": {k: (cfg.get("prior") or {}).get(k)
-                                             for k in ("pos_radius_m", "yaw_radius_deg")}}
+                    r["bounds"] = {
+                        "map": {k: (cfg.get("map") or {}).get(k) for k in ("pos_bound_m", "angle_bound_deg")},
+                        "prior": {
+                            k: (cfg.get("prior") or {}).get(k) for k in ("pos_radius_m", "yaw_radius_deg")
+                        },
+                    }
                     r["resolved_config"] = dict(cfg)
                     r["frames"] = met.run.meta.get("frames")
                     r["sensor"] = met.run.meta.get("sensor")
@@ -951,6 +1013,7 @@ def build_summary(
         "seed": seed,
         "frames": frames,
         "short": short,
+        "jobs": jobs,
         "data": the_plan.data_note,
         "seconds_this_invocation": seconds,
         "compute_seconds_total": sum(sum(s["stages_s"].values()) for s in scenarios),
@@ -989,9 +1052,16 @@ def _interval_frame(methods: Mapping[str, Mapping[str, Any]], paper: Mapping[str
 
 
 def _status_frame(methods: Mapping[str, Mapping[str, Any]]):
-    rows = [("frames", "Frames scored"), ("frames_ok", "ok"), ("frames_no_facades", "no_facades"),
-            ("frames_empty_set", "empty_set"), ("frames_failed", "failed")]
-    cols = {display_name(m): [str(int(methods[m].get(k) or 0)) for k, _ in rows] for m in order_methods(methods)}
+    rows = [
+        ("frames", "Frames scored"),
+        ("frames_ok", "ok"),
+        ("frames_no_facades", "no_facades"),
+        ("frames_empty_set", "empty_set"),
+        ("frames_failed", "failed"),
+    ]
+    cols = {
+        display_name(m): [str(int(methods[m].get(k) or 0)) for k, _ in rows] for m in order_methods(methods)
+    }
     return pd.DataFrame(cols, index=[label for _, label in rows])
 
 
@@ -1031,12 +1101,20 @@ def _location_frame(per_config: Mapping[str, Mapping[str, Any]]):
             for c, locd in per_config.items():
                 e = locd.get(loc)
                 cols[c].append(
-                    format_value(_num(e.get(f"mae_{axis}_m")), "m", _num(e.get(f"mae_{axis}_se_m"))) if e else MISSING
+                    format_value(_num(e.get(f"mae_{axis}_m")), "m", _num(e.get(f"mae_{axis}_se_m")))
+                    if e
+                    else MISSING
                 )
     return pd.DataFrame(cols, index=index) if index else None
 
 
-def _outdoor_section(s: Mapping[str, Any], k: int) -> list[str]:
+def _machine(jobs: int) -> str:
+    cpus = os.cpu_count() or 0
+    split = "one process per run" if jobs == 1 else f"methods split over {jobs} processes"
+    return f"wall time per frame on this machine ({cpus} CPUs, possibly shared with other work), {split}"
+
+
+def _outdoor_section(s: Mapping[str, Any], k: int, jobs: int = 1) -> list[str]:
     run = s["runs"]["main"]
     facts = s.get("scenario_yaml") or {}
     stats = s.get("statistics") or {}
@@ -1076,15 +1154,16 @@ def _outdoor_section(s: Mapping[str, Any], k: int) -> list[str]:
         "",
         render_dataframe(_status_frame(methods), "md", corner="Status"),
         "",
-        "**Time per frame** (ours: this machine, shared, single process; paper: Intel Core i7-9850H laptop, "
-        "dataset T_1, §VII-A)",
+        f"**Time per frame** (ours: {_machine(jobs)}; paper: Intel Core i7-9850H laptop, dataset T_1, "
+        "§VII-A)",
         "",
         render_dataframe(_time_frame(methods, PAPER_RUNTIME_S, "paper (§VII-A)"), "md"),
         "",
     ]
     if "hybrid" in methods:
         lines += [
-            f"Stages of `hybrid` (mean per frame): {_stage_line(methods['hybrid'])}. Paper: map line selection "
+            f"Stages of `hybrid` (mean per frame): {_stage_line(methods['hybrid'])}. Paper: map line "
+            "selection "
             "0.041 s, iHT 0.046 s, orientation contraction + polygon 44 ms.",
             "",
         ]
@@ -1095,23 +1174,25 @@ def _outdoor_section(s: Mapping[str, Any], k: int) -> list[str]:
         nf, es, fl = (int(h.get(k) or 0) for k in ("frames_no_facades", "frames_empty_set", "frames_failed"))
         if nf:
             notes.append(
-                f"{nf} of {n_all} frames ({100 * nf / n_all:.0f} %) matched no facade: their set is the prior "
-                "(paper: 'For those sections where no facades are seen, the initial pose estimate [...] can not be "
+                f"{nf} of {n_all} frames ({100 * nf / n_all:.0f} %) matched no facade: their set is the "
+                "prior "
+                "(paper: 'For those sections where no facades are seen, the initial pose estimate [...] can "
+                "not be "
                 "further narrowed down'); they enter the set sizes and containment like any other frame."
             )
         if es:
             notes.append(
-                f"{es} of {n_all} frames ({100 * es / n_all:.0f} %) were `empty_set` for `hybrid`: no set, no "
+                f"{es} of {n_all} frames ({100 * es / n_all:.0f} %) were `empty_set` for `hybrid`: no set, "
+                "no "
                 "estimate; they count as not containing the truth."
             )
         if fl:
             notes.append(f"{fl} frames failed in `hybrid` (messages in the report).")
-    lines += ["Notes:", "", *(f"- {n}" for n in notes), "",
-              f"Report: [{run['report']}]({run['report']})", ""]
+    lines += ["Notes:", "", *(f"- {n}" for n in notes), "", f"Report: [{run['report']}]({run['report']})", ""]
     return lines
 
 
-def _indoor_section(s: Mapping[str, Any], k: int) -> list[str]:
+def _indoor_section(s: Mapping[str, Any], k: int, jobs: int = 1) -> list[str]:
     facts = s.get("scenario_yaml") or {}
     runs = s["runs"]
     main = runs.get("all", {})
@@ -1128,22 +1209,29 @@ def _indoor_section(s: Mapping[str, Any], k: int) -> list[str]:
         f"{par.get('rate_hz', '?')} Hz ({_num(facts.get('duration_s')) or 0:.0f} s), exact truth, seed "
         f"{facts.get('seed', '?')} | the real robot Ubot in a lab; grid markers as ground truth |",
         f"| protocol | locations {', '.join(s['locations'])}; rotate at ω = {par.get('omega_min', '?')}–"
-        f"{par.get('omega_max', '?')} rad/s until the QR code is found, then round trips +{par.get('trip_plus_m', '?')}"
+        f"{par.get('omega_max', '?')} rad/s until the QR code is found, then round trips "
+        f"+{par.get('trip_plus_m', '?')}"
         f" m / −{par.get('trip_minus_m', '?')} m along Y, {s['repeats']} time(s) | locations A–D; rotate at "
-        "ω = 0.3–0.8 rad/s until a landmark is found; round trips > 1 m along +Y and 2 m along −Y, five times |",
+        "ω = 0.3–0.8 rad/s until a landmark is found; round trips > 1 m along +Y and 2 m along −Y, five "
+        "times |",
         f"| map | occupancy grid of our floor plan (± {mb.get('pos_bound_m', '?')} m, ± "
         f"{mb.get('angle_bound_deg', '?')}°) + landmark file (QR codes, corners) | SLAM map refined by hand, "
         "landmark coordinates (Fig. 6, 7) |",
-        f"| sensors | encoders + IMU, RPLIDAR, RGB-D camera (simulated) | encoders + IMU, LiDAR, RGB-D camera |",
-        f"| AMCL / IAMCL | {amcl.get('min_particles', '?')}–{amcl.get('max_particles', '?')} particles (KLD), "
+        "| sensors | encoders + IMU, RPLIDAR, RGB-D camera (simulated) | encoders + IMU, LiDAR, RGB-D "
+        "camera |",
+        f"| AMCL / IAMCL | {amcl.get('min_particles', '?')}–{amcl.get('max_particles', '?')} particles "
+        "(KLD), "
         "likelihood field, differential drive | 10 000 particles, likelihood field, differential steering "
         "(Table 1) |",
         f"| fusion switch | D_ther = {ekf.get('disagreement_threshold_m', '?')} m | D_ther = 200 mm |",
-        f"| sensor malfunction | {'at ' + str(fault) if fault else 'none'} (depth error, spurious corners) | at C "
+        f"| sensor malfunction | {'at ' + str(fault) if fault else 'none'} (depth error, spurious corners) | "
+        "at C "
         "(Fig. 11, 12) |",
         f"| prior | truth within ± {pr.get('pos_radius_m', '?')} m, ± {pr.get('yaw_radius_deg', '?')}° | "
         "initial pose of the experiment |",
-        "| runs | " + ", ".join(f"`{r['config']}` ({r['label']})" for r in runs.values()) + " | EKF, AMCL, IAMCL |",
+        "| runs | "
+        + ", ".join(f"`{r['config']}` ({r['label']})" for r in runs.values())
+        + " | EKF, AMCL, IAMCL |",
         "",
     ]
     if s["status"] == "failed":
@@ -1154,8 +1242,11 @@ def _indoor_section(s: Mapping[str, Any], k: int) -> list[str]:
     locs = main.get("locations") or {}
     cols = {f"{display_name(m)} — ours": locs[m] for m in order_methods(locs)}
     loc_df = _location_frame(cols)
-    lines += ["**MAE per test location** (fusion paper Fig. 10; ours ± standard error over the frames at the "
-              "location; frames in transit between locations are left out)", ""]
+    lines += [
+        "**MAE per test location** (fusion paper Fig. 10; ours ± standard error over the frames at the "
+        "location; frames in transit between locations are left out)",
+        "",
+    ]
     if loc_df is not None:
         lines += [render_dataframe(loc_df, "md", corner="Location"), ""]
     worst = []
@@ -1166,10 +1257,10 @@ def _indoor_section(s: Mapping[str, Any], k: int) -> list[str]:
         if ex and ey:
             worst.append(f"{display_name(m)} {max(ex):.3f} m (x), {max(ey):.3f} m (y)")
     lines += [
-        f"Largest location MAE, ours: {'; '.join(worst) or '–'}. Paper (quoted, §5.1): \"{FUSION_FIG10_TEXT}\"",
+        f'Largest location MAE, ours: {"; ".join(worst) or "–"}. Paper (quoted, §5.1): "{FUSION_FIG10_TEXT}"',
         "",
-        "**Time per frame** (fusion paper Table 2, quoted: EKF 0.036 s, AMCL 0.112 s, IAMCL 2.09 s; ours: this "
-        "machine, shared, single process)",
+        "**Time per frame** (fusion paper Table 2, quoted: EKF 0.036 s, AMCL 0.112 s, IAMCL 2.09 s; ours: "
+        f"{_machine(jobs)})",
         "",
         render_dataframe(_time_frame(methods, FUSION_TABLE2_S, "paper (Table 2)"), "md"),
         "",
@@ -1177,13 +1268,19 @@ def _indoor_section(s: Mapping[str, Any], k: int) -> list[str]:
     abl = {r["label"]: (r.get("locations") or {}).get("ekf") for r in runs.values()}
     abl = {k2: v for k2, v in abl.items() if v}
     if len(abl) > 1:
-        lines += ["**Sensor ablation of the EKF** (fusion paper Fig. 13: MAE per location and configuration)", ""]
+        lines += [
+            "**Sensor ablation of the EKF** (fusion paper Fig. 13: MAE per location and configuration)",
+            "",
+        ]
         df = _location_frame(abl)
         if df is not None:
             lines += [render_dataframe(df, "md", corner="Location"), ""]
-        lines += [f"Paper (quoted, §5.3): \"{FUSION_FIG13_TEXT}\"", ""]
+        lines += [f'Paper (quoted, §5.3): "{FUSION_FIG13_TEXT}"', ""]
     lines += ["Notes:", "", *(f"- {n}" for n in s["notes"]), ""]
-    lines += ["Reports: " + ", ".join(f"[{r['label']}]({r['report']})" for r in runs.values() if "report" in r), ""]
+    lines += [
+        "Reports: " + ", ".join(f"[{r['label']}]({r['report']})" for r in runs.values() if "report" in r),
+        "",
+    ]
     return lines
 
 
@@ -1194,17 +1291,23 @@ def render_summary(summary: Mapping[str, Any]) -> str:
     lines = [
         "# hybridloc — reproduction of the papers' experiments",
         "",
-        f"hybridloc {summary['version']}, {mode}, seed {summary['seed']}, {summary['frames']} frames per outdoor "
-        f"drive; finished {summary['finished']}. This invocation took {summary['seconds_this_invocation']:.0f} s; "
+        f"hybridloc {summary['version']}, {mode}, seed {summary['seed']}, {summary['frames']} frames per "
+        "outdoor "
+        f"drive; finished {summary['finished']}. This invocation took "
+        f"{summary['seconds_this_invocation']:.0f} s; "
         f"computing every scenario took {total:.0f} s in all (sum of the stage times in each "
         f"`<scenario>/{STAMP}`, over interrupted and resumed sessions).",
         "",
         f"Data: {summary['data']}.",
         "",
-        "**Read this first.** Every number below labelled *ours* was measured on drives hybridloc simulated (exact "
-        "ground truth; LiDAR with bounded noise; published maps with a modelled error inside the stated bounds). "
-        "The paper columns are quotations of the papers, measured on real drives (Hanover T_1, KITTI 0027) and a "
-        "real robot. The settings are matched (map type, error bounds, prior bounds, sensor, methods), the data "
+        "**Read this first.** Every number below labelled *ours* was measured on drives hybridloc simulated "
+        "(exact "
+        "ground truth; LiDAR with bounded noise; published maps with a modelled error inside the stated "
+        "bounds). "
+        "The paper columns are quotations of the papers, measured on real drives (Hanover T_1, KITTI 0027) "
+        "and a "
+        "real robot. The settings are matched (map type, error bounds, prior bounds, sensor, methods), the "
+        "data "
         "are not: the numbers are comparable in kind, not identical experiments.",
         "",
         "## Scenarios",
@@ -1213,24 +1316,38 @@ def render_summary(summary: Mapping[str, Any]) -> str:
         "| --- | --- | --- | --- | --- | --- |",
     ]
     for k, s in enumerate(summary["scenarios"], start=1):
-        what = f"interval paper Table {s['table']}" if s["kind"] == "outdoor" else "fusion paper Fig. 10, 13, Table 2"
-        reports = ", ".join(f"[{r['label'] if s['kind'] == 'indoor' else 'report'}]({r['report']})"
-                            for r in s["runs"].values() if "report" in r) or "–"
+        what = (
+            f"interval paper Table {s['table']}"
+            if s["kind"] == "outdoor"
+            else "fusion paper Fig. 10, 13, Table 2"
+        )
+        reports = (
+            ", ".join(
+                f"[{r['label'] if s['kind'] == 'indoor' else 'report'}]({r['report']})"
+                for r in s["runs"].values()
+                if "report" in r
+            )
+            or "–"
+        )
         st = s["status"] + (f": {s['message']}" if s["message"] else "")
-        lines.append(f"| {k} | `{s['name']}` | {what} | {st} | {sum(s['stages_s'].values()):.0f} s | {reports} |")
+        lines.append(
+            f"| {k} | `{s['name']}` | {what} | {st} | {sum(s['stages_s'].values()):.0f} s | {reports} |"
+        )
     lines.append("")
     if summary["skipped"]:
         lines += ["## Left out", "", *(f"- {d['what']}: {d['why']}" for d in summary["skipped"]), ""]
     else:
         lines += ["Nothing was left out.", ""]
     for k, s in enumerate(summary["scenarios"], start=1):
-        lines += _outdoor_section(s, k) if s["kind"] == "outdoor" else _indoor_section(s, k)
+        section = _outdoor_section if s["kind"] == "outdoor" else _indoor_section
+        lines += section(s, k, summary.get("jobs", 1))
     lines += [
         "## Where the paper numbers come from",
         "",
         "- Interval paper (`/work/shared/papers/000_*.txt`, Tables I–III and §VII-A), quoted as printed: "
-        f"\"{PAPER_RUNTIME_TEXT}\".",
-        "- Fusion paper (`/work/shared/papers/001_*.txt`): Table 2 (EKF-based 0.036 s, AMCL 0.112 s, IAMCL 2.09 s), "
+        f'"{PAPER_RUNTIME_TEXT}".',
+        "- Fusion paper (`/work/shared/papers/001_*.txt`): Table 2 (EKF-based 0.036 s, AMCL 0.112 s, IAMCL "
+        "2.09 s), "
         "§5.1 on Fig. 10 and §5.3 on Fig. 13 (the figures' bars are not in the text).",
         "- Metric definitions: docs/evaluation.md (DESIGN §5). How this summary is made: docs/reproduce.md.",
         "",
@@ -1255,4 +1372,3 @@ __all__ = [
     "build_summary",
     "render_summary",
 ]
-

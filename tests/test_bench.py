@@ -1,0 +1,144 @@
+"""`hybridloc bench`: the output structure on 2 frames (not the timings), timing helpers, the label map."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from hybridloc_cli.cli.main import main
+from hybridloc_cli.config import MapConfig, load_config
+from hybridloc_cli.evaluation.bench import TARGETS, label_building_map, render_text, time_localizer
+from hybridloc_cli.methods import METHODS
+from hybridloc_cli.methods.base import Localizer, MethodContext
+from hybridloc_cli.sensors import get_profile
+from hybridloc_cli.types import Estimate, Frame, Pose2, Scan
+
+
+def _cli(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+        raise SystemExit(0)
+    out = capsys.readouterr()
+    return exc.value.code or 0, out.out, out.err
+
+
+def _check_timing(t: dict, n: int, stages) -> None:
+    assert t["frames_timed"] == n
+    assert t["first_frame_s"] > 0
+    for key in ("wall_s", "cpu_s"):
+        st = t[key]
+        assert st["n"] == n and set(st) == {"median", "mean", "p90", "n"}
+        assert st["median"] > 0 and st["p90"] >= st["median"] and st["mean"] > 0
+    assert set(t["stages_s"]) <= set(stages) and t["stages_s"]
+    assert sum(t["status"].values()) == n
+
+
+@pytest.mark.realdata
+@pytest.mark.slow  # simulates a small city and an indoor drive and times every method: ~30 s
+def test_bench_json_on_two_frames(real_data, capsys):
+    code, out, err = _cli(["bench", "--format", "json", "--frames", "2", "--data", str(real_data)], capsys)
+    assert code == 0, err
+    res = json.loads(out)
+    assert set(res) >= {"machine", "settings", "suites", "targets", "seconds"}
+    assert {"load_average_1min", "load_average_1min_end", "cpus"} <= set(res["machine"])
+    assert res["settings"]["frames"] == 2 and res["settings"]["suites"] == ["kitti", "simulated", "indoor"]
+    kitti = res["suites"]["kitti"]
+    assert kitti["points_per_scan"] > 100_000  # the real HDL-64 scans
+    assert kitti["map"]["facades"] > 10
+    sim = res["suites"]["simulated"]
+    for suite in (kitti, sim):
+        assert set(suite["methods"]) == {"hybrid", "unbounded", "mcl", "ekf"}
+        for m, t in suite["methods"].items():
+            _check_timing(t, 2, METHODS[m].stages)
+    indoor = res["suites"]["indoor"]
+    if "skipped" not in indoor:
+        ms = indoor["methods"]
+        assert {"ekf_decoded", "ekf_step", "qr_detection", "amcl_10000", "ekf", "amcl", "iamcl"} <= set(ms)
+        assert ms["ekf_decoded"]["step_excludes"] == ["camera"]
+        assert ms["qr_detection"]["image_shape"] == [480, 640, 3] and ms["qr_detection"]["calls"] >= 1
+        _check_timing(ms["amcl_10000"], 2, METHODS["amcl"].stages)
+    rows = {r["key"]: r for r in res["targets"]}
+    assert set(rows) == {t.key for t in TARGETS}
+    for r in rows.values():
+        assert (r["wall_median_s"] is None) == bool(r["not_available"])
+        assert r["within_target"] in (None, True, False)
+    assert rows["hybrid"]["target_s"] == 0.025 and rows["hybrid"]["paper_s"] == 0.098
+    assert rows["amcl_10k"]["target_s"] == 0.040 and rows["amcl_10k"]["paper_s"] == 0.112
+    text = render_text(res)
+    assert "Targets (median per frame / call, ms)" in text and "AMCL update at 10 000 particles" in text
+    assert "t_hough" in text  # stages are listed under their method
+
+
+def test_bench_rejects_unknown_names(capsys):
+    code, _, err = _cli(["bench", "--suites", "nope"], capsys)
+    assert code == 2 and "--suites" in err and "kitti, simulated, indoor" in err
+    code, _, err = _cli(["bench", "--methods", "hybrid,nope"], capsys)
+    assert code == 2 and "--methods" in err
+
+
+def test_bench_says_not_available_without_the_data(tmp_path, capsys):
+    code, out, _ = _cli(
+        ["-q", "bench", "--suites", "kitti", "--data", str(tmp_path), "--format", "json"], capsys
+    )
+    res = json.loads(out)
+    assert code == 0 and "velodyne not found" in res["suites"]["kitti"]["skipped"]
+    rows = {r["key"]: r for r in res["targets"]}
+    assert rows["hybrid"]["wall_median_s"] is None and "velodyne not found" in rows["hybrid"]["not_available"]
+    assert rows["qr"]["not_available"] == "not run"
+    assert "not available" in render_text(res)
+
+
+class _Staged(Localizer):
+    """Reports fixed stage times; the first frame is slow (an initialisation)."""
+
+    name = "staged"
+    stages = ("a", "camera")
+    requires = frozenset({"scan"})
+
+    def process(self, frame: Frame) -> Estimate:
+        return Estimate(
+            frame.index,
+            frame.timestamp_s,
+            "ok" if frame.index % 2 else "no_facades",
+            stages={"a": 0.001 * frame.index, "camera": 5.0},
+        )
+
+
+def test_time_localizer_leaves_out_the_first_frame_and_reports_stages():
+    ctx = MethodContext(load_config(None), get_profile("hdl64"), "local", frozenset({"scan"}))
+    frames = [Frame(i, 0.1 * i, Scan(np.zeros((1, 3)), 0.1 * i)) for i in range(5)]
+    t = time_localizer(_Staged, ctx, frames, repeat=2, exclude_stages=("camera",))
+    assert t["frames_timed"] == 8  # 2 passes × frames 1–4
+    assert t["stages_s"]["a"]["median"] == pytest.approx(0.0025) and t["stages_s"]["a"]["n"] == 8
+    assert t["stages_s"]["camera"]["mean"] == 5.0
+    assert t["status"] == {"ok": 4, "no_facades": 4}
+    # the step leaves the camera stage out of the wall time (negative here: the stage is fictitious)
+    assert t["step_s"]["median"] == pytest.approx(t["wall_s"]["median"] - 5.0, abs=1e-3)
+
+
+def test_label_map_has_the_labelled_wall_facing_the_sensor():
+    """A labelled wall at x = 10 m (y −10…10) and an unlabelled one at x = −10 m: one facade, seen from the
+    sensor, within a raster cell of the wall; points outside the height band are ignored."""
+    y = np.arange(-10.0, 10.0, 0.05)
+    z = np.arange(-1.0, 2.5, 0.25)  # 0.73–4.23 m above the ground under a 1.73 m sensor
+    yy, zz = np.meshgrid(y, z)
+    wall = np.column_stack([np.full(yy.size, 10.0), yy.ravel(), zz.ravel()])
+    other = wall * [-1, 1, 1]
+    high = wall + [0.0, 0.0, 10.0]  # above the band: a roof seen far up
+    pts = np.concatenate([wall, other, high])
+    labels = np.concatenate([np.full(len(wall), 50), np.zeros(len(other)), np.full(len(high), 50)]).astype(
+        np.uint32
+    )
+    frames = [Frame(0, 0.0, Scan(pts, 0.0), truth=Pose2(500.0, 200.0, 0.0))]
+    bmap = label_building_map(frames, [labels], "EPSG:32632", MapConfig(pos_bound_m=0.9, angle_bound_deg=3.5))
+    f = bmap.facades
+    assert bmap.crs == "EPSG:32632" and f.pos_bound_m == 0.9
+    long = np.flatnonzero(f.length > 15.0)
+    assert len(long) == 1
+    k = long[0]
+    assert np.allclose(f.normal[k], [-1.0, 0.0], atol=0.02)  # faces the sensor at x = 500
+    assert abs(0.5 * (f.a1[k, 0] + f.a2[k, 0]) - 510.0) < 0.3
+    assert f.length[k] == pytest.approx(20.0, abs=0.6)
+    assert np.all(f.a1[:, 0] > 505.0)  # nothing from the unlabelled wall at x = 490
