@@ -220,6 +220,7 @@ class IndoorRun:
     config: str
     subdir: str
     label: str
+    sensors: str
 
 
 @dataclass(frozen=True)
@@ -238,10 +239,10 @@ class IndoorScenario:
 Scenario = OutdoorScenario | IndoorScenario
 
 INDOOR_RUNS = (
-    IndoorRun("all", "indoor_all.yaml", "results", "IMU+Enc+RGB-D+LiDAR (full system: Fig. 10, Table 2)"),
-    IndoorRun("imu_enc", "indoor_imu_enc.yaml", "results_imu_enc", "IMU+Enc (Fig. 13, configuration 1)"),
-    IndoorRun("rgbd", "indoor_rgbd.yaml", "results_rgbd", "IMU+Enc+RGB-D (Fig. 13, configuration 2)"),
-    IndoorRun("lidar", "indoor_lidar.yaml", "results_lidar", "IMU+Enc+LiDAR (Fig. 13, configuration 3)"),
+    IndoorRun("all", "indoor_all.yaml", "results", "full system (Fig. 10, Table 2)", "IMU+Enc+RGB-D+LiDAR"),
+    IndoorRun("imu_enc", "indoor_imu_enc.yaml", "results_imu_enc", "Fig. 13 configuration 1", "IMU+Enc"),
+    IndoorRun("rgbd", "indoor_rgbd.yaml", "results_rgbd", "Fig. 13 configuration 2", "IMU+Enc+RGB-D"),
+    IndoorRun("lidar", "indoor_lidar.yaml", "results_lidar", "Fig. 13 configuration 3", "IMU+Enc+LiDAR"),
 )
 INDOOR_METHODS = ("ekf", "amcl", "iamcl")
 
@@ -343,7 +344,9 @@ def _indoor_status(configs_dir: Path) -> tuple[tuple[IndoorRun, ...], list[tuple
         if (configs_dir / r.config).is_file():
             runs.append(r)
         else:
-            skipped.append((f"indoor_ubot_lab: {r.label}", f"configs/{r.config} does not exist"))
+            skipped.append(
+                (f"indoor_ubot_lab: {r.sensors} ({r.label})", f"configs/{r.config} does not exist")
+            )
     if not runs or runs[0].key != "all":
         return (), skipped, "configs/indoor_all.yaml (the full system) does not exist"
     return tuple(runs), skipped, None
@@ -750,7 +753,7 @@ class _Runner:
         for r in sc.runs:
             res = sc_dir / r.subdir
             self._run(
-                tag, sc_dir, stamp, f"run_{r.key}", data, self.configs_dir / r.config, res, None, r.label
+                tag, sc_dir, stamp, f"run_{r.key}", data, self.configs_dir / r.config, res, None, r.sensors
             )
             self._eval(tag, sc_dir, stamp, f"eval_{r.key}", res)
 
@@ -969,7 +972,7 @@ def build_summary(
         items = (
             [("main", sc.config, sc_dir / "results", f"Table {sc.table}")]
             if isinstance(sc, OutdoorScenario)
-            else [(r.key, r.config, sc_dir / r.subdir, r.label) for r in sc.runs]
+            else [(r.key, r.config, sc_dir / r.subdir, f"{r.sensors}, {r.label}") for r in sc.runs]
         )
         for key, config, res, label in items:
             r: dict[str, Any] = {"config": f"configs/{config}", "results": _rel(res, out), "label": label}
@@ -1265,7 +1268,7 @@ def _indoor_section(s: Mapping[str, Any], k: int, jobs: int = 1) -> list[str]:
         render_dataframe(_time_frame(methods, FUSION_TABLE2_S, "paper (Table 2)"), "md"),
         "",
     ]
-    abl = {r["label"]: (r.get("locations") or {}).get("ekf") for r in runs.values()}
+    abl = {r["label"].split(",")[0]: (r.get("locations") or {}).get("ekf") for r in runs.values()}
     abl = {k2: v for k2, v in abl.items() if v}
     if len(abl) > 1:
         lines += [
@@ -1323,7 +1326,7 @@ def render_summary(summary: Mapping[str, Any]) -> str:
         )
         reports = (
             ", ".join(
-                f"[{r['label'] if s['kind'] == 'indoor' else 'report'}]({r['report']})"
+                f"[{r['label'].split(',')[0] if s['kind'] == 'indoor' else 'report'}]({r['report']})"
                 for r in s["runs"].values()
                 if "report" in r
             )
