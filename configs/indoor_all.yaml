@@ -16,6 +16,9 @@ ekf:
   abp_sigma_r_m: 0.01
   corner_sigma_m: 0.03
   corner_orientation_sigma_deg: 3.0
+  # wheel encoders (4096 pulses/rev) + IMU: translation σ ≈ 3 % of the step, far below the car defaults
+  motion: {alpha1: 0.01, alpha2: 0.0001, alpha3: 0.001, alpha4: 0.0001}
   indoor:
     use_camera: true
     use_lidar: true
+    qr_yaw_sigma_deg: 1.0           # heading from the code's plane: measured error 0.5–1.0° (1 σ) in ubot-lab

@@ -45,8 +45,17 @@ from .options import progress_enabled
     show_default=True,
     help="Location where depth errors and spurious corners are injected, or 'none'.",
 )
+@click.option(
+    "--map-source",
+    type=click.Choice(["exact", "slam"]),
+    default="exact",
+    show_default=True,
+    help="Published map: the floor plan (the paper's hand-refined map) or built by SLAM from a mapping run.",
+)
 @click.pass_context
-def simulate_indoor_cmd(ctx, out_dir, scenario, seed, locations, repeats, rate_hz, camera_every, malfunction):
+def simulate_indoor_cmd(
+    ctx, out_dir, scenario, seed, locations, repeats, rate_hz, camera_every, malfunction, map_source
+):
     """Simulate the fusion paper's protocol: rotate at each test location until its QR code is found, then
     round trips along ±Y (+1 m and back, −2 m and back)."""
     from ..simulation.indoor import IndoorSimConfig, simulate_indoor
@@ -62,6 +71,7 @@ def simulate_indoor_cmd(ctx, out_dir, scenario, seed, locations, repeats, rate_h
         rate_hz=rate_hz,
         camera_every=camera_every,
         malfunction_location=None if malfunction.lower() == "none" else malfunction,
+        map_source=map_source,
     )
     res = simulate_indoor(out_dir, cfg, progress=progress_enabled(ctx))
     click.echo(f"wrote {res.frames} frames ({res.duration_s:.0f} s) to {res.out}")

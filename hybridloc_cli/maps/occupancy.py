@@ -358,14 +358,17 @@ def read_wean_map(path: str | Path) -> OccupancyGrid:
     """Read the CMU Wean Hall map (``wean.dat`` or ``.dat.gz``, beesoft format).
 
     The file has 7 header lines (``robot_specifications->global_mapsize_x 8000`` … in cm,
-    ``robot_specifications->resolution 10`` cm, ``global_map[0]: 800 800``) then one line per **x** index
-    holding the values of increasing **y** (the beesoft ``map->prob[x][y]`` order), ``-1`` = unknown.
+    ``robot_specifications->resolution 10`` cm, ``global_map[0]: 800 800``) then 800 lines of 800 values,
+    ``-1`` = unknown. The values are **P(free)** despite ``instruct.txt`` (corridors ≥ 0.9, thin wall outlines
+    ≤ 0.1; see the data's PROVENANCE), so P(occupied) = 1 − value.
 
-    The values are **P(free)** despite ``instruct.txt`` (corridors ≥ 0.9, thin wall outlines ≤ 0.1; see the
-    data's PROVENANCE), so P(occupied) = 1 − value. The x/y order was checked against the laser data:
-    scan endpoints of ``robotdata1`` composed with its odometry match the walls only in this orientation
-    (``tests/test_indoor_maps.py::test_wean_orientation``, docs/indoor.md). Origin (0, 0) = the grid's lower-left
-    corner, metres.
+    Orientation, checked against the laser data: line i of the file is grid row i (y = i · 10 cm), value j
+    of a line is column j (x). Global MCL over the whole map (30 000 → 5 000 particles, σ_hit 0.2 m) explains
+    the scans of ``robotdata1`` and ``robotdata3`` far better in this orientation than in its mirror image
+    (the beesoft ``prob[x][y]`` reading): mean per-beam log-likelihood of the estimate over scans 200–500
+    −0.15 vs −0.98 (robotdata1) and 0.34 vs −0.52 (robotdata3); ``tests/test_indoor_maps.py`` repeats the
+    check (slow). A rotation of the map cannot be told from the data (the logs' odometry frame is arbitrary);
+    origin (0, 0) is the lower-left corner of row 0, metres.
     """
     path = Path(path)
     opener = gzip.open if path.suffix == ".gz" else open
@@ -393,8 +396,8 @@ def read_wean_map(path: str | Path) -> OccupancyGrid:
     if values.ndim != 2 or values.shape != size:
         raise MapFormatError(f"{path}: expected {size[0]} rows of {size[1]} values, got {values.shape}")
     res_m = spec["resolution"] / 100.0
-    # file: values[x, y] → grid[row = y, col = x]
-    pfree = values.T
+    # file line i → grid row i, value j → column j (see the docstring for how this was checked)
+    pfree = values
     prob = np.where(pfree < 0, np.nan, 1.0 - pfree).astype(np.float32)
     ox = spec.get("autoshifted_x", 0.0) / 100.0
     oy = spec.get("autoshifted_y", 0.0) / 100.0

@@ -20,8 +20,9 @@ and the LiDAR corner the code points at.
     back to the gated association of :class:`~hybridloc_cli.methods.ekf.CornerObserver`
     (``corner_fallback``).
 
-Map corners are the corners of the occupancy walls (:func:`~hybridloc_cli.features.corners.map_corners`);
-those within ``landmark_snap_m`` of a corner of the landmark file take its (surveyed, Fig. 7) coordinates.
+Map corners are the corners of the occupancy walls (:func:`~hybridloc_cli.features.corners.map_corners`) that lie
+within ``landmark_snap_m`` of a corner of the landmark file; they take its (surveyed, Fig. 7) coordinates. The
+other wall corners of the occupancy map (SLAM artefacts, furniture mapped as walls) are not used.
 """
 
 from __future__ import annotations
@@ -190,11 +191,17 @@ def indoor_observer_and_sources(bmap, landmarks: LandmarkMap, origin: np.ndarray
     xy = mc.xy.copy()
     lm_xy = landmarks.corner_xy - origin
     if len(lm_xy) and len(xy):
+        # the registered corners (Fig. 7): map corners that match a corner of the landmark file take its
+        # surveyed coordinates; the others (SLAM artefacts, furniture mapped as walls) are not landmarks
         d = np.linalg.norm(xy[:, None, :] - lm_xy[None, :, :], axis=2)
         k = np.argmin(d, axis=1)
         snap = d[np.arange(len(xy)), k] <= icfg.landmark_snap_m
         xy[snap] = lm_xy[k[snap]]
-    mc = Corners(xy, mc.bisector, mc.opening, mc.convex)
+        mc = Corners(xy[snap], mc.bisector[snap], mc.opening[snap], mc.convex[snap])
+        pairs = pairs[snap]
+        xy = mc.xy
+    else:
+        mc = Corners(xy, mc.bisector, mc.opening, mc.convex)
     # the relevant map corner of each code: the map corner nearest to the code's landmark corner
     idx: dict[str, int] = {}
     for q in landmarks.qr:

@@ -26,8 +26,8 @@ import numpy as np
 from ..config.methods import AMCLConfig, IAMCLConfig
 from ..types import Frame, wrap_angle
 from .amcl import AMCLLocalizer, cluster_estimate
-from .particles import effective_sample_size
 from .base import MethodContext
+from .particles import effective_sample_size
 
 
 class IAMCLLocalizer(AMCLLocalizer):

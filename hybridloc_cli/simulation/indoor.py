@@ -19,7 +19,9 @@ Sensors
   (σ = 0.01 rad/s per 10 ms sample); frames carry the mean rate over the frame interval and its integral.
 * LiDAR (``sensors.PROFILES["rplidar"]``): 360 beams, 1°, 0.15–16 m; range noise N(0, 1 cm) clipped to the
   profile's ``range_bound_m``, beam azimuth jitter within ``azimuth_bound_deg``, 1 % outliers (uniform
-  shorter range), 0.5 % dropouts (``inf``). Beams are cast from the frame's true pose (no motion skew).
+  shorter range), 0.5 % dropouts (``inf``). The head turns at ``lidar_rate_hz`` (10 Hz): beam i is cast from
+  the pose the robot has i/360 of a sweep after the frame's time (motion skew, as an RPLIDAR without
+  de-skewing delivers it); ``lidar_rate_hz = 0`` casts every beam from the frame's pose.
 * RGB-D camera (:mod:`.indoor_camera`), every ``camera_every``-th frame.
 * Malfunction at ``malfunction_location`` (default C, the paper's Fig. 11): the codes' depth is off by up to
   40 mm depending on the viewing angle, and clutter against the wall between the code and its corner (a cart,
@@ -96,9 +98,14 @@ class IndoorSimConfig:
     map_resolution_m: float = 0.05
     map_pos_bound_m: float = 0.05
     map_angle_bound_deg: float = 1.0
+    map_source: str = "exact"
+    slam_pos_error_m: float = 0.02
+    slam_yaw_error_deg: float = 0.3
+    mapping_spacing_m: float = 0.5
     prior_pos_radius_m: float = 0.5
     prior_yaw_radius_deg: float = 10.0
     lidar_range_sigma_m: float = 0.01
+    lidar_rate_hz: float = 10.0
     lidar_outlier_prob: float = 0.01
     lidar_dropout_prob: float = 0.005
     malfunction_location: str | None = "C"
@@ -274,9 +281,16 @@ def simulate_scan(
     cfg: IndoorSimConfig,
     rng: np.random.Generator,
     extra_segments: tuple[np.ndarray, np.ndarray] | None = None,
+    beam_poses: np.ndarray | None = None,
 ) -> np.ndarray:
-    """(M,) ranges (m, ``inf`` = no return) of one sweep from the true LiDAR pose."""
-    x, y, yaw = pose
+    """(M,) ranges (m, ``inf`` = no return) of one sweep from the true LiDAR pose, or — ``beam_poses``
+    (M, 3) — from the pose the rotating LiDAR had when it fired each beam (motion skew)."""
+    if beam_poses is not None:
+        x, y, yaw = beam_poses[:, 0], beam_poses[:, 1], beam_poses[:, 2]
+        origin = beam_poses[:, :2]
+    else:
+        x, y, yaw = pose
+        origin = (x, y)
     jitter = rng.uniform(-1, 1, len(angles)) * profile.azimuth_bound_rad * 0.5
     a = yaw + angles + jitter
     dirs = np.stack([np.cos(a), np.sin(a)], axis=1)
@@ -284,7 +298,7 @@ def simulate_scan(
     if extra_segments is not None:
         a1 = np.concatenate([a1, extra_segments[0]])
         a2 = np.concatenate([a2, extra_segments[1]])
-    r, _ = cast_rays((x, y), dirs, a1, a2, max_range=profile.max_range_m)
+    r, _ = cast_rays(origin, dirs, a1, a2, max_range=profile.max_range_m)
     noise = np.clip(
         rng.normal(0, cfg.lidar_range_sigma_m, len(r)),
         -profile.range_bound_m * 0.99,
@@ -292,10 +306,55 @@ def simulate_scan(
     )
     r = r + noise
     out = rng.uniform(size=len(r)) < cfg.lidar_outlier_prob
-    r = np.where(out & np.isfinite(r), rng.uniform(profile.min_range_m, np.where(np.isfinite(r), r, 1.0)), r)
+    r = np.where(
+        out & np.isfinite(r),
+        rng.uniform(profile.min_range_m, np.maximum(np.where(np.isfinite(r), r, 1.0), profile.min_range_m)),
+        r,
+    )
     drop = rng.uniform(size=len(r)) < cfg.lidar_dropout_prob
     r = np.where(drop | (r < profile.min_range_m), np.inf, r)
     return r
+
+
+def slam_map(world: IndoorWorld, cfg: IndoorSimConfig, profile, rng: np.random.Generator, source: str = ""):
+    """The published occupancy grid as the fusion paper made its own (§5): by SLAM from a mapping run.
+
+    The robot scans (the RPLIDAR model) from poses ``mapping_spacing_m`` apart over the free space (at least
+    0.3 m from walls, random headings) while ``world.mapping_clutter`` (chairs, boxes) stands in the room;
+    the scans are fused into a log-odds grid (:func:`~hybridloc_cli.maps.occupancy.build_from_scans`) at the
+    poses the SLAM estimated — the true poses with a bounded error (uniform within ``± slam_pos_error_m`` and
+    ``± slam_yaw_error_deg``). The test runs happen later, with the clutter gone: the map has the blur of SLAM
+    and objects that are no longer there. The landmark file, in contrast, holds surveyed coordinates (the paper
+    measured distances by hand to refine the landmarks).
+    """
+    from shapely import contains_xy
+
+    from ..maps.occupancy import build_from_scans
+
+    b = world.bounds
+    h = cfg.mapping_spacing_m
+    gx, gy = np.meshgrid(np.arange(b[0] + 0.3, b[2], h), np.arange(b[1] + 0.3, b[3], h))
+    inner = world.free.buffer(-0.3)
+    keep = contains_xy(inner, gx.ravel(), gy.ravel())
+    xy = np.column_stack([gx.ravel()[keep], gy.ravel()[keep]])
+    n = len(xy)
+    yaw = rng.uniform(-np.pi, np.pi, n)
+    truth = np.column_stack([xy, yaw])
+    angles = profile.azimuths_rad
+    clutter = None
+    if world.mapping_clutter:
+        pts = [np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]) for x0, y0, x1, y1 in world.mapping_clutter]
+        clutter = (np.concatenate(pts), np.concatenate([np.roll(p, -1, axis=0) for p in pts]))
+    scan_cfg = IndoorSimConfig(
+        lidar_outlier_prob=cfg.lidar_outlier_prob, lidar_dropout_prob=cfg.lidar_dropout_prob
+    )
+    ranges = np.array([simulate_scan(p, world, angles, profile, scan_cfg, rng, clutter) for p in truth])
+    est = truth.copy()
+    est[:, :2] += rng.uniform(-cfg.slam_pos_error_m, cfg.slam_pos_error_m, (n, 2))
+    est[:, 2] += np.deg2rad(rng.uniform(-cfg.slam_yaw_error_deg, cfg.slam_yaw_error_deg, n))
+    return build_from_scans(
+        est, ranges, angles, resolution_m=cfg.map_resolution_m, max_range_m=profile.max_range_m, source=source
+    )
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -338,6 +397,7 @@ def simulate_indoor(
     gyro_int = np.concatenate([[0.0], np.cumsum(gyro * cfg.sim_dt_s)[:-1]])  # integral up to each step start
 
     step = int(round(1.0 / (cfg.rate_hz * cfg.sim_dt_s)))
+    sweep_steps = 0 if cfg.lidar_rate_hz <= 0 else int(round(1.0 / (cfg.lidar_rate_hz * cfg.sim_dt_s)))
     idx = np.arange(0, len(t), step)
     n = len(idx)
     angles = profile.azimuths_rad
@@ -371,7 +431,14 @@ def simulate_indoor(
             extra = box_segments
         else:
             box_on, box_segments = False, None
-        ranges[f] = simulate_scan(pose, world, angles, profile, cfg, rng_lidar, extra)
+        # the sweep takes 1 / lidar_rate_hz: beam i is fired i/M of the way through it (motion skew)
+        ks = np.minimum(
+            k + np.round(np.arange(len(angles)) / len(angles) * sweep_steps).astype(int), len(t) - 1
+        )
+        beam_poses = np.column_stack(
+            [np.asarray(trace.x)[ks], np.asarray(trace.y)[ks], np.asarray(trace.yaw)[ks]]
+        )
+        ranges[f] = simulate_scan(pose, world, angles, profile, cfg, rng_lidar, extra, beam_poses)
         rgb_name = depth_name = ""
         if f % cfg.camera_every == 0:
             bias = 0.0
@@ -431,18 +498,23 @@ def simulate_indoor(
                 [r["frame"], r["timestamp_s"], r["gt_x_m"], r["gt_y_m"], r["gt_yaw_rad"], r["location"]]
             )
 
-    # published map: walls rasterised at the map resolution, free space inside the room
-    b = world.bounds
-    pad = 0.5
-    grid = rasterize_segments(
-        world.a1,
-        world.a2,
-        (b[0] - pad, b[1] - pad, b[2] + pad, b[3] + pad),
-        cfg.map_resolution_m,
-        thickness_m=0.1,
-        free_polygons=world.free,
-        source=str(out / "map.yaml"),
-    )
+    # published map: built by SLAM from a mapping run (default) or the floor plan rasterised exactly
+    if cfg.map_source == "slam":
+        grid = slam_map(
+            world, cfg, profile, np.random.default_rng([cfg.seed, 7]), source=str(out / "map.yaml")
+        )
+    else:
+        b = world.bounds
+        pad = 0.5
+        grid = rasterize_segments(
+            world.a1,
+            world.a2,
+            (b[0] - pad, b[1] - pad, b[2] + pad, b[3] + pad),
+            cfg.map_resolution_m,
+            thickness_m=0.1,
+            free_polygons=world.free,
+            source=str(out / "map.yaml"),
+        )
     write_ros_map(grid, out / "map.yaml")
     write_landmarks(world.landmarks, out / "landmarks.yaml")
 

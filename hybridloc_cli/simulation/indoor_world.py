@@ -53,6 +53,7 @@ class IndoorWorld:
     route: tuple[str, ...] = ()
     waypoints: dict[str, tuple[tuple[float, float], ...]] = field(default_factory=dict)
     fault_boxes: dict[str, tuple[float, float, float, float]] = field(default_factory=dict)
+    mapping_clutter: tuple[tuple[float, float, float, float], ...] = ()
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
@@ -143,6 +144,13 @@ def ubot_lab() -> IndoorWorld:
         route=("D", "A", "C", "B"),
         waypoints=waypoints,
         fault_boxes=fault_boxes,
+        # chairs and boxes standing in the lab while it was mapped (gone during the test runs)
+        mapping_clutter=(
+            (4.3, 2.6, 4.75, 3.05),
+            (7.4, 3.8, 7.85, 4.25),
+            (0.8, 0.9, 1.25, 1.35),
+            (8.2, 0.4, 9.0, 0.8),
+        ),
     )
 
 
@@ -161,7 +169,7 @@ def cast_rays(origin, directions: np.ndarray, a1: np.ndarray, a2: np.ndarray, ma
     Parameters
     ----------
     origin
-        (2,) ray origin (m, map frame).
+        (2,) ray origin (m, map frame), or (R, 2): one origin per ray.
     directions
         (R, 2) unit ray directions.
     a1, a2
@@ -175,11 +183,11 @@ def cast_rays(origin, directions: np.ndarray, a1: np.ndarray, a2: np.ndarray, ma
     o = np.asarray(origin, dtype=float)
     d = np.asarray(directions, dtype=float)
     e = a2 - a1  # (S, 2)
-    po = a1 - o  # (S, 2)
+    po = a1[None, :, :] - (o[None, None, :] if o.ndim == 1 else o[:, None, :])  # (1 or R, S, 2)
     denom = d[:, 0:1] * e[None, :, 1] - d[:, 1:2] * e[None, :, 0]  # cross(d, e), (R, S)
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = (po[None, :, 0] * e[None, :, 1] - po[None, :, 1] * e[None, :, 0]) / denom
-        u = (po[None, :, 0] * d[:, 1:2] - po[None, :, 1] * d[:, 0:1]) / denom
+        t = (po[..., 0] * e[None, :, 1] - po[..., 1] * e[None, :, 0]) / denom
+        u = (po[..., 0] * d[:, 1:2] - po[..., 1] * d[:, 0:1]) / denom
     ok = (np.abs(denom) > 1e-12) & (t > 1e-9) & (u >= 0.0) & (u <= 1.0)
     t = np.where(ok, t, np.inf)
     idx = np.argmin(t, axis=1)
