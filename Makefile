@@ -4,9 +4,8 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
-# Data of ../shared/data (or HYBRIDLOC_DATA); the reproduction falls back to the procedural city without it.
-HYBRIDLOC_DATA ?= $(abspath ../shared/data)
-export HYBRIDLOC_DATA
+# The real data: $HYBRIDLOC_DATA if set, else ../shared/data next to the repository (hybridloc_cli/paths.py);
+# without it the reproduction falls back to the procedural city.
 # Frames per scenario for `make reproduce`; `make reproduce-short` (CI) uses fewer.
 FRAMES ?= 300
 OUT    ?= results/paper

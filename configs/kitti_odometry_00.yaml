@@ -16,7 +16,7 @@
 #   heading (0 = east, CCW). tests/test_datasets_kitti_odometry.py recomputes both numbers from the files.
 #   If the GPS axes were grid (UTM) axes instead, the true heading would be ~0.46 deg larger.
 dataset:
-  path: ../../shared/data/kitti_odometry_seq00_drive0027   # $HYBRIDLOC_DATA/kitti_odometry_seq00_drive0027
+  path: ${HYBRIDLOC_DATA}/kitti_odometry_seq00_drive0027
   poses_file: KITTI_00_gt.txt
   anchor_lat: 48.98255011309
   anchor_lon: 8.39037533634

@@ -1,6 +1,6 @@
 """Shared test fixtures.
 
-``real_data``: the root of the real third-party data (``HYBRIDLOC_DATA`` or ../shared/data). Tests that use
+``real_data``: the root of the real third-party data (``hybridloc_cli.paths.data_root``). Tests that use
 it skip locally when it is absent, but fail when ``CI=true`` — CI must exercise the real files.
 """
 
@@ -11,20 +11,16 @@ from pathlib import Path
 
 import pytest
 
-_DEFAULT = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-
-
-def data_root() -> Path:
-    return Path(os.environ.get("HYBRIDLOC_DATA", str(_DEFAULT)))
+from hybridloc_cli.paths import data_root, describe_data_root
 
 
 @pytest.fixture(scope="session")
 def real_data() -> Path:
     root = data_root()
-    if not root.is_dir():
+    if root is None:
         if os.environ.get("CI", "").lower() == "true":
-            pytest.fail(f"real data not found at {root} (HYBRIDLOC_DATA) but CI=true: it must be there")
-        pytest.skip(f"real data not found at {root}")
+            pytest.fail(f"real data not found ({describe_data_root()}) but CI=true: it must be there")
+        pytest.skip(f"real data not found ({describe_data_root()})")
     return root
 
 

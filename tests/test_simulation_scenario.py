@@ -23,6 +23,16 @@ from hybridloc_cli.simulation.world import MOVING, OUTLIER_FLAG, distance_to_box
 from hybridloc_cli.simulation.writers import read_labels
 
 
+def _rounded(v):
+    if isinstance(v, float):
+        return float(f"{v:.12g}")
+    if isinstance(v, dict):
+        return {k: _rounded(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return type(v)(_rounded(x) for x in v)
+    return v
+
+
 def small(**kw) -> SimulationConfig:
     base = {
         "frames": 4,
@@ -88,7 +98,8 @@ def test_pykitti_reads_the_drive_unchanged(exact):
         "azimuth_bound_deg": 0.1,
         "elevation_bound_deg": 0.1,
     }
-    assert SimulationConfig.model_validate(spec["simulation"]) == cfg
+    # every parameter is recorded (floats compared to 12 digits: a value may come back one ulp off)
+    assert _rounded(SimulationConfig.model_validate(spec["simulation"]).model_dump()) == _rounded(cfg.model_dump())
 
 
 def test_without_noise_every_point_lies_on_the_world(exact):

@@ -15,6 +15,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from ..errors import ConfigError
+from ..paths import expand
 from .core import DatasetConfig, MapConfig, PriorConfig, SensorConfig
 from .methods import (
     AMCLConfig,
@@ -71,11 +72,12 @@ def read_yaml(path: Path) -> dict[str, Any]:
     parent = data.pop("extends", None)
     if parent is not None:
         data = _deep_merge(read_yaml((path.parent / parent).resolve()), data)
-    # paths inside a config are relative to the config file
+    # paths inside a config may name ${HYBRIDLOC_DATA} and are relative to the config file
     for section, key in (("dataset", "path"), ("map", "path"), ("prior", "path")):
         sec = data.get(section)
-        if isinstance(sec, dict) and isinstance(sec.get(key), str) and not Path(sec[key]).is_absolute():
-            sec[key] = str((path.parent / sec[key]).resolve())
+        if isinstance(sec, dict) and isinstance(sec.get(key), str):
+            value = expand(sec[key])
+            sec[key] = value if Path(value).is_absolute() else str((path.parent / value).resolve())
     return data
 
 
