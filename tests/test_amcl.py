@@ -1,4 +1,5 @@
-"""AMCL / IAMCL: the KLD bound and the particle count it gives, tracking on an occupancy grid and on a facade map,
+"""AMCL / IAMCL: the KLD bound and the particle count it gives, tracking on an occupancy grid and on a
+facade map,
 the real Intel log's reference poses, the per-update time at 10 000 particles."""
 
 from __future__ import annotations

@@ -208,7 +208,8 @@ def test_willow_walls_survive_thresholding(real_data, caplog):
     with caplog.at_level(logging.WARNING):
         g = read_occupancy(real_data / "willow_garage_map_turtlebot" / "willow-2010-02-18-0.10.yaml")
     assert g.shape == (608, 566) and g.resolution_m == pytest.approx(0.1) and g.origin == (0.0, 0.0, 0.0)
-    # under the YAML's occupied_thresh 0.65 almost nothing is a wall; the resampled-map rule keeps the grey walls
+    # under the YAML's occupied_thresh 0.65 almost nothing is a wall; the resampled-map rule keeps the grey
+    # walls
     assert g.occupied.sum() < 1000
     assert g.wall_thresh == pytest.approx(0.25) and g.walls.sum() == 8635
     assert "map resampled" in caplog.text

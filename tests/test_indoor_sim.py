@@ -1,4 +1,5 @@
-"""simulate-indoor: the scenario directory, its sensors (encoders, IMU, LiDAR, RGB-D), the paper's protocol, the
+"""simulate-indoor: the scenario directory, its sensors (encoders, IMU, LiDAR, RGB-D), the paper's
+protocol, the
 injected malfunction, reproducibility, the loader and ``hybridloc run DIR`` on it."""
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""QR pipeline (fusion paper Eq. 2–4, 11): hand-computed equations, decoding of rendered codes at the distances
+"""QR pipeline (fusion paper Eq. 2–4, 11): hand-computed equations, decoding of rendered codes at the
+distances
 and angles the camera sees them, pose from a decoded landmark, detection time."""
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""``hybridloc simulate-indoor``: write an indoor scenario (floor-plan map, landmarks, LiDAR scans, RGB-D images,
+"""``hybridloc simulate-indoor``: write an indoor scenario (floor-plan map, landmarks, LiDAR scans, RGB-D
+images,
 encoders, IMU, truth) that ``hybridloc run DIR`` reads without further options."""
 
 from __future__ import annotations

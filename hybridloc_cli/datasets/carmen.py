@@ -1,4 +1,5 @@
-"""2D laser logs as datasets: CARMEN ``FLASER`` / ``ROBOTLASER1`` logs (``.log``, ``.log.gz``), the MIT Killian
+"""2D laser logs as datasets: CARMEN ``FLASER`` / ``ROBOTLASER1`` logs (``.log``, ``.log.gz``), the MIT
+Killian
 Court g2o graph with ``ROBOTLASER1`` scans (read from its zip, never unpacked), and the CMU Wean Hall logs
 (``O`` / ``L`` lines, centimetres, raw odometry).
 
@@ -21,13 +22,16 @@ What a frame holds (DESIGN §2)
 Every random draw of frame ``i`` comes from ``numpy.random.default_rng([seed, i, stream])`` so the same seed
 gives the same frame whatever order frames are read in.
 
-Beam angles (PROVENANCE of the corrected logs): ``FLASER`` beam i lies at ``−π/2 + i·step`` in the laser frame,
+Beam angles (PROVENANCE of the corrected logs): ``FLASER`` beam i lies at ``−π/2 + i·step`` in the laser
+frame,
 ``step = π/n`` for n = 180 / 360 and ``π/(n − 1)`` for n = 181 / 361; ``ROBOTLASER1`` states start angle and
 resolution; Wean beam i at ``−π/2 + i·π/180``. No-return readings are the saturation values at the top of a
-log's range (e.g. 81.83 m, 51.15 m, 8183 cm): any reading within 0.15 m of the log's largest value, or an exact
+log's range (e.g. 81.83 m, 51.15 m, 8183 cm): any reading within 0.15 m of the log's largest value, or an
+exact
 value ≥ 90 % of it repeated in ≥ 0.5 % of all readings, or ≤ 0, becomes ``inf``.
 
-Timestamps: where a log's clock is unusable (quantised absolute times, wrapped counters, zeros: csail, belgioioso,
+Timestamps: where a log's clock is unusable (quantised absolute times, wrapped counters, zeros: csail,
+belgioioso,
 infinite-corridor, orebro, freiburg-campus) the frames are timed ``index × 1 s`` in line order and
 ``extra["timestamps"] = "synthetic"``.
 """
@@ -112,7 +116,8 @@ def _open_text_lines(path: Path) -> list[str]:
 
 
 def sniff_log(path: str | Path) -> str | None:
-    """The kind of laser log at ``path`` (``carmen``, ``wean``, ``g2o-laser``) from its first lines, or None."""
+    """The kind of laser log at ``path`` (``carmen``, ``wean``, ``g2o-laser``) from its first lines, or
+    None."""
     path = Path(path)
     if not path.is_file():
         return None
@@ -276,7 +281,8 @@ def _parse_wean(path: Path, lines: list[str]) -> LaserLog:
 
 
 def _fix_timestamps(t: np.ndarray) -> tuple[np.ndarray, bool]:
-    """Keep a log's clock when it is usable (≥ 90 % of steps positive, ≥ 90 % distinct values), else index × 1 s."""
+    """Keep a log's clock when it is usable (≥ 90 % of steps positive, ≥ 90 % distinct values), else
+    index × 1 s."""
     if len(t) < 2:
         return t - (t[0] if len(t) else 0.0), False
     d = np.diff(t)
@@ -551,7 +557,8 @@ class LaserLogDataset(Dataset):
 def open_laser_log(path_or_info, config=None, crs: str = "local", rng=None) -> LaserLogDataset:
     """Open a 2D laser log (a path, or the :class:`DatasetInfo` of :func:`detect_laser_log`) as a dataset.
 
-    ``rng`` is unused: every random draw is seeded from ``config.seed`` and the frame index (module docstring).
+    ``rng`` is unused: every random draw is seeded from ``config.seed`` and the frame index (module
+    docstring).
     """
     info = path_or_info if isinstance(path_or_info, DatasetInfo) else detect_laser_log(path_or_info)
     if info is None:

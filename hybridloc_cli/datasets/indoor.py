@@ -155,7 +155,8 @@ class IndoorDataset(Dataset):
         self.angles = np.load(info.path / lidar["angles"])
         if self.ranges.shape != (len(df), len(self.angles)):
             raise DatasetError(
-                f"{info.path / lidar['ranges']}: shape {self.ranges.shape}, expected ({len(df)}, {len(self.angles)})"
+                f"{info.path / lidar['ranges']}: shape {self.ranges.shape}, "
+                f"expected ({len(df)}, {len(self.angles)})"
             )
         cam = meta.get("camera") or {}
         self.intrinsics = CameraIntrinsics(**(cam.get("intrinsics") or {}))

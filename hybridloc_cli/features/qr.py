@@ -10,13 +10,15 @@ Frames
 
 Choices where the paper is silent
 ---------------------------------
-* Eq. 4 names C (camera position), O ("origin of the camera") and Q (the QR centre); we read it as the angle at
+* Eq. 4 names C (camera position), O ("origin of the camera") and Q (the QR centre); we read it as the
+angle at
   C between the ray to Q and the optical axis (O = a point on the optical axis), i.e. the bearing of the code.
   Eq. 4 is unsigned; Eq. 11 needs the sign, which we take from the horizontal camera coordinate: a code right
   of the optical axis (X_s > 0) has a negative (clockwise) bearing. :func:`observation_angle` returns the
   unsigned Eq. 4 value, :func:`bearing_range` the signed planar bearing and range after Eq. 2 (height
   omitted, as the paper does).
-* Eq. 11 places the camera ``C_h`` ahead of the robot centre on its heading. With general extrinsics we use the
+* Eq. 11 places the camera ``C_h`` ahead of the robot centre on its heading. With general extrinsics we use
+the
   same relation with the full planar offset: ``p = q − R(θ)·(Δ_xy + r·(cos β, sin β))``, which is Eq. 11a–b
   when Δ = (C_h, 0, ·) and ψ maps the optical axis to the robot's x axis.
 * Eq. 11c (heading from consecutive positions) fails while the robot rotates in place (the paper's own
@@ -122,7 +124,8 @@ def detect_qr(image: np.ndarray) -> list[QRDetection]:
     -------
     list of QRDetection
         Decoded codes (codes found but not decoded are left out). Several codes: ``detectAndDecodeMulti``;
-        when it finds none, the single-code ``detectAndDecode`` is tried (it is more sensitive to small codes).
+        when it finds none, the single-code ``detectAndDecode`` is tried (it is more sensitive to small
+        codes).
     """
     import cv2
 
@@ -188,7 +191,8 @@ def robot_position_from_qr(
 
     ``x̃ = x_Q − r_Q cos(θ_c + θ_k) − C_x cos θ_k + C_y sin θ_k`` and
     ``ỹ = y_Q − r_Q sin(θ_c + θ_k) − C_x sin θ_k − C_y cos θ_k`` with (C_x, C_y) = Δ_xy (Eq. 11 has C_y = 0,
-    C_x = C_h). ``θ_c``: signed bearing of the code from the camera (rad, robot frame), ``θ_k``: robot heading.
+    C_x = C_h). ``θ_c``: signed bearing of the code from the camera (rad, robot frame), ``θ_k``: robot
+    heading.
     """
     qx, qy = float(qr_xy[0]), float(qr_xy[1])
     cx, cy = float(extrinsics.delta[0]), float(extrinsics.delta[1])
@@ -230,7 +234,8 @@ def depth_at(depth_m: np.ndarray, uv, radius_px: int = 2) -> float:
 @dataclass(frozen=True)
 class QRObservation:
     """A decoded code turned into geometry: ``q_c`` (3,) its centre in the camera frame (Eq. 3), ``theta_c``
-    the unsigned Eq. 4 angle, ``bearing``/``range_m`` the signed planar bearing and range from the camera in the
+    the unsigned Eq. 4 angle, ``bearing``/``range_m`` the signed planar bearing and range from the camera
+    in the
     robot frame, ``corners_c`` (4, 3) the corners in the camera frame (``nan`` where depth is missing)."""
 
     text: str

@@ -1,4 +1,5 @@
-"""Indoor landmark maps (fusion paper §5, Fig. 7): QR codes on walls and wall / door corners, in the map frame of
+"""Indoor landmark maps (fusion paper §5, Fig. 7): QR codes on walls and wall / door corners, in the map
+frame of
 an occupancy grid.
 
 File formats
@@ -12,12 +13,15 @@ YAML (``format: hybridloc-landmarks``)::
     corners:
       - {id: C1, x: 1.00, y: 3.50, bisector_deg: 45.0}
 
-CSV (header required): ``kind,id,x_m,y_m,normal_deg,z_m,size_m`` with ``kind`` ∈ ``qr``, ``corner``; for corners ``normal_deg``
+CSV (header required): ``kind,id,x_m,y_m,normal_deg,z_m,size_m`` with ``kind`` ∈ ``qr``, ``corner``; for
+corners ``normal_deg``
 holds the optional bisector (degrees) and the last two columns stay empty.
 
 ``normal_deg`` is the direction (degrees, counter-clockwise from map +x) of the wall's normal on the side the
-code is printed on, i.e. where a camera must be to see it; ``z`` the height of the code's centre above the floor
-(m), ``size`` its printed edge length (m, the QR symbol including its quiet zone). ``id`` is the text the QR code
+code is printed on, i.e. where a camera must be to see it; ``z`` the height of the code's centre above the
+floor
+(m), ``size`` its printed edge length (m, the QR symbol including its quiet zone). ``id`` is the text the
+QR code
 encodes.
 """
 

@@ -463,7 +463,8 @@ def build_from_scans(
     """Occupancy grid from laser scans taken at known (reference) poses, by a log-odds update.
 
     Each beam marks the cells along its ray as free (``l_free``) and its end cell as occupied (``l_occ``);
-    beams without a return (``inf``) or longer than ``max_range_m`` mark free space up to ``max_range_m`` only.
+    beams without a return (``inf``) or longer than ``max_range_m`` mark free space up to ``max_range_m``
+    only.
     Rays are sampled every 0.7 cell, all beams of a chunk at once (a vectorised stand-in for Bresenham's line
     drawing that may skip a cell the ray only grazes), and accumulated with ``numpy.bincount``, each cell
     counted once per beam (its end cell once per scan).
@@ -495,7 +496,8 @@ def build_from_scans(
     step = 0.7 * resolution_m
 
     # free space: every beam sampled every 0.7 cell up to one cell short of its end, in chunks of beams
-    # (np.repeat lays the variable-length rays end to end); a sample counts when it enters a new cell of its beam
+    # (np.repeat lays the variable-length rays end to end); a sample counts when it enters a new cell of
+    # its beam
     hw = h * w
     lengths = np.maximum(rr - resolution_m, 0.0).ravel()
     counts = np.ceil(lengths / step).astype(np.int64)
@@ -664,7 +666,8 @@ def walls_to_building_map(
     one :class:`~hybridloc_cli.types.Building` (footprint: its outer outline). Every contour of the blob —
     its outline and each hole (a room it encloses) — is traced by OpenCV ``findContours``, simplified by
     Douglas–Peucker (``approxPolyDP``, tolerance default 1.5 cells) and oriented so that the material is on
-    the left of travel: outlines counter-clockwise, holes clockwise. Every edge's outward normal, ``(a2 − a1)``
+    the left of travel: outlines counter-clockwise, holes clockwise. Every edge's outward normal, ``(a2 −
+    a1)``
     rotated by −90°, then points away from the material into the space a laser sees the wall from. The rings
     run through the centres of the boundary cells; each is moved half a cell towards free space (a miter
     offset, edges kept parallel) so that segments lie on the cells' outer edges, where the wall surface is.

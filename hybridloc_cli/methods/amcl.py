@@ -1,4 +1,5 @@
-"""``amcl``: adaptive Monte Carlo localization, the fusion paper's baseline (Table 1: differential-drive motion
+"""``amcl``: adaptive Monte Carlo localization, the fusion paper's baseline (Table 1: differential-drive
+motion
 model, likelihood field, up to 10 000 particles), after nav2_amcl.
 
 Per frame (:meth:`AMCLLocalizer.process`):
@@ -219,7 +220,8 @@ class AMCLLocalizer(Localizer):
 
     # ---- filter steps ----------------------------------------------------------------------------------
     def _weight(self, xy: np.ndarray) -> np.ndarray:
-        """Multiply the weights by the scan likelihood; returns each particle's per-beam mean log-likelihood."""
+        """Multiply the weights by the scan likelihood; returns each particle's per-beam mean
+        log-likelihood."""
         if len(xy) == 0:
             return np.zeros(len(self.particles))
         if self.field._source is not None:

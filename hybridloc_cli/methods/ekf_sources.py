@@ -2,7 +2,8 @@
 and the LiDAR corner the code points at.
 
 :class:`QRCameraSource` (X_dCam of Eq. 12)
-    Algorithm 1 lines 4–9: decode the codes of the frame's RGB image (:func:`~hybridloc_cli.features.qr.observe_qr`),
+    Algorithm 1 lines 4–9: decode the codes of the frame's RGB image
+    (:func:`~hybridloc_cli.features.qr.observe_qr`),
     read the depth at the centre pixel, Eq. 3 (camera frame), Eq. 4 (observation angle), Eq. 2 (camera →
     robot); then Eq. 11a–b with the landmark's known map position gives the robot position. The heading comes
     from the code's plane (``ekf.indoor.qr_heading = "plane"``: the depth at the code's four corners gives the
@@ -20,7 +21,8 @@ and the LiDAR corner the code points at.
     back to the gated association of :class:`~hybridloc_cli.methods.ekf.CornerObserver`
     (``corner_fallback``).
 
-Map corners are the corners of the occupancy walls (:func:`~hybridloc_cli.features.corners.map_corners`) that lie
+Map corners are the corners of the occupancy walls (:func:`~hybridloc_cli.features.corners.map_corners`)
+that lie
 within ``landmark_snap_m`` of a corner of the landmark file; they take its (surveyed, Fig. 7) coordinates. The
 other wall corners of the occupancy map (SLAM artefacts, furniture mapped as walls) are not used.
 """

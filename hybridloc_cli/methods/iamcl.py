@@ -1,4 +1,5 @@
-"""``iamcl``: iterative AMCL (Chung & Lin 2022) as the fusion paper describes it (§1, §5): AMCL whose accuracy is
+"""``iamcl``: iterative AMCL (Chung & Lin 2022) as the fusion paper describes it (§1, §5): AMCL whose
+accuracy is
 raised "by increasing the frequency of updates and the number of particles" — it re-runs its update while its
 confidence is low, at a computational cost the paper measures as ≈ 19× AMCL's (Table 2: 2.09 s vs 0.112 s).
 

@@ -1,4 +1,5 @@
-"""``simulate-indoor``: a differential-drive robot with wheel encoders, an IMU, an RPLIDAR-like 2D LiDAR and an
+"""``simulate-indoor``: a differential-drive robot with wheel encoders, an IMU, an RPLIDAR-like 2D LiDAR
+and an
 RGB-D camera in an indoor floor plan, following the fusion paper's test protocol (§5.1).
 
 Protocol (per test location, in route order, driving between them)
@@ -324,7 +325,8 @@ def slam_map(world: IndoorWorld, cfg: IndoorSimConfig, profile, rng: np.random.G
     the scans are fused into a log-odds grid (:func:`~hybridloc_cli.maps.occupancy.build_from_scans`) at the
     poses the SLAM estimated — the true poses with a bounded error (uniform within ``± slam_pos_error_m`` and
     ``± slam_yaw_error_deg``). The test runs happen later, with the clutter gone: the map has the blur of SLAM
-    and objects that are no longer there. The landmark file, in contrast, holds surveyed coordinates (the paper
+    and objects that are no longer there. The landmark file, in contrast, holds surveyed coordinates (the
+    paper
     measured distances by hand to refine the landmarks).
     """
     from shapely import contains_xy

@@ -1,7 +1,9 @@
 """Indoor floor plans for the simulator: free space, wall segments, corners, QR codes and test locations.
 
-The default scenario ``ubot-lab`` follows the fusion paper's Fig. 6: a lab room with a partition wall, cabinets,
-a free-standing pillar, a door niche and an alcove, QR codes placed on walls next to corners, and the four test
+The default scenario ``ubot-lab`` follows the fusion paper's Fig. 6: a lab room with a partition wall,
+cabinets,
+a free-standing pillar, a door niche and an alcove, QR codes placed on walls next to corners, and the four
+test
 locations A–D, each ≈ 1.8 m in front of "its" code so that the round trips along ±Y (+1 m, −2 m) stay in the
 room. The map frame is local (m); walls are 2.5 m high.
 
@@ -129,7 +131,8 @@ def ubot_lab() -> IndoorWorld:
         "C": ((2.45, 4.6), (3.6, 4.6)),
         "B": (),
     }
-    # location C's malfunction (fusion paper Fig. 11): a low cart (below the code) pushed into the corner of the
+    # location C's malfunction (fusion paper Fig. 11): a low cart (below the code) pushed into the corner
+    # of the
     # partition and the north wall, seen by the LiDAR only: it hides the true corner and adds three adjacent
     # L-shapes, one right under the code, which Eq. 9 then selects
     fault_boxes = {"C": (3.06, 6.55, 3.38, 6.99)}
