@@ -8,7 +8,7 @@ import yaml
 from test_datasets_fixtures import T_VELO_IMU, independent_lidar_truth, oxts_rows, write_kitti_raw
 
 from hybridloc_cli.config import build_config
-from hybridloc_cli.datasets import LOADERS, dataset_crs, detect, open_dataset
+from hybridloc_cli.datasets import dataset_crs, detect, open_dataset
 from hybridloc_cli.datasets.priors import gnss_priors, write_priors
 from hybridloc_cli.errors import DatasetError, PriorError
 from hybridloc_cli.types import Pose2, wrap_angle

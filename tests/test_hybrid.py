@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from boxworld import ORIGIN, building_map, make_scene
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from shapely.geometry import Point, Polygon
 
-from boxworld import ORIGIN, building_map, make_scene
 from hybridloc_cli.config import RunConfig
 from hybridloc_cli.geometry.polygon import HalfPlanes, corner_deletion
 from hybridloc_cli.methods import METHODS
@@ -58,7 +58,8 @@ def _wall_scan(segments, yaw, pos, rng, heights=(-1.0, -0.5, 0.0, 0.5, 1.0), ste
     P = np.concatenate(pts)
     r = np.linalg.norm(P, axis=1) + rng.uniform(-noise, noise, len(P)) * PROFILE.range_bound_m
     a = np.arctan2(P[:, 1], P[:, 0]) + rng.uniform(-noise, noise, len(P)) * PROFILE.azimuth_bound_rad
-    e = np.arctan2(P[:, 2], np.hypot(P[:, 0], P[:, 1])) + rng.uniform(-noise, noise, len(P)) * PROFILE.elevation_bound_rad
+    e = np.arctan2(P[:, 2], np.hypot(P[:, 0], P[:, 1]))
+    e = e + rng.uniform(-noise, noise, len(P)) * PROFILE.elevation_bound_rad
     return np.stack([r * np.cos(e) * np.cos(a), r * np.cos(e) * np.sin(a), r * np.sin(e)], axis=1)
 
 

@@ -22,7 +22,8 @@ def iv(lo, w):
     return Interval(np.array([lo]), np.array([lo + w]))
 
 
-def samples(x: Interval, n=64, rng=np.random.default_rng(0)):
+def samples(x: Interval, n=64, seed=0):
+    rng = np.random.default_rng(seed)
     lo, hi = float(x.lo[0]), float(x.hi[0])
     return np.concatenate([[lo, hi], rng.uniform(lo, hi, n)])
 

@@ -40,7 +40,9 @@ class MapConfig(_Section):
     angle_bound_deg: float = Field(4.5, ge=0, description="every facade direction is within ± this (deg)")
     merge_angle_deg: float = Field(3.0, ge=0, description="collinear neighbours closer than this are merged")
     min_facade_length_m: float = Field(1.0, ge=0, description="shorter wall segments are dropped")
-    shared_wall_tolerance_m: float = Field(0.05, ge=0, description="walls of touching buildings closer than this are removed")
+    shared_wall_tolerance_m: float = Field(
+        0.05, ge=0, description="walls of touching buildings closer than this are removed"
+    )
     default_height_m: float = Field(10.0, gt=0, description="OSM buildings without height or levels")
     level_height_m: float = 3.0
 

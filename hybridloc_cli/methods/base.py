@@ -12,7 +12,6 @@ from ..config import RunConfig
 from ..sensors import LidarProfile
 from ..types import Estimate, Frame
 
-
 #: ``Estimate.extra`` key: seconds of work a method reused from another method in the same frame (the runner
 #: adds it to the method's wall time so that runtimes compare methods, not the order they ran in)
 REUSED_KEY = "_reused_s"

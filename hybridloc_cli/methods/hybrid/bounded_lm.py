@@ -48,7 +48,8 @@ class Problem:
         c, s = np.cos(p[2]), np.sin(p[2])
         dx = -s * self.points[:, 0] - c * self.points[:, 1]
         dy = c * self.points[:, 0] - s * self.points[:, 1]
-        return np.stack([self.normals[:, 0], self.normals[:, 1], self.normals[:, 0] * dx + self.normals[:, 1] * dy], axis=1)
+        nx, ny = self.normals[:, 0], self.normals[:, 1]
+        return np.stack([nx, ny, nx * dx + ny * dy], axis=1)
 
 
 @dataclass(frozen=True)

@@ -95,7 +95,8 @@ def support_extents(matches: list[Match], boxes: Boxes2D) -> Interval:
     """(K,) hull over each match's supporting boxes of ``u([α_l])·[box]`` (the seen extent along the line)."""
     sup = np.concatenate([m.line.support for m in matches])
     owner = np.concatenate([np.full(len(m.line.support), k) for k, m in enumerate(matches)])
-    al = Interval(np.array([float(m.line.alpha.lo) for m in matches]), np.array([float(m.line.alpha.hi) for m in matches]))
+    al = Interval(np.array([float(m.line.alpha.lo) for m in matches]),
+                  np.array([float(m.line.alpha.hi) for m in matches]))
     au = al + HALF_PI
     vals = polar_dot(au[owner], boxes.rho[sup], boxes.phi[sup])
     starts = np.r_[0, np.cumsum([len(m.line.support) for m in matches])[:-1]]
@@ -131,7 +132,8 @@ def _stripes_rigorous(
     # [α*] = [α_m] ∩ ([θ] + [α_l]), θ on the branch of each pair
     th_mid = theta.lo + 0.5 * theta.width
     shift = np.round(((fp.alpha.mid - al.mid) - th_mid) / (2 * np.pi)) * 2 * np.pi
-    th = Interval(np.nextafter(theta.lo + shift - 1e-13, -np.inf), np.nextafter(theta.lo + theta.width + shift + 1e-13, np.inf))
+    th = Interval(np.nextafter(theta.lo + shift - 1e-13, -np.inf),
+                  np.nextafter(theta.lo + theta.width + shift + 1e-13, np.inf))
     a_star = fp.alpha.intersect(th + al)
     emp = a_star.is_empty()
     # a pair with an empty [α*] cannot be the right facade; a match whose pairs are all empty is a contradiction
