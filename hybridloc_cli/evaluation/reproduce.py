@@ -664,6 +664,10 @@ class _Runner:
             and all((d / "report.md").exists() for d in results.values())
         ):
             self.echo(f"{tag}: up to date (delete {sc_dir} to recompute)")
+            if isinstance(sc, OutdoorScenario) and "view_coverage" not in stamp:  # stamps of earlier versions
+                cfg = _run_config(self.configs_dir / sc.config, self.seed, self.jobs)
+                stamp["view_coverage"] = view_coverage(sc_dir / "data", sc.sensor, cfg.map)
+                write_json(sc_dir / STAMP, stamp)
             return Outcome(sc.name, "up to date")
         status = "computed" if stamp is None else "continued"
         stamp = stamp or {"spec": spec, "complete": False, "stages_s": {}, "created": _now()}
@@ -728,6 +732,9 @@ class _Runner:
                 },
             )
             self._timed(stamp, sc_dir, "simulate", lambda: simulate(scfg, data, progress=self.progress))
+        if "view_coverage" not in stamp:
+            stamp["view_coverage"] = view_coverage(data, sc.sensor, cfg.map)
+            write_json(sc_dir / STAMP, stamp)
         self._run(tag, sc_dir, stamp, "run", data, cfg_path, res, self.methods)
         self._eval(tag, sc_dir, stamp, "eval", res)
 
@@ -785,6 +792,59 @@ class _Runner:
 
         self.echo(f"{tag}: eval → {res / 'report.md'}")
         self._timed(stamp, sc_dir, stage, lambda: write_report(evaluate(res), plots=self.plots))
+
+
+VIEW_RADIUS_M = 40.0
+
+
+def view_coverage(
+    data_dir: Path, sensor: str, map_cfg=None, radius_m: float = VIEW_RADIUS_M
+) -> dict[str, Any]:
+    """How often the simulated sensor had a building in view: the share of frames whose field of view (the
+    sensor profile's azimuth range, out to ``radius_m``) meets a footprint of the scenario's published map.
+
+    Parameters
+    ----------
+    data_dir : a scenario directory written by ``simulate`` (``scenario.yaml``, ``truth.csv``, the map).
+    sensor : the LiDAR profile name (its ``azimuth_min_deg`` / ``azimuth_max_deg`` give the sector).
+
+    Returns
+    -------
+    ``{"radius_m", "fov_deg", "frames", "share"}``; ``share`` in [0, 1].
+    """
+    import numpy as np
+    import shapely
+
+    from ..maps import load_map
+    from ..sensors import get_profile
+
+    meta = yaml.safe_load((data_dir / "scenario.yaml").read_text()) or {}
+    bmap = load_map(data_dir / str(meta.get("map", "map.osm")), config=map_cfg)
+    truth = pd.read_csv(data_dir / str(meta.get("truth", "truth.csv")))
+    prof = get_profile(sensor)
+    a0, a1 = np.deg2rad(prof.azimuth_min_deg), np.deg2rad(prof.azimuth_max_deg)
+    full = a1 - a0 >= 2 * np.pi - 1e-9
+    ang = np.linspace(a0, a1, 33)
+    x, y, yaw = (truth[c].to_numpy(float) for c in ("easting_m", "northing_m", "yaw_rad"))
+    arc = np.stack(
+        [
+            x[:, None] + radius_m * np.cos(yaw[:, None] + ang),
+            y[:, None] + radius_m * np.sin(yaw[:, None] + ang),
+        ],
+        axis=-1,
+    )  # (N, 33, 2) map frame
+    if not full:
+        arc = np.concatenate([np.stack([x, y], axis=-1)[:, None, :], arc], axis=1)
+    sectors = shapely.polygons(arc)
+    tree = shapely.STRtree([b.footprint for b in bmap.buildings])
+    seen, _ = tree.query(sectors, predicate="intersects")
+    n = len(truth)
+    return {
+        "radius_m": radius_m,
+        "fov_deg": float(np.rad2deg(a1 - a0)),
+        "frames": n,
+        "share": float(len(np.unique(seen)) / n) if n else 0.0,
+    }
 
 
 def _now() -> str:
@@ -964,6 +1024,7 @@ def build_summary(
             "message": o.message if o else "",
             "warnings": o.warnings if o else 0,
             "stages_s": (stamp or {}).get("stages_s", {}),
+            "view_coverage": (stamp or {}).get("view_coverage"),
             "spec": (stamp or {}).get("spec"),
             "notes": list(sc.notes),
             **_scenario_facts(sc, sc_dir),
@@ -1111,6 +1172,16 @@ def _location_frame(per_config: Mapping[str, Mapping[str, Any]]):
     return pd.DataFrame(cols, index=index) if index else None
 
 
+def _coverage_text(cov: Mapping[str, Any] | None) -> str:
+    if not cov:
+        return "?"
+    fov = "360°" if cov["fov_deg"] >= 359.9 else f"± {cov['fov_deg'] / 2:g}°"
+    return (
+        f"{100 * cov['share']:.0f} % of the frames have a mapped building within {cov['radius_m']:g} m in "
+        f"the sensor's field of view ({fov})"
+    )
+
+
 def _machine(jobs: int) -> str:
     cpus = os.cpu_count() or 0
     split = "one process per run" if jobs == 1 else f"methods split over {jobs} processes"
@@ -1138,6 +1209,7 @@ def _outdoor_section(s: Mapping[str, Any], k: int, jobs: int = 1) -> list[str]:
         f"| prior | simulated GNSS: truth displaced within ± {pb.get('pos_radius_m', '?')} m, "
         f"± {pb.get('yaw_radius_deg', '?')}° | GNSS, ± 5 m / ± 10° |",
         f"| sensor | {s['sensor']} (simulated) | {paper.sensor} |",
+        f"| buildings in view | {_coverage_text(s.get('view_coverage'))} | – |",
         f"| configuration | `{run['config']}` | MCL: 400 particles, uniform in the first prior |",
         "",
     ]
@@ -1175,6 +1247,14 @@ def _outdoor_section(s: Mapping[str, Any], k: int, jobs: int = 1) -> list[str]:
     n_all = int(h.get("frames") or 0)
     if n_all:
         nf, es, fl = (int(h.get(k) or 0) for k in ("frames_no_facades", "frames_empty_set", "frames_failed"))
+        cov = s.get("view_coverage") or {}
+        if nf and cov and cov["share"] < 0.9:
+            notes.append(
+                f"Only {100 * cov['share']:.0f} % of the frames have a building in the sensor's view (row "
+                "'buildings in view'): the simulated drive (the simulator's path over this map) runs largely "
+                "along the edge of the built-up area, which explains most `no_facades` frames; the paper's "
+                "T_1 is a drive through built-up streets."
+            )
         if nf:
             notes.append(
                 f"{nf} of {n_all} frames ({100 * nf / n_all:.0f} %) matched no facade: their set is the "
