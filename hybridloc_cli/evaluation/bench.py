@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError, HybridlocError
+from ..paths import data_root
 from ..types import Frame
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -522,7 +523,7 @@ def bench(
     root = (
         Path(data)
         if data is not None
-        else Path(os.environ.get("HYBRIDLOC_DATA", REPO_ROOT.parent / "shared" / "data"))
+        else (data_root() or Path(os.environ.get("HYBRIDLOC_DATA", REPO_ROOT.parent / "shared" / "data")))
     )
     say = progress or (lambda s: None)
     res: dict[str, Any] = {

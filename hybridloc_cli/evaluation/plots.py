@@ -146,7 +146,8 @@ def plot_trajectory(metrics: Metrics, path: Path, building_map: Any = None, ever
     e0, n0 = _origin(metrics)
     crs = metrics.run.crs or "map frame"
     truth = _truth(metrics)
-    # view: the truth and the estimates (not the whole map), the figure shaped like it
+    # view: the truth, and the estimates near it (a diverged estimate tens of km away would shrink the
+    # drive to a dot; it is left out of the view), the figure shaped like it
     xs, ys = [], []
     for t in metrics.per_frame.values():
         for cx, cy in (("gt_easting_m", "gt_northing_m"), ("easting_m", "northing_m")):
@@ -155,6 +156,10 @@ def plot_trajectory(metrics: Metrics, path: Path, building_map: Any = None, ever
             xs.append(x[ok])
             ys.append(y[ok])
     x_all, y_all = np.concatenate(xs), np.concatenate(ys)
+    if truth is not None and len(truth[1]):
+        tx, ty = np.asarray(truth[1], float), np.asarray(truth[2], float)
+        near = (x_all >= tx.min() - 50) & (x_all <= tx.max() + 50) & (y_all >= ty.min() - 50) & (y_all <= ty.max() + 50)
+        x_all, y_all = x_all[near], y_all[near]
     set_methods = _set_methods(metrics)
     view = None
     aspect = 0.8

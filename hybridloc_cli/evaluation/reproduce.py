@@ -258,25 +258,23 @@ class Plan:
 
 
 def resolve_data_root(data: str | Path | None = None) -> tuple[Path | None, str]:
-    """The data root: ``data``, else ``$HYBRIDLOC_DATA``, else ``../shared/data`` next to the repository.
+    """The data root: ``data``, else :func:`hybridloc_cli.paths.data_root` (``$HYBRIDLOC_DATA``, else
+    ``../shared/data`` next to the repository, else ``/work/shared/data``).
 
     Returns (path or None when absent, a sentence saying where it came from).
     """
+    from ..paths import data_root, describe_data_root
+
     if data is not None:
         p = Path(data)
         if not p.is_dir():
             raise ConfigError(f"--data {data}: not a directory")
         return p.resolve(), f"`{p.resolve()}` (--data)"
+    root = data_root()
     env = os.environ.get("HYBRIDLOC_DATA")
-    if env:
-        p = Path(env)
-        if p.is_dir():
-            return p.resolve(), f"`{p.resolve()}` ($HYBRIDLOC_DATA)"
-        return None, f"$HYBRIDLOC_DATA={env} does not exist"
-    p = REPO_ROOT.parent / "shared" / "data"
-    if p.is_dir():
-        return p.resolve(), f"`{p.resolve()}` (../shared/data next to the repository)"
-    return None, f"no data: neither --data, $HYBRIDLOC_DATA nor {p} exists"
+    if root is not None:
+        return root, f"`{root}` ($HYBRIDLOC_DATA)" if env else f"`{root}` (default data root)"
+    return None, f"no data: {describe_data_root()}"
 
 
 def _karlsruhe(name: str, table: str, config: str, error: str, gml: Path) -> OutdoorScenario:
