@@ -22,7 +22,17 @@ from hybridloc_cli.evaluation.reproduce import (
 from hybridloc_cli.evaluation.tables import INTERVAL_ROWS
 from hybridloc_cli.results import finished_frames
 
-PAPERS = Path(__file__).resolve().parents[1].parent / "shared" / "papers"
+def _papers() -> Path:
+    from hybridloc_cli.paths import data_root
+
+    root = data_root()
+    cands = [Path(__file__).resolve().parents[1].parent / "shared" / "papers", Path("/work/shared/papers")]
+    if root is not None:
+        cands.insert(0, root.parent / "papers")
+    return next((p for p in cands if p.is_dir()), cands[-1])
+
+
+PAPERS = _papers()
 FAST = ["hybrid", "unbounded", "mcl", "prior"]  # the outdoor Tables' methods, without the slow AMCL / IAMCL
 SCENARIOS = ["procedural_lod2", "procedural_kitti_osm"]
 
