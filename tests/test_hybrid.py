@@ -197,3 +197,33 @@ def test_no_facades_returns_the_prior():
     assert est.status == "no_facades"
     assert (est.x, est.y) == (scene.frame.prior.x, scene.frame.prior.y)
     assert est.polygon.area == pytest.approx(100.0)
+
+
+def test_one_wrong_association_is_tolerated_when_the_set_would_be_empty():
+    """A building published 6 m off (beyond the ±1.8 m bound) makes its facades' matches wrong: where the
+    strict set is empty, the relaxed set (hull of the leave-one-out sets) still contains the truth."""
+    from shapely import affinity
+
+    relaxed_cases = 0
+    for seed in range(12):
+        scene = make_scene(np.random.default_rng(seed), PROFILE, n_buildings=6)
+        cfg = _cfg()
+        fs = HybridPipeline(scene.published, PROFILE, cfg.hybrid).feasible_set(scene.frame)
+        if fs.status != "ok" or len(fs.matches) < 4:
+            continue
+        # move the building of one matched facade far beyond the bounds
+        b = int(scene.published.facades.building[fs.matches[0].facade])
+        polys = [bd.footprint for bd in scene.published.buildings]
+        n = scene.published.facades.normal[fs.matches[0].facade]
+        polys[b] = affinity.translate(polys[b], *(6.0 * n))
+        moved = building_map(polys, 1.8, np.deg2rad(4.5))
+        strict = _cfg()
+        strict.hybrid.relax_one_match = False
+        fs0 = HybridPipeline(moved, PROFILE, strict.hybrid).feasible_set(scene.frame)
+        if fs0.status != "empty_set":
+            continue
+        fs1 = HybridPipeline(moved, PROFILE, cfg.hybrid).feasible_set(scene.frame)
+        assert fs1.status == "ok" and fs1.relaxed == 1, f"seed {seed}"
+        assert _contains(fs1, scene.truth), f"seed {seed}"
+        relaxed_cases += 1
+    assert relaxed_cases >= 2

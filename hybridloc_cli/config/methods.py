@@ -66,6 +66,11 @@ class HybridConfig(_Section):
         "rigorous", description="paper: stripes at α_mid; rigorous: widened for the lever arm of [θ]"
     )
     polygon_refinements: int = Field(2, ge=0, description="re-centre and recompute the rigorous polygon")
+    relax_one_match: bool = Field(
+        True,
+        description="when the set is empty, tolerate one wrong association: the hull of the leave-one-out sets "
+        "(column 'relaxed' = 1)",
+    )
     hough: HoughConfig = Field(default_factory=HoughConfig)
     lm_max_iterations: int = Field(50, ge=1)
     lm_initial_damping: float = Field(1e-3, gt=0)

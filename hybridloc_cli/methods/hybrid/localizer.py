@@ -27,7 +27,7 @@ from shapely.geometry import Polygon
 
 from ...config.methods import HybridConfig
 from ...features.boxes import Boxes2D, lidar_boxes
-from ...geometry.angles import Arc, wrap_pi
+from ...geometry.angles import Arc, arc_hull, wrap_pi
 from ...geometry.interval import Interval
 from ...geometry.polygon import HalfPlanes, halfplanes_of_polygon, polygon_centroid
 from ...sensors import LidarProfile
@@ -57,6 +57,8 @@ class FeasibleSet:
     polygon: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     candidates: int = 0
     dropped_ambiguous: int = 0
+    relaxed: int = 0
+    excluded: list[int] = field(default_factory=list)
     stages: dict[str, float] = field(default_factory=dict)
 
 
@@ -147,24 +149,55 @@ class HybridPipeline:
             st["orientation"] = st["polygon"] = 0.0
             return fs
 
-        # Orientation contraction (Eq. 5)
+        # Orientation contraction (Eq. 5) and position polygon (Eq. 6–9)
+        theta, poly = self._sets(matches, theta_init, boxes, o, r, st)
+        if theta is None or len(poly) == 0:
+            # the measurements contradict the map: some association is wrong. With relaxation on, tolerate one
+            # wrong match: the set is the hull of the sets without each match (sound if at most one is wrong)
+            if cfg.relax_one_match and len(matches) >= 3:
+                theta, poly, dropped_k = self._relaxed(matches, theta_init, boxes, o, r, st)
+                if theta is not None:
+                    fs.relaxed = 1
+                    fs.excluded = dropped_k
+        fs.theta = theta
+        fs.polygon = poly if theta is not None else np.zeros((0, 2))
+        fs.status = "ok" if theta is not None and len(fs.polygon) else "empty_set"
+        return fs
+
+    def _sets(self, matches, theta_init, boxes, o, r, st) -> tuple[Arc | None, np.ndarray]:
+        """[θ] (Eq. 5) and Φ (Eq. 6–9) of a list of matches; (None, empty) when [θ] is empty."""
+        fac = self.map.facades
+        t3 = time.perf_counter()
         theta = contract_orientation(theta_init, [_alpha_hull(fac, m) for m in matches],
                                      [m.line.alpha for m in matches])
         t4 = time.perf_counter()
-        st["orientation"] = t4 - t3
+        st["orientation"] = st.get("orientation", 0.0) + (t4 - t3)
         if theta is None:
-            fs.status = "empty_set"
-            st["polygon"] = 0.0
-            return fs
-        fs.theta = theta
+            st.setdefault("polygon", 0.0)
+            return None, np.zeros((0, 2))
+        poly = position_polygon(fac, matches, boxes, theta, o, r, mode=self.cfg.polygon_mode,
+                                refinements=self.cfg.polygon_refinements)
+        st["polygon"] = st.get("polygon", 0.0) + (time.perf_counter() - t4)
+        return theta, poly
 
-        # Position polygon (Eq. 6–9)
-        poly = position_polygon(fac, matches, boxes, theta, o, r, mode=cfg.polygon_mode,
-                                refinements=cfg.polygon_refinements)
-        st["polygon"] = time.perf_counter() - t4
-        fs.polygon = poly
-        fs.status = "ok" if len(poly) else "empty_set"
-        return fs
+    def _relaxed(self, matches, theta_init, boxes, o, r, st) -> tuple[Arc | None, np.ndarray, list[int]]:
+        """The q = 1 relaxed sets: the hull of the non-empty sets of every leave-one-out subset, the arc hull
+        of their orientations, and the matches whose removal gave a non-empty set."""
+        from shapely.geometry import MultiPoint
+
+        pieces, arcs, dropped = [], [], []
+        for k in range(len(matches)):
+            th, poly = self._sets(matches[:k] + matches[k + 1:], theta_init, boxes, o, r, st)
+            if th is not None and len(poly):
+                pieces.append(poly)
+                arcs.append(th)
+                dropped.append(k)
+        if not pieces:
+            return None, np.zeros((0, 2)), []
+        hull = MultiPoint(np.concatenate(pieces)).convex_hull
+        verts = np.asarray(hull.exterior.coords)[:-1] if hull.geom_type == "Polygon" else np.concatenate(pieces)
+        theta = arc_hull(arcs) if len(arcs) > 1 else arcs[0]
+        return theta, verts, dropped
 
     def problem(self, fs: FeasibleSet, p0: np.ndarray) -> Problem:
         """Stack Eq. 10 over the supporting points of every match (at most ``max_points_per_facade`` each).
@@ -173,7 +206,11 @@ class HybridPipeline:
         pts, nrm, off = [], [], []
         cap = self.cfg.max_points_per_facade
         c, s = np.cos(p0[2]), np.sin(p0[2])
-        for m in fs.matches:
+        # after a relaxation that found exactly one inconsistent match, that match is left out
+        skip = set(fs.excluded) if len(fs.excluded) == 1 else set()
+        for k, m in enumerate(fs.matches):
+            if k in skip:
+                continue
             sup = m.line.primary
             if len(sup) > cap:
                 sup = sup[:: int(np.ceil(len(sup) / cap))]
@@ -264,7 +301,7 @@ def _cache(ctx: MethodContext) -> OrderedDict:
 class _IntervalMethod(Localizer):
     requires = frozenset({"scan", "prior", "map"})
     stages = STAGES
-    extra_columns = ("matches", "candidates", "boxes", "ambiguous", "lm_iterations", "lm_cost")
+    extra_columns = ("matches", "candidates", "boxes", "ambiguous", "relaxed", "lm_iterations", "lm_cost")
 
     def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
         super().__init__(ctx, rng)
@@ -293,6 +330,7 @@ class _IntervalMethod(Localizer):
             "candidates": fs.candidates,
             "boxes": len(fs.boxes) if fs.boxes is not None else 0,
             "ambiguous": fs.dropped_ambiguous,
+            "relaxed": fs.relaxed,
             "lm_iterations": iters,
             "lm_cost": cost,
         }
