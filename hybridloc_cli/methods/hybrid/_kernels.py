@@ -246,3 +246,27 @@ def _fine(k_lo, k_hi, valid, mask, f0, f1):
             run += diff[j, k]
             acc[j, k] = run
     return acc
+
+
+@njit(cache=True, nogil=True)
+def coarse_max(k_lo, k_hi, valid, mask, n_d, shift):
+    """The largest count of the coarse accumulator (cells of 2**shift fine cells) of the masked boxes: an
+    upper bound of the fine accumulator's peak, for deciding cheaply that no line is left."""
+    nb, na = k_lo.shape
+    n_c = ((n_d - 1) >> shift) + 1
+    coarse = np.zeros((na, n_c + 1), dtype=np.int32)
+    for b in range(nb):
+        if not mask[b]:
+            continue
+        for j in range(na):
+            if valid[b, j]:
+                coarse[j, k_lo[b, j] >> shift] += 1
+                coarse[j, (k_hi[b, j] >> shift) + 1] -= 1
+    vc = 0
+    for j in range(na):
+        run = 0
+        for k in range(n_c):
+            run += coarse[j, k]
+            if run > vc:
+                vc = run
+    return vc

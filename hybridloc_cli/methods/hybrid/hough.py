@@ -139,6 +139,14 @@ def interval_hough(
         pool = mask.copy()
         v1 = 0
         for k in range(params.max_lines):
+            # the coarse peak bounds the fine one: stop without the fine passes when no line can be left
+            bound = _kernels.coarse_max(k_lo, k_hi, valid, pool, n_d, _COARSE_SHIFT)
+            if bound < min_support:
+                if k == 0:
+                    return bound
+                break
+            if k > 0 and bound < params.second_line_fraction * v1:
+                break
             v, total, row_kmin, row_kmax, r_lo, r_hi, kmin, kmax = _kernels.fine_peak(
                 k_lo, k_hi, valid, pool, n_d, params.peak_fraction, _COARSE_SHIFT
             )
