@@ -116,8 +116,10 @@ def _route(g: nx.Graph, length_m: float, rng: np.random.Generator) -> tuple[np.n
     """A random walk of at least ``length_m`` on ``g`` → (polyline (K, 2), arc lengths of its junctions)."""
     nodes = sorted(g.nodes)
     cen = np.mean(np.array(nodes), axis=0)
-    # start near the centre of the network
+    # start near the centre of the network, at a junction of streets lined with buildings when there is one
     d = np.linalg.norm(np.array(nodes) - cen, axis=1)
+    lined = np.array([max((g.edges[n, m].get("lined", 1.0) for m in g.neighbors(n)), default=0.0) for n in nodes])
+    d = d + 1000.0 * (lined < 0.5)
     near = np.argsort(d)[: max(3, len(nodes) // 4)]
     cur = nodes[int(rng.choice(near))]
     nbrs = sorted(g.neighbors(cur))
@@ -152,7 +154,9 @@ def _route(g: nx.Graph, length_m: float, rng: np.random.Generator) -> tuple[np.n
             dout = first - np.asarray(cur)
             cosang = np.dot(din, dout) / (np.linalg.norm(din) * np.linalg.norm(dout) + 1e-12)
             k = (min(cur, n), max(cur, n))
-            w.append((1.5 if cosang > 0.9 else 1.0) / (1.0 + 4.0 * visits.get(k, 0)))
+            # prefer streets lined with buildings (a drive should see facades), then going straight
+            lined = g.edges[cur, n].get("lined", 1.0)
+            w.append((0.15 + lined) * (1.5 if cosang > 0.9 else 1.0) / (1.0 + 4.0 * visits.get(k, 0)))
         w = np.asarray(w) / np.sum(w)
         prev, cur = cur, cand[int(rng.choice(len(cand), p=w))]
     path = np.asarray(pts)
@@ -197,6 +201,11 @@ def plan_trajectory(
             "map: no street loop with enough clearance to the buildings "
             f"(≥ {cfg.min_clearance_m + cfg.lane_offset_m:.1f} m) for a drive"
         )
+    if buildings_union is not None:
+        # share of each street's points with a building within 25 m ("lined" streets are preferred)
+        for _, _, e in g.edges(data=True):
+            pts = shapely.points(e["coords"][:: max(1, len(e["coords"]) // 20)])
+            e["lined"] = float(np.mean(shapely.distance(buildings_union, pts) < 25.0))
     need = frames * dt * cfg.speed_range_mps[1] + 80.0
     step = 0.25
     last_err = ""
