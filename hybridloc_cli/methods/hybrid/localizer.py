@@ -154,7 +154,7 @@ class HybridPipeline:
         if theta is None or len(poly) == 0:
             # the measurements contradict the map: some association is wrong. With relaxation on, tolerate one
             # wrong match: the set is the hull of the sets without each match (sound if at most one is wrong)
-            if cfg.relax_one_match and len(matches) >= 3:
+            if cfg.relax_one_match and len(matches) >= 2:
                 theta, poly, dropped_k = self._relaxed(matches, theta_init, boxes, o, r, st)
                 if theta is not None:
                     fs.relaxed = 1
