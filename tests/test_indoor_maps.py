@@ -243,44 +243,26 @@ def test_wean_map_stores_p_free(real_data):
 
 @pytest.mark.slow
 def test_wean_orientation_against_the_laser_data(real_data):
-    """The Wean map as read (file line = row = y) explains robotdata3's scans far better than its mirror image
-    (the transposed, beesoft prob[x][y] reading): global MCL over the whole map in both (module docstring of
-    ``read_wean_map``: measured 0.34 vs −0.52 mean per-beam log-likelihood over scans 200–500)."""
-    from hybridloc_cli.datasets.carmen import read_laser_log, relative_motion
-    from hybridloc_cli.methods.likelihood import LikelihoodField, LikelihoodParams
-    from hybridloc_cli.methods.motion import sample_odometry
-    from hybridloc_cli.methods.particles import normalize_log_weights, systematic_resample, weighted_mean_pose
+    """The Wean map as read (file line i = row 799 − i, the course's own reader) explains the scans of both
+    logs far better than its mirror image: global AMCL over the whole map in each, mean per-beam
+    log-likelihood at the estimate after convergence (measured over 3 seeds: robotdata1 −0.31 vs −0.61 to
+    −0.66, robotdata3 −0.10 vs −0.37 to −0.51; docs/indoor.md "Wean")."""
+    from dataclasses import replace
 
-    log = read_laser_log(real_data / "cmu_wean_hall_mcl" / "robotdata3.log.gz")
-    g = read_wean_map(real_data / "cmu_wean_hall_mcl" / "wean.dat.gz")
-    params = LikelihoodParams(0.1, 0.2, 0.8, 0.2, 2.0, 30.0)
-    score = {}
-    for name, walls, free in (("as-read", g.walls, g.free), ("mirrored", g.walls.T, g.free.T)):
-        rng = np.random.default_rng(0)
-        field = LikelihoodField.from_occupancy(walls, (0.0, 0.0), params)
-        r, c = np.nonzero(free)
-        i = rng.integers(0, len(r), 30000)
-        p = np.column_stack(
-            [
-                (c[i] + rng.random(30000)) * 0.1,
-                (r[i] + rng.random(30000)) * 0.1,
-                rng.uniform(-np.pi, np.pi, 30000),
-            ]
-        )
-        w = np.full(len(p), 1 / len(p))
-        s = []
-        for k in range(400):
-            if k:
-                p = sample_odometry(
-                    p, relative_motion(log.poses[k - 1], log.poses[k]), (0.05, 0.02, 0.05, 0.02), rng
-                )
-            rr = log.ranges[k]
-            sel = np.flatnonzero(np.isfinite(rr) & (rr < 25))[::3]
-            xy = np.c_[rr[sel] * np.cos(log.angles[sel]), rr[sel] * np.sin(log.angles[sel])]
-            w = normalize_log_weights(np.log(w) + field.log_likelihood(p, xy))
-            best = weighted_mean_pose(p, w)
-            s.append(field.log_likelihood(best[None], xy)[0] / len(xy))
-            p = p[systematic_resample(w, rng, 30000 if k < 20 else 4000)]
-            w = np.full(len(p), 1 / len(p))
-        score[name] = float(np.mean(s[200:]))
-    assert score["as-read"] > score["mirrored"] + 0.5, score
+    from hybridloc_cli.config import build_config
+    from hybridloc_cli.evaluation.runner import method_seed, prepare
+    from hybridloc_cli.methods import MethodContext
+    from hybridloc_cli.methods.amcl import AMCLLocalizer
+
+    d = real_data / "cmu_wean_hall_mcl"
+    for log in ("robotdata1", "robotdata3"):
+        inp = prepare(d / f"{log}.log.gz", build_config({"map": {"path": str(d / "wean.dat.gz")}}))
+        g = inp.context.occupancy
+        frames = [inp.dataset[i] for i in inp.frames]
+        score = {}
+        for name, grid in (("as-read", g), ("mirrored", replace(g, prob=g.prob[::-1].copy()))):
+            loc = AMCLLocalizer(MethodContext(**{**inp.context.__dict__, "occupancy": grid}), method_seed(0, "amcl"))
+            est = [loc.process(f) for f in frames]
+            c = next(i for i, e in enumerate(est) if e.extra["converged"])
+            score[name] = float(np.mean([e.extra["beam_ll"] for e in est[c:]]))
+        assert score["as-read"] > score["mirrored"] + 0.2, (log, score)

@@ -247,7 +247,24 @@ class AMCLConfig(_Section):
         "cluster", description="cluster: mean of the heaviest particle cluster (nav2); mean: all particles"
     )
     cluster_radius_m: float = Field(0.5, gt=0, description="particles this close to the heaviest bin's mean")
-    init_particles: int | None = Field(None, ge=1, description="particles drawn in the first prior (max)")
+    init_particles: int | None = Field(
+        None, ge=1, description="particles drawn at the start, in the first prior or over free space (max)"
+    )
+    global_init: bool = Field(
+        False,
+        description="draw the first particles uniformly over the occupancy grid's free space (nav2 "
+        "global_localization) even when the first frame has a prior; a run without priors always does",
+    )
+    global_temper_ess: float = Field(
+        0.3,
+        ge=0,
+        lt=1,
+        description="global localization, until converged: each scan's likelihood is raised to the power "
+        "β ≤ 1 that keeps this share of effective particles (adaptive tempering; 0 = full updates)",
+    )
+    converged_spread_m: float = Field(
+        0.5, gt=0, description="converged once the RMS distance of all particles from their mean is below this"
+    )
     motion: MotionConfig = Field(
         default_factory=lambda: MotionConfig(alpha1=0.2, alpha2=0.2, alpha3=0.2, alpha4=0.2),
         description="nav2_amcl's default alpha1..alpha4 (0.2 each)",

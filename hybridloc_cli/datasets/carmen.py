@@ -30,6 +30,10 @@ log's range (e.g. 81.83 m, 51.15 m, 8183 cm): any reading within 0.15 m of the l
 exact
 value ≥ 90 % of it repeated in ≥ 0.5 % of all readings, or ≤ 0, becomes ``inf``.
 
+Run defaults: the Wean logs declare the configuration their global localization needs
+(``DatasetInfo.extra["config_defaults"]``, :data:`WEAN_RUN_DEFAULTS`, merged by the runner under the user's
+config; docs/indoor.md "Wean" has the measurements behind each value).
+
 Timestamps: where a log's clock is unusable (quantised absolute times, wrapped counters, zeros: csail,
 belgioioso,
 infinite-corridor, orebro, freiburg-campus) the frames are timed ``index × 1 s`` in line order and
@@ -38,6 +42,7 @@ infinite-corridor, orebro, freiburg-campus) the frames are timed ``index × 1 s`
 
 from __future__ import annotations
 
+import copy
 import gzip
 import logging
 import zipfile
@@ -53,6 +58,20 @@ from .base import Dataset, DatasetInfo
 log = logging.getLogger(__name__)
 
 KINDS = ("carmen", "wean", "g2o-laser")
+
+_WEAN_AMCL = {
+    # nav2's α = 0.2 (a translation σ of 45 % of each step) lets the estimate slide along the long corridors;
+    # the robot's raw odometry is far better than that
+    "motion": {"alpha1": 0.05, "alpha2": 0.02, "alpha3": 0.05, "alpha4": 0.02},
+    # a SICK-class laser (no-return at 81.8 m), not the RPLIDAR default of 16 m: the long beams along the
+    # corridors are the ones that tell one stretch of corridor from the next
+    "likelihood": {"max_range_m": 30.0},
+    # 480 m² of free space: 20 000 uniform particles (≈ 40 per m²) found the start in 16/16 seeded runs of
+    # robotdata1/3, 10 000 in 4/8
+    "max_particles": 20000,
+}
+#: Configuration defaults of the CMU Wean Hall logs (global localization with AMCL / IAMCL on ``wean.dat``).
+WEAN_RUN_DEFAULTS: dict = {"amcl": _WEAN_AMCL, "iamcl": {"base": _WEAN_AMCL}}
 
 
 @dataclass(frozen=True)
@@ -394,6 +413,7 @@ def detect_laser_log(path: str | Path) -> DatasetInfo | None:
             "crs": "local",
             "truth": "none" if kind == "wean" else "slam-reference",
             "map_from": "file" if wean_map is not None else ("log-reference" if kind != "wean" else None),
+            **({"config_defaults": copy.deepcopy(WEAN_RUN_DEFAULTS)} if kind == "wean" else {}),
         },
     )
 
@@ -579,4 +599,5 @@ __all__ = [
     "relative_motion",
     "noisy_odometry",
     "random_prior",
+    "WEAN_RUN_DEFAULTS",
 ]

@@ -14,10 +14,19 @@ A frame holds
   cumulative (left, right), ``imu_yaw_rate_rad_s``, ``imu_dyaw_rad``, ``location`` (A–D or ``transit``),
   ``phase``, and the injected faults ``spurious_corner`` / ``qr_depth_fault`` (for analysis only; no method
   reads them).
+
+Run defaults
+------------
+:func:`detect` declares the configuration an indoor run starts from (``DatasetInfo.extra["config_defaults"]``,
+merged by the runner under the user's config): the ``run_defaults:`` mapping of ``scenario.yaml`` when the
+scenario has one, else :data:`INDOOR_RUN_DEFAULTS` — the ``ekf`` section of ``configs/indoor_all.yaml`` (a 2D
+RPLIDAR in a room, encoder-level motion noise, D_ther = 200 mm), so that ``hybridloc run DIR`` alone runs the
+paper's indoor setting.
 """
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -51,6 +60,31 @@ FRAME_COLUMNS = (
     "rgb",
     "depth",
 )
+
+
+#: Indoor run configuration (fusion paper §4–5): what ``configs/indoor_all.yaml`` sets for the ``ekf``
+#: (``tests/test_indoor_defaults.py`` keeps the two equal). Methods, seeds and everything else keep the
+#: general defaults.
+INDOOR_RUN_DEFAULTS: dict = {
+    "ekf": {
+        "disagreement_threshold_m": 0.2,  # D_ther = 200 mm (§4)
+        # a 2D RPLIDAR in a room: short ranges and short walls
+        "min_range_m": 0.15,
+        "max_range_m": 8.0,
+        "azimuth_bins": 360,
+        "min_cluster_points": 6,
+        "min_leg_points": 4,
+        "min_leg_length_m": 0.25,
+        "max_leg_rms_m": 0.05,
+        "max_corner_gap_m": 0.3,
+        "abp_sigma_r_m": 0.01,
+        "corner_sigma_m": 0.03,
+        "corner_orientation_sigma_deg": 3.0,
+        # wheel encoders (4096 pulses/rev) + IMU: translation σ ≈ 3 % of the step
+        "motion": {"alpha1": 0.01, "alpha2": 0.0001, "alpha3": 0.001, "alpha4": 0.0001},
+        "indoor": {"use_camera": True, "use_lidar": True, "qr_yaw_sigma_deg": 1.0},
+    },
+}
 
 
 @dataclass(frozen=True)
@@ -114,6 +148,9 @@ def detect(path: str | Path) -> DatasetInfo | None:
         if not (path / str(lidar.get(key, ""))).is_file():
             raise DatasetError(f"{yml}: lidar.{key}: file not found (expected lidar/{key}.npy)")
     mb = meta.get("map_bounds") or {}
+    defaults = meta.get("run_defaults", INDOOR_RUN_DEFAULTS)
+    if not isinstance(defaults, dict):
+        raise DatasetError(f"{yml}: 'run_defaults' must be a mapping of config sections (e.g. ekf: {{...}})")
     return DatasetInfo(
         kind="indoor",
         path=path,
@@ -125,6 +162,7 @@ def detect(path: str | Path) -> DatasetInfo | None:
             "landmarks_path": path / str(meta["landmarks"]),
             "truth": "independent",
             "meta": meta,
+            "config_defaults": copy.deepcopy(defaults),
         },
     )
 
@@ -256,4 +294,4 @@ def open_indoor(info: DatasetInfo, config=None, crs: str = "local", rng=None) ->
     return IndoorDataset(info, config, crs, rng)
 
 
-__all__ = ["CameraFrame", "IndoorDataset", "detect", "open_indoor", "FORMAT"]
+__all__ = ["CameraFrame", "IndoorDataset", "detect", "open_indoor", "FORMAT", "INDOOR_RUN_DEFAULTS"]

@@ -77,6 +77,30 @@ def _resolve_map_bounds(cfg: RunConfig, info: DatasetInfo) -> RunConfig:
     return build_config(data)
 
 
+def _under(defaults: dict, base: dict) -> dict:
+    """``defaults`` with every section it names filled from ``base`` (the model defaults), so that a partial
+    section (``{"amcl": {"likelihood": {"max_range_m": 30}}}``) keeps the method's own defaults for the rest."""
+    out = dict(base)
+    for k, v in defaults.items():
+        out[k] = _under(v, base[k]) if isinstance(v, dict) and isinstance(base.get(k), dict) else v
+    return out
+
+
+def apply_dataset_defaults(cfg: RunConfig, info: DatasetInfo) -> RunConfig:
+    """Configuration defaults the dataset declares (``info.extra["config_defaults"]``, a nested mapping of
+    ``RunConfig`` sections) merged *under* what the user gave: every value set in the user's config file or on
+    the command line wins (``model_dump(exclude_unset=True)``), the dataset's values replace only the model
+    defaults. The sections the dataset names become explicit; the others stay as the user left them."""
+    defaults = info.extra.get("config_defaults")
+    if not defaults:
+        return cfg
+    if not isinstance(defaults, dict):
+        raise ConfigError(f"{info.path}: the dataset's config defaults must be a mapping of config sections")
+    base = {k: v for k, v in RunConfig().model_dump().items() if k in defaults}
+    merged = _under(cfg.model_dump(exclude_unset=True), _under(defaults, base))
+    return build_config(merged, f"{info.path}: config defaults of the dataset")
+
+
 def _resolve_sensor(cfg: RunConfig, info: DatasetInfo) -> LidarProfile:
     name = cfg.sensor.profile or info.sensor
     over = dict(info.extra.get("sensor_bounds", {}) or {})
@@ -113,6 +137,7 @@ def prepare(
     from ..datasets import dataset_crs, detect, open_dataset
 
     info = detect(Path(dataset_path))
+    cfg = apply_dataset_defaults(cfg, info)
     cfg = _resolve_map_bounds(cfg, info)
     map_path = cfg.map.path or (str(info.map_path) if info.map_path else None)
     bmap, grid, landmarks = load_maps(map_path, cfg)

@@ -362,13 +362,16 @@ def read_wean_map(path: str | Path) -> OccupancyGrid:
     ``-1`` = unknown. The values are **P(free)** despite ``instruct.txt`` (corridors ≥ 0.9, thin wall outlines
     ≤ 0.1; see the data's PROVENANCE), so P(occupied) = 1 − value.
 
-    Orientation, checked against the laser data: line i of the file is grid row i (y = i · 10 cm), value j
-    of a line is column j (x). Global MCL over the whole map (30 000 → 5 000 particles, σ_hit 0.2 m) explains
-    the scans of ``robotdata1`` and ``robotdata3`` far better in this orientation than in its mirror image
-    (the beesoft ``prob[x][y]`` reading): mean per-beam log-likelihood of the estimate over scans 200–500
-    −0.15 vs −0.98 (robotdata1) and 0.34 vs −0.52 (robotdata3); ``tests/test_indoor_maps.py`` repeats the
-    check (slow). A rotation of the map cannot be told from the data (the logs' odometry frame is arbitrary);
-    origin (0, 0) is the lower-left corner of row 0, metres.
+    Orientation, checked against the laser data: line i of the file is grid row ``799 − i`` (y = (799 − i) ·
+    10 cm, the first line is the top of the map), value j of a line is column j (x) — the course's own reader
+    (``np.flipud`` of the lines, then ``map[y, x]``). The mirror image (line i = row i) is the wrong one: an
+    exhaustive search of the first 250 scans' odometry submap over the whole map, then a pose-tracking filter
+    from each of the 5 best starts over the whole log, explains the scans far better in this orientation
+    (mean per-beam log-likelihood of the best start 0.12 vs 0.03 on ``robotdata1``, 0.36 vs 0.23 on
+    ``robotdata3``; in the mirror image the best ``robotdata3`` track casts beams through walls), and both
+    logs then start at the same door (41.3 m, 40.0 m) heading ≈ 170°. ``tests/test_indoor_global.py``
+    repeats the check with global AMCL (slow). A rotation of the map cannot be told from the data (the logs'
+    odometry frame is arbitrary); origin (0, 0) is the lower-left corner of row 0, metres.
     """
     path = Path(path)
     opener = gzip.open if path.suffix == ".gz" else open
@@ -396,8 +399,8 @@ def read_wean_map(path: str | Path) -> OccupancyGrid:
     if values.ndim != 2 or values.shape != size:
         raise MapFormatError(f"{path}: expected {size[0]} rows of {size[1]} values, got {values.shape}")
     res_m = spec["resolution"] / 100.0
-    # file line i → grid row i, value j → column j (see the docstring for how this was checked)
-    pfree = values
+    # file line i → grid row (rows − 1 − i), value j → column j (see the docstring for how this was checked)
+    pfree = values[::-1]
     prob = np.where(pfree < 0, np.nan, 1.0 - pfree).astype(np.float32)
     ox = spec.get("autoshifted_x", 0.0) / 100.0
     oy = spec.get("autoshifted_y", 0.0) / 100.0

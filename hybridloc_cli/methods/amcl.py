@@ -28,8 +28,20 @@ Per frame (:meth:`AMCLLocalizer.process`):
    particles (``"mean"``).
 
 The first frame's prior initialises the particles uniformly in its box × yaw interval (``init_particles``,
-default ``max_particles``). The filter works in a local frame (map minus the first prior's centre, rounded
-to 1 m) and writes absolute coordinates.
+default ``max_particles``). **Global initialisation** (nav2's ``global_localization`` service): when the run
+has no prior (the CMU Wean logs) or ``global_init`` is set, the first particles are drawn uniformly over the
+free cells of the occupancy grid (uniform position within the cell, uniform yaw); KLD resampling then shrinks
+the set as the filter converges. It needs an occupancy grid (a building map has no bounded free space).
+The filter works in a local frame (map minus the first prior's centre, or the grid's centre, rounded to
+1 m) and writes absolute coordinates.
+
+Besides the pose, each frame reports ``spread_m`` — the weighted RMS distance of *all* particles from their
+weighted mean at the last update (the convergence of a global localization: tens of metres while the set
+covers the map, decimetres once it has one mode; ``std_m`` is the same for the heaviest cluster only) — and
+``beam_ll``, the mean per-beam log-likelihood of this frame's scan at the reported estimate under the
+filter's own likelihood field (how well the estimate explains the scan: ``log(z_hit·N(0; σ_hit) +
+z_rand/z_max)`` for beams ending on a wall, ``log(z_rand/z_max)`` for beams ≥ ``max_distance_m`` from
+every wall).
 """
 
 from __future__ import annotations
@@ -108,6 +120,68 @@ def kld_sample(
     return new[:n].copy(), int(k[n - 1])
 
 
+def tempering_exponent(log_w: np.ndarray, ll: np.ndarray, ess_fraction: float, iterations: int = 30) -> float:
+    """The largest exponent β ∈ [0, 1] whose tempered update ``w ∝ w₀ · p(z | x)^β`` keeps an effective sample
+    size of at least ``ess_fraction`` · N (adaptive likelihood tempering; 1 when the full update already does).
+
+    A scan of 60 beams multiplies independent beam likelihoods: over a particle set spread across a whole
+    building it singles out one particle (ESS ≈ 1), whichever happens to lie nearest to *a* matching place —
+    the filter collapses before the scans that tell corridors apart have been seen. Tempering spends only
+    as much of the scan's evidence as the particle set can represent; the exponent is found by bisection
+    (ESS falls monotonically with β for these weights in practice).
+
+    Parameters
+    ----------
+    log_w
+        (N,) current log-weights (−inf allowed).
+    ll
+        (N,) log-likelihood of the scan at each particle.
+    ess_fraction
+        Target share of effective particles, in (0, 1).
+    iterations
+        Bisection steps (β to 2^−iterations).
+
+    References
+    ----------
+    Jasra, Stephens, Doucet & Tsagaris, "Inference for Lévy-driven stochastic volatility models via adaptive
+    sequential Monte Carlo", Scand. J. Statist. 38 (2011) — β chosen so that the ESS meets a target;
+    Deutscher, Blake & Reid, "Articulated body motion capture by annealed particle filtering", CVPR 2000.
+    """
+    n = len(ll)
+
+    def ess(beta: float) -> float:
+        w = normalize_log_weights(log_w + beta * ll)
+        return effective_sample_size(w) / n
+
+    if ess(1.0) >= ess_fraction:
+        return 1.0
+    lo, hi = 0.0, 1.0
+    for _ in range(int(iterations)):  # bisection steps, not a loop over particles
+        mid = 0.5 * (lo + hi)
+        if ess(mid) >= ess_fraction:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def particle_spread(poses: np.ndarray, weights: np.ndarray) -> float:
+    """Weighted RMS distance (m) of the particles' positions from their weighted mean position.
+
+    Parameters
+    ----------
+    poses
+        (N, 3) particles (x m, y m, yaw rad).
+    weights
+        (N,) weights (normalised or not).
+    """
+    w = np.asarray(weights, dtype=float)
+    w = w / w.sum()
+    m = w @ poses[:, :2]
+    d = poses[:, :2] - m
+    return float(np.sqrt(w @ np.einsum("nd,nd->n", d, d)))
+
+
 @dataclass(frozen=True)
 class ClusterEstimate:
     """Estimate of a particle set: pose (3,), the weight share of the cluster it comes from, its weighted
@@ -147,8 +221,30 @@ class AMCLLocalizer(Localizer):
     name = "amcl"
     requires = frozenset({"scan", "prior", "odometry", "map"})
     stages = ("scan", "predict", "weight", "resample")
-    extra_columns = ("particles", "kld_bins", "updated", "confidence", "ess_fraction", "std_m", "location")
+    extra_columns = (
+        "particles",
+        "kld_bins",
+        "updated",
+        "confidence",
+        "ess_fraction",
+        "std_m",
+        "spread_m",
+        "converged",
+        "beta",
+        "beam_ll",
+        "global_init",
+        "location",
+    )
     stateful = True
+
+    @classmethod
+    def applicable(cls, ctx: MethodContext) -> bool:
+        """Scan, odometry and a map, and either priors or an occupancy grid to initialise globally in."""
+        if super().applicable(ctx):
+            return True
+        # no priors: global initialisation over the occupancy grid's free space
+        have = set(ctx.provides) | ({"map"} if ctx.map is not None else set())
+        return ctx.occupancy is not None and cls.requires - {"prior"} <= have
 
     def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
         super().__init__(ctx, rng)
@@ -163,6 +259,10 @@ class AMCLLocalizer(Localizer):
         self.updates = 0
         self.last = None  # ClusterEstimate of the last update (local frame)
         self.ess_fraction = 1.0  # effective sample size / N of the last update, before resampling
+        self.spread_m = float("nan")  # RMS distance of all particles from their mean at the last update
+        self.global_init = False
+        self.converged = False  # the particles' spread has fallen below converged_spread_m
+        self.beta = 1.0  # likelihood exponent of the last update (< 1: tempered, global localization)
         self._free_xy: np.ndarray | None = None
 
     @classmethod
@@ -173,6 +273,10 @@ class AMCLLocalizer(Localizer):
     def _make_field(self) -> LikelihoodField:
         lc = self.cfg.likelihood
         grid = self.ctx.occupancy
+        if grid is not None:
+            # free cells (recovery particles, global initialisation), local frame
+            r, c = np.nonzero(grid.free)
+            self._free_xy = grid.cell_to_world(r, c) - self.origin
         if grid is not None and abs(grid.origin[2]) < 1e-9:
             params = LikelihoodParams(
                 resolution_m=grid.resolution_m,
@@ -183,9 +287,6 @@ class AMCLLocalizer(Localizer):
                 z_max_m=lc.max_range_m,
             )
             corner = (grid.origin[0] - self.origin[0], grid.origin[1] - self.origin[1])
-            # free cells (for recovery particles), local frame
-            r, c = np.nonzero(grid.free)
-            self._free_xy = grid.cell_to_world(r, c) - self.origin
             return LikelihoodField.from_occupancy(grid.walls, corner, params)
         params = LikelihoodParams.from_config(lc)
         return LikelihoodField.from_map(
@@ -193,17 +294,30 @@ class AMCLLocalizer(Localizer):
         )
 
     def _initialise(self, frame: Frame) -> None:
+        """The first particle set: uniform in the first prior, or over the grid's free space (global)."""
         p = frame.prior
-        if p is None:
-            raise ValueError(
-                f"frame {frame.index}: {self.name} draws its particles in a prior, and this frame has none"
-            )
-        self.origin = np.array([round(p.x), round(p.y)], dtype=float)
-        self.field = self._make_field()
-        xmin, ymin, xmax, ymax = p.box()
-        box = (xmin - self.origin[0], ymin - self.origin[1], xmax - self.origin[0], ymax - self.origin[1])
         n = int(self.cfg.init_particles or self.cfg.max_particles)
-        self.particles = uniform_poses(n, box, p.yaw, p.yaw_radius_rad, self.rng)
+        self.global_init = bool(self.cfg.global_init or p is None)
+        if self.global_init:
+            grid = self.ctx.occupancy
+            if grid is None:
+                why = "amcl.global_init is set" if p is not None else "this frame has no prior"
+                raise ValueError(
+                    f"frame {frame.index}: {self.name} needs an occupancy grid (--map a ROS map_server YAML or "
+                    f"a beesoft .dat) to initialise globally ({why})"
+                )
+            xmin, ymin, xmax, ymax = grid.bounds
+            self.origin = np.array([round((xmin + xmax) / 2), round((ymin + ymax) / 2)], dtype=float)
+            self.field = self._make_field()
+            if not len(self._free_xy):
+                raise ValueError(f"{grid.source}: the occupancy grid has no free cell to draw particles in")
+            self.particles = self._random_poses(n, frame)
+        else:
+            self.origin = np.array([round(p.x), round(p.y)], dtype=float)
+            self.field = self._make_field()
+            xmin, ymin, xmax, ymax = p.box()
+            box = (xmin - self.origin[0], ymin - self.origin[1], xmax - self.origin[0], ymax - self.origin[1])
+            self.particles = uniform_poses(n, box, p.yaw, p.yaw_radius_rad, self.rng)
         self.weights = np.full(n, 1.0 / n)
 
     def _random_poses(self, n: int, frame: Frame) -> np.ndarray:
@@ -231,7 +345,11 @@ class AMCLLocalizer(Localizer):
             self.field.ensure(lo[0], lo[1], hi[0], hi[1])
         ll = self.field.log_likelihood(self.particles, xy)
         with np.errstate(divide="ignore"):
-            self.weights = normalize_log_weights(np.log(self.weights) + ll)
+            log_w = np.log(self.weights)
+        self.beta = 1.0
+        if self.global_init and not self.converged and self.cfg.global_temper_ess > 0:
+            self.beta = tempering_exponent(log_w, ll, self.cfg.global_temper_ess)
+        self.weights = normalize_log_weights(log_w + self.beta * ll)
         return ll / len(xy)
 
     def _recovery_update(self, mean_ll: np.ndarray) -> float:
@@ -271,6 +389,8 @@ class AMCLLocalizer(Localizer):
         self.updates += 1
         est_before = cluster_estimate(self.particles, self.weights, self.cfg)
         self.ess_fraction = effective_sample_size(self.weights) / len(self.weights)
+        self.spread_m = particle_spread(self.particles, self.weights)
+        self.converged = self.converged or self.spread_m < self.cfg.converged_spread_m
         k = -1
         if self.updates % self.cfg.resample_interval == 0:
             k = self._resample(frame, p_random)
@@ -300,6 +420,7 @@ class AMCLLocalizer(Localizer):
             pose = self.last.pose
         else:
             pose = compose(self.last.pose, self.pending)
+        beam_ll = float(self.field.log_likelihood(pose[None], xy)[0]) / len(xy) if len(xy) else float("nan")
         return Estimate(
             frame=frame.index,
             timestamp_s=frame.timestamp_s,
@@ -315,9 +436,23 @@ class AMCLLocalizer(Localizer):
                 "confidence": self.last.weight,
                 "ess_fraction": self.ess_fraction,
                 "std_m": self.last.std_m,
+                "spread_m": self.spread_m,
+                "converged": self.converged,
+                "beta": self.beta,
+                "beam_ll": beam_ll,
+                "global_init": self.global_init,
                 "location": frame.extras.get("location", ""),
             },
         )
 
 
-__all__ = ["AMCLLocalizer", "kld_bound", "kld_sample", "pose_bins", "cluster_estimate", "ClusterEstimate"]
+__all__ = [
+    "AMCLLocalizer",
+    "kld_bound",
+    "kld_sample",
+    "pose_bins",
+    "cluster_estimate",
+    "ClusterEstimate",
+    "particle_spread",
+    "tempering_exponent",
+]

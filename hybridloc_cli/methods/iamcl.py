@@ -9,7 +9,8 @@ Here, on top of :class:`~hybridloc_cli.methods.amcl.AMCLLocalizer` with its own 
 * after each AMCL update, the confidence is the normalised effective sample size ``ESS / N`` of the weighted
   particles (Kish's ``1 / Σ w²``, before resampling): close to 1 when the particles agree with the scan as the
   motion model predicted, small when the scan picks out few of them (a surprise, an ambiguity);
-* while it is below ``confidence_threshold`` and fewer than ``max_iterations`` updates were made on this scan,
+* while it is below ``confidence_threshold`` and fewer than ``max_iterations`` updates were made on this scan
+  (and the update was not tempered: a global localization that has not converged yet, see ``amcl``),
   the particle set is grown by ``particle_growth`` (resampled from the current weights, up to
   ``base.max_particles``), roughened (Gaussian jitter ``roughening_m`` / ``roughening_deg``, so that
   repeated updates on one scan explore instead of collapsing), weighted with the same scan and KLD-resampled.
@@ -26,7 +27,7 @@ import numpy as np
 
 from ..config.methods import AMCLConfig, IAMCLConfig
 from ..types import Frame, wrap_angle
-from .amcl import AMCLLocalizer, cluster_estimate
+from .amcl import AMCLLocalizer, cluster_estimate, particle_spread
 from .base import MethodContext
 from .particles import effective_sample_size
 
@@ -50,7 +51,9 @@ class IAMCLLocalizer(AMCLLocalizer):
         ic = self.icfg
         it = 1
         t0 = time.perf_counter()
-        while self.ess_fraction < ic.confidence_threshold and it < ic.max_iterations:
+        # a tempered update (global localization, not yet converged: beta < 1) already spends all of the
+        # scan's evidence the particle set can hold; repeating it would count the same scan again
+        while self.beta >= 1.0 and self.ess_fraction < ic.confidence_threshold and it < ic.max_iterations:
             n = min(int(np.ceil(len(self.particles) * ic.particle_growth)), self.cfg.max_particles)
             idx = self.rng.choice(len(self.particles), size=n, p=self.weights)
             p = self.particles[idx].copy()
@@ -61,6 +64,7 @@ class IAMCLLocalizer(AMCLLocalizer):
             self._weight(xy)
             self.last = cluster_estimate(self.particles, self.weights, self.cfg)
             self.ess_fraction = effective_sample_size(self.weights) / n
+            self.spread_m = particle_spread(self.particles, self.weights)
             self._resample(frame, 0.0)
             it += 1
         times["weight"] = times.get("weight", 0.0) + time.perf_counter() - t0
