@@ -13,6 +13,7 @@ from shapely.geometry import Polygon, box
 from shapely.geometry.polygon import orient
 
 from hybridloc_cli.features.corners import (
+    SEARCH_POINTS,
     Clusters,
     CornerParams,
     adaptive_breakpoints,
@@ -21,14 +22,13 @@ from hybridloc_cli.features.corners import (
     fit_lshapes,
     map_corners,
     median_filter_ranges,
+    polyline_vertices,
 )
 from hybridloc_cli.features.scan2d import Beams
 
 
 def _load_world():
-    spec = importlib.util.spec_from_file_location(
-        "filters_world", Path(__file__).parent / "data" / "filters_world.py"
-    )
+    spec = importlib.util.spec_from_file_location("filters_world", Path(__file__).parent / "data" / "filters_world.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
@@ -130,9 +130,7 @@ def test_lshape_finds_the_corner_of_a_noisy_l(seed, opening_deg):
     out = np.arctan2(corner[1], corner[0])
     phi = out - np.deg2rad(opening_deg) / 2 + rng.uniform(-0.3, 0.3)
     pts = _noisy_l(rng, corner, phi, np.deg2rad(opening_deg))
-    cl = Clusters(
-        pts, np.hypot(*pts.T), np.arctan2(pts[:, 1], pts[:, 0]), np.array([0]), np.array([len(pts)])
-    )
+    cl = Clusters(pts, np.hypot(*pts.T), np.arctan2(pts[:, 1], pts[:, 0]), np.array([0]), np.array([len(pts)]))
     ls = fit_lshapes(cl, np.deg2rad(1.0))
     assert np.linalg.norm(ls.corner[0] - corner) < 0.02
     dirs = np.arctan2(ls.leg_dir[0, :, 1], ls.leg_dir[0, :, 0])
@@ -157,6 +155,72 @@ def test_lshape_fits_many_clusters_at_once():
     ls = fit_lshapes(cl, np.deg2rad(1.0))
     for k, c in enumerate(corners):
         assert np.linalg.norm(ls.corner[k] - c) < 0.02
+
+
+def _variance_criterion(pts, theta):
+    """Zhang et al.'s var(E1) + var(E2) for direction theta, written out directly (independent of the
+    compiled kernel)."""
+    e1 = pts @ np.array([np.cos(theta), np.sin(theta)])
+    e2 = pts @ np.array([-np.sin(theta), np.cos(theta)])
+    d1 = np.minimum(e1.max() - e1, e1 - e1.min())
+    d2 = np.minimum(e2.max() - e2, e2 - e2.min())
+    on1 = d1 < d2
+    return (d1[on1].var() if on1.any() else 0.0) + (d2[~on1].var() if (~on1).any() else 0.0)
+
+
+def test_lshape_search_minimises_the_variance_criterion():
+    """The coarse-to-fine search returns the best of the ±2 fine steps around the best coarse (4-step) angle,
+    each scored on the strided subset of at most SEARCH_POINTS points."""
+    rng = np.random.default_rng(3)
+    step = np.deg2rad(1.0)
+    for _ in range(20):
+        c = rng.uniform(-10, 10, 2)
+        phi = rng.uniform(0, 2 * np.pi)
+        pts = _noisy_l(rng, c, phi, np.deg2rad(rng.uniform(60, 120)), lengths=tuple(rng.uniform(0.5, 4, 2)))
+        cl = Clusters(pts, np.hypot(*pts.T), np.arctan2(pts[:, 1], pts[:, 0]), np.array([0]), np.array([len(pts)]))
+        theta = fit_lshapes(cl, step).theta[0]
+        sub = pts[:: max(1, -(-len(pts) // SEARCH_POINTS))]
+        grid = np.arange(0.0, np.pi / 2, 4 * step)
+        th0 = grid[np.argmin([_variance_criterion(sub, g) for g in grid])]
+        fine = th0 + step * np.arange(-2, 3)
+        costs = [_variance_criterion(sub, g) for g in fine]
+        assert theta == pytest.approx(np.mod(fine[int(np.argmin(costs))], np.pi / 2), abs=1e-12)
+        assert min(costs) <= min(_variance_criterion(sub, g) for g in grid) + 1e-12
+
+
+def _dp_reference(pts, s, e, tol, out):
+    """Recursive Douglas–Peucker split (perpendicular distance to the chord, first of equal maxima)."""
+    if e - s < 2:
+        return
+    a, b = pts[s], pts[e]
+    ab = b - a
+    q = pts[s + 1 : e] - a
+    length = np.hypot(*ab)
+    d = np.abs(ab[0] * q[:, 1] - ab[1] * q[:, 0]) / length if length > 1e-9 else np.hypot(q[:, 0], q[:, 1])
+    k = int(np.argmax(d))
+    if d[k] > tol:
+        out.append(s + 1 + k)
+        _dp_reference(pts, s, s + 1 + k, tol, out)
+        _dp_reference(pts, s + 1 + k, e, tol, out)
+
+
+def test_polyline_vertices_match_a_recursive_douglas_peucker():
+    rng = np.random.default_rng(4)
+    for _ in range(30):
+        parts = []
+        for _ in range(rng.integers(1, 4)):
+            n = int(rng.integers(3, 150))
+            ang = np.cumsum(rng.normal(0.0, rng.choice([0.05, 0.3, 0.8]), n))
+            parts.append(np.cumsum(0.1 * np.c_[np.cos(ang), np.sin(ang)], axis=0) + rng.normal(0, 0.01, (n, 2)))
+        pts = np.vstack(parts)
+        counts = np.array([len(p) for p in parts])
+        starts = np.cumsum(counts) - counts
+        cl = Clusters(pts, np.hypot(*pts.T), np.zeros(len(pts)), starts, counts)
+        for tol in (0.02, 0.2):
+            want: list[int] = []
+            for s0, n in zip(starts, counts, strict=True):
+                _dp_reference(pts, int(s0), int(s0 + n - 1), tol, want)
+            assert polyline_vertices(cl, tol).tolist() == sorted(want)
 
 
 # ---- corners of scans and maps -----------------------------------------------------------------------

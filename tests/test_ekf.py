@@ -253,3 +253,14 @@ def test_pose_sources_are_pluggable(drive):
     est = [loc.process(f) for f in frames]
     et, _ = W.errors(est, frames)
     assert et[1:].max() < 0.01
+
+
+def test_scalar_wrap_equals_wrap_angle():
+    """The filter's scalar wrap (used a few times per iteration) is ``types.wrap_angle`` on floats, (−π, π]."""
+    from hybridloc_cli.methods.ekf import _wrap
+    from hybridloc_cli.types import wrap_angle
+
+    vals = np.r_[np.linspace(-20, 20, 4001), np.pi * np.arange(-7, 8), -np.pi, np.pi, 0.0, 1e-17, -1e-17]
+    got = np.array([_wrap(float(v)) for v in vals])
+    np.testing.assert_allclose(got, wrap_angle(vals), atol=1e-12)
+    assert _wrap(-np.pi) == np.pi and _wrap(np.pi) == np.pi and np.all((got > -np.pi) & (got <= np.pi))

@@ -38,9 +38,11 @@ from __future__ import annotations
 
 import abc
 import logging
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -57,6 +59,19 @@ log = logging.getLogger(__name__)
 
 
 # ---- EKF algebra -------------------------------------------------------------------------------------
+_TWO_PI = 2.0 * math.pi
+
+
+def _wrap(a: float) -> float:
+    """A scalar angle wrapped to (−π, π] (``types.wrap_angle`` for one float, without the array machinery:
+    the filter wraps a few scalars per iteration)."""
+    w = math.fmod(a + math.pi, _TWO_PI)
+    if w < 0.0:
+        w += _TWO_PI
+    w -= math.pi
+    return w + _TWO_PI if w <= -math.pi else w
+
+
 @dataclass(frozen=True)
 class Update:
     """Result of one EKF correction: state (3,), covariance (3, 3), gain K (3, m) and Jacobian H (m, 3)."""
@@ -98,13 +113,23 @@ def ekf_update(
     Update
         Corrected state (yaw wrapped), covariance ``(I − KH) P (I − KH)ᵀ + K R Kᵀ``, gain, Jacobian.
     """
-    S = H @ P @ H.T + R
-    K = np.linalg.solve(S.T, (P @ H.T).T).T
+    K = _gain(P, H, R)
     x_new = np.asarray(x, dtype=float) + K @ innovation
-    x_new[2] = wrap_angle(x_new[2])
+    x_new[2] = _wrap(x_new[2])
+    return Update(x_new, _joseph(P, K, H, R), K, H)
+
+
+def _gain(P: np.ndarray, H: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """(3, m) Kalman gain ``P Hᵀ (H P Hᵀ + R)⁻¹``."""
+    PHt = P @ H.T
+    return np.linalg.solve(H @ PHt + R, PHt.T).T  # S is symmetric: K = (S⁻¹ H P)ᵀ
+
+
+def _joseph(P: np.ndarray, K: np.ndarray, H: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """(3, 3) Joseph-form covariance ``(I − KH) P (I − KH)ᵀ + K R Kᵀ``, symmetrised."""
     A = np.eye(3) - K @ H
     P_new = A @ P @ A.T + K @ R @ K.T
-    return Update(x_new, 0.5 * (P_new + P_new.T), K, H)
+    return 0.5 * (P_new + P_new.T)
 
 
 def iterated_update(
@@ -133,14 +158,16 @@ def iterated_update(
     for _ in range(max(1, int(iterations))):
         nu, H, R = linearise(xi)
         d = x - xi
-        d[2] = wrap_angle(d[2])
-        upd = ekf_update(x, P, nu - H @ d, H, R)
-        step = upd.x - xi
-        step[2] = wrap_angle(step[2])
-        xi = upd.x
-        if np.hypot(step[0], step[1]) < 1e-4 and abs(step[2]) < 1e-6:
+        d[2] = _wrap(d[2])
+        K = _gain(P, H, R)
+        x_new = x + K @ (nu - H @ d)
+        x_new[2] = _wrap(x_new[2])
+        step = x_new - xi
+        xi = x_new
+        if math.hypot(step[0], step[1]) < 1e-4 and abs(_wrap(step[2])) < 1e-6:
             break
-    return upd
+    # the covariance of the last linearisation (Joseph form), computed once
+    return Update(xi, _joseph(P, K, H, R), K, H)
 
 
 @dataclass(frozen=True)
@@ -260,7 +287,7 @@ class GnssPoseSource(PoseSource):
 def pose_update(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray) -> Update:
     """Correction with a direct pose measurement (H = I)."""
     nu = np.asarray(z, dtype=float) - x
-    nu[2] = wrap_angle(nu[2])
+    nu[2] = _wrap(nu[2])
     return ekf_update(x, P, nu, np.eye(3), R)
 
 
@@ -277,19 +304,21 @@ class CornerMeasurement:
     z: np.ndarray
     observer: CornerObserver
 
+    @cached_property
+    def _map_corners(self) -> Corners:
+        return self.observer.corners.subset(self.pairs[:, 1])
+
     def linearise(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """((k·d,) innovation z − h(x), (k·d, 3) Jacobian, (k·d, k·d) noise) at state ``x``."""
+        """((k·d,) innovation z − h(x), (k·d, 3) Jacobian, (k·d, k·d) block-diagonal noise) at state ``x``."""
         obs = self.observer
-        mc = obs.corners.subset(self.pairs[:, 1])
+        mc = self._map_corners
         h, J = corner_model(x, mc.xy, mc.bisector, obs.cfg.lever_arm_m, obs.dim == 3)
         nu = self.z - h
         nu[:, 1:] = wrap_angle(nu[:, 1:])
         k, d = nu.shape
-        R = np.zeros((k * d, k * d))
-        Rd = obs.noise(h[:, 0])
-        for i in range(k):  # k ≤ a few tens: a loop over matched features, not points
-            R[i * d : (i + 1) * d, i * d : (i + 1) * d] = Rd[i]
-        return nu.reshape(k * d), J.reshape(k * d, 3), R
+        R = np.zeros((k, d, k, d))
+        R[np.arange(k), :, np.arange(k), :] = obs.noise(h[:, 0])  # the (d, d) block of each feature
+        return nu.reshape(k * d), J.reshape(k * d, 3), R.reshape(k * d, k * d)
 
     def __len__(self) -> int:
         return len(self.pairs)
