@@ -22,6 +22,7 @@ from hybridloc_cli.evaluation.reproduce import (
 from hybridloc_cli.evaluation.tables import INTERVAL_ROWS
 from hybridloc_cli.results import finished_frames
 
+
 def _papers() -> Path:
     from hybridloc_cli.paths import data_root
 
