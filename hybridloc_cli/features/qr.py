@@ -109,9 +109,6 @@ def _diagonal_centre(c: np.ndarray) -> np.ndarray:
         return c.mean(axis=0)
 
 
-_DETECTOR = None
-
-
 def detect_qr(image: np.ndarray) -> list[QRDetection]:
     """Detect and decode QR codes in an image with OpenCV's ``QRCodeDetector``.
 
@@ -129,10 +126,9 @@ def detect_qr(image: np.ndarray) -> list[QRDetection]:
     """
     import cv2
 
-    global _DETECTOR
-    if _DETECTOR is None:
-        _DETECTOR = cv2.QRCodeDetector()
-    det = _DETECTOR
+    # a fresh detector per image (construction costs ~5 µs): a module-level one shared across calls failed,
+    # depending on which images it had seen before, with a cv::Mat step assertion inside OpenCV
+    det = cv2.QRCodeDetector()
     grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     out: list[QRDetection] = []
     ok, texts, pts, _ = det.detectAndDecodeMulti(grey)
