@@ -136,13 +136,30 @@ def test_set_operations():
 
 
 def test_cross_check_with_codac():
-    codac = pytest.importorskip("codac")
+    """Our sin, cos and products enclose codac's (run in a subprocess: importing codac into a process breaks
+    OpenCV's QR detector there — a cv::Mat step assertion — so it never enters the test process)."""
+    import importlib.util
+    import json
+    import subprocess
+    import sys
+
+    if importlib.util.find_spec("codac") is None:
+        pytest.skip("codac is not installed (test-only dependency)")
     rng = np.random.default_rng(7)
-    for _ in range(200):
-        lo = rng.uniform(-10, 10)
-        w = rng.uniform(0, 4)
-        ours = Interval(np.array([lo]), np.array([lo + w]))
-        ref = codac.Interval(lo, lo + w)
-        for mine, theirs in ((ours.sin(), codac.sin(ref)), (ours.cos(), codac.cos(ref)),
-                             (ours * ours.cos(), ref * codac.cos(ref))):
-            assert mine.lo[0] <= theirs.lb() and theirs.ub() <= mine.hi[0]
+    los, ws = rng.uniform(-10, 10, 200), rng.uniform(0, 4, 200)
+    cases = [(float(lo), float(lo + w)) for lo, w in zip(los, ws, strict=True)]
+    script = (
+        "import json, sys, codac\n"
+        "out = []\n"
+        "for lo, hi in json.loads(sys.stdin.read()):\n"
+        "    x = codac.Interval(lo, hi)\n"
+        "    out.append([[f.lb(), f.ub()] for f in (codac.sin(x), codac.cos(x), x * codac.cos(x))])\n"
+        "print(json.dumps(out))\n"
+    )
+    res = subprocess.run([sys.executable, "-c", script], input=json.dumps(cases), capture_output=True, text=True,
+                         check=True, timeout=120)
+    ref = json.loads(res.stdout)
+    for (lo, hi), theirs in zip(cases, ref, strict=True):
+        ours = Interval(np.array([lo]), np.array([hi]))
+        for mine, (tlo, thi) in zip((ours.sin(), ours.cos(), ours * ours.cos()), theirs, strict=True):
+            assert mine.lo[0] <= tlo and thi <= mine.hi[0]
