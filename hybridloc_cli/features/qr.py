@@ -126,8 +126,7 @@ def detect_qr(image: np.ndarray) -> list[QRDetection]:
     """
     import cv2
 
-    # a fresh detector per image (construction costs ~5 µs): a module-level one shared across calls failed,
-    # depending on which images it had seen before, with a cv::Mat step assertion inside OpenCV
+    # a fresh detector per image (construction costs ~5 µs): no module-level state
     det = cv2.QRCodeDetector()
     grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     out: list[QRDetection] = []
