@@ -149,3 +149,16 @@ def test_bad_config_value_names_the_field(scenario, tmp_path, capsys):
 def test_version(capsys):
     code, out, _ = _cli(capsys, "--version")
     assert code == 0 and out.startswith("hybridloc, version")
+
+
+def test_jobs_split_methods_over_processes_with_the_same_results(scenario, tmp_path):
+    one, two = tmp_path / "one", tmp_path / "two"
+    run(scenario, RunConfig(), one, methods=["hybrid", "prior"])
+    cfg = RunConfig()
+    cfg.jobs = 2
+    run(scenario, cfg, two, methods=["hybrid", "prior"])
+    for m in ("hybrid", "prior"):
+        a = read_estimates(one / m / "estimates.csv")
+        b = read_estimates(two / m / "estimates.csv")
+        cols = ["frame", "status", "easting_m", "northing_m", "yaw_rad", "polygon_wkt"]
+        assert a[cols].equals(b[cols]), m
