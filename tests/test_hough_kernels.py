@@ -1,5 +1,5 @@
-"""The compiled Hough kernels: the two-level peak search equals the dense accumulator, and the votes enclose
-the exact distance of every point of a box in every angle cell."""
+"""The compiled Hough kernels: the branch-and-bound peak search equals the dense accumulator, and the votes
+enclose the exact distance of every point of a box in every angle cell."""
 
 from __future__ import annotations
 
@@ -11,29 +11,70 @@ from hypothesis import strategies as st
 from hybridloc_cli.methods.hybrid import _kernels
 
 
-def _random_votes(rng, nb=300, na=20, n_d=700):
-    k_lo = rng.integers(0, n_d, (nb, na)).astype(np.int32)
-    width = rng.integers(0, 40, (nb, na)).astype(np.int32)
-    # a "wall": many boxes voting around one cell
-    wall = rng.random(nb) < 0.4
-    k_lo[wall] = (350 + rng.integers(-3, 4, (wall.sum(), na))).astype(np.int32)
-    k_hi = np.minimum(k_lo + width, n_d - 1).astype(np.int32)
-    valid = rng.random((nb, na)) < 0.95
-    return k_lo, k_hi, valid, n_d
+def _scene(rng, wall_fraction, nb=400, na=23):
+    """Boxes of a random scene in polar form — a wall (a line seen at ranges 3–60 m) among clutter — and a
+    window of angle and distance cells around the wall's line."""
+    da, dd = np.deg2rad(rng.choice([0.5, 1.0])), rng.choice([0.01, 0.05])
+    alpha, dist = rng.uniform(-np.pi, np.pi), rng.uniform(3.0, 30.0)
+    n_wall = int(wall_fraction * nb)
+    t = rng.uniform(-25.0, 25.0, n_wall)
+    wall = np.stack([dist * np.cos(alpha) - t * np.sin(alpha), dist * np.sin(alpha) + t * np.cos(alpha)], axis=1)
+    clutter = rng.uniform(-40.0, 40.0, (nb - n_wall, 2))
+    p = np.concatenate([wall, clutter]) + rng.normal(0.0, 0.02, (nb, 2))
+    rho_c, phi_c = np.hypot(p[:, 0], p[:, 1]), np.arctan2(p[:, 1], p[:, 0])
+    drho, dphi = rng.uniform(0.01, 0.08, nb), np.deg2rad(rng.uniform(0.0, 0.3, nb))
+    ac = alpha + rng.uniform(-0.2, 0.2) + da * (np.arange(na) - na / 2 + 0.5)
+    n_d = int(rng.integers(200, 2500))
+    d0 = dist - 0.5 * n_d * dd + rng.uniform(-1.0, 1.0)
+    w = 0.5 * da + dphi
+    return (rho_c - drho, rho_c + drho, phi_c, w, ac, d0, dd, n_d)
 
 
-@settings(max_examples=60, deadline=None)
-@given(st.integers(0, 10_000), st.floats(0.5, 1.0))
-def test_two_level_peak_equals_the_dense_accumulator(seed, fraction):
+@settings(max_examples=150, deadline=None)
+@given(st.integers(0, 10_000), st.floats(0.5, 1.0), st.sampled_from([1, 3, 4, 7]), st.sampled_from([1, 3, 4]),
+       st.sampled_from([0.0, 0.05, 0.4]))
+def test_branch_and_bound_peak_equals_the_dense_accumulator(seed, fraction, group, shift, wall):
+    """Strong walls, weak ones and none (then the branch-and-bound refines many coarse cells)."""
     rng = np.random.default_rng(seed)
-    k_lo, k_hi, valid, n_d = _random_votes(rng)
-    mask = rng.random(len(k_lo)) < 0.8
-    acc, total = _kernels.accumulate(k_lo, k_hi, valid, mask, n_d)
+    rho_lo, rho_hi, phic, w, ac, d0, dd, n_d = _scene(rng, wall)
+    k_lo, k_hi, valid = _kernels.vote_ranges(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d)
+    cb, sb, ca, sa, g_lo, g_hi, g_ok, total_hi = _kernels.group_ranges(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d,
+                                                                        group)
+    geo = (rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d)
+    # the group ranges contain every cell's range: the coarse counts bound the fine ones
+    for g in range(g_lo.shape[1]):
+        for j in range(g * group, min(len(ac), (g + 1) * group)):
+            v = valid[:, j]
+            assert np.all(g_ok[v, g]) and np.all(g_lo[v, g] <= k_lo[v, j]) and np.all(g_hi[v, g] >= k_hi[v, j])
+    mask = rng.random(len(rho_lo)) < 0.8
+    _, total = _kernels.accumulate(k_lo, k_hi, valid, np.ones(len(mask), dtype=bool), n_d)
+    assert _kernels.total_votes(*geo) == total <= total_hi
+    acc, _ = _kernels.accumulate(k_lo, k_hi, valid, mask, n_d)
     dense = _kernels.peak(acc, fraction, 0)
-    fast = _kernels.fine_peak(k_lo, k_hi, valid, mask, n_d, fraction, 4)
-    assert fast[0] == dense[0] and fast[1] == total
-    for a, b in zip(fast[2:], dense[1:], strict=True):
+    bound, *fast = _kernels.fine_peak(*geo, g_lo, g_hi, g_ok, mask, fraction, shift, group)
+    assert bound >= dense[0]  # the coarse maximum bounds the fine peak
+    assert fast[0] == dense[0]
+    for a, b in zip(fast[1:], dense[1:], strict=True):
         assert np.array_equal(np.asarray(a), np.asarray(b))
+    # a stop level above the peak stops the search (v = -1), one at or below it does not change the result
+    for stop in (float(bound) + 0.5, dense[0] + 0.5, float(dense[0]), 0.7 * dense[0]):
+        got = _kernels.fine_peak(*geo, g_lo, g_hi, g_ok, mask, fraction, shift, group, stop)
+        assert got[0] == bound
+        if stop > dense[0]:
+            assert got[1] == -1
+        else:
+            assert got[1] == dense[0]
+            for a, b in zip(got[2:], dense[1:], strict=True):
+                assert np.array_equal(np.asarray(a), np.asarray(b))
+    # the supporters: computed on the fly = from the dense ranges = brute force over the kept cells' row hulls
+    sup = _kernels.supporters(*geo, fast[1], fast[2], mask, fast[3], fast[4])
+    assert np.array_equal(sup, _kernels.supporters_dense(k_lo, k_hi, valid, fast[1], fast[2], mask))
+    kept = acc >= fraction * dense[0] if dense[0] > 0 else np.zeros_like(acc, dtype=bool)
+    want = np.zeros(len(k_lo), dtype=bool)
+    for j in np.flatnonzero(kept.any(axis=1)):
+        ks = np.flatnonzero(kept[j])
+        want |= mask & valid[:, j] & (k_lo[:, j] <= ks.max()) & (k_hi[:, j] >= ks.min())
+    assert np.array_equal(sup, want)
     # the dense accumulator itself against brute force
     brute = np.zeros_like(acc)
     for b in np.flatnonzero(mask):
@@ -63,3 +104,17 @@ def test_votes_enclose_the_exact_distances(seed):
         d = r[:, None] * np.cos(a - p[:, None])
         k = np.floor((d - d0) / dd)
         assert np.all(~valid | ((k_lo <= k) & (k <= k_hi)))
+
+
+def test_line_thickness_helpers_match_numpy():
+    rng = np.random.default_rng(3)
+    for n in (2, 3, 17, 400):
+        x = rng.normal(size=n)
+        srt = np.sort(x)
+        got = [_kernels._quantile(srt, q) for q in (0.05, 0.95)]
+        assert np.allclose(got, np.quantile(x, [0.05, 0.95]), rtol=0, atol=1e-12)
+        rot = np.array([[0.6, 0.8], [-0.8, 0.6]])
+        p = (rng.normal(size=(n, 2)) * [5.0, 0.1]) @ rot + [30.0, -7.0]
+        _, _, vt = np.linalg.svd(p - p.mean(axis=0), full_matrices=False)
+        want = (p - p.mean(axis=0)) @ vt[1]
+        assert np.allclose(np.abs(_kernels._across(p[:, 0].copy(), p[:, 1].copy())), np.abs(want), atol=1e-9)

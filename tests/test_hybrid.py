@@ -164,6 +164,21 @@ def test_paper_preset_also_contains_the_truth_with_rigorous_polygons(seed):
         assert _contains(fs, scene.truth), f"seed {seed}"
 
 
+@pytest.mark.parametrize("seed", [3, 11])
+def test_threads_give_the_same_set(seed):
+    """hybrid.threads runs the per-facade Hough transforms concurrently; the set must not change."""
+    scene = make_scene(np.random.default_rng(seed), PROFILE)
+    one = HybridPipeline(scene.published, PROFILE, _cfg().hybrid).feasible_set(scene.frame)
+    cfg = _cfg()
+    cfg.hybrid.threads = 3
+    many = HybridPipeline(scene.published, PROFILE, cfg.hybrid).feasible_set(scene.frame)
+    assert one.status == many.status and len(one.matches) == len(many.matches) > 0
+    assert np.array_equal(one.polygon, many.polygon)
+    assert one.theta == many.theta
+    for a, b in zip(one.matches, many.matches, strict=True):
+        assert np.array_equal(a.line.support, b.line.support)
+
+
 def _ctx(bmap, cfg):
     return MethodContext(config=cfg, sensor=PROFILE, crs=bmap.crs, provides=frozenset({"scan", "prior", "truth"}),
                          map=bmap)

@@ -1,10 +1,14 @@
 """Compiled kernels of the interval Hough transform (numba).
 
 The accumulator is a scatter-add over (box, angle cell) pairs: each pair adds one vote to a run of distance
-cells. In numpy that takes some thirty passes over (B, A) temporaries per cluster; these kernels do it in one
-pass each, with the same IEEE-754 double arithmetic (no fastmath), so the enclosure argument of
+cells. These kernels use plain IEEE-754 double arithmetic (no fastmath), so the enclosure argument of
 :mod:`.hough` holds unchanged: the distance interval of a box in a cell is ``[ρ]·(cos x₀ ± (w|sin x₀| +
-w²/2))`` widened by 1e-9 m for the rounding of these few operations, then quantised outward.
+w²/2))`` widened by 1e-9 m for the rounding of these few operations, then quantised outward (:func:`_row`).
+
+The peak search (:func:`fine_peak`) never builds the fine accumulator: it is a branch-and-bound over 2D
+coarse cells whose counts bound the fine cells inside them, with fine votes computed only for the coarse
+cells that can hold the peak or a kept cell — and it returns exactly what the dense accumulator
+(:func:`vote_ranges` → :func:`accumulate` → :func:`peak`, the reference the tests compare with) gives.
 """
 
 from __future__ import annotations
@@ -14,9 +18,33 @@ from numba import njit
 
 
 @njit(cache=True, nogil=True)
+def _row(cb, sb, wb, rl, rh, caj, saj, d0, dd, n_d):
+    """Distance-cell range (a, c) of one box (cos/sin of its azimuth centre cb, sb; half-width wb of the
+    angle cell plus its azimuth radius; horizontal range [rl, rh]) in one angle cell (cos/sin of its centre
+    caj, saj), clamped to the window, and whether it meets the window."""
+    cx = caj * cb + saj * sb
+    sx = saj * cb - caj * sb
+    bound = wb * abs(sx) + 0.5 * wb * wb + 1e-14
+    clo = cx - bound
+    chi = cx + bound
+    lo = clo * rl if clo >= 0.0 else clo * rh
+    hi = chi * rh if chi >= 0.0 else chi * rl
+    lo -= 1e-9
+    hi += 1e-9
+    a = int(np.floor((lo - d0) / dd))
+    c = int(np.floor((hi - d0) / dd))
+    ok = c >= 0 and a < n_d
+    if a < 0:
+        a = 0
+    if c > n_d - 1:
+        c = n_d - 1
+    return a, c, ok
+
+
+@njit(cache=True, nogil=True)
 def vote_ranges(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d):
     """Distance-cell range [k_lo, k_hi] of every box (B) in every angle cell (A, centres ``ac``), and
-    whether it meets the window at all. Returns (k_lo, k_hi, valid), each (B, A)."""
+    whether it meets the window at all: (k_lo, k_hi, valid), each (B, A) — the dense reference."""
     nb = rho_lo.shape[0]
     na = ac.shape[0]
     k_lo = np.empty((nb, na), dtype=np.int32)
@@ -27,19 +55,70 @@ def vote_ranges(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d):
     for b in range(nb):
         cb = np.cos(phic[b])
         sb = np.sin(phic[b])
+        for j in range(na):
+            a, c, ok = _row(cb, sb, w[b], rho_lo[b], rho_hi[b], ca[j], sa[j], d0, dd, n_d)
+            k_lo[b, j] = a
+            k_hi[b, j] = c
+            valid[b, j] = ok
+    return k_lo, k_hi, valid
+
+
+@njit(cache=True, nogil=True)
+def group_ranges(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, group):
+    """Per box and group of ``group`` consecutive angle cells, a distance-cell range containing the box's
+    range in every cell of the group (g_lo, g_hi; g_ok false where none of them meets the window), each
+    (B, G), computed once per group instead of once per cell, and an upper bound of the total number of
+    fine votes (the range width times the group's cells, summed).
+
+    Why it contains the cell ranges: with x₀ the centre of a cell and w its half-width (+ the azimuth
+    radius), Taylor gives cos x₀ + w|sin x₀| ≤ cos(x₀ ∓ w) + w²/2, so the cell's upper bound cos x₀ +
+    w|sin x₀| + w²/2 is at most max cos over the cell + w²; the group's Taylor form around its centre X₀
+    with half-width W, cos X₀ + W|sin X₀| + W²/2, is at least max cos over the group. Adding w² (and 1e-12
+    for the rounding of both computations) to the group's bound therefore covers every cell's bound; the
+    same for the lower ends. Both map monotonically to distances and cells.
+
+    Returns (cb, sb, ca, sa, g_lo, g_hi, g_ok, total_hi): cos/sin of the boxes' azimuth centres and of the
+    cells' centres (for :func:`_row`), the group ranges, the bound."""
+    nb = rho_lo.shape[0]
+    na = ac.shape[0]
+    ng = (na + group - 1) // group
+    cb = np.empty(nb)
+    sb = np.empty(nb)
+    for b in range(nb):  # as vote_ranges computes them
+        cb[b] = np.cos(phic[b])
+        sb[b] = np.sin(phic[b])
+    ca = np.cos(ac)
+    sa = np.sin(ac)
+    gcen = np.empty(ng)
+    ghalf = np.empty(ng)
+    nrows = np.empty(ng, dtype=np.int64)
+    for g in range(ng):
+        j0 = g * group
+        j1 = min(na, (g + 1) * group) - 1
+        gcen[g] = 0.5 * (ac[j0] + ac[j1])
+        ghalf[g] = 0.5 * (ac[j1] - ac[j0]) * (1.0 + 1e-12)
+        nrows[g] = j1 - j0 + 1
+    cg = np.cos(gcen)
+    sg = np.sin(gcen)
+    g_lo = np.empty((nb, ng), dtype=np.int32)
+    g_hi = np.empty((nb, ng), dtype=np.int32)
+    g_ok = np.empty((nb, ng), dtype=np.bool_)
+    total_hi = 0
+    for b in range(nb):
         wb = w[b]
         rl = rho_lo[b]
         rh = rho_hi[b]
-        for j in range(na):
-            cx = ca[j] * cb + sa[j] * sb
-            sx = sa[j] * cb - ca[j] * sb
-            bound = wb * abs(sx) + 0.5 * wb * wb + 1e-14
+        for g in range(ng):
+            cx = cg[g] * cb[b] + sg[g] * sb[b]
+            sx = sg[g] * cb[b] - cg[g] * sb[b]
+            ww = ghalf[g] + wb
+            bound = ww * abs(sx) + 0.5 * ww * ww + wb * wb + 1e-12
             clo = cx - bound
             chi = cx + bound
             lo = clo * rl if clo >= 0.0 else clo * rh
             hi = chi * rh if chi >= 0.0 else chi * rl
-            lo -= 1e-9
-            hi += 1e-9
+            lo -= 2e-9
+            hi += 2e-9
             a = int(np.floor((lo - d0) / dd))
             c = int(np.floor((hi - d0) / dd))
             ok = c >= 0 and a < n_d
@@ -47,10 +126,26 @@ def vote_ranges(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d):
                 a = 0
             if c > n_d - 1:
                 c = n_d - 1
-            k_lo[b, j] = a
-            k_hi[b, j] = c
-            valid[b, j] = ok
-    return k_lo, k_hi, valid
+            g_lo[b, g] = a
+            g_hi[b, g] = c
+            g_ok[b, g] = ok
+            if ok:
+                total_hi += (c - a + 1) * nrows[g]
+    return cb, sb, ca, sa, g_lo, g_hi, g_ok, total_hi
+
+
+@njit(cache=True, nogil=True)
+def total_votes(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d):
+    """The exact number of fine votes of all boxes (the accumulator's sum)."""
+    nb = rho_lo.shape[0]
+    na = ca.shape[0]
+    t = 0
+    for b in range(nb):
+        for j in range(na):
+            a, c, ok = _row(cb[b], sb[b], w[b], rho_lo[b], rho_hi[b], ca[j], sa[j], d0, dd, n_d)
+            if ok:
+                t += c - a + 1
+    return t
 
 
 @njit(cache=True, nogil=True)
@@ -81,9 +176,28 @@ def accumulate(k_lo, k_hi, valid, mask, n_d):
 
 
 @njit(cache=True, nogil=True)
-def supporters(k_lo, k_hi, valid, row_kmin, row_kmax, pool):
-    """Boxes of ``pool`` that voted for a kept cell: in some row j with a kept cell, the box's range meets
-    [row_kmin[j], row_kmax[j]]."""
+def supporters(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, row_kmin, row_kmax, pool, row_lo, row_hi):
+    """Boxes of ``pool`` that voted for a kept cell: in some row j with a kept cell (all within row_lo …
+    row_hi), the box's range meets [row_kmin[j], row_kmax[j]]."""
+    nb = rho_lo.shape[0]
+    na = ca.shape[0]
+    out = np.zeros(nb, dtype=np.bool_)
+    for b in range(nb):
+        if not pool[b]:
+            continue
+        for j in range(max(0, row_lo), min(na, row_hi + 1)):
+            if row_kmax[j] < 0:
+                continue
+            a, c, ok = _row(cb[b], sb[b], w[b], rho_lo[b], rho_hi[b], ca[j], sa[j], d0, dd, n_d)
+            if ok and a <= row_kmax[j] and c >= row_kmin[j]:
+                out[b] = True
+                break
+    return out
+
+
+@njit(cache=True, nogil=True)
+def supporters_dense(k_lo, k_hi, valid, row_kmin, row_kmax, pool):
+    """:func:`supporters` from the dense ranges (the reference)."""
     nb, na = k_lo.shape
     out = np.zeros(nb, dtype=np.bool_)
     for b in range(nb):
@@ -132,82 +246,93 @@ def peak(acc, fraction, shift):
 
 
 @njit(cache=True, nogil=True)
-def fine_peak(k_lo, k_hi, valid, mask, n_d, fraction, shift):
-    """The peak of the fine accumulator of the masked boxes and its kept cells (≥ fraction·v), exactly as a
-    full fine accumulator would give them, without building one:
+def fine_peak(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, mask, fraction, shift, group,
+              stop_below=0.0):
+    """The peak v of the fine accumulator of the masked boxes and its kept cells (≥ fraction·v), exactly as
+    the dense accumulator gives them (``g_*`` and the cos/sin arrays: :func:`group_ranges`).
 
-    1. a coarse accumulator (cells of 2**shift fine cells) — a coarse cell's count bounds every fine cell
-       inside it from above;
-    2. a fine pass over the coarse maximum's column and its neighbours gives v₀ ≤ v;
-    3. a fine cell ≥ fraction·v ≥ fraction·v₀ can only lie in a coarse column with a cell ≥ fraction·v₀: the
-       fine pass over the hull of those columns holds the true maximum and every kept cell.
+    A branch-and-bound over 2D coarse cells (the group's angle cells × 2**shift distance cells), whose counts
+    bound every fine cell inside them from above; fine votes are computed only for the coarse cells that can
+    matter:
 
-    Returns (v, total votes, row_kmin, row_kmax, row_lo, row_hi, k_min, k_max) like :func:`peak`.
+    1. the coarse accumulator; its maximum is the *bound*; below ``stop_below`` no line can be left: stop;
+    2. refine the coarse maximum and two neighbours on each side of it: v₀ ≤ v;
+    3. refine every coarse cell ≥ L = max(v₀, stop_below): if v ≥ stop_below, the fine maximum lies in one
+       of them (its coarse cell holds ≥ v ≥ L), so the best refined cell is v; if that is below
+       ``stop_below``, so is v: stop;
+    4. refine every coarse cell ≥ fraction·v: every kept cell is refined.
+
+    Returns (bound, v, row_kmin, row_kmax, row_lo, row_hi, k_min, k_max), the last six like :func:`peak`;
+    ``v`` = −1 when stopped.
     """
-    nb, na = k_lo.shape
+    nb = rho_lo.shape[0]
+    na = ca.shape[0]
+    ng = g_lo.shape[1]
     n_c = ((n_d - 1) >> shift) + 1
-    coarse = np.zeros((na, n_c + 1), dtype=np.int32)
-    total = 0
+    width = 1 << shift
+    coarse = np.zeros((ng, n_c + 1), dtype=np.int32)
     for b in range(nb):
         if not mask[b]:
             continue
-        for j in range(na):
-            if valid[b, j]:
-                a = k_lo[b, j]
-                c = k_hi[b, j]
-                total += c - a + 1
-                coarse[j, a >> shift] += 1
-                coarse[j, (c >> shift) + 1] -= 1
-    vc, kc = 0, 0
-    for j in range(na):
+        for g in range(ng):
+            if g_ok[b, g]:
+                coarse[g, g_lo[b, g] >> shift] += 1
+                coarse[g, (g_hi[b, g] >> shift) + 1] -= 1
+    vc, gc, kc = 0, 0, 0
+    for g in range(ng):
         run = 0
         for k in range(n_c):
-            run += coarse[j, k]
-            coarse[j, k] = run
+            run += coarse[g, k]
+            coarse[g, k] = run
             if run > vc:
-                vc, kc = run, k
+                vc, gc, kc = run, g, k
     big = 1 << 40
     row_kmin = np.full(na, big, dtype=np.int64)
     row_kmax = np.full(na, -1, dtype=np.int64)
-    if vc == 0:
-        return 0, total, row_kmin, row_kmax, na, -1, big, -1
-    # 2. fine pass around the coarse maximum
-    f0 = max(0, (kc - 1) << shift)
-    f1 = min(n_d, (kc + 2) << shift)
-    acc0 = _fine(k_lo, k_hi, valid, mask, f0, f1)
-    v0 = 0
-    for j in range(na):
-        for k in range(f1 - f0):
-            if acc0[j, k] > v0:
-                v0 = acc0[j, k]
-    # 3. columns that may hold kept cells
-    level0 = fraction * v0
-    clo, chi = -1, -1
-    for j in range(na):
-        for k in range(n_c):
-            if coarse[j, k] >= level0:
-                if clo < 0 or k < clo:
-                    clo = k
-                if k > chi:
-                    chi = k
-    g0 = clo << shift
-    g1 = min(n_d, (chi + 1) << shift)
-    acc = _fine(k_lo, k_hi, valid, mask, g0, g1)
-    v = 0
-    for j in range(na):
-        for k in range(g1 - g0):
-            if acc[j, k] > v:
-                v = acc[j, k]
-    level = fraction * v
+    if vc == 0 or vc < stop_below:
+        return vc, -1 if vc < stop_below else 0, row_kmin, row_kmax, na, -1, big, -1
+    block = np.full((ng, n_c), -1, dtype=np.int32)  # fine block of a refined coarse cell
+    blocks = np.zeros((16, group, width), dtype=np.int32)
+    n_blk = 0
+    pending = np.zeros((ng, n_c), dtype=np.bool_)
+    # 2. the coarse maximum and its neighbours
+    for k in range(max(0, kc - 2), min(n_c, kc + 3)):
+        pending[gc, k] = True
+    blocks, n_blk = _refine(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, mask, pending,
+                            block, blocks, n_blk, shift, group)
+    v0 = _block_max(blocks, n_blk)
+    # 3. every coarse cell that can hold the maximum
+    if _mark(coarse, block, pending, max(float(v0), stop_below), n_c) > 0:
+        blocks, n_blk = _refine(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, mask, pending,
+                                block, blocks, n_blk, shift, group)
+    v = _block_max(blocks, n_blk)
+    if v < stop_below:
+        return vc, -1, row_kmin, row_kmax, na, -1, big, -1
     row_lo, row_hi, k_min, k_max = na, -1, big, -1
+    if v == 0:
+        return vc, v, row_kmin, row_kmax, row_lo, row_hi, k_min, k_max
+    # 4. every coarse cell that can hold a kept cell
+    level = fraction * v
+    if _mark(coarse, block, pending, level, n_c) > 0:
+        blocks, n_blk = _refine(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, mask, pending,
+                                block, blocks, n_blk, shift, group)
+    for g in range(ng):
+        for kcol in range(n_c):
+            i = block[g, kcol]
+            if i < 0:
+                continue
+            for r in range(group):
+                j = g * group + r
+                if j >= na:
+                    break
+                for k in range(width):
+                    if blocks[i, r, k] >= level:
+                        kk = (kcol << shift) + k
+                        if kk < row_kmin[j]:
+                            row_kmin[j] = kk
+                        if kk > row_kmax[j]:
+                            row_kmax[j] = kk
     for j in range(na):
-        for k in range(g1 - g0):
-            if acc[j, k] >= level and v > 0:
-                kk = k + g0
-                if kk < row_kmin[j]:
-                    row_kmin[j] = kk
-                if kk > row_kmax[j]:
-                    row_kmax[j] = kk
         if row_kmax[j] >= 0:
             if j < row_lo:
                 row_lo = j
@@ -217,56 +342,266 @@ def fine_peak(k_lo, k_hi, valid, mask, n_d, fraction, shift):
                 k_min = row_kmin[j]
             if row_kmax[j] > k_max:
                 k_max = row_kmax[j]
-    return v, total, row_kmin, row_kmax, row_lo, row_hi, k_min, k_max
+    return vc, v, row_kmin, row_kmax, row_lo, row_hi, k_min, k_max
 
 
 @njit(cache=True, nogil=True)
-def _fine(k_lo, k_hi, valid, mask, f0, f1):
-    """Fine accumulator of the masked boxes over distance cells f0 … f1 − 1."""
-    nb, na = k_lo.shape
-    n = f1 - f0
-    diff = np.zeros((na, n + 1), dtype=np.int32)
-    for b in range(nb):
-        if not mask[b]:
-            continue
-        for j in range(na):
-            if valid[b, j]:
-                a = k_lo[b, j]
-                c = k_hi[b, j]
-                if c < f0 or a >= f1:
-                    continue
-                a = max(a, f0) - f0
-                c = min(c, f1 - 1) - f0
-                diff[j, a] += 1
-                diff[j, c + 1] -= 1
-    acc = np.empty((na, n), dtype=np.int32)
-    for j in range(na):
-        run = 0
-        for k in range(n):
-            run += diff[j, k]
-            acc[j, k] = run
-    return acc
-
-
-@njit(cache=True, nogil=True)
-def coarse_max(k_lo, k_hi, valid, mask, n_d, shift):
-    """The largest count of the coarse accumulator (cells of 2**shift fine cells) of the masked boxes: an
-    upper bound of the fine accumulator's peak, for deciding cheaply that no line is left."""
-    nb, na = k_lo.shape
-    n_c = ((n_d - 1) >> shift) + 1
-    coarse = np.zeros((na, n_c + 1), dtype=np.int32)
-    for b in range(nb):
-        if not mask[b]:
-            continue
-        for j in range(na):
-            if valid[b, j]:
-                coarse[j, k_lo[b, j] >> shift] += 1
-                coarse[j, (k_hi[b, j] >> shift) + 1] -= 1
-    vc = 0
-    for j in range(na):
-        run = 0
+def _mark(coarse, block, pending, level, n_c):
+    """Mark the coarse cells ≥ level not refined yet as pending; returns how many."""
+    ng = block.shape[0]
+    n = 0
+    for g in range(ng):
         for k in range(n_c):
-            run += coarse[j, k]
-            if run > vc:
-                vc = run
-    return vc
+            if coarse[g, k] >= level and block[g, k] < 0:
+                pending[g, k] = True
+                n += 1
+    return n
+
+
+@njit(cache=True, nogil=True)
+def _block_max(blocks, n_blk):
+    v = 0
+    for i in range(n_blk):
+        for r in range(blocks.shape[1]):
+            for k in range(blocks.shape[2]):
+                if blocks[i, r, k] > v:
+                    v = blocks[i, r, k]
+    return v
+
+
+@njit(cache=True, nogil=True)
+def _refine(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, mask, pending, block, blocks,
+            n_blk, shift, group):
+    """Fine counts of the pending coarse cells (cleared on return) into new blocks; returns (blocks, n)."""
+    nb = rho_lo.shape[0]
+    na = ca.shape[0]
+    ng, n_c = pending.shape
+    width = 1 << shift
+    n_new = 0
+    for g in range(ng):
+        for k in range(n_c):
+            if pending[g, k]:
+                n_new += 1
+    if n_blk + n_new > blocks.shape[0]:
+        grown = np.zeros((max(2 * blocks.shape[0], n_blk + n_new), group, width), dtype=np.int32)
+        grown[:n_blk] = blocks[:n_blk]
+        blocks = grown
+    # prefix counts of pending cells per group: a box skips a group whose columns it meets hold none
+    pc = np.zeros((ng, n_c + 1), dtype=np.int32)
+    active = np.zeros(ng, dtype=np.bool_)
+    first = n_blk
+    for g in range(ng):
+        for k in range(n_c):
+            pc[g, k + 1] = pc[g, k]
+            if pending[g, k]:
+                pc[g, k + 1] += 1
+                block[g, k] = n_blk
+                n_blk += 1
+                active[g] = True
+    groups = np.flatnonzero(active)
+    diff = np.zeros((n_blk - first, group, width + 1), dtype=np.int32)
+    for b in range(nb):
+        if not mask[b]:
+            continue
+        for g in groups:
+            if not g_ok[b, g] or pc[g, (g_hi[b, g] >> shift) + 1] == pc[g, g_lo[b, g] >> shift]:
+                continue
+            for r in range(group):
+                j = g * group + r
+                if j >= na:
+                    break
+                a, c, ok = _row(cb[b], sb[b], w[b], rho_lo[b], rho_hi[b], ca[j], sa[j], d0, dd, n_d)
+                if not ok:
+                    continue
+                for col in range(a >> shift, (c >> shift) + 1):
+                    if not pending[g, col]:
+                        continue
+                    i = block[g, col] - first
+                    base = col << shift
+                    diff[i, r, max(a, base) - base] += 1
+                    diff[i, r, min(c, base + width - 1) - base + 1] -= 1
+    for g in groups:
+        for k in range(n_c):
+            if pending[g, k]:
+                i = block[g, k]
+                for r in range(group):
+                    run = 0
+                    for q in range(width):
+                        run += diff[i - first, r, q]
+                        blocks[i, r, q] = run
+                pending[g, k] = False
+    return blocks, n_blk
+
+
+# --- the whole extraction of one cluster (hough.interval_hough's peel loop, gap and jog splits) -------------
+
+
+@njit(cache=True, nogil=True)
+def _across(x, y):
+    """Signed offsets of points from their total-least-squares line (the minor axis of their covariance)."""
+    n = x.shape[0]
+    mx = 0.0
+    my = 0.0
+    for i in range(n):
+        mx += x[i]
+        my += y[i]
+    mx /= n
+    my /= n
+    sxx = 0.0
+    syy = 0.0
+    sxy = 0.0
+    for i in range(n):
+        qx = x[i] - mx
+        qy = y[i] - my
+        sxx += qx * qx
+        syy += qy * qy
+        sxy += qx * qy
+    t = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # direction of the major axis
+    ct = np.cos(t)
+    st = np.sin(t)
+    out = np.empty(n)
+    for i in range(n):
+        out[i] = (y[i] - my) * ct - (x[i] - mx) * st
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _quantile(sorted_x, q):
+    """Quantile of sorted values with linear interpolation (numpy's default method)."""
+    n = sorted_x.shape[0]
+    pos = q * (n - 1)
+    k = int(np.floor(pos))
+    k1 = min(k + 1, n - 1)
+    return sorted_x[k] + (sorted_x[k1] - sorted_x[k]) * (pos - k)
+
+
+@njit(cache=True, nogil=True)
+def _search(geo_rl, geo_rh, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, pool, k, v1, state, fraction,
+            significance, min_support, second_fraction, shift, group, cells, total_hi):
+    """The k-th line of a peel: (status, v, row_lo, row_hi, k_min, k_max, supporting boxes). status 0: a
+    line; 1: no line can be left (stop); 2: the first peak is not significant. The supporters leave ``pool``."""
+    stop = min_support if k == 0 else max(min_support, second_fraction * v1)
+    bound, v, row_kmin, row_kmax, r_lo, r_hi, kmin, kmax = fine_peak(
+        geo_rl, geo_rh, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, pool, fraction, shift, group, stop
+    )
+    empty = np.empty(0, dtype=np.int64)
+    if v < 0:
+        return 1, bound, r_lo, r_hi, kmin, kmax, empty
+    if k == 0 and fraction * v < significance * total_hi / cells:  # the bound does not decide: the exact mean
+        if state[0] < 0:
+            state[0] = total_votes(geo_rl, geo_rh, cb, sb, w, ca, sa, d0, dd, n_d)
+        if fraction * v < significance * state[0] / cells:
+            return 2, v, r_lo, r_hi, kmin, kmax, empty
+    sup = supporters(geo_rl, geo_rh, cb, sb, w, ca, sa, d0, dd, n_d, row_kmin, row_kmax, pool, r_lo, r_hi)
+    idx = np.flatnonzero(sup)
+    for i in idx:
+        pool[i] = False
+    return 0, v, r_lo, r_hi, kmin, kmax, idx
+
+
+@njit(cache=True, nogil=True)
+def _record(hyps, n_hyp, label, r_lo, r_hi, kmin, kmax, idx):
+    hyps[n_hyp, 0] = r_lo
+    hyps[n_hyp, 1] = r_hi
+    hyps[n_hyp, 2] = kmin
+    hyps[n_hyp, 3] = kmax
+    for i in idx:
+        label[i] = n_hyp
+    return n_hyp + 1
+
+
+@njit(cache=True, nogil=True)
+def extract_lines(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, cx, cy, fraction, significance, min_support,
+                  second_fraction, max_lines, max_gap, max_thickness, shift, group, a0, da):
+    """Every line hypothesis of one cluster in one call, outside the GIL — hough.interval_hough's peel of up
+    to ``max_lines`` competing lines, each split at gaps > ``max_gap`` along it or across a jog thicker than
+    ``max_thickness`` (5–95 % quantiles), a split's runs extracted again on their own (their first line).
+
+    Returns (v1: the first peak, hyps (H, 4): row_lo, row_hi, k_min, k_max of each hypothesis in order,
+    label (B,): the hypothesis each box supports, or −1; supports are disjoint)."""
+    nb = rho_lo.shape[0]
+    na = ac.shape[0]
+    cb, sb, ca, sa, g_lo, g_hi, g_ok, total_hi = group_ranges(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, group)
+    label = np.full(nb, -1, dtype=np.int64)
+    hyps = np.empty((nb + max_lines, 4), dtype=np.int64)
+    n_hyp = 0
+    state = np.full(1, -1, dtype=np.int64)  # the exact total of votes, once needed
+    cells = float(na * n_d)
+    pool = np.ones(nb, dtype=np.bool_)
+    v1 = 0
+    for k in range(max_lines):
+        status, v, r_lo, r_hi, kmin, kmax, idx = _search(
+            rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, pool, k, v1, state, fraction,
+            significance, min_support, second_fraction, shift, group, cells, total_hi)
+        if status != 0:
+            if k == 0:
+                return v, hyps[:0], label
+            break
+        if k == 0:
+            v1 = v
+        m = idx.shape[0]
+        if m < 2:
+            continue
+        alo = np.nextafter(a0 + da * r_lo, -np.inf)
+        ahi = np.nextafter(a0 + da * (r_hi + 1), np.inf)
+        am = 0.5 * alo + 0.5 * ahi
+        ux, uy = -np.sin(am), np.cos(am)
+        px = np.empty(m)
+        py = np.empty(m)
+        proj = np.empty(m)
+        for i in range(m):
+            px[i] = cx[idx[i]]
+            py[i] = cy[idx[i]]
+            proj[i] = px[i] * ux + py[i] * uy
+        split = np.zeros(m, dtype=np.int64)  # run of each supporting box
+        n_runs = 0
+        order = np.argsort(proj)
+        big_gap = False
+        for i in range(m - 1):
+            if proj[order[i + 1]] - proj[order[i]] > max_gap:
+                big_gap = True
+                break
+        if big_gap:
+            # separate structures lined up by chance: every run gets its own extraction
+            run = 0
+            for i in range(m - 1):
+                if proj[order[i + 1]] - proj[order[i]] > max_gap:
+                    run += 1
+                split[order[i + 1]] = run
+            n_runs = run + 1
+        elif m >= min_support:
+            # a thick support is two offset parallel walls (a jog) seen as one tilted line: the sides of a
+            # total-least-squares line through it are extracted on their own
+            resid = _across(px, py)
+            srt = np.sort(resid)
+            if _quantile(srt, 0.95) - _quantile(srt, 0.05) > max_thickness:
+                for i in range(m):
+                    split[i] = 0 if resid[i] < 0 else 1
+                n_runs = 2
+        if n_runs == 0:
+            n_hyp = _record(hyps, n_hyp, label, r_lo, r_hi, kmin, kmax, idx)
+            continue
+        sizes = np.zeros(n_runs, dtype=np.int64)
+        for i in range(m):
+            sizes[split[i]] += 1
+        for r in np.argsort(-sizes, kind="mergesort"):  # the largest first; ties in run order
+            if sizes[r] < min_support:
+                continue
+            sub = np.zeros(nb, dtype=np.bool_)
+            for i in range(m):
+                if split[i] == r:
+                    sub[idx[i]] = True
+            # the run's own first line (its competing lines are peeled with it, then dropped)
+            v1r = 0
+            for kr in range(max_lines):
+                st, vr, a_lo, a_hi, b_lo, b_hi, idr = _search(
+                    rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, sub, kr, v1r, state,
+                    fraction, significance, min_support, second_fraction, shift, group, cells, total_hi)
+                if st != 0:
+                    break
+                if kr == 0:
+                    v1r = vr
+                if idr.shape[0] >= 2:
+                    n_hyp = _record(hyps, n_hyp, label, a_lo, a_hi, b_lo, b_hi, idr)
+                    break
+    return v1, hyps[:n_hyp], label

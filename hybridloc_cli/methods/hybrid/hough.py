@@ -68,8 +68,9 @@ class LocalLine:
     claim_only: bool = False
 
 
-#: coarse distance cells of the two-level peak search hold 2**_COARSE_SHIFT fine cells
-_COARSE_SHIFT = 4
+#: coarse cells of the two-level peak search: _COARSE_ROWS angle rows × 2**_COARSE_SHIFT distance cells
+_COARSE_SHIFT = 3
+_COARSE_ROWS = 2
 
 
 def _down(x):
@@ -128,84 +129,24 @@ def interval_hough(
     phi = boxes.phi[cluster]
     phic = phi.mid
     w = 0.5 * da + np.nextafter(np.maximum(phi.hi - phic, phic - phi.lo), np.inf)
-    k_lo, k_hi, valid = _kernels.vote_ranges(rho.lo, rho.hi, phic, w, ac, d0, dd, n_d)
-
-    mean = -1.0  # mean cell value of the whole cluster's accumulator (the significance test)
-
-    def extract(mask: np.ndarray, depth: int, out: list) -> int:
-        """Hypotheses of the boxes in ``mask``: appends (alpha, d, support, primary) to ``out``; returns the
-        peak value."""
-        nonlocal mean
-        pool = mask.copy()
-        v1 = 0
-        for k in range(params.max_lines):
-            # the coarse peak bounds the fine one: stop without the fine passes when no line can be left
-            bound = _kernels.coarse_max(k_lo, k_hi, valid, pool, n_d, _COARSE_SHIFT)
-            if bound < min_support:
-                if k == 0:
-                    return bound
-                break
-            if k > 0 and bound < params.second_line_fraction * v1:
-                break
-            v, total, row_kmin, row_kmax, r_lo, r_hi, kmin, kmax = _kernels.fine_peak(
-                k_lo, k_hi, valid, pool, n_d, params.peak_fraction, _COARSE_SHIFT
-            )
-            if mean < 0:
-                mean = total / float(n_a * n_d)
-            if k == 0:
-                v1 = v
-                if v < min_support or params.peak_fraction * v < params.significance * mean:
-                    return v
-            elif v < min_support or v < params.second_line_fraction * v1:
-                break
-            sup = _kernels.supporters(k_lo, k_hi, valid, row_kmin, row_kmax, pool)
-            pool &= ~sup
-            alpha = Interval(_down(a0 + da * r_lo), _up(a0 + da * (r_hi + 1)))
-            d = Interval(_down(d0 + dd * kmin), _up(d0 + dd * (kmax + 1)))
-            idx = np.flatnonzero(sup)
-            if len(idx) < 2:
-                continue
-            am = float(alpha.mid)
-            cen = boxes.centre[cluster[idx]]
-            proj = cen @ np.array([-np.sin(am), np.cos(am)])
-            order = np.argsort(proj)
-            gaps = np.diff(proj[order])
-            runs: list[np.ndarray] = []
-            if depth == 0 and len(gaps) and gaps.max() > params.max_gap_m:
-                # separate structures lined up by chance: every run gets its own extraction
-                runs = np.split(order, np.flatnonzero(gaps > params.max_gap_m) + 1)
-            elif depth == 0 and len(idx) >= min_support:
-                # a thick support is two offset parallel walls (a jog) seen as one tilted line: the sides
-                # of a total-least-squares line through it are extracted on their own
-                mu = cen.mean(axis=0)
-                _, _, vt = np.linalg.svd(cen - mu, full_matrices=False)
-                resid = (cen - mu) @ vt[1]
-                lo_q, hi_q = np.quantile(resid, [0.05, 0.95])
-                if hi_q - lo_q > params.max_thickness_m:
-                    runs = [np.flatnonzero(resid < 0), np.flatnonzero(resid >= 0)]
-            if runs:
-                for run in sorted(runs, key=len, reverse=True):
-                    if len(run) < min_support:
-                        continue
-                    rmask = np.zeros(len(cluster), dtype=bool)
-                    rmask[idx[run]] = True
-                    sub: list = []
-                    extract(rmask, depth + 1, sub)
-                    out.extend(sub[:1])  # the run's own line; its competing lines were peeled with it
-                continue
-            out.append((alpha, d, cluster[idx], cluster[idx]))
-        return v1
-
-    hyps: list = []
-    v1 = extract(np.ones(len(cluster), dtype=bool), 0, hyps)
-    if not hyps:
+    cen = boxes.centre[cluster]
+    v1, cells, label = _kernels.extract_lines(
+        rho.lo, rho.hi, phic, w, ac, d0, dd, n_d, np.ascontiguousarray(cen[:, 0]), np.ascontiguousarray(cen[:, 1]),
+        params.peak_fraction, params.significance, float(min_support), params.second_line_fraction,
+        params.max_lines, params.max_gap_m, params.max_thickness_m, _COARSE_SHIFT, _COARSE_ROWS, a0, da,
+    )
+    if len(cells) == 0:
         return None
+    hyps = []
+    for h, (r_lo, r_hi, kmin, kmax) in enumerate(cells.tolist()):
+        alpha = Interval(_down(a0 + da * r_lo), _up(a0 + da * (r_hi + 1)))
+        d = Interval(_down(d0 + dd * kmin), _up(d0 + dd * (kmax + 1)))
+        sup = cluster[label == h]
+        hyps.append((alpha, d, sup, sup))
     alphas = [h[0] for h in hyps]
     ds = [h[1] for h in hyps]
     supports = [h[2] for h in hyps]
     primary = hyps[0][3]
-    if primary is None:
-        return None
     support = np.unique(np.concatenate(supports))
     am = float(np.mean([float(a.mid) for a in alphas]))
     proj = boxes.centre[support] @ np.array([-np.sin(am), np.cos(am)])

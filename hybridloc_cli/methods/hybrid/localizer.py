@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import time
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -83,6 +84,7 @@ class HybridPipeline:
         self.sensor = sensor
         self.cfg = cfg
         self.hough = hough_params(cfg)
+        self._pool = ThreadPoolExecutor(cfg.threads, thread_name_prefix="iht") if cfg.threads > 1 else None
 
     def feasible_set(self, frame: Frame) -> FeasibleSet:
         cfg, prior = self.cfg, frame.prior
@@ -131,16 +133,22 @@ class HybridPipeline:
         st["select"] = t2 - t1
 
         # Interval Hough transform per cluster, in a facade-centred window (§V-B)
-        lines: list[LocalLine] = []
-        for k, cl in enumerate(clusters):
-            if len(cl) < self.hough.min_support:
-                continue
+        def hough_of(k: int) -> LocalLine | None:
             a_win = fp.alpha[k] - th_iv
             d_win = Interval(d_win_all.lo[k], min(float(d_win_all.hi[k]), 0.0))
             short = bool(fp.length[k] < self.hough.min_length_m)
-            line = interval_hough(boxes, cl, a_win, d_win, self.hough, facade=int(fp.ids[k]), claim_only=short)
-            if line is not None:
-                lines.append(line)
+            return interval_hough(boxes, clusters[k], a_win, d_win, self.hough, facade=int(fp.ids[k]),
+                                  claim_only=short)
+
+        todo = [k for k, cl in enumerate(clusters) if len(cl) >= self.hough.min_support]
+        if self._pool is not None and len(todo) > 1:
+            # the largest clusters first, so the threads finish together; results are kept in facade order
+            order = sorted(todo, key=lambda k: -len(clusters[k]))
+            found = dict(zip(order, self._pool.map(hough_of, order), strict=True))
+            results = [found[k] for k in todo]
+        else:
+            results = [hough_of(k) for k in todo]
+        lines: list[LocalLine] = [line for line in results if line is not None]
         matches, dropped = _resolve_shared(lines, fac, len(boxes))
         fs.matches, fs.dropped_ambiguous = matches, dropped
         t3 = time.perf_counter()
