@@ -256,11 +256,12 @@ def fine_peak(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, 
     matter:
 
     1. the coarse accumulator; its maximum is the *bound*; below ``stop_below`` no line can be left: stop;
-    2. refine the coarse maximum and two neighbours on each side of it: v₀ ≤ v;
-    3. refine every coarse cell ≥ L = max(v₀, stop_below): if v ≥ stop_below, the fine maximum lies in one
+    2. refine the coarse maximum and two neighbours on each side of it: v₀ ≤ v. Every coarse cell refined
+       from here on holds ≥ fraction·v₀: they are listed once;
+    3. refine every listed cell ≥ L = max(v₀, stop_below): if v ≥ stop_below, the fine maximum lies in one
        of them (its coarse cell holds ≥ v ≥ L), so the best refined cell is v; if that is below
        ``stop_below``, so is v: stop;
-    4. refine every coarse cell ≥ fraction·v: every kept cell is refined.
+    4. refine every listed cell ≥ fraction·v: every kept cell is refined.
 
     Returns (bound, v, row_kmin, row_kmax, row_lo, row_hi, k_min, k_max), the last six like :func:`peak`;
     ``v`` = −1 when stopped.
@@ -291,47 +292,89 @@ def fine_peak(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, 
     row_kmax = np.full(na, -1, dtype=np.int64)
     if vc == 0 or vc < stop_below:
         return vc, -1 if vc < stop_below else 0, row_kmin, row_kmax, na, -1, big, -1
-    block = np.full((ng, n_c), -1, dtype=np.int32)  # fine block of a refined coarse cell
-    blocks = np.zeros((16, group, width), dtype=np.int32)
-    n_blk = 0
-    pending = np.zeros((ng, n_c), dtype=np.bool_)
+    # refined cells: (group, column) and their fine block (group rows × width)
+    cap = 64
+    cell_g = np.empty(cap, dtype=np.int64)
+    cell_k = np.empty(cap, dtype=np.int64)
+    blocks = np.zeros((cap, group, width), dtype=np.int32)
+    done = np.zeros((ng, n_c), dtype=np.bool_)
     # 2. the coarse maximum and its neighbours
+    n = 0
     for k in range(max(0, kc - 2), min(n_c, kc + 3)):
-        pending[gc, k] = True
-    blocks, n_blk = _refine(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, mask, pending,
-                            block, blocks, n_blk, shift, group)
-    v0 = _block_max(blocks, n_blk)
-    # 3. every coarse cell that can hold the maximum
-    if _mark(coarse, block, pending, max(float(v0), stop_below), n_c) > 0:
-        blocks, n_blk = _refine(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, mask, pending,
-                                block, blocks, n_blk, shift, group)
-    v = _block_max(blocks, n_blk)
+        cell_g[n] = gc
+        cell_k[n] = k
+        done[gc, k] = True
+        n += 1
+    _refine(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, mask, cell_g, cell_k, blocks, 0, n,
+            shift, group, ng, n_c)
+    v0 = _block_max(blocks, 0, n)
+    # the cells that may be refined later: ≥ fraction·v₀, not refined yet
+    level0 = fraction * v0
+    m = 0
+    for g in range(ng):
+        for k in range(n_c):
+            if coarse[g, k] >= level0 and not done[g, k]:
+                m += 1
+    cand_g = np.empty(m, dtype=np.int64)
+    cand_k = np.empty(m, dtype=np.int64)
+    m = 0
+    for g in range(ng):
+        for k in range(n_c):
+            if coarse[g, k] >= level0 and not done[g, k]:
+                cand_g[m] = g
+                cand_k[m] = k
+                m += 1
+    if n + m > cap:
+        cap = n + m
+        cg2 = np.empty(cap, dtype=np.int64)
+        ck2 = np.empty(cap, dtype=np.int64)
+        bl2 = np.zeros((cap, group, width), dtype=np.int32)
+        cg2[:n] = cell_g[:n]
+        ck2[:n] = cell_k[:n]
+        bl2[:n] = blocks[:n]
+        cell_g, cell_k, blocks = cg2, ck2, bl2
+    used = np.zeros(m, dtype=np.bool_)
+    # 3. every cell that can hold the maximum
+    level = max(float(v0), stop_below)
+    n1 = n
+    for i in range(m):
+        if coarse[cand_g[i], cand_k[i]] >= level:
+            cell_g[n] = cand_g[i]
+            cell_k[n] = cand_k[i]
+            used[i] = True
+            n += 1
+    if n > n1:
+        _refine(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, mask, cell_g, cell_k, blocks, n1,
+                n, shift, group, ng, n_c)
+    v = max(v0, _block_max(blocks, n1, n))
     if v < stop_below:
         return vc, -1, row_kmin, row_kmax, na, -1, big, -1
     row_lo, row_hi, k_min, k_max = na, -1, big, -1
     if v == 0:
         return vc, v, row_kmin, row_kmax, row_lo, row_hi, k_min, k_max
-    # 4. every coarse cell that can hold a kept cell
+    # 4. every cell that can hold a kept cell
     level = fraction * v
-    if _mark(coarse, block, pending, level, n_c) > 0:
-        blocks, n_blk = _refine(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, mask, pending,
-                                block, blocks, n_blk, shift, group)
-    for g in range(ng):
-        for kcol in range(n_c):
-            i = block[g, kcol]
-            if i < 0:
-                continue
-            for r in range(group):
-                j = g * group + r
-                if j >= na:
-                    break
-                for k in range(width):
-                    if blocks[i, r, k] >= level:
-                        kk = (kcol << shift) + k
-                        if kk < row_kmin[j]:
-                            row_kmin[j] = kk
-                        if kk > row_kmax[j]:
-                            row_kmax[j] = kk
+    n1 = n
+    for i in range(m):
+        if not used[i] and coarse[cand_g[i], cand_k[i]] >= level:
+            cell_g[n] = cand_g[i]
+            cell_k[n] = cand_k[i]
+            n += 1
+    if n > n1:
+        _refine(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, mask, cell_g, cell_k, blocks, n1,
+                n, shift, group, ng, n_c)
+    for i in range(n):
+        for r in range(group):
+            j = cell_g[i] * group + r
+            if j >= na:
+                break
+            for k in range(width):
+                if blocks[i, r, k] >= level:
+                    kk = (cell_k[i] << shift) + k
+                    if kk < row_kmin[j]:
+                        row_kmin[j] = kk
+                    if kk > row_kmax[j]:
+                        row_kmax[j] = kk
     for j in range(na):
         if row_kmax[j] >= 0:
             if j < row_lo:
@@ -346,22 +389,9 @@ def fine_peak(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, 
 
 
 @njit(cache=True, nogil=True)
-def _mark(coarse, block, pending, level, n_c):
-    """Mark the coarse cells ≥ level not refined yet as pending; returns how many."""
-    ng = block.shape[0]
-    n = 0
-    for g in range(ng):
-        for k in range(n_c):
-            if coarse[g, k] >= level and block[g, k] < 0:
-                pending[g, k] = True
-                n += 1
-    return n
-
-
-@njit(cache=True, nogil=True)
-def _block_max(blocks, n_blk):
+def _block_max(blocks, i0, i1):
     v = 0
-    for i in range(n_blk):
+    for i in range(i0, i1):
         for r in range(blocks.shape[1]):
             for k in range(blocks.shape[2]):
                 if blocks[i, r, k] > v:
@@ -370,41 +400,32 @@ def _block_max(blocks, n_blk):
 
 
 @njit(cache=True, nogil=True)
-def _refine(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, mask, pending, block, blocks,
-            n_blk, shift, group):
-    """Fine counts of the pending coarse cells (cleared on return) into new blocks; returns (blocks, n)."""
+def _refine(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, mask, cell_g, cell_k, blocks, i0,
+            i1, shift, group, ng, n_c):
+    """Fine counts of the coarse cells i0 … i1 − 1 of (cell_g, cell_k) into blocks[i0:i1]."""
     nb = rho_lo.shape[0]
     na = ca.shape[0]
-    ng, n_c = pending.shape
     width = 1 << shift
-    n_new = 0
-    for g in range(ng):
-        for k in range(n_c):
-            if pending[g, k]:
-                n_new += 1
-    if n_blk + n_new > blocks.shape[0]:
-        grown = np.zeros((max(2 * blocks.shape[0], n_blk + n_new), group, width), dtype=np.int32)
-        grown[:n_blk] = blocks[:n_blk]
-        blocks = grown
-    # prefix counts of pending cells per group: a box skips a group whose columns it meets hold none
-    pc = np.zeros((ng, n_c + 1), dtype=np.int32)
-    active = np.zeros(ng, dtype=np.bool_)
-    first = n_blk
-    for g in range(ng):
-        for k in range(n_c):
-            pc[g, k + 1] = pc[g, k]
-            if pending[g, k]:
-                pc[g, k + 1] += 1
-                block[g, k] = n_blk
-                n_blk += 1
-                active[g] = True
-    groups = np.flatnonzero(active)
-    diff = np.zeros((n_blk - first, group, width + 1), dtype=np.int32)
+    # the cells per group, by column: slot[g, k] = block index or -1 (only the groups involved)
+    groups = np.unique(cell_g[i0:i1])
+    gpos = np.full(ng, -1, dtype=np.int64)
+    for q in range(groups.shape[0]):
+        gpos[groups[q]] = q
+    slot = np.full((groups.shape[0], n_c), -1, dtype=np.int64)
+    kmin = np.full(groups.shape[0], n_c, dtype=np.int64)
+    kmax = np.full(groups.shape[0], -1, dtype=np.int64)
+    for i in range(i0, i1):
+        q = gpos[cell_g[i]]
+        slot[q, cell_k[i]] = i
+        kmin[q] = min(kmin[q], cell_k[i])
+        kmax[q] = max(kmax[q], cell_k[i])
+    diff = np.zeros((i1 - i0, group, width + 1), dtype=np.int32)
     for b in range(nb):
         if not mask[b]:
             continue
-        for g in groups:
-            if not g_ok[b, g] or pc[g, (g_hi[b, g] >> shift) + 1] == pc[g, g_lo[b, g] >> shift]:
+        for q in range(groups.shape[0]):
+            g = groups[q]
+            if not g_ok[b, g] or (g_hi[b, g] >> shift) < kmin[q] or (g_lo[b, g] >> shift) > kmax[q]:
                 continue
             for r in range(group):
                 j = g * group + r
@@ -413,24 +434,19 @@ def _refine(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, ma
                 a, c, ok = _row(cb[b], sb[b], w[b], rho_lo[b], rho_hi[b], ca[j], sa[j], d0, dd, n_d)
                 if not ok:
                     continue
-                for col in range(a >> shift, (c >> shift) + 1):
-                    if not pending[g, col]:
+                for col in range(max(a >> shift, kmin[q]), min(c >> shift, kmax[q]) + 1):
+                    i = slot[q, col]
+                    if i < 0:
                         continue
-                    i = block[g, col] - first
                     base = col << shift
-                    diff[i, r, max(a, base) - base] += 1
-                    diff[i, r, min(c, base + width - 1) - base + 1] -= 1
-    for g in groups:
-        for k in range(n_c):
-            if pending[g, k]:
-                i = block[g, k]
-                for r in range(group):
-                    run = 0
-                    for q in range(width):
-                        run += diff[i - first, r, q]
-                        blocks[i, r, q] = run
-                pending[g, k] = False
-    return blocks, n_blk
+                    diff[i - i0, r, max(a, base) - base] += 1
+                    diff[i - i0, r, min(c, base + width - 1) - base + 1] -= 1
+    for i in range(i0, i1):
+        for r in range(group):
+            run = 0
+            for q in range(width):
+                run += diff[i - i0, r, q]
+                blocks[i, r, q] = run
 
 
 # --- the whole extraction of one cluster (hough.interval_hough's peel loop, gap and jog splits) -------------
