@@ -166,17 +166,23 @@ def test_paper_preset_also_contains_the_truth_with_rigorous_polygons(seed):
 
 @pytest.mark.parametrize("seed", [3, 11])
 def test_threads_give_the_same_set(seed):
-    """hybrid.threads runs the per-facade Hough transforms concurrently; the set must not change."""
+    """hybrid.threads spreads the per-facade Hough transforms over threads; the set must not change."""
     scene = make_scene(np.random.default_rng(seed), PROFILE)
-    one = HybridPipeline(scene.published, PROFILE, _cfg().hybrid).feasible_set(scene.frame)
-    cfg = _cfg()
-    cfg.hybrid.threads = 3
-    many = HybridPipeline(scene.published, PROFILE, cfg.hybrid).feasible_set(scene.frame)
-    assert one.status == many.status and len(one.matches) == len(many.matches) > 0
-    assert np.array_equal(one.polygon, many.polygon)
-    assert one.theta == many.theta
-    for a, b in zip(one.matches, many.matches, strict=True):
-        assert np.array_equal(a.line.support, b.line.support)
+    sets = []
+    for n in (1, 2, 3):
+        cfg = _cfg()
+        cfg.hybrid.threads = n
+        sets.append(HybridPipeline(scene.published, PROFILE, cfg.hybrid).feasible_set(scene.frame))
+    one = sets[0]
+    assert one.status == "ok" and len(one.matches) > 0
+    for many in sets[1:]:
+        assert one.status == many.status and len(one.matches) == len(many.matches)
+        assert np.array_equal(one.polygon, many.polygon)
+        assert one.theta == many.theta
+        for a, b in zip(one.matches, many.matches, strict=True):
+            assert np.array_equal(a.line.support, b.line.support)
+            assert (a.line.alpha.lo, a.line.alpha.hi, a.line.d.lo, a.line.d.hi) == (
+                b.line.alpha.lo, b.line.alpha.hi, b.line.d.lo, b.line.d.hi)
 
 
 def _ctx(bmap, cfg):

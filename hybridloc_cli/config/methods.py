@@ -62,9 +62,9 @@ class HybridConfig(_Section):
     max_boxes: int = Field(20000, ge=100, description="keep at most this many boxes (a subset, never shrunk)")
     max_boxes_per_facade: int = Field(1000, ge=50, description="iHT on at most this many boxes of a cluster")
     threads: int = Field(
-        1, ge=1, le=64,
-        description="threads for the per-facade interval Hough transforms of a frame (the compiled kernels run "
-        "outside the GIL; results are identical for any number)",
+        0, ge=0, le=256,
+        description="threads for the per-facade interval Hough transforms of a frame (0: all cores; results are "
+        "identical for any number)",
     )
     max_facade_distance_m: float = Field(70.0, gt=0)
     polygon_mode: Literal["paper", "rigorous"] = Field(

@@ -76,12 +76,17 @@ def lidar_boxes(
         Keep at most this many boxes: a seeded uniform subset (``rng``), never shrunk boxes.
     """
     p = np.asarray(scan.points, dtype=np.float64)
-    keep = np.all(np.isfinite(p), axis=1)
     if band is not None and profile.kind != "2d":
+        # the band first (NaN heights fail it), then finiteness of the few points left
         h = p[:, 2] + profile.mount_height_m
-        keep &= (h >= band[0]) & (h <= band[1])
-    p = p[keep]
-    idx = np.flatnonzero(keep)
+        idx = np.flatnonzero((h >= band[0]) & (h <= band[1]))
+        p = p[idx]
+        fin = np.isfinite(p[:, 0]) & np.isfinite(p[:, 1])
+    else:
+        idx = np.arange(len(p))
+        fin = np.isfinite(p).all(axis=1)
+    if not fin.all():
+        p, idx = p[fin], idx[fin]
     hor = np.hypot(p[:, 0], p[:, 1])
     ok = (hor > 1e-6) & (hor <= max_range_m)
     p, idx, hor = p[ok], idx[ok], hor[ok]

@@ -14,7 +14,7 @@ cells that can hold the peak or a kept cell — and it returns exactly what the 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 
 @njit(cache=True, nogil=True)
@@ -621,3 +621,37 @@ def extract_lines(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, cx, cy, fraction, si
                     n_hyp = _record(hyps, n_hyp, label, a_lo, a_hi, b_lo, b_hi, idr)
                     break
     return v1, hyps[:n_hyp], label
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def extract_many(rho_lo, rho_hi, phic, w, cx, cy, members, starts, a0s, n_as, d0s, n_ds, da, dd, order,
+                 n_threads, fraction, significance, min_supports, second_fraction, max_lines, max_gap,
+                 max_thickness, shift, group):
+    """:func:`extract_lines` for many clusters of one frame, spread over ``n_threads`` threads (round robin
+    over ``order``, the clusters by decreasing size, so the threads get similar work). Cluster c has the boxes
+    members[starts[c]:starts[c + 1]] (indices into the frame's box arrays) and the window of n_as[c] angle
+    cells from a0s[c], n_ds[c] distance cells from d0s[c].
+
+    Returns (v1 (C,), hyps (Σ(B_c + max_lines), 4), hyp_starts (C + 1,) — cluster c's hypotheses are
+    hyps[hyp_starts[c]:hyp_starts[c] + n_hyp[c]] —, n_hyp (C,), labels (Σ B_c,) aligned with members)."""
+    n = starts.shape[0] - 1
+    v1 = np.zeros(n, dtype=np.int64)
+    n_hyp = np.zeros(n, dtype=np.int64)
+    hyp_starts = np.zeros(n + 1, dtype=np.int64)
+    for c in range(n):
+        hyp_starts[c + 1] = hyp_starts[c] + (starts[c + 1] - starts[c]) + max_lines
+    hyps = np.empty((hyp_starts[n], 4), dtype=np.int64)
+    labels = np.full(starts[n], -1, dtype=np.int64)
+    for t in prange(n_threads):
+        for q in range(t, n, n_threads):
+            c = order[q]
+            idx = members[starts[c]:starts[c + 1]]
+            ac = a0s[c] + da * np.arange(n_as[c]) + 0.5 * da
+            v, h, lab = extract_lines(rho_lo[idx], rho_hi[idx], phic[idx], w[idx], ac, d0s[c], dd, n_ds[c],
+                                      cx[idx], cy[idx], fraction, significance, min_supports[c], second_fraction,
+                                      max_lines, max_gap, max_thickness, shift, group, a0s[c], da)
+            v1[c] = v
+            n_hyp[c] = h.shape[0]
+            hyps[hyp_starts[c]:hyp_starts[c] + h.shape[0]] = h
+            labels[starts[c]:starts[c + 1]] = lab
+    return v1, hyps, hyp_starts, n_hyp, labels

@@ -107,46 +107,83 @@ def interval_hough(
     The segment's support is the union of the hulled lines' supports; ``primary`` (the peak line's own
     support) feeds the least squares. ``claim_only`` skips the segment-length test (see :class:`LocalLine`).
     """
-    if len(cluster) < params.min_support:
-        return None
-    step = 1
-    if len(cluster) > params.max_boxes:
-        # a subset (every k-th box) keeps soundness: no box is shrunk; support counts are scaled back
-        step = int(np.ceil(len(cluster) / params.max_boxes))
-        cluster = cluster[::step]
-    min_support = params.min_support / step
+    return interval_hough_many(boxes, [cluster], [alpha_win], [d_win], params, [facade], [claim_only])[0]
+
+
+def interval_hough_many(
+    boxes: Boxes2D,
+    clusters: list[np.ndarray],
+    alpha_wins: list[Interval],
+    d_wins: list[Interval],
+    params: HoughParams,
+    facades: list[int],
+    claim_only: list[bool],
+    threads: int = 1,
+) -> list[LocalLine | None]:
+    """:func:`interval_hough` of many clusters of one frame in one compiled call, over ``threads`` threads
+    (0: numba's default, all cores); the result does not depend on the number of threads."""
+    out: list[LocalLine | None] = [None] * len(clusters)
     da, dd = params.angle_cell_rad, params.distance_cell_m
-    a0 = float(alpha_win.lo)
-    n_a = max(1, int(np.ceil((float(alpha_win.hi) - a0) / da)))
-    d0 = float(d_win.lo)
-    n_d = max(1, int(np.ceil((float(d_win.hi) - d0) / dd)))
-    a_lo = a0 + da * np.arange(n_a)
+    todo, members, steps, a0s, n_as, d0s, n_ds = [], [], [], [], [], [], []
+    for c, cluster in enumerate(clusters):
+        if len(cluster) < params.min_support:
+            continue
+        step = 1
+        if len(cluster) > params.max_boxes:
+            # a subset (every k-th box) keeps soundness: no box is shrunk; support counts are scaled back
+            step = int(np.ceil(len(cluster) / params.max_boxes))
+            cluster = cluster[::step]
+        a0, d0 = float(alpha_wins[c].lo), float(d_wins[c].lo)
+        todo.append(c)
+        members.append(cluster)
+        steps.append(step)
+        a0s.append(a0)
+        n_as.append(max(1, int(np.ceil((float(alpha_wins[c].hi) - a0) / da))))
+        d0s.append(d0)
+        n_ds.append(max(1, int(np.ceil((float(d_wins[c].hi) - d0) / dd))))
+    if not todo:
+        return out
     # polar form: n(α)·m = ρ·cos(α − φ) for α in the cell, ρ ∈ [ρ], φ ∈ [φ]. cos over the interval
     # x ∈ x₀ ± w (x₀ = α_c − φ_c, w = half cell + rad φ) is enclosed by cos x₀ ± (w·|sin x₀| + w²/2)
-    # (Taylor with remainder); cos x₀, sin x₀ by the angle-addition formulas.
-    ac = a_lo + 0.5 * da
-    rho = boxes.rho[cluster]
-    phi = boxes.phi[cluster]
+    # (Taylor with remainder); cos x₀, sin x₀ by the angle-addition formulas (_kernels._row).
+    phi = boxes.phi
     phic = phi.mid
     w = 0.5 * da + np.nextafter(np.maximum(phi.hi - phic, phic - phi.lo), np.inf)
-    cen = boxes.centre[cluster]
-    v1, cells, label = _kernels.extract_lines(
-        rho.lo, rho.hi, phic, w, ac, d0, dd, n_d, np.ascontiguousarray(cen[:, 0]), np.ascontiguousarray(cen[:, 1]),
-        params.peak_fraction, params.significance, float(min_support), params.second_line_fraction,
-        params.max_lines, params.max_gap_m, params.max_thickness_m, _COARSE_SHIFT, _COARSE_ROWS, a0, da,
+    sizes = np.array([len(m) for m in members], dtype=np.int64)
+    starts = np.r_[0, np.cumsum(sizes)].astype(np.int64)
+    allm = np.concatenate(members).astype(np.int64)
+    if threads == 0:
+        from numba import get_num_threads
+
+        threads = get_num_threads()
+    n_threads = max(1, min(int(threads), len(todo)))
+    min_supports = np.array([params.min_support / st for st in steps], dtype=np.float64)
+    v1s, hyps, hyp_starts, n_hyp, labels = _kernels.extract_many(
+        boxes.rho.lo, boxes.rho.hi, phic, w, np.ascontiguousarray(boxes.centre[:, 0]),
+        np.ascontiguousarray(boxes.centre[:, 1]), allm, starts, np.array(a0s), np.array(n_as, dtype=np.int64),
+        np.array(d0s), np.array(n_ds, dtype=np.int64), da, dd, np.argsort(-sizes, kind="stable"), n_threads,
+        params.peak_fraction, params.significance, min_supports, params.second_line_fraction, params.max_lines,
+        params.max_gap_m, params.max_thickness_m, _COARSE_SHIFT, _COARSE_ROWS,
     )
-    if len(cells) == 0:
-        return None
-    hyps = []
-    for h, (r_lo, r_hi, kmin, kmax) in enumerate(cells.tolist()):
-        alpha = Interval(_down(a0 + da * r_lo), _up(a0 + da * (r_hi + 1)))
-        d = Interval(_down(d0 + dd * kmin), _up(d0 + dd * (kmax + 1)))
-        sup = cluster[label == h]
-        hyps.append((alpha, d, sup, sup))
-    alphas = [h[0] for h in hyps]
-    ds = [h[1] for h in hyps]
-    supports = [h[2] for h in hyps]
-    primary = hyps[0][3]
+    for q, c in enumerate(todo):
+        if n_hyp[q] == 0:
+            continue
+        cluster = members[q]
+        lab = labels[starts[q]:starts[q + 1]]
+        a0, d0 = a0s[q], d0s[q]
+        alphas, ds, supports = [], [], []
+        for h, (r_lo, r_hi, kmin, kmax) in enumerate(hyps[hyp_starts[q]:hyp_starts[q] + n_hyp[q]].tolist()):
+            alphas.append(Interval(_down(a0 + da * r_lo), _up(a0 + da * (r_hi + 1))))
+            ds.append(Interval(_down(d0 + dd * kmin), _up(d0 + dd * (kmax + 1))))
+            supports.append(cluster[lab == h])
+        out[c] = _segment(boxes, alphas, ds, supports, int(v1s[q]) * steps[q], params, facades[c], claim_only[c])
+    return out
+
+
+def _segment(boxes: Boxes2D, alphas: list[Interval], ds: list[Interval], supports: list[np.ndarray], votes: int,
+             params: HoughParams, facade: int, claim_only: bool) -> LocalLine | None:
+    """The hull of a cluster's line hypotheses as one segment, or None when it is too short."""
+    primary = supports[0]
     support = np.unique(np.concatenate(supports))
     am = float(np.mean([float(a.mid) for a in alphas]))
     proj = boxes.centre[support] @ np.array([-np.sin(am), np.cos(am)])
@@ -156,5 +193,4 @@ def interval_hough(
         return None
     alpha = Interval(min(float(a.lo) for a in alphas), max(float(a.hi) for a in alphas))
     d = Interval(min(float(x.lo) for x in ds), max(float(x.hi) for x in ds))
-    return LocalLine(facade, alpha, d, np.array([i1, i2]), support, int(v1 * step), length, primary, len(alphas),
-                     claim_only)
+    return LocalLine(facade, alpha, d, np.array([i1, i2]), support, votes, length, primary, len(alphas), claim_only)

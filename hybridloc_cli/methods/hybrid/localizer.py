@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import time
 from collections import OrderedDict
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -37,7 +36,7 @@ from ..base import REUSED_KEY, Localizer, MethodContext
 from ..prior import prior_estimate
 from .bounded_lm import Problem, bounded_lm, unbounded_lm
 from .facades import facade_params
-from .hough import HoughParams, LocalLine, interval_hough
+from .hough import HoughParams, LocalLine, interval_hough_many
 from .orientation import contract_orientation
 from .position import Match, ndot_box, position_polygon
 from .select import select_clusters
@@ -84,7 +83,6 @@ class HybridPipeline:
         self.sensor = sensor
         self.cfg = cfg
         self.hough = hough_params(cfg)
-        self._pool = ThreadPoolExecutor(cfg.threads, thread_name_prefix="iht") if cfg.threads > 1 else None
 
     def feasible_set(self, frame: Frame) -> FeasibleSet:
         cfg, prior = self.cfg, frame.prior
@@ -133,21 +131,11 @@ class HybridPipeline:
         st["select"] = t2 - t1
 
         # Interval Hough transform per cluster, in a facade-centred window (§V-B)
-        def hough_of(k: int) -> LocalLine | None:
-            a_win = fp.alpha[k] - th_iv
-            d_win = Interval(d_win_all.lo[k], min(float(d_win_all.hi[k]), 0.0))
-            short = bool(fp.length[k] < self.hough.min_length_m)
-            return interval_hough(boxes, clusters[k], a_win, d_win, self.hough, facade=int(fp.ids[k]),
-                                  claim_only=short)
-
-        todo = [k for k, cl in enumerate(clusters) if len(cl) >= self.hough.min_support]
-        if self._pool is not None and len(todo) > 1:
-            # the largest clusters first, so the threads finish together; results are kept in facade order
-            order = sorted(todo, key=lambda k: -len(clusters[k]))
-            found = dict(zip(order, self._pool.map(hough_of, order), strict=True))
-            results = [found[k] for k in todo]
-        else:
-            results = [hough_of(k) for k in todo]
+        a_wins = [fp.alpha[k] - th_iv for k in range(len(clusters))]
+        d_wins = [Interval(d_win_all.lo[k], min(float(d_win_all.hi[k]), 0.0)) for k in range(len(clusters))]
+        short = [bool(fp.length[k] < self.hough.min_length_m) for k in range(len(clusters))]
+        results = interval_hough_many(boxes, clusters, a_wins, d_wins, self.hough, [int(f) for f in fp.ids], short,
+                                      threads=cfg.threads)
         lines: list[LocalLine] = [line for line in results if line is not None]
         matches, dropped = _resolve_shared(lines, fac, len(boxes))
         fs.matches, fs.dropped_ambiguous = matches, dropped
