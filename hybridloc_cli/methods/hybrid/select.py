@@ -21,6 +21,7 @@ with the map.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from ...features.boxes import Boxes2D
 from ...geometry.interval import Interval
@@ -35,24 +36,60 @@ def transform_polar(rho: Interval, phi: Interval, tx: Interval, ty: Interval, th
 
 def _eq4(mx: Interval, my: Interval, fp: FacadeParams) -> np.ndarray:
     """(B, F) boolean: box b meets facade f's line band and its endpoint hull (Eq. 4)."""
-    bxlo, bxhi = mx.lo[:, None], mx.hi[:, None]
-    bylo, byhi = my.lo[:, None], my.hi[:, None]
-    hxlo = np.minimum(fp.a1x.lo, fp.a2x.lo)[None, :]
-    hxhi = np.maximum(fp.a1x.hi, fp.a2x.hi)[None, :]
-    hylo = np.minimum(fp.a1y.lo, fp.a2y.lo)[None, :]
-    hyhi = np.maximum(fp.a1y.hi, fp.a2y.hi)[None, :]
-    between = (bxlo <= hxhi) & (hxlo <= bxhi) & (bylo <= hyhi) & (hylo <= byhi)
-    # n([α])·[m]: interval products by bounds (plain float), widened below
-    c_lo, c_hi = fp.cos.lo[None, :], fp.cos.hi[None, :]
-    s_lo, s_hi = fp.sin.lo[None, :], fp.sin.hi[None, :]
-    px = np.stack([c_lo * bxlo, c_lo * bxhi, c_hi * bxlo, c_hi * bxhi])
-    py = np.stack([s_lo * bylo, s_lo * byhi, s_hi * bylo, s_hi * byhi])
-    lo = px.min(axis=0) + py.min(axis=0)
-    hi = px.max(axis=0) + py.max(axis=0)
+    return _eq4_kernel(mx.lo, mx.hi, my.lo, my.hi,
+                       np.minimum(fp.a1x.lo, fp.a2x.lo), np.maximum(fp.a1x.hi, fp.a2x.hi),
+                       np.minimum(fp.a1y.lo, fp.a2y.lo), np.maximum(fp.a1y.hi, fp.a2y.hi),
+                       fp.cos.lo, fp.cos.hi, fp.sin.lo, fp.sin.hi, fp.d.lo, fp.d.hi)
+
+
+@njit(cache=True, nogil=True)
+def _eq4_kernel(bxlo, bxhi, bylo, byhi, hxlo, hxhi, hylo, hyhi, c_lo, c_hi, s_lo, s_hi, d_lo, d_hi):
+    nb, nf = bxlo.shape[0], hxlo.shape[0]
+    out = np.zeros((nb, nf), dtype=np.bool_)
     # values are < 1e4 m: the float error of these few operations is < 1e-11 m; 1e-9 encloses it
     slack = 1e-9
-    band = (lo - slack <= fp.d.hi[None, :]) & (fp.d.lo[None, :] <= hi + slack)
-    return between & band
+    for b in range(nb):
+        for f in range(nf):
+            if not (bxlo[b] <= hxhi[f] and hxlo[f] <= bxhi[b] and bylo[b] <= hyhi[f] and hylo[f] <= byhi[b]):
+                continue
+            # n([α])·[m]: interval products by bounds (plain float), widened by the slack
+            p1, p2, p3, p4 = c_lo[f] * bxlo[b], c_lo[f] * bxhi[b], c_hi[f] * bxlo[b], c_hi[f] * bxhi[b]
+            q1, q2, q3, q4 = s_lo[f] * bylo[b], s_lo[f] * byhi[b], s_hi[f] * bylo[b], s_hi[f] * byhi[b]
+            lo = min(min(p1, p2), min(p3, p4)) + min(min(q1, q2), min(q3, q4))
+            hi = max(max(p1, p2), max(p3, p4)) + max(max(q1, q2), max(q3, q4))
+            out[b, f] = lo - slack <= d_hi[f] and d_lo[f] <= hi + slack
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _members(cell_ok, order, bounds, n_boxes):
+    """Per facade, the members of its passing cells in ascending order: (indices, starts (F + 1,))."""
+    nc, nf = cell_ok.shape
+    starts = np.zeros(nf + 1, dtype=np.int64)
+    for f in range(nf):
+        t = 0
+        for c in range(nc):
+            if cell_ok[c, f]:
+                t += bounds[c + 1] - bounds[c]
+        starts[f + 1] = starts[f] + t
+    out = np.empty(starts[nf], dtype=np.int64)
+    mark = np.zeros(n_boxes, dtype=np.bool_)
+    for f in range(nf):
+        lo, hi = n_boxes, -1
+        for c in range(nc):
+            if cell_ok[c, f]:
+                for i in range(bounds[c], bounds[c + 1]):
+                    b = order[i]
+                    mark[b] = True
+                    lo = min(lo, b)
+                    hi = max(hi, b)
+        p = starts[f]
+        for b in range(lo, hi + 1):
+            if mark[b]:
+                out[p] = b
+                p += 1
+                mark[b] = False
+    return out, starts
 
 
 def select_clusters(
@@ -88,15 +125,6 @@ def select_clusters(
     cell_ok = _eq4(cx, cy, fp)  # (C, F)
     # members of each cell, contiguous after sorting by cell
     order = np.argsort(inv, kind="stable")
-    bounds = np.r_[0, np.cumsum(np.bincount(inv, minlength=c))]
-    out = []
-    for f in range(len(fp)):
-        cells = np.flatnonzero(cell_ok[:, f])
-        if len(cells) == 0:
-            out.append(np.zeros(0, dtype=np.int64))
-            continue
-        lens = bounds[cells + 1] - bounds[cells]
-        starts = np.repeat(bounds[cells] - np.r_[0, np.cumsum(lens)[:-1]], lens)
-        idx = order[starts + np.arange(lens.sum())]
-        out.append(np.sort(idx))
-    return out
+    bounds = np.r_[0, np.cumsum(np.bincount(inv, minlength=c))].astype(np.int64)
+    idx, starts = _members(cell_ok, order.astype(np.int64), bounds, n)
+    return [idx[starts[f]:starts[f + 1]] for f in range(len(fp))]
