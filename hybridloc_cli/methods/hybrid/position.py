@@ -143,8 +143,9 @@ def _stripes_rigorous(
     if not alive.all():
         return HalfPlanes(np.zeros((0, 2)), np.zeros(0)), True
     keep = ~emp
-    owner, fids, a_star, dl = owner[keep], fids[keep], a_star[keep], dl[keep]
-    fp = facade_params(facades, fids, ref)
+    if not keep.all():
+        owner, fids, a_star, dl = owner[keep], fids[keep], a_star[keep], dl[keep]
+        fp = facade_params(facades, fids, ref)
     # common direction per match: middle of the hull of its pairs' [α*]
     g_lo = np.full(n_match, np.inf)
     g_hi = np.full(n_match, -np.inf)
