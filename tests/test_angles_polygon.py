@@ -4,7 +4,7 @@ corner deletion, Fig. 8)."""
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from shapely.geometry import Point, Polygon
 
@@ -45,6 +45,7 @@ def test_disjoint_is_empty():
 
 @settings(max_examples=500, deadline=None)
 @given(st.floats(-10, 10), st.floats(0, 6.3), st.floats(-10, 10), st.floats(0, 6.3), st.floats(-10, 10))
+@example(0.0, 6.296875, -1.2993928870940216e-87, 0.0, -1.2993928870940216e-87)  # a full circle ∩ a tiny point
 def test_membership_of_intersection_equals_both_memberships(la, wa, lb, wb, psi):
     a, b = Arc(la, wa), Arc(lb, wb)
     pieces = intersect(a, b)

@@ -373,13 +373,16 @@ def _worker(dataset_path: str, cfg_data: dict, out_dir: str, methods: list[str])
 
 
 def _parallel(inputs: RunInputs, out_dir: Path, jobs: int) -> dict[str, dict[str, int]]:
-    """Methods split over ``jobs`` processes; each reads the frames itself."""
+    """Methods split over ``jobs`` processes; each reads the frames itself. The workers are spawned, not
+    forked: the interval Hough transform runs on numba's threads, and GNU OpenMP (numba's "omp" threading
+    layer) aborts a child forked from a process that has used it."""
+    import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
     groups = [inputs.methods[k::jobs] for k in range(jobs)]
     data = inputs.config.model_dump(mode="json")
     counts: dict[str, dict[str, int]] = {}
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
         futs = [pool.submit(_worker, data["dataset"]["path"], data, str(out_dir), g) for g in groups]
         for f in futs:
             counts.update(f.result())

@@ -68,16 +68,20 @@ class Arc:
         return 0.5 * min(self.width, TWO_PI)
 
     def normalized(self) -> Arc:
-        """Same arc with ``lo`` in (−π, π]."""
+        """Same arc with ``lo`` in (−π, π]: unchanged when it is there already, else wrapped and widened by
+        :data:`ANGLE_SLACK` on both sides (the wrap rounds)."""
         if self.full:
             return Arc(-np.pi, TWO_PI)
-        return Arc(wrap_pi(self.lo), self.width)
+        if -np.pi < self.lo <= np.pi:
+            return self
+        return Arc(wrap_pi(self.lo) - ANGLE_SLACK, self.width + 2.0 * ANGLE_SLACK)
 
     def contains(self, angle) -> np.ndarray | bool:
         if self.full:
             return np.ones(np.shape(angle), dtype=bool) if np.ndim(angle) else True
         d = np.mod(np.asarray(angle, dtype=float) - self.lo, TWO_PI)
-        r = d <= self.width + ANGLE_SLACK
+        # within the slack of either end; just below lo, d comes out as ~2π
+        r = (d <= self.width + ANGLE_SLACK) | (d >= TWO_PI - ANGLE_SLACK)
         return bool(r) if np.ndim(r) == 0 else r
 
     def to_interval_near(self, ref: float) -> Interval:

@@ -21,6 +21,7 @@ segment's end boxes ``[a_l,1]``, ``[a_l,2]``.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -67,6 +68,10 @@ class LocalLine:
     hypotheses: int = 1
     claim_only: bool = False
 
+
+#: numba's workqueue threading layer (the fallback without OpenMP or TBB) is not thread-safe: one parallel
+#: launch at a time per process
+_LAUNCH = threading.Lock()
 
 #: coarse cells of the two-level peak search: _COARSE_ROWS angle rows × 2**_COARSE_SHIFT distance cells
 _COARSE_SHIFT = 3
@@ -158,13 +163,14 @@ def interval_hough_many(
         threads = get_num_threads()
     n_threads = max(1, min(int(threads), len(todo)))
     min_supports = np.array([params.min_support / st for st in steps], dtype=np.float64)
-    v1s, hyps, hyp_starts, n_hyp, labels = _kernels.extract_many(
-        boxes.rho.lo, boxes.rho.hi, phic, w, np.ascontiguousarray(boxes.centre[:, 0]),
-        np.ascontiguousarray(boxes.centre[:, 1]), allm, starts, np.array(a0s), np.array(n_as, dtype=np.int64),
-        np.array(d0s), np.array(n_ds, dtype=np.int64), da, dd, np.argsort(-sizes, kind="stable"), n_threads,
-        params.peak_fraction, params.significance, min_supports, params.second_line_fraction, params.max_lines,
-        params.max_gap_m, params.max_thickness_m, _COARSE_SHIFT, _COARSE_ROWS,
-    )
+    with _LAUNCH:
+        v1s, hyps, hyp_starts, n_hyp, labels = _kernels.extract_many(
+            boxes.rho.lo, boxes.rho.hi, phic, w, np.ascontiguousarray(boxes.centre[:, 0]),
+            np.ascontiguousarray(boxes.centre[:, 1]), allm, starts, np.array(a0s), np.array(n_as, dtype=np.int64),
+            np.array(d0s), np.array(n_ds, dtype=np.int64), da, dd, np.argsort(-sizes, kind="stable"), n_threads,
+            params.peak_fraction, params.significance, min_supports, params.second_line_fraction,
+            params.max_lines, params.max_gap_m, params.max_thickness_m, _COARSE_SHIFT, _COARSE_ROWS,
+        )
     for q, c in enumerate(todo):
         if n_hyp[q] == 0:
             continue
