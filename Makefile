@@ -16,6 +16,8 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[dev]'
+	@echo "compiling the interval Hough kernels (numba, once: about half a minute)"
+	$(BIN)/python -c "from hybridloc_cli.methods.hybrid.hough import warm_up; warm_up()"
 	touch $(STAMP)
 
 install: $(STAMP)

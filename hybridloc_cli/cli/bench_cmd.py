@@ -50,8 +50,13 @@ def _names(value: str | None, param: str) -> list[str] | None:
     help="Root of the real data (default: $HYBRIDLOC_DATA, else ../shared/data).",
 )
 @click.option("--seed", type=int, default=0, show_default=True)
+@click.option(
+    "--threads",
+    type=click.IntRange(min=0),
+    help="hybrid.threads for hybrid/unbounded (default: the configuration's, 0 = all cores).",
+)
 @click.pass_context
-def bench_cmd(ctx, fmt, frames, methods, suites, repeat, data_dir, seed):
+def bench_cmd(ctx, fmt, frames, methods, suites, repeat, data_dir, seed, threads):
     """Time every method and its stages on real KITTI scans, simulated HDL-64 frames and the indoor
     scenario; print the medians next to the targets and the papers' values."""
     from ..errors import ConfigError
@@ -66,6 +71,7 @@ def bench_cmd(ctx, fmt, frames, methods, suites, repeat, data_dir, seed):
             repeat=repeat,
             data=data_dir,
             seed=seed,
+            threads=threads,
             progress=None if quiet else (lambda line: click.echo(line, err=True)),
         )
     except ConfigError as exc:

@@ -294,7 +294,8 @@ def label_building_map(
     )
 
 
-def _kitti_suite(data_root: Path, frames: int, repeat: int, methods: Sequence[str]) -> dict[str, Any]:
+def _kitti_suite(data_root: Path, frames: int, repeat: int, methods: Sequence[str],
+                 overrides: dict[str, Any]) -> dict[str, Any]:
     from ..datasets import dataset_crs, detect, open_dataset
     from ..methods import METHODS
     from ..methods.base import MethodContext
@@ -304,7 +305,7 @@ def _kitti_suite(data_root: Path, frames: int, repeat: int, methods: Sequence[st
     seq = data_root / KITTI_DIR
     if not (seq / "velodyne").is_dir():
         return {"skipped": f"{seq}/velodyne not found (set HYBRIDLOC_DATA or --data)"}
-    _, cfg = config_for_run(KITTI_CONFIG, None, {"dataset.path": str(seq)})
+    _, cfg = config_for_run(KITTI_CONFIG, None, {"dataset.path": str(seq), **overrides})
     info = detect(seq)
     crs = dataset_crs(info, cfg)
     ds = open_dataset(info, cfg, crs, np.random.default_rng([cfg.seed, 0]))
@@ -345,7 +346,8 @@ def _kitti_suite(data_root: Path, frames: int, repeat: int, methods: Sequence[st
     return out
 
 
-def _simulated_suite(frames: int, repeat: int, methods: Sequence[str], seed: int) -> dict[str, Any]:
+def _simulated_suite(frames: int, repeat: int, methods: Sequence[str], seed: int,
+                     overrides: dict[str, Any]) -> dict[str, Any]:
     from ..config import load_config
     from ..config.simulation import load_simulation_config
     from ..methods import METHODS
@@ -367,7 +369,7 @@ def _simulated_suite(frames: int, repeat: int, methods: Sequence[str], seed: int
         t0 = time.perf_counter()
         simulate(scfg, Path(tmp) / "scenario")
         t_sim = time.perf_counter() - t0
-        inputs = prepare(Path(tmp) / "scenario", load_config(None, {"seed": seed}), methods=["prior"])
+        inputs = prepare(Path(tmp) / "scenario", load_config(None, {"seed": seed, **overrides}), methods=["prior"])
         fr = [inputs.dataset[i] for i in inputs.frames]
         ctx = inputs.context
         out: dict[str, Any] = {
@@ -491,6 +493,7 @@ def bench(
     data: str | Path | None = None,
     seed: int = 0,
     progress: Callable[[str], None] | None = None,
+    threads: int | None = None,
 ) -> dict[str, Any]:
     """Time every method (and stage) on each suite; returns a JSON-ready dict (see :func:`render_text`).
 
@@ -502,6 +505,7 @@ def bench(
     repeat : passes over the frames (a fresh localizer each).
     data : data root (default: ``$HYBRIDLOC_DATA``, else ``../shared/data`` next to the repository).
     progress : called with a line when a suite starts.
+    threads : ``hybrid.threads`` of the outdoor suites (None: the configuration's default, all cores).
     """
     if frames < 1:
         raise ConfigError(f"--frames {frames}: expected at least 1")
@@ -526,6 +530,7 @@ def bench(
         else (data_root() or Path(os.environ.get("HYBRIDLOC_DATA", REPO_ROOT.parent / "shared" / "data")))
     )
     say = progress or (lambda s: None)
+    overrides: dict[str, Any] = {} if threads is None else {"hybrid.threads": int(threads)}
     res: dict[str, Any] = {
         "machine": {
             "load_average_1min": os.getloadavg()[0],
@@ -534,7 +539,8 @@ def bench(
             "numpy": np.__version__,
             "platform": platform.platform(),
         },
-        "settings": {"frames": frames, "repeat": repeat, "methods": methods, "suites": suites, "seed": seed},
+        "settings": {"frames": frames, "repeat": repeat, "methods": methods, "suites": suites, "seed": seed,
+                     "threads": threads},
         "suites": {},
     }
     t_all = time.perf_counter()
@@ -543,9 +549,9 @@ def bench(
         t0 = time.perf_counter()
         try:
             if s == "kitti":
-                out = _kitti_suite(root, frames, repeat, methods)
+                out = _kitti_suite(root, frames, repeat, methods, overrides)
             elif s == "simulated":
-                out = _simulated_suite(frames, repeat, methods, seed)
+                out = _simulated_suite(frames, repeat, methods, seed, overrides)
             else:
                 out = _indoor_suite(frames, repeat, methods, seed)
         except HybridlocError as exc:
@@ -595,6 +601,14 @@ def _ms(v: float | None) -> str:
     return "–" if v is None else f"{1e3 * v:.2f}"
 
 
+def _threads_text(threads: int | None) -> str:
+    if threads is None or threads == 0:
+        from numba import get_num_threads
+
+        return f"all cores ({get_num_threads()} threads; --threads 1 for one)"
+    return f"{threads} thread{'s' if threads > 1 else ''}"
+
+
 def render_text(res: Mapping[str, Any]) -> str:
     """The benchmark as text tables (milliseconds)."""
     mc = res["machine"]
@@ -602,7 +616,8 @@ def render_text(res: Mapping[str, Any]) -> str:
         f"hybridloc bench — {mc['platform']}, {mc['cpus']} CPUs, load average {mc['load_average_1min']:.2f} "
         f"(start) / {mc.get('load_average_1min_end', float('nan')):.2f} (end); {res['seconds']:.0f} s",
         "Times in ms per frame (first frame of each method excluded); wall = perf_counter, cpu = "
-        "process_time.",
+        "process_time (all threads).",
+        f"hybrid/unbounded: iHT on {_threads_text(res['settings'].get('threads'))}.",
         "",
     ]
     head = (

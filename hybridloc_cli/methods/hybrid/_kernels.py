@@ -623,6 +623,32 @@ def extract_lines(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, cx, cy, fraction, si
     return v1, hyps[:n_hyp], label
 
 
+@njit(cache=True, nogil=True)
+def _extract_cluster(c, rho_lo, rho_hi, phic, w, cx, cy, members, starts, a0s, n_as, d0s, n_ds, da, dd, fraction,
+                     significance, min_supports, second_fraction, max_lines, max_gap, max_thickness, shift, group,
+                     v1, hyps, hyp_starts, n_hyp, labels):
+    """:func:`extract_lines` of cluster c of :func:`extract_many`, its results written into the outputs."""
+    idx = members[starts[c]:starts[c + 1]]
+    ac = a0s[c] + da * np.arange(n_as[c]) + 0.5 * da
+    v, h, lab = extract_lines(rho_lo[idx], rho_hi[idx], phic[idx], w[idx], ac, d0s[c], dd, n_ds[c], cx[idx], cy[idx],
+                              fraction, significance, min_supports[c], second_fraction, max_lines, max_gap,
+                              max_thickness, shift, group, a0s[c], da)
+    v1[c] = v
+    n_hyp[c] = h.shape[0]
+    hyps[hyp_starts[c]:hyp_starts[c] + h.shape[0]] = h
+    labels[starts[c]:starts[c + 1]] = lab
+
+
+@njit(cache=True, nogil=True)
+def _outputs(starts, max_lines):
+    n = starts.shape[0] - 1
+    hyp_starts = np.zeros(n + 1, dtype=np.int64)
+    for c in range(n):
+        hyp_starts[c + 1] = hyp_starts[c] + (starts[c + 1] - starts[c]) + max_lines
+    return (np.zeros(n, dtype=np.int64), np.empty((hyp_starts[n], 4), dtype=np.int64), hyp_starts,
+            np.zeros(n, dtype=np.int64), np.full(starts[n], -1, dtype=np.int64))
+
+
 @njit(cache=True, nogil=True, parallel=True)
 def extract_many(rho_lo, rho_hi, phic, w, cx, cy, members, starts, a0s, n_as, d0s, n_ds, da, dd, order,
                  n_threads, fraction, significance, min_supports, second_fraction, max_lines, max_gap,
@@ -635,23 +661,24 @@ def extract_many(rho_lo, rho_hi, phic, w, cx, cy, members, starts, a0s, n_as, d0
     Returns (v1 (C,), hyps (Σ(B_c + max_lines), 4), hyp_starts (C + 1,) — cluster c's hypotheses are
     hyps[hyp_starts[c]:hyp_starts[c] + n_hyp[c]] —, n_hyp (C,), labels (Σ B_c,) aligned with members)."""
     n = starts.shape[0] - 1
-    v1 = np.zeros(n, dtype=np.int64)
-    n_hyp = np.zeros(n, dtype=np.int64)
-    hyp_starts = np.zeros(n + 1, dtype=np.int64)
-    for c in range(n):
-        hyp_starts[c + 1] = hyp_starts[c] + (starts[c + 1] - starts[c]) + max_lines
-    hyps = np.empty((hyp_starts[n], 4), dtype=np.int64)
-    labels = np.full(starts[n], -1, dtype=np.int64)
+    v1, hyps, hyp_starts, n_hyp, labels = _outputs(starts, max_lines)
     for t in prange(n_threads):
         for q in range(t, n, n_threads):
-            c = order[q]
-            idx = members[starts[c]:starts[c + 1]]
-            ac = a0s[c] + da * np.arange(n_as[c]) + 0.5 * da
-            v, h, lab = extract_lines(rho_lo[idx], rho_hi[idx], phic[idx], w[idx], ac, d0s[c], dd, n_ds[c],
-                                      cx[idx], cy[idx], fraction, significance, min_supports[c], second_fraction,
-                                      max_lines, max_gap, max_thickness, shift, group, a0s[c], da)
-            v1[c] = v
-            n_hyp[c] = h.shape[0]
-            hyps[hyp_starts[c]:hyp_starts[c] + h.shape[0]] = h
-            labels[starts[c]:starts[c + 1]] = lab
+            _extract_cluster(order[q], rho_lo, rho_hi, phic, w, cx, cy, members, starts, a0s, n_as, d0s, n_ds, da,
+                             dd, fraction, significance, min_supports, second_fraction, max_lines, max_gap,
+                             max_thickness, shift, group, v1, hyps, hyp_starts, n_hyp, labels)
+    return v1, hyps, hyp_starts, n_hyp, labels
+
+
+@njit(cache=True, nogil=True)
+def extract_many_serial(rho_lo, rho_hi, phic, w, cx, cy, members, starts, a0s, n_as, d0s, n_ds, da, dd, order,
+                        n_threads, fraction, significance, min_supports, second_fraction, max_lines, max_gap,
+                        max_thickness, shift, group):
+    """:func:`extract_many` on the calling thread only (no parallel launch: no idle worker threads)."""
+    n = starts.shape[0] - 1
+    v1, hyps, hyp_starts, n_hyp, labels = _outputs(starts, max_lines)
+    for c in range(n):
+        _extract_cluster(c, rho_lo, rho_hi, phic, w, cx, cy, members, starts, a0s, n_as, d0s, n_ds, da, dd,
+                         fraction, significance, min_supports, second_fraction, max_lines, max_gap, max_thickness,
+                         shift, group, v1, hyps, hyp_starts, n_hyp, labels)
     return v1, hyps, hyp_starts, n_hyp, labels

@@ -163,8 +163,9 @@ def interval_hough_many(
         threads = get_num_threads()
     n_threads = max(1, min(int(threads), len(todo)))
     min_supports = np.array([params.min_support / st for st in steps], dtype=np.float64)
+    kernel = _kernels.extract_many if n_threads > 1 else _kernels.extract_many_serial
     with _LAUNCH:
-        v1s, hyps, hyp_starts, n_hyp, labels = _kernels.extract_many(
+        v1s, hyps, hyp_starts, n_hyp, labels = kernel(
             boxes.rho.lo, boxes.rho.hi, phic, w, np.ascontiguousarray(boxes.centre[:, 0]),
             np.ascontiguousarray(boxes.centre[:, 1]), allm, starts, np.array(a0s), np.array(n_as, dtype=np.int64),
             np.array(d0s), np.array(n_ds, dtype=np.int64), da, dd, np.argsort(-sizes, kind="stable"), n_threads,
@@ -200,3 +201,20 @@ def _segment(boxes: Boxes2D, alphas: list[Interval], ds: list[Interval], support
     alpha = Interval(min(float(a.lo) for a in alphas), max(float(a.hi) for a in alphas))
     d = Interval(min(float(x.lo) for x in ds), max(float(x.hi) for x in ds))
     return LocalLine(facade, alpha, d, np.array([i1, i2]), support, votes, length, primary, len(alphas), claim_only)
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the iHT kernels with the argument types of real calls: a wall of
+    boxes 10 m ahead. The first compilation takes about half a minute; ``make install`` runs this once."""
+    t = np.linspace(-5.0, 5.0, 400)
+    x, y = np.full_like(t, 10.0), t
+    rho_c, phi_c = np.hypot(x, y), np.arctan2(y, x)
+    rho = Interval(rho_c - 0.05, rho_c + 0.05)
+    phi = Interval(phi_c - 1e-3, phi_c + 1e-3)
+    boxes = Boxes2D(rho * phi.cos(), rho * phi.sin(), rho, phi, np.stack([x, y], axis=1), np.arange(len(t)))
+    params = HoughParams(np.deg2rad(0.5), 0.01, 0.98, 2.0, 150, 3.0)
+    win_a = Interval(np.float64(-0.3), np.float64(0.3))
+    win_d = Interval(np.float64(8.0), np.float64(12.0))
+    for threads in (1, 2):  # the serial and the parallel kernel
+        interval_hough_many(boxes, [np.arange(len(t))] * 2, [win_a] * 2, [win_d] * 2, params, [0, 1], [False] * 2,
+                            threads=threads)
