@@ -38,12 +38,14 @@ def _check_timing(t: dict, n: int, stages) -> None:
 @pytest.mark.realdata
 @pytest.mark.slow  # simulates a small city and an indoor drive and times every method: ~30 s
 def test_bench_json_on_two_frames(real_data, capsys):
-    code, out, err = _cli(["bench", "--format", "json", "--frames", "2", "--data", str(real_data)], capsys)
+    code, out, err = _cli(["bench", "--format", "json", "--frames", "2", "--data", str(real_data), "--threads", "1"],
+                          capsys)
     assert code == 0, err
     res = json.loads(out)
     assert set(res) >= {"machine", "settings", "suites", "targets", "seconds"}
     assert {"load_average_1min", "load_average_1min_end", "cpus"} <= set(res["machine"])
     assert res["settings"]["frames"] == 2 and res["settings"]["suites"] == ["kitti", "simulated", "indoor"]
+    assert res["settings"]["threads"] == 1
     kitti = res["suites"]["kitti"]
     assert kitti["points_per_scan"] > 100_000  # the real HDL-64 scans
     assert kitti["map"]["facades"] > 10
@@ -69,6 +71,7 @@ def test_bench_json_on_two_frames(real_data, capsys):
     text = render_text(res)
     assert "Targets (median per frame / call, ms)" in text and "AMCL update at 10 000 particles" in text
     assert "t_hough" in text  # stages are listed under their method
+    assert "iHT on 1 thread" in text
 
 
 def test_bench_rejects_unknown_names(capsys):
