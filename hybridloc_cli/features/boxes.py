@@ -4,9 +4,9 @@ Each return is measured as range r, azimuth φ and elevation ε; the sensor guar
 within ``±range_bound_m``, ``±azimuth_bound_rad``, ``±elevation_bound_rad`` of the measured ones (the profile's
 bounded error model). The true 3D point therefore lies in the polar box ``[r] × [φ] × [ε]``; projected to the
 floor it lies in the annular sector ``[ρ] × [φ]`` with ``[ρ] = [r]·cos([ε])`` (horizontal range), and in the
-axis-aligned box ``[x] × [y] = [ρ]·cos([φ]) × [ρ]·sin([φ])`` enclosing that sector. Both forms are kept: the
-polar one transforms tightly under an interval rotation (``φ + θ`` is a single occurrence), the Cartesian one
-feeds the interval Hough transform.
+axis-aligned box ``[x] × [y] = [ρ]·cos([φ]) × [ρ]·sin([φ])`` enclosing that sector. The pipeline works on the
+polar form: it transforms tightly under an interval rotation (``φ + θ`` is a single occurrence) and gives the
+interval Hough transform its tight votes; the Cartesian boxes are computed when first asked for.
 
 Ground and overhanging points are removed by a height band (height above the ground under the sensor,
 ``z + mount_height``); 2D scanners have no band. Downsampling keeps soundness: a subset of the boxes is used,
@@ -16,6 +16,7 @@ no box is ever shrunk.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -31,13 +32,12 @@ _REL = 1e-12
 class Boxes2D:
     """2D measurement boxes in the sensor frame.
 
-    ``x``, ``y``: (N,) Interval, metres; ``rho``, ``phi``: (N,) Interval, horizontal range (m) and azimuth
-    (rad, CCW from the forward axis); ``centre``: (N, 2) the measured points projected to 2D (m); ``index``:
-    (N,) indices of the points in the scan.
+    ``rho``, ``phi``: (N,) Interval, horizontal range (m) and azimuth (rad, CCW from the forward axis);
+    ``centre``: (N, 2) the measured points projected to 2D (m); ``index``: (N,) indices of the points in the
+    scan; ``x``, ``y``: (N,) Interval, the axis-aligned boxes enclosing the annular sectors (computed when
+    first used: the pipeline works on the polar form).
     """
 
-    x: Interval
-    y: Interval
     rho: Interval
     phi: Interval
     centre: np.ndarray
@@ -46,8 +46,16 @@ class Boxes2D:
     def __len__(self) -> int:
         return len(self.index)
 
+    @cached_property
+    def x(self) -> Interval:
+        return self.rho * self.phi.cos()
+
+    @cached_property
+    def y(self) -> Interval:
+        return self.rho * self.phi.sin()
+
     def subset(self, idx: np.ndarray) -> Boxes2D:
-        return Boxes2D(self.x[idx], self.y[idx], self.rho[idx], self.phi[idx], self.centre[idx], self.index[idx])
+        return Boxes2D(self.rho[idx], self.phi[idx], self.centre[idx], self.index[idx])
 
 
 def lidar_boxes(
@@ -109,6 +117,4 @@ def lidar_boxes(
         deps = profile.elevation_bound_rad + _REL * (1.0 + np.abs(eps))
         rho = r_iv * Interval.around(eps, deps).cos()
         rho = Interval(np.maximum(rho.lo, 0.0), rho.hi)
-    bx = rho * phi_iv.cos()
-    by = rho * phi_iv.sin()
-    return Boxes2D(bx, by, rho, phi_iv, np.stack([p[:, 0], p[:, 1]], axis=1), idx)
+    return Boxes2D(rho, phi_iv, np.stack([p[:, 0], p[:, 1]], axis=1), idx)

@@ -211,7 +211,7 @@ def warm_up() -> None:
     rho_c, phi_c = np.hypot(x, y), np.arctan2(y, x)
     rho = Interval(rho_c - 0.05, rho_c + 0.05)
     phi = Interval(phi_c - 1e-3, phi_c + 1e-3)
-    boxes = Boxes2D(rho * phi.cos(), rho * phi.sin(), rho, phi, np.stack([x, y], axis=1), np.arange(len(t)))
+    boxes = Boxes2D(rho, phi, np.stack([x, y], axis=1), np.arange(len(t)))
     params = HoughParams(np.deg2rad(0.5), 0.01, 0.98, 2.0, 150, 3.0)
     win_a = Interval(np.float64(-0.3), np.float64(0.3))
     win_d = Interval(np.float64(8.0), np.float64(12.0))
