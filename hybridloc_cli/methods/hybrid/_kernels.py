@@ -18,19 +18,13 @@ from numba import njit, prange
 
 
 @njit(cache=True, nogil=True)
-def _row(cb, sb, wb, rl, rh, caj, saj, d0, dd, n_d):
-    """Distance-cell range (a, c) of one box (cos/sin of its azimuth centre cb, sb; half-width wb of the
-    angle cell plus its azimuth radius; horizontal range [rl, rh]) in one angle cell (cos/sin of its centre
-    caj, saj), clamped to the window, and whether it meets the window."""
-    cx = caj * cb + saj * sb
-    sx = saj * cb - caj * sb
-    bound = wb * abs(sx) + 0.5 * wb * wb + 1e-14
-    clo = cx - bound
-    chi = cx + bound
+def _cells(clo, chi, rl, rh, widen, d0, dd, n_d):
+    """Distance-cell range (a, c) of [ρ]·[clo, chi] (ρ ∈ [rl, rh], rl ≥ 0) widened by ``widen`` metres and
+    quantised outward, clamped to the window of n_d cells from d0, and whether it meets the window."""
     lo = clo * rl if clo >= 0.0 else clo * rh
     hi = chi * rh if chi >= 0.0 else chi * rl
-    lo -= 1e-9
-    hi += 1e-9
+    lo -= widen
+    hi += widen
     a = int(np.floor((lo - d0) / dd))
     c = int(np.floor((hi - d0) / dd))
     ok = c >= 0 and a < n_d
@@ -39,6 +33,17 @@ def _row(cb, sb, wb, rl, rh, caj, saj, d0, dd, n_d):
     if c > n_d - 1:
         c = n_d - 1
     return a, c, ok
+
+
+@njit(cache=True, nogil=True)
+def _row(cb, sb, wb, rl, rh, caj, saj, d0, dd, n_d):
+    """Distance-cell range (a, c) of one box (cos/sin of its azimuth centre cb, sb; half-width wb of the
+    angle cell plus its azimuth radius; horizontal range [rl, rh]) in one angle cell (cos/sin of its centre
+    caj, saj), clamped to the window, and whether it meets the window."""
+    cx = caj * cb + saj * sb
+    sx = saj * cb - caj * sb
+    bound = wb * abs(sx) + 0.5 * wb * wb + 1e-14
+    return _cells(cx - bound, cx + bound, rl, rh, 1e-9, d0, dd, n_d)
 
 
 @njit(cache=True, nogil=True)
@@ -113,19 +118,7 @@ def group_ranges(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, group):
             sx = sg[g] * cb[b] - cg[g] * sb[b]
             ww = ghalf[g] + wb
             bound = ww * abs(sx) + 0.5 * ww * ww + wb * wb + 1e-12
-            clo = cx - bound
-            chi = cx + bound
-            lo = clo * rl if clo >= 0.0 else clo * rh
-            hi = chi * rh if chi >= 0.0 else chi * rl
-            lo -= 2e-9
-            hi += 2e-9
-            a = int(np.floor((lo - d0) / dd))
-            c = int(np.floor((hi - d0) / dd))
-            ok = c >= 0 and a < n_d
-            if a < 0:
-                a = 0
-            if c > n_d - 1:
-                c = n_d - 1
+            a, c, ok = _cells(cx - bound, cx + bound, rl, rh, 2e-9, d0, dd, n_d)
             g_lo[b, g] = a
             g_hi[b, g] = c
             g_ok[b, g] = ok
