@@ -45,3 +45,27 @@ def test_medial_axis_of_buildings_is_a_loop_between_them():
     assert np.any(np.abs(pts[:, 1] - 32.5) < 1.0)
     cyc = len(g.edges) - len(g.nodes) + 1
     assert cyc >= 2
+
+
+def test_narrow_sensor_drives_the_route_with_buildings_in_view():
+    """A forward-looking sensor (±30°): of the candidate routes the one with a building in view in the most
+    frames is driven; a 360° sensor keeps the first valid route."""
+    from hybridloc_cli.simulation.trajectory import view_share
+
+    city = procedural_city(CityConfig(blocks_x=3, blocks_y=3), np.random.default_rng(5))
+    union = shapely.union_all([b.footprint for b in city.buildings])
+    fov = (np.deg2rad(-30.0), np.deg2rad(30.0))
+    shares = []
+    for seed in range(4):
+        first = plan_trajectory(city.streets, union, 200, TrajectoryConfig(view_candidates=1),
+                                np.random.default_rng(seed), azimuth_range_rad=fov)
+        best = plan_trajectory(city.streets, union, 200, TrajectoryConfig(view_candidates=6),
+                               np.random.default_rng(seed), azimuth_range_rad=fov)
+        a, b = view_share(first, union, fov, 40.0), view_share(best, union, fov, 40.0)
+        assert b >= a  # the first route is one of the candidates
+        shares.append((a, b))
+        full = plan_trajectory(city.streets, union, 200, TrajectoryConfig(view_candidates=6),
+                               np.random.default_rng(seed), azimuth_range_rad=(-np.pi, np.pi))
+        assert np.array_equal(full.xy, first.xy)  # 360°: no selection
+    assert any(b > a for a, b in shares)
+    assert 0.0 <= min(a for a, _ in shares) and max(b for _, b in shares) <= 1.0

@@ -85,6 +85,12 @@ class TrajectoryConfig(_Section):
         3.0, gt=0, description="minimum distance from the LiDAR to any building (m)"
     )
     medial_axis_spacing_m: float = Field(2.0, gt=0, description="boundary sampling of the medial axis (m)")
+    view_candidates: int = Field(
+        8, ge=1, le=64,
+        description="with a sensor narrower than 360°: plan this many valid routes and drive the one that has a "
+        "mapped building within view_radius_m in its field of view in the most frames (1: the first route)",
+    )
+    view_radius_m: float = Field(40.0, gt=0, description="range of the field-of-view test of view_candidates (m)")
 
 
 class NoiseConfig(_Section):

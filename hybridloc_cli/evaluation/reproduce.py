@@ -1246,12 +1246,18 @@ def _outdoor_section(s: Mapping[str, Any], k: int, jobs: int = 1) -> list[str]:
     if n_all:
         nf, es, fl = (int(h.get(k) or 0) for k in ("frames_no_facades", "frames_empty_set", "frames_failed"))
         cov = s.get("view_coverage") or {}
-        if nf and cov and cov["share"] < 0.9:
+        if nf and cov and cov["share"] < 0.6:
             notes.append(
                 f"Only {100 * cov['share']:.0f} % of the frames have a building in the sensor's view (row "
                 "'buildings in view'): the simulated drive (the simulator's path over this map) runs largely "
                 "along the edge of the built-up area, which explains most `no_facades` frames; the paper's "
                 "T_1 is a drive through built-up streets."
+            )
+        elif nf and cov and cov["share"] < 1.0:
+            notes.append(
+                f"{100 * (1 - cov['share']):.0f} % of the frames have no mapped building within "
+                f"{cov['radius_m']:g} m in the sensor's view (row 'buildings in view'); with the narrow field of "
+                "view, buildings farther away or beside the vehicle explain the other `no_facades` frames."
             )
         if nf:
             notes.append(

@@ -190,7 +190,8 @@ def build_scenario(params: SimulationConfig, rng: np.random.Generator | int | No
     t0 = clock("city", t0)
 
     # 2. drive (IMU = vehicle reference point, level; LiDAR = IMU ∘ T_imu_velo)
-    traj = plan_trajectory(streets, union, params.frames, params.trajectory, streams["trajectory"])
+    traj = plan_trajectory(streets, union, params.frames, params.trajectory, streams["trajectory"],
+                           azimuth_range_rad=(np.deg2rad(profile.azimuth_min_deg), np.deg2rad(profile.azimuth_max_deg)))
     T_velo_imu = calibration_matrix(params.calibration.translation_m, params.calibration.rotation_deg)
     T_imu_velo = np.linalg.inv(T_velo_imu)
     n = params.frames

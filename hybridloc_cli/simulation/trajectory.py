@@ -171,6 +171,18 @@ def _resample(path: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
     return np.column_stack([np.interp(ss, s, path[:, 0]), np.interp(ss, s, path[:, 1])]), ss
 
 
+def view_share(traj: Trajectory, buildings_union, azimuth_range_rad: tuple[float, float], radius_m: float) -> float:
+    """Share of the frames whose field of view (the azimuth range about the heading, out to ``radius_m``)
+    meets a building footprint."""
+    a0, a1 = azimuth_range_rad
+    ang = np.linspace(a0, a1, 17)
+    x, y, yaw = traj.xy[:, 0], traj.xy[:, 1], traj.yaw
+    arc = np.stack([x[:, None] + radius_m * np.cos(yaw[:, None] + ang),
+                    y[:, None] + radius_m * np.sin(yaw[:, None] + ang)], axis=-1)
+    arc = np.concatenate([traj.xy[:, None, :], arc], axis=1)
+    return float(np.mean(shapely.intersects(buildings_union, shapely.polygons(arc))))
+
+
 def plan_trajectory(
     streets,
     buildings_union,
@@ -178,8 +190,13 @@ def plan_trajectory(
     cfg: TrajectoryConfig,
     rng: np.random.Generator,
     max_tries: int = 20,
+    azimuth_range_rad: tuple[float, float] | None = None,
 ) -> Trajectory:
     """Plan a drive of ``frames`` frames at ``cfg.rate_hz`` along the streets.
+
+    With a sensor narrower than 360° (``azimuth_range_rad``) and ``cfg.view_candidates`` > 1, that many valid
+    routes are planned and the one with a building in the field of view in the most frames is driven (a
+    forward-looking sensor on a street with buildings on one side, set back, sees none of them).
 
     Parameters
     ----------
@@ -188,6 +205,7 @@ def plan_trajectory(
     frames : number of frames.
     cfg : trajectory parameters.
     rng : random generator.
+    azimuth_range_rad : the sensor's horizontal field of view (min, max) about the heading, or None.
 
     Raises
     ------
@@ -209,7 +227,10 @@ def plan_trajectory(
     need = frames * dt * cfg.speed_range_mps[1] + 80.0
     step = 0.25
     last_err = ""
-    for _ in range(max_tries):
+    narrow = azimuth_range_rad is not None and azimuth_range_rad[1] - azimuth_range_rad[0] < 2 * np.pi - 1e-9
+    wanted = cfg.view_candidates if narrow and buildings_union is not None else 1
+    found: list[tuple[float, Trajectory]] = []
+    for _ in range(max_tries if wanted == 1 else max(max_tries, 3 * wanted)):
         centre, junctions = _route(g, need, rng)
         # lane offset to the right; smooth the corners (a Gaussian along the arc ≈ fillets)
         line = LineString(centre)
@@ -229,9 +250,16 @@ def plan_trajectory(
                 last_err = f"route passes {dmin:.1f} m from a building"
                 continue
         traj = _speed_profile(path, s, junctions, frames, dt, cfg, rng, line.length)
-        if traj is not None:
+        if traj is None:
+            last_err = "route too short"
+            continue
+        if wanted == 1:
             return traj
-        last_err = "route too short"
+        found.append((view_share(traj, buildings_union, azimuth_range_rad, cfg.view_radius_m), traj))
+        if len(found) == wanted:
+            break
+    if found:
+        return max(found, key=lambda f: f[0])[1]  # the first of the best
     raise ConfigError(f"map: could not plan a {frames}-frame drive along the streets ({last_err})")
 
 
