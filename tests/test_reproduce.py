@@ -223,6 +223,26 @@ def test_changed_settings_recompute_the_scenario(tiny, no_data, tmp_path):
     assert "simulated drive, 4 frames at 10 Hz" in (out / "summary.md").read_text()
 
 
+def test_a_changed_simulator_setting_resimulates(tiny, no_data, tmp_path, monkeypatch):
+    """Not only the run settings: a simulator setting that differs (here a changed default) recomputes."""
+    from hybridloc_cli.evaluation import reproduce as R
+
+    src, _, _ = tiny
+    out = tmp_path / "paper"
+    shutil.copytree(src, out)
+    orig = R._Runner._sim_config
+
+    def changed(self, sc, cfg):
+        scfg = orig(self, sc, cfg)
+        return scfg.model_copy(update={"trajectory": scfg.trajectory.model_copy(update={"view_candidates": 3})})
+
+    monkeypatch.setattr(R._Runner, "_sim_config", changed)
+    lines: list[str] = []
+    res = reproduce(out, frames=3, data=no_data, scenarios=["procedural_lod2"], echo=lines.append, _methods=FAST)
+    assert [o.status for o in res.outcomes] == ["computed"]
+    assert any("settings changed (simulation_digest): recomputing" in line for line in lines)
+
+
 # ------------------------------------------------------------------------------------------------------ paper
 def _paper_table_rows(text: str, caption: str) -> dict[str, list[str]]:
     """The rows (label → cells) of the interval paper's table printed just before ``caption``."""

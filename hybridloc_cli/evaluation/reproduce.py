@@ -50,7 +50,7 @@ import os
 import shutil
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -622,11 +622,18 @@ class _Runner:
                 "frames": self.frames,
                 "config": sc.config,
                 "config_digest": _digest(cfg.model_dump(mode="json")),
+                # every other simulator setting (a changed default re-simulates); the keys above are left out
+                "simulation_digest": _digest(self._sim_config(sc, cfg).model_dump(
+                    mode="json", exclude={"frames", "seed", "sensor", "map_path", "map_crs"})),
                 "methods": self.methods or "config",
             }
+        from ..simulation.indoor import IndoorSimConfig
+
         cfgs = {r.key: _run_config(self.configs_dir / r.config, self.seed, 1) for r in sc.runs}
+        icfg = IndoorSimConfig(scenario=sc.scenario, seed=self.seed, locations=sc.locations, repeats=sc.repeats)
         return {
             **base,
+            "simulation_digest": _digest(asdict(icfg)),
             "scenario": sc.scenario,
             "locations": list(sc.locations),
             "repeats": sc.repeats,
@@ -698,8 +705,27 @@ class _Runner:
         write_json(sc_dir / STAMP, stamp)
         return out
 
-    def _outdoor(self, sc: OutdoorScenario, sc_dir: Path, tag: str, stamp: dict) -> None:
+    def _sim_config(self, sc: OutdoorScenario, cfg):
+        """The simulation settings of an outdoor scenario (``cfg``: its run configuration)."""
         from ..config.simulation import load_simulation_config
+
+        return load_simulation_config(
+            None,
+            {
+                "map_path": str(sc.map_file) if sc.map_file else None,
+                "map_crs": sc.map_crs,
+                "frames": self.frames,
+                "sensor": sc.sensor,
+                "seed": self.seed,
+                "map_error.model": sc.map_error,
+                "map_error.pos_bound_m": cfg.map.pos_bound_m,
+                "map_error.angle_bound_deg": cfg.map.angle_bound_deg,
+                "prior.pos_radius_m": cfg.prior.pos_radius_m,
+                "prior.yaw_radius_deg": cfg.prior.yaw_radius_deg,
+            },
+        )
+
+    def _outdoor(self, sc: OutdoorScenario, sc_dir: Path, tag: str, stamp: dict) -> None:
         from ..simulation import simulate
 
         data, res = sc_dir / "data", sc_dir / "results"
@@ -714,21 +740,7 @@ class _Runner:
                 f"{tag}: simulate {self.frames} frames ({sc.sensor}, map error {sc.map_error} "
                 f"± {cfg.map.pos_bound_m:g} m / ± {cfg.map.angle_bound_deg:g}°) → {data}"
             )
-            scfg = load_simulation_config(
-                None,
-                {
-                    "map_path": str(sc.map_file) if sc.map_file else None,
-                    "map_crs": sc.map_crs,
-                    "frames": self.frames,
-                    "sensor": sc.sensor,
-                    "seed": self.seed,
-                    "map_error.model": sc.map_error,
-                    "map_error.pos_bound_m": cfg.map.pos_bound_m,
-                    "map_error.angle_bound_deg": cfg.map.angle_bound_deg,
-                    "prior.pos_radius_m": cfg.prior.pos_radius_m,
-                    "prior.yaw_radius_deg": cfg.prior.yaw_radius_deg,
-                },
-            )
+            scfg = self._sim_config(sc, cfg)
             self._timed(stamp, sc_dir, "simulate", lambda: simulate(scfg, data, progress=self.progress))
         if "view_coverage" not in stamp:
             stamp["view_coverage"] = view_coverage(data, sc.sensor, cfg.map)
