@@ -16,7 +16,9 @@ the local frame)::
   ``scipy.optimize.least_squares(method="lm")`` (MINPACK). With a single matched facade the position along it
   is unobservable; MINPACK then drifts along that null direction (measured: 0.9–136 km on frames of a
   simulated drive), which says more about MINPACK's handling of rank deficiency than about bounds, so it is
-  not the default. Marquardt's damping by ``diag(JᵀJ)`` does not move in directions with no gradient.
+  not the default. Our damping is isotropic in the position (Marquardt's in the yaw), so it does not move
+  along a position direction with no gradient (Marquardt's ``diag(JᵀJ)`` does, unless the direction is an
+  axis).
 """
 
 from __future__ import annotations
@@ -91,7 +93,12 @@ def bounded_lm(
         J = problem.jacobian(p)
         A = J.T @ J
         g = J.T @ f
-        D = np.diag(np.maximum(np.diag(A), 1e-12))
+        # damping: isotropic in the position (the mean of its two diagonal entries), Marquardt's in the yaw.
+        # A position direction the residuals do not see (along a single facade) is then an eigenvector of
+        # A + λD with no gradient, and no step moves along it; Marquardt's diag(JᵀJ) would, for any facade
+        # not parallel to an axis.
+        dp = max(0.5 * (A[0, 0] + A[1, 1]), 1e-12)
+        D = np.diag([dp, dp, max(A[2, 2], 1e-12)])
         improved = False
         while lam <= max_damping:
             try:
