@@ -442,7 +442,7 @@ def _refine(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, ma
                 blocks[i, r, q] = run
 
 
-# --- the whole extraction of one cluster (hough.interval_hough's peel loop, gap and jog splits) -------------
+# --- the whole extraction of one cluster (hough.interval_hough_many's peel loop, gap and jog splits)
 
 
 @njit(cache=True, nogil=True)
@@ -522,7 +522,7 @@ def _record(hyps, n_hyp, label, r_lo, r_hi, kmin, kmax, idx):
 @njit(cache=True, nogil=True)
 def extract_lines(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, cx, cy, fraction, significance, min_support,
                   second_fraction, max_lines, max_gap, max_thickness, shift, group, a0, da):
-    """Every line hypothesis of one cluster in one call, outside the GIL — hough.interval_hough's peel of up
+    """Every line hypothesis of one cluster in one call, outside the GIL — hough.interval_hough_many's peel of up
     to ``max_lines`` competing lines, each split at gaps > ``max_gap`` along it or across a jog thicker than
     ``max_thickness`` (5–95 % quantiles), a split's runs extracted again on their own (their first line).
 

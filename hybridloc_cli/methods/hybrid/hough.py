@@ -86,16 +86,20 @@ def _up(x):
     return np.nextafter(x, np.inf)
 
 
-def interval_hough(
+def interval_hough_many(
     boxes: Boxes2D,
-    cluster: np.ndarray,
-    alpha_win: Interval,
-    d_win: Interval,
+    clusters: list[np.ndarray],
+    alpha_wins: Interval,
+    d_wins: Interval,
     params: HoughParams,
-    facade: int = -1,
-    claim_only: bool = False,
-) -> LocalLine | None:
-    """The line with the highest support in a box cluster, or None (not enough support / no peak).
+    facades: list[int],
+    claim_only: list[bool],
+    threads: int = 1,
+) -> list[LocalLine | None]:
+    """For each box cluster (sorted box indices) the line with the highest support in its window
+    (``alpha_wins``, ``d_wins``: (C,) Intervals), or None (not enough support / no peak); all clusters of a
+    frame in one compiled call over ``threads`` threads (0: numba's default, all cores; the result does not
+    depend on the number).
 
     Beyond the paper, two safeguards make the extracted line contain the true one more often:
 
@@ -112,21 +116,6 @@ def interval_hough(
     The segment's support is the union of the hulled lines' supports; ``primary`` (the peak line's own
     support) feeds the least squares. ``claim_only`` skips the segment-length test (see :class:`LocalLine`).
     """
-    return interval_hough_many(boxes, [cluster], [alpha_win], [d_win], params, [facade], [claim_only])[0]
-
-
-def interval_hough_many(
-    boxes: Boxes2D,
-    clusters: list[np.ndarray],
-    alpha_wins: list[Interval],
-    d_wins: list[Interval],
-    params: HoughParams,
-    facades: list[int],
-    claim_only: list[bool],
-    threads: int = 1,
-) -> list[LocalLine | None]:
-    """:func:`interval_hough` of many clusters of one frame in one compiled call, over ``threads`` threads
-    (0: numba's default, all cores); the result does not depend on the number of threads."""
     out: list[LocalLine | None] = [None] * len(clusters)
     da, dd = params.angle_cell_rad, params.distance_cell_m
     todo, members, steps, a0s, n_as, d0s, n_ds = [], [], [], [], [], [], []
@@ -138,14 +127,14 @@ def interval_hough_many(
             # a subset (every k-th box) keeps soundness: no box is shrunk; support counts are scaled back
             step = int(np.ceil(len(cluster) / params.max_boxes))
             cluster = cluster[::step]
-        a0, d0 = float(alpha_wins[c].lo), float(d_wins[c].lo)
+        a0, d0 = float(alpha_wins.lo[c]), float(d_wins.lo[c])
         todo.append(c)
         members.append(cluster)
         steps.append(step)
         a0s.append(a0)
-        n_as.append(max(1, int(np.ceil((float(alpha_wins[c].hi) - a0) / da))))
+        n_as.append(max(1, int(np.ceil((float(alpha_wins.hi[c]) - a0) / da))))
         d0s.append(d0)
-        n_ds.append(max(1, int(np.ceil((float(d_wins[c].hi) - d0) / dd))))
+        n_ds.append(max(1, int(np.ceil((float(d_wins.hi[c]) - d0) / dd))))
     if not todo:
         return out
     # polar form: n(α)·m = ρ·cos(α − φ) for α in the cell, ρ ∈ [ρ], φ ∈ [φ]. cos over the interval
@@ -218,8 +207,8 @@ def warm_up() -> None:
     phi = Interval(phi_c - 1e-3, phi_c + 1e-3)
     boxes = Boxes2D(rho, phi, np.stack([x, y], axis=1), np.arange(len(t)))
     params = HoughParams(np.deg2rad(0.5), 0.01, 0.98, 2.0, 150, 3.0)
-    win_a = Interval(np.float64(-0.3), np.float64(0.3))
-    win_d = Interval(np.float64(8.0), np.float64(12.0))
+    win_a = Interval(np.full(2, -0.3), np.full(2, 0.3))
+    win_d = Interval(np.full(2, 8.0), np.full(2, 12.0))
     for threads in (1, 2):  # the serial and the parallel kernel
-        interval_hough_many(boxes, [np.arange(len(t))] * 2, [win_a] * 2, [win_d] * 2, params, [0, 1], [False] * 2,
+        interval_hough_many(boxes, [np.arange(len(t))] * 2, win_a, win_d, params, [0, 1], [False] * 2,
                             threads=threads)

@@ -131,10 +131,9 @@ class HybridPipeline:
         st["select"] = t2 - t1
 
         # Interval Hough transform per cluster, in a facade-centred window (§V-B)
-        a_wins = [fp.alpha[k] - th_iv for k in range(len(clusters))]
-        d_wins = [Interval(d_win_all.lo[k], min(float(d_win_all.hi[k]), 0.0)) for k in range(len(clusters))]
-        short = [bool(fp.length[k] < self.hough.min_length_m) for k in range(len(clusters))]
-        results = interval_hough_many(boxes, clusters, a_wins, d_wins, self.hough, [int(f) for f in fp.ids], short,
+        d_wins = Interval(d_win_all.lo, np.minimum(d_win_all.hi, 0.0))
+        short = (fp.length < self.hough.min_length_m).tolist()
+        results = interval_hough_many(boxes, clusters, fp.alpha - th_iv, d_wins, self.hough, fp.ids.tolist(), short,
                                       threads=cfg.threads)
         lines: list[LocalLine] = [line for line in results if line is not None]
         matches, dropped = _resolve_shared(lines, fac, len(boxes))
