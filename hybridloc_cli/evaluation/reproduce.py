@@ -827,25 +827,15 @@ def view_coverage(
 
     from ..maps import load_map
     from ..sensors import get_profile
+    from ..simulation.trajectory import fov_sectors
 
     meta = yaml.safe_load((data_dir / "scenario.yaml").read_text()) or {}
     bmap = load_map(data_dir / str(meta.get("map", "map.osm")), config=map_cfg)
     truth = pd.read_csv(data_dir / str(meta.get("truth", "truth.csv")))
     prof = get_profile(sensor)
     a0, a1 = np.deg2rad(prof.azimuth_min_deg), np.deg2rad(prof.azimuth_max_deg)
-    full = a1 - a0 >= 2 * np.pi - 1e-9
-    ang = np.linspace(a0, a1, 33)
-    x, y, yaw = (truth[c].to_numpy(float) for c in ("easting_m", "northing_m", "yaw_rad"))
-    arc = np.stack(
-        [
-            x[:, None] + radius_m * np.cos(yaw[:, None] + ang),
-            y[:, None] + radius_m * np.sin(yaw[:, None] + ang),
-        ],
-        axis=-1,
-    )  # (N, 33, 2) map frame
-    if not full:
-        arc = np.concatenate([np.stack([x, y], axis=-1)[:, None, :], arc], axis=1)
-    sectors = shapely.polygons(arc)
+    xy = truth[["easting_m", "northing_m"]].to_numpy(float)
+    sectors = fov_sectors(xy, truth["yaw_rad"].to_numpy(float), (a0, a1), radius_m)
     tree = shapely.STRtree([b.footprint for b in bmap.buildings])
     seen, _ = tree.query(sectors, predicate="intersects")
     n = len(truth)

@@ -171,16 +171,23 @@ def _resample(path: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
     return np.column_stack([np.interp(ss, s, path[:, 0]), np.interp(ss, s, path[:, 1])]), ss
 
 
-def view_share(traj: Trajectory, buildings_union, azimuth_range_rad: tuple[float, float], radius_m: float) -> float:
-    """Share of the frames whose field of view (the azimuth range about the heading, out to ``radius_m``)
-    meets a building footprint."""
+def fov_sectors(xy: np.ndarray, yaw: np.ndarray, azimuth_range_rad: tuple[float, float], radius_m: float,
+                n_arc: int = 33) -> np.ndarray:
+    """(N,) shapely polygons: each pose's field of view (the azimuth range about its heading, out to
+    ``radius_m``; a full circle has no apex)."""
     a0, a1 = azimuth_range_rad
-    ang = np.linspace(a0, a1, 17)
-    x, y, yaw = traj.xy[:, 0], traj.xy[:, 1], traj.yaw
-    arc = np.stack([x[:, None] + radius_m * np.cos(yaw[:, None] + ang),
-                    y[:, None] + radius_m * np.sin(yaw[:, None] + ang)], axis=-1)
-    arc = np.concatenate([traj.xy[:, None, :], arc], axis=1)
-    return float(np.mean(shapely.intersects(buildings_union, shapely.polygons(arc))))
+    ang = np.linspace(a0, a1, n_arc)
+    arc = np.stack([xy[:, 0, None] + radius_m * np.cos(yaw[:, None] + ang),
+                    xy[:, 1, None] + radius_m * np.sin(yaw[:, None] + ang)], axis=-1)
+    if a1 - a0 < 2 * np.pi - 1e-9:
+        arc = np.concatenate([xy[:, None, :], arc], axis=1)
+    return shapely.polygons(arc)
+
+
+def view_share(traj: Trajectory, buildings_union, azimuth_range_rad: tuple[float, float], radius_m: float) -> float:
+    """Share of the frames whose field of view meets a building footprint."""
+    return float(np.mean(shapely.intersects(buildings_union, fov_sectors(traj.xy, traj.yaw, azimuth_range_rad,
+                                                                          radius_m))))
 
 
 def plan_trajectory(
