@@ -167,25 +167,23 @@ def interval_hough_many(
         cluster = members[q]
         lab = labels[starts[q]:starts[q + 1]]
         a0, d0 = a0s[q], d0s[q]
-        alphas, ds, supports = [], [], []
-        for h, (r_lo, r_hi, kmin, kmax) in enumerate(hyps[hyp_starts[q]:hyp_starts[q] + n_hyp[q]].tolist()):
+        alphas, ds = [], []
+        for r_lo, r_hi, kmin, kmax in hyps[hyp_starts[q]:hyp_starts[q] + n_hyp[q]].tolist():
             alphas.append(Interval(_down(a0 + da * r_lo), _up(a0 + da * (r_hi + 1))))
             ds.append(Interval(_down(d0 + dd * kmin), _up(d0 + dd * (kmax + 1))))
-            supports.append(cluster[lab == h])
         # the hypotheses' supports are disjoint subsets of the (sorted) cluster: their union, sorted
         union = cluster[lab >= 0]
         if len(union) > 1 and np.any(np.diff(union) <= 0):  # a caller's unsorted cluster
             union = np.unique(union)
-        out[c] = _segment(boxes, alphas, ds, supports, union, int(v1s[q]) * steps[q], params, facades[c],
+        out[c] = _segment(boxes, alphas, ds, cluster[lab == 0], union, int(v1s[q]) * steps[q], params, facades[c],
                           claim_only[c])
     return out
 
 
-def _segment(boxes: Boxes2D, alphas: list[Interval], ds: list[Interval], supports: list[np.ndarray],
+def _segment(boxes: Boxes2D, alphas: list[Interval], ds: list[Interval], primary: np.ndarray,
              support: np.ndarray, votes: int, params: HoughParams, facade: int, claim_only: bool) -> LocalLine | None:
-    """The hull of a cluster's line hypotheses as one segment (``support``: the union of theirs, sorted), or
-    None when it is too short."""
-    primary = supports[0]
+    """The hull of a cluster's line hypotheses as one segment (``primary``: the first hypothesis' support;
+    ``support``: the union of all of theirs, sorted), or None when it is too short."""
     am = float(np.mean([float(a.mid) for a in alphas]))
     proj = boxes.centre[support] @ np.array([-np.sin(am), np.cos(am)])
     i1, i2 = support[int(np.argmin(proj))], support[int(np.argmax(proj))]
