@@ -1,6 +1,5 @@
 """``amcl``: adaptive Monte Carlo localization, the fusion paper's baseline (Table 1: differential-drive
-motion
-model, likelihood field, up to 10 000 particles), after nav2_amcl.
+motion model, likelihood field, up to 10 000 particles), after nav2_amcl.
 
 Per frame (:meth:`AMCLLocalizer.process`):
 
