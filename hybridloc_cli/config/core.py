@@ -39,6 +39,11 @@ class MapConfig(_Section):
     pos_bound_m: float = Field(1.8, ge=0, description="every facade endpoint is within ± this (m, per axis)")
     angle_bound_deg: float = Field(4.5, ge=0, description="every facade direction is within ± this (deg)")
     merge_angle_deg: float = Field(3.0, ge=0, description="collinear neighbours closer than this are merged")
+    merge_tolerance_m: float = Field(
+        0.02, ge=0,
+        description="... if every merged vertex lies within this of the merged chord (m): a kinked wall stays "
+        "two facades, since the map bounds describe straight walls (a merged kink could lose the truth)",
+    )
     min_facade_length_m: float = Field(1.0, ge=0, description="shorter wall segments are dropped")
     shared_wall_tolerance_m: float = Field(
         0.05, ge=0, description="walls of touching buildings closer than this are removed"

@@ -156,8 +156,26 @@ def polygon_centroid(v: np.ndarray) -> np.ndarray:
     return np.array([cx, cy])
 
 
+def convex_hull(points: np.ndarray) -> np.ndarray:
+    """Counter-clockwise vertices (V, 2) of the convex hull of ``points`` (N, 2); for collinear or coincident
+    points (no 2D hull) the bounding box widened by the plane slack, which still contains them."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    if len(pts) >= 3:
+        try:
+            return pts[ConvexHull(pts).vertices]  # scipy gives 2D hulls counter-clockwise
+        except QhullError:
+            pass
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    s = _slack(float(np.max(np.abs(pts))) if len(pts) else 1.0)
+    return box_vertices(lo[0] - s, lo[1] - s, hi[0] + s, hi[1] + s)
+
+
 def halfplanes_of_polygon(v: np.ndarray) -> HalfPlanes:
-    """Half-planes of a convex CCW polygon (outward normals)."""
+    """Half-planes of a convex polygon (outward normals), given counter-clockwise or clockwise."""
+    if polygon_area(v) < 0:
+        v = v[::-1]
     e = np.roll(v, -1, axis=0) - v
     n = np.stack([e[:, 1], -e[:, 0]], axis=1)
     L = np.linalg.norm(n, axis=1)

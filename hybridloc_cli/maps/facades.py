@@ -9,8 +9,13 @@ Pipeline (:func:`build_facades`), vectorised over all buildings of a map at once
    first.
 2. **Collinear neighbours merged.** Consecutive segments of a ring whose directions differ by less than
    ``merge_angle_rad`` form one run; a run becomes the chord from its first to its last vertex, provided every
-   segment of the run stays within ``merge_angle_rad`` of the chord — otherwise (a curved wall of many small
-   turns) the run is split at the vertex farthest from the chord, Douglas–Peucker style, until it does.
+   segment of the run stays within ``merge_angle_rad`` of the chord and every vertex within
+   ``merge_tolerance_m`` of it — otherwise (a curved wall of many small turns, a kinked wall) the run is split
+   at the vertex farthest from the chord, Douglas–Peucker style, until it does. The interval method reads a
+   facade as one straight wall whose endpoints carry the map bounds: a seen piece of a kinked wall deviates
+   from the chord's line by the kink (an angle) and by up to its vertex's distance from the chord, which the
+   bounds do not cover — so only vertices that are collinear to within the tolerance (a straight wall drawn
+   with extra vertices) are merged; a real kink stays two facades.
 3. **Shared walls removed.** A segment that another segment covers within ``shared_tolerance_m`` and that
    faces the opposite way (two touching buildings, or a zero-width spike) cannot be seen from anywhere; the
    covered part is removed, uncovered parts of a partially shared wall stay.
@@ -88,8 +93,8 @@ def _group_starts(labels: np.ndarray) -> np.ndarray:
     return np.flatnonzero(np.r_[True, labels[1:] != labels[:-1]])
 
 
-def merge_collinear(a1: np.ndarray, a2: np.ndarray, ring: np.ndarray, merge_angle_rad: float
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def merge_collinear(a1: np.ndarray, a2: np.ndarray, ring: np.ndarray, merge_angle_rad: float,
+                    merge_tolerance_m: float = np.inf) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Merge consecutive segments of each ring whose directions differ by less than ``merge_angle_rad``.
 
     Parameters
@@ -100,6 +105,9 @@ def merge_collinear(a1: np.ndarray, a2: np.ndarray, ring: np.ndarray, merge_angl
         (M,) ring id, contiguous per ring.
     merge_angle_rad
         Angle threshold (rad). 0 disables merging.
+    merge_tolerance_m
+        A run's interior vertices must also lie within this distance (m) of its chord; a run that does not is
+        split like one whose angles deviate too much.
 
     Returns
     -------
@@ -137,16 +145,17 @@ def merge_collinear(a1: np.ndarray, a2: np.ndarray, ring: np.ndarray, merge_angl
         chord_len = np.hypot(chord[:, 0], chord[:, 1])
         chord_ang = np.arctan2(chord[:, 1], chord[:, 0])
         dev = np.abs(wrap_angle(ang - chord_ang[run]))
-        bad = (np.maximum.reduceat(dev, run_start) >= merge_angle_rad) & (run_end > run_start)
+        rel = a1 - a1[run_start][run]
+        u = np.divide(chord, chord_len[:, None], out=np.zeros_like(chord), where=chord_len[:, None] > 1e-9)
+        perp = np.abs(rel[:, 0] * u[run, 1] - rel[:, 1] * u[run, 0])
+        dist = np.where(chord_len[run] > 1e-9, perp, np.hypot(rel[:, 0], rel[:, 1]))
+        bad = ((np.maximum.reduceat(dev, run_start) >= merge_angle_rad)
+               | (np.maximum.reduceat(dist, run_start) > merge_tolerance_m)) & (run_end > run_start)
         if not bad.any():
             break
         # split each bad run at its interior vertex farthest from the chord (from its start if the chord is
         # degenerate, e.g. a whole closed ring)
         cand = bad[run] & (pos != run_start[run])
-        rel = a1 - a1[run_start][run]
-        u = np.divide(chord, chord_len[:, None], out=np.zeros_like(chord), where=chord_len[:, None] > 1e-9)
-        perp = np.abs(rel[:, 0] * u[run, 1] - rel[:, 1] * u[run, 0])
-        dist = np.where(chord_len[run] > 1e-9, perp, np.hypot(rel[:, 0], rel[:, 1]))
         dist = np.where(cand, dist, -1.0)
         best = np.maximum.reduceat(dist, run_start)
         hit = np.flatnonzero(cand & (dist == best[run]))
@@ -238,7 +247,7 @@ def shared_wall_pieces(a1: np.ndarray, a2: np.ndarray, tolerance_m: float
 
 def build_facades(footprints: Sequence, *, merge_angle_rad: float, min_length_m: float,
                   shared_tolerance_m: float, pos_bound_m: float = 0.0,
-                  angle_bound_rad: float = 0.0) -> Facades:
+                  angle_bound_rad: float = 0.0, merge_tolerance_m: float = np.inf) -> Facades:
     """Facades of a building map (see the module docstring for the four steps).
 
     Parameters
@@ -247,6 +256,8 @@ def build_facades(footprints: Sequence, *, merge_angle_rad: float, min_length_m:
         N shapely Polygons / MultiPolygons in the map frame (m); index = building index.
     merge_angle_rad
         Collinear neighbours whose directions differ by less than this (rad) are merged.
+    merge_tolerance_m
+        ... provided every merged vertex lies within this distance (m) of the merged chord.
     min_length_m
         Segments shorter than this (m) after merging and shared-wall removal are dropped.
     shared_tolerance_m
@@ -261,7 +272,7 @@ def build_facades(footprints: Sequence, *, merge_angle_rad: float, min_length_m:
         ``building`` (F,).
     """
     a1, a2, building, ring = ring_segments(footprints)
-    a1, a2, idx = merge_collinear(a1, a2, ring, merge_angle_rad)
+    a1, a2, idx = merge_collinear(a1, a2, ring, merge_angle_rad, merge_tolerance_m)
     building = building[idx]
     a1, a2, idx = shared_wall_pieces(a1, a2, shared_tolerance_m)
     building = building[idx]

@@ -185,6 +185,7 @@ def load_map(path: str | Path, *, crs: str | None = None, config: MapConfig | No
     facades = build_facades(
         fps,
         merge_angle_rad=float(np.deg2rad(config.merge_angle_deg)),
+        merge_tolerance_m=float(config.merge_tolerance_m),
         min_length_m=config.min_facade_length_m,
         shared_tolerance_m=config.shared_wall_tolerance_m,
         pos_bound_m=config.pos_bound_m,

@@ -593,6 +593,7 @@ def extract_lines(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, cx, cy, fraction, si
         sizes = np.zeros(n_runs, dtype=np.int64)
         for i in range(m):
             sizes[split[i]] += 1
+        got = np.zeros(n_runs, dtype=np.bool_)
         for r in np.argsort(-sizes, kind="mergesort"):  # the largest first; ties in run order
             if sizes[r] < min_support:
                 continue
@@ -612,7 +613,22 @@ def extract_lines(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, cx, cy, fraction, si
                     v1r = vr
                 if idr.shape[0] >= 2:
                     n_hyp = _record(hyps, n_hyp, label, a_lo, a_hi, b_lo, b_hi, idr)
+                    got[r] = True
                     break
+        # a run that gave no line of its own (too few boxes, no significant peak) may be the true wall: the
+        # split only widens, so the unsplit line stays a hypothesis, supported by those runs' boxes
+        n_left = 0
+        for i in range(m):
+            if not got[split[i]]:
+                n_left += 1
+        if n_left > 0:
+            left = np.empty(n_left, dtype=np.int64)
+            j = 0
+            for i in range(m):
+                if not got[split[i]]:
+                    left[j] = idx[i]
+                    j += 1
+            n_hyp = _record(hyps, n_hyp, label, r_lo, r_hi, kmin, kmax, left)
     return v1, hyps[:n_hyp], label
 
 

@@ -118,7 +118,7 @@ def interval_hough_many(
     """
     out: list[LocalLine | None] = [None] * len(clusters)
     da, dd = params.angle_cell_rad, params.distance_cell_m
-    todo, members, steps, a0s, n_as, d0s, n_ds = [], [], [], [], [], [], []
+    todo, members, steps, a0s, n_as = [], [], [], [], []
     for c, cluster in enumerate(clusters):
         if len(cluster) < params.min_support:
             continue
@@ -127,25 +127,39 @@ def interval_hough_many(
             # a subset (every k-th box) keeps soundness: no box is shrunk; support counts are scaled back
             step = int(np.ceil(len(cluster) / params.max_boxes))
             cluster = cluster[::step]
-        a0, d0 = float(alpha_wins.lo[c]), float(d_wins.lo[c])
+        a0 = float(alpha_wins.lo[c])
         todo.append(c)
         members.append(cluster)
         steps.append(step)
         a0s.append(a0)
         n_as.append(max(1, int(np.ceil((float(alpha_wins.hi[c]) - a0) / da))))
-        d0s.append(d0)
-        n_ds.append(max(1, int(np.ceil((float(d_wins.hi[c]) - d0) / dd))))
     if not todo:
         return out
+    # Each cluster votes about its own reference point p (the mean of its box centres, sensor frame): the
+    # line n(α)·(m − p) = e. A box's vote over an angle cell then spreads by |s − s_p|·cell (s: position
+    # along the line) instead of |s|·cell, and e does not move with α — far walls seen obliquely get
+    # narrow [α_l] and [d_l] instead of a long diagonal band of kept cells hulled into a box. Each box is
+    # re-expressed as a polar box about p that encloses its annular sector (:func:`recentred_boxes`), so the
+    # kernels' enclosure argument holds unchanged; the window and the result are converted with interval
+    # arithmetic: e = d − n(α)·p and d = e + n(α)·p.
     # polar form: n(α)·m = ρ·cos(α − φ) for α in the cell, ρ ∈ [ρ], φ ∈ [φ]. cos over the interval
     # x ∈ x₀ ± w (x₀ = α_c − φ_c, w = half cell + rad φ) is enclosed by cos x₀ ± (w·|sin x₀| + w²/2)
     # (Taylor with remainder); cos x₀, sin x₀ by the angle-addition formulas (_kernels._row).
-    phi = boxes.phi
-    phic = phi.mid
-    w = 0.5 * da + np.nextafter(np.maximum(phi.hi - phic, phic - phi.lo), np.inf)
+    refs = np.array([boxes.centre[m].mean(axis=0) for m in members])
+    rho_p, psi_p = _polar_point(refs)
+    a_wins = Interval(alpha_wins.lo[todo], alpha_wins.hi[todo])
+    d_win_c = Interval(d_wins.lo[todo], d_wins.hi[todo])
+    e_wins = d_win_c - rho_p * (a_wins - psi_p).cos()
+    d0s = [float(v) for v in e_wins.lo]
+    n_ds = [max(1, int(np.ceil((float(hi) - lo) / dd))) for lo, hi in zip(d0s, e_wins.hi, strict=True)]
     sizes = np.array([len(m) for m in members], dtype=np.int64)
     starts = np.r_[0, np.cumsum(sizes)].astype(np.int64)
-    allm = np.concatenate(members).astype(np.int64)
+    allm = np.arange(int(starts[-1]), dtype=np.int64)
+    owner = np.repeat(np.arange(len(members)), sizes)
+    flat = np.concatenate(members).astype(np.int64)
+    rho_lo, rho_hi, phic, dphi = recentred_boxes(boxes.rho[flat], boxes.phi[flat], refs[owner])
+    w = 0.5 * da + dphi
+    centre = boxes.centre[flat] - refs[owner]
     if threads == 0:
         from numba import get_num_threads
 
@@ -155,8 +169,8 @@ def interval_hough_many(
     kernel = _kernels.extract_many if n_threads > 1 else _kernels.extract_many_serial
     with _LAUNCH:
         v1s, hyps, hyp_starts, n_hyp, labels = kernel(
-            boxes.rho.lo, boxes.rho.hi, phic, w, np.ascontiguousarray(boxes.centre[:, 0]),
-            np.ascontiguousarray(boxes.centre[:, 1]), allm, starts, np.array(a0s), np.array(n_as, dtype=np.int64),
+            rho_lo, rho_hi, phic, w, np.ascontiguousarray(centre[:, 0]),
+            np.ascontiguousarray(centre[:, 1]), allm, starts, np.array(a0s), np.array(n_as, dtype=np.int64),
             np.array(d0s), np.array(n_ds, dtype=np.int64), da, dd, np.argsort(-sizes, kind="stable"), n_threads,
             params.peak_fraction, params.significance, min_supports, params.second_line_fraction,
             params.max_lines, params.max_gap_m, params.max_thickness_m, _COARSE_SHIFT, _COARSE_ROWS,
@@ -169,8 +183,16 @@ def interval_hough_many(
         a0, d0 = a0s[q], d0s[q]
         alphas, ds = [], []
         for r_lo, r_hi, kmin, kmax in hyps[hyp_starts[q]:hyp_starts[q] + n_hyp[q]].tolist():
-            alphas.append(Interval(_down(a0 + da * r_lo), _up(a0 + da * (r_hi + 1))))
-            ds.append(Interval(_down(d0 + dd * kmin), _up(d0 + dd * (kmax + 1))))
+            a = Interval(_down(a0 + da * r_lo), _up(a0 + da * (r_hi + 1)))
+            e = Interval(_down(d0 + dd * kmin), _up(d0 + dd * (kmax + 1)))
+            # back to the sensor origin, inside the window the true line lies in
+            d = (e + rho_p[q] * (a - psi_p[q]).cos()).intersect(d_win_c[q])
+            if bool(d.is_empty()):  # no line of this hypothesis is in the window: it is not the facade's
+                continue
+            alphas.append(a)
+            ds.append(d)
+        if not alphas:
+            continue
         # the hypotheses' supports are disjoint subsets of the (sorted) cluster: their union, sorted
         union = cluster[lab >= 0]
         if len(union) > 1 and np.any(np.diff(union) <= 0):  # a caller's unsorted cluster
@@ -178,6 +200,46 @@ def interval_hough_many(
         out[c] = _segment(boxes, alphas, ds, cluster[lab == 0], union, int(v1s[q]) * steps[q], params, facades[c],
                           claim_only[c])
     return out
+
+
+def _polar_point(p: np.ndarray) -> tuple[Interval, Interval]:
+    """Range and bearing of exact points p (N, 2) as Intervals enclosing the true values (a few ulp)."""
+    r = np.hypot(p[:, 0], p[:, 1])
+    psi = np.arctan2(p[:, 1], p[:, 0])
+    return Interval.around(r, 4e-16 * r), Interval.around(psi, 4e-16 * (1.0 + np.abs(psi)))
+
+
+def recentred_boxes(rho: Interval, phi: Interval, ref: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Polar boxes about the points ``ref`` (N, 2) enclosing the annular sectors [ρ] × [φ] (about the origin).
+
+    The sector lies in the rectangle u ∈ [ρ_lo·cos Δ, ρ_hi], v ∈ ±ρ_hi·sin Δ of the frame along its centre
+    azimuth (Δ its half-width); seen from ``ref`` that rectangle has its distances between the nearest point
+    and the farthest corner, and its bearings within the largest corner angle from the bearing of its centre
+    (a convex polygon seen from outside; the full circle when ``ref`` is inside). Returns (ρ_lo, ρ_hi,
+    bearing centre, bearing half-width), each (N,), widened for rounding."""
+    phic = phi.mid
+    dlt = np.nextafter(np.maximum(phi.hi - phic, phic - phi.lo), np.inf)
+    dlt = np.minimum(dlt, 0.5 * np.pi)
+    c, s = np.cos(phic), np.sin(phic)
+    u_lo = np.maximum(rho.lo * np.cos(dlt) * (1 - 1e-12) - 1e-12, 0.0)
+    u_hi = rho.hi * (1 + 1e-12) + 1e-12
+    v_hi = rho.hi * np.sin(dlt) * (1 + 1e-12) + 1e-12
+    pu = ref[:, 0] * c + ref[:, 1] * s
+    pv = -ref[:, 0] * s + ref[:, 1] * c
+    dx = np.maximum(np.maximum(u_lo - pu, pu - u_hi), 0.0)
+    dy = np.maximum(np.maximum(-v_hi - pv, pv - v_hi), 0.0)
+    inside = (dx == 0.0) & (dy == 0.0)
+    r_lo = np.maximum(np.hypot(dx, dy) * (1 - 1e-12) - 1e-9, 0.0)
+    cu = np.stack([u_lo, u_lo, u_hi, u_hi], axis=1) - pu[:, None]
+    cv = np.stack([-v_hi, v_hi, -v_hi, v_hi], axis=1) - pv[:, None]
+    r_hi = np.sqrt(np.max(cu * cu + cv * cv, axis=1)) * (1 + 1e-12) + 1e-9
+    mu = 0.5 * (u_lo + u_hi) - pu  # the rectangle's centre seen from ref (rectangle frame)
+    rel = np.arctan2(cv, cu) - np.arctan2(-pv, mu)[:, None]
+    rel = np.abs(np.mod(rel + np.pi, 2 * np.pi) - np.pi)
+    half = np.where(inside, np.pi, np.max(rel, axis=1) * (1 + 1e-12) + 1e-12)
+    bearing = np.arctan2(-pv, mu) + phic  # back to the sensor frame's angles
+    r_lo = np.where(inside, 0.0, r_lo)
+    return r_lo, r_hi, bearing, half
 
 
 def _segment(boxes: Boxes2D, alphas: list[Interval], ds: list[Interval], primary: np.ndarray,

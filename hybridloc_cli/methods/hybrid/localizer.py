@@ -29,7 +29,7 @@ from ...config.methods import HybridConfig
 from ...features.boxes import Boxes2D, lidar_boxes
 from ...geometry.angles import Arc, arc_hull, wrap_pi
 from ...geometry.interval import Interval
-from ...geometry.polygon import HalfPlanes, halfplanes_of_polygon, polygon_centroid
+from ...geometry.polygon import HalfPlanes, convex_hull, halfplanes_of_polygon, polygon_centroid
 from ...sensors import LidarProfile
 from ...types import BuildingMap, Estimate, Frame, Prior
 from ..base import REUSED_KEY, Localizer, MethodContext
@@ -178,8 +178,6 @@ class HybridPipeline:
     def _relaxed(self, matches, theta_init, boxes, o, r, st) -> tuple[Arc | None, np.ndarray, list[int]]:
         """The q = 1 relaxed sets: the hull of the non-empty sets of every leave-one-out subset, the arc hull
         of their orientations, and the matches whose removal gave a non-empty set."""
-        from shapely.geometry import MultiPoint
-
         pieces, arcs, dropped = [], [], []
         for k in range(len(matches)):
             th, poly = self._sets(matches[:k] + matches[k + 1:], theta_init, boxes, o, r, st)
@@ -189,8 +187,7 @@ class HybridPipeline:
                 dropped.append(k)
         if not pieces:
             return None, np.zeros((0, 2)), []
-        hull = MultiPoint(np.concatenate(pieces)).convex_hull
-        verts = np.asarray(hull.exterior.coords)[:-1] if hull.geom_type == "Polygon" else np.concatenate(pieces)
+        verts = convex_hull(np.concatenate(pieces))
         theta = arc_hull(arcs) if len(arcs) > 1 else arcs[0]
         return theta, verts, dropped
 

@@ -1,0 +1,157 @@
+"""The interval method's tightening (issue: sets as tight as the paper's) — each piece keeps the guarantee.
+
+* the iHT votes about each cluster's own reference point (hough.recentred_boxes): the re-expressed polar
+  boxes enclose the original annular sectors, and a far wall seen obliquely gets a narrow [α_l], [d_l] that
+  still contains the true line;
+* a polygon handed to the bounded LM clockwise (the relaxed sets' hull) is the same region as counter-clockwise.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hybridloc_cli.features.boxes import Boxes2D
+from hybridloc_cli.geometry.interval import Interval
+from hybridloc_cli.geometry.polygon import convex_hull, halfplanes_of_polygon, polygon_area
+from hybridloc_cli.methods.hybrid.hough import HoughParams, interval_hough_many, recentred_boxes
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    rho=st.floats(0.5, 80.0),
+    drho=st.floats(0.0, 0.3),
+    phi=st.floats(-np.pi, np.pi),
+    dphi=st.floats(0.0, 0.05),
+    rx=st.floats(-60.0, 60.0),
+    ry=st.floats(-60.0, 60.0),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_recentred_polar_boxes_enclose_the_sector(rho, drho, phi, dphi, rx, ry, seed):
+    rng = np.random.default_rng(seed)
+    r_iv = Interval(np.array([rho]), np.array([rho + drho]))
+    p_iv = Interval(np.array([phi - dphi]), np.array([phi + dphi]))
+    ref = np.array([[rx, ry]])
+    r_lo, r_hi, bearing, half = recentred_boxes(r_iv, p_iv, ref)
+    # points of the annular sector, its corners and edges included
+    rr = np.r_[rho, rho, rho + drho, rho + drho, rng.uniform(rho, rho + drho, 300)]
+    pp = np.r_[phi - dphi, phi + dphi, phi - dphi, phi + dphi, rng.uniform(phi - dphi, phi + dphi, 300)]
+    pts = np.stack([rr * np.cos(pp), rr * np.sin(pp)], axis=1) - ref
+    dist = np.hypot(pts[:, 0], pts[:, 1])
+    assert np.all(dist >= r_lo[0] - 1e-9) and np.all(dist <= r_hi[0] + 1e-9)
+    ang = np.abs(np.mod(np.arctan2(pts[:, 1], pts[:, 0]) - bearing[0] + np.pi, 2 * np.pi) - np.pi)
+    far = dist > 1e-6  # the bearing of a point at ref itself is undefined
+    assert np.all(ang[far] <= half[0] + 1e-9)
+
+
+def _oblique_wall(rng, noise=0.8):
+    """Boxes of a wall 30–50 m ahead seen at 60° (range ±5 cm, azimuth ±0.125°), and its true (α, d)."""
+    alpha = np.deg2rad(-60.0)  # outward normal of the wall seen from the sensor: n·p = d < 0 on the wall
+    n = np.array([np.cos(alpha), np.sin(alpha)])
+    u = np.array([-n[1], n[0]])
+    d = -20.0
+    s = rng.uniform(20.0, 40.0, 600)
+    pts = d * n + s[:, None] * u
+    rho_t, phi_t = np.hypot(pts[:, 0], pts[:, 1]), np.arctan2(pts[:, 1], pts[:, 0])
+    rb, ab = 0.05, np.deg2rad(0.125)
+    rho_m = rho_t + rng.uniform(-noise, noise, len(s)) * rb
+    phi_m = phi_t + rng.uniform(-noise, noise, len(s)) * ab
+    boxes = Boxes2D(Interval(rho_m - rb, rho_m + rb), Interval(phi_m - ab, phi_m + ab),
+                    np.stack([rho_m * np.cos(phi_m), rho_m * np.sin(phi_m)], axis=1), np.arange(len(s)))
+    return boxes, alpha, d
+
+
+def test_far_oblique_wall_gives_a_narrow_line_that_contains_the_truth():
+    rng = np.random.default_rng(3)
+    params = HoughParams(np.deg2rad(0.5), 0.01, 0.98, 2.0, 150, 3.0)
+    for _ in range(5):
+        boxes, alpha, d = _oblique_wall(rng)
+        win_a = Interval(np.array([alpha - np.deg2rad(13.5)]), np.array([alpha + np.deg2rad(13.5)]))
+        win_d = Interval(np.array([d - 8.0]), np.array([min(d + 8.0, 0.0)]))
+        (line,) = interval_hough_many(boxes, [np.arange(len(boxes))], win_a, win_d, params, [0], [False])
+        assert line is not None
+        assert float(line.alpha.lo) <= alpha <= float(line.alpha.hi)
+        assert float(line.d.lo) <= d <= float(line.d.hi)
+        # voting about the sensor origin this wall gives ±1.0° and ±0.42 m (a diagonal band of kept cells
+        # hulled into a box); about the cluster's own point ±0.5° and ±0.31 m
+        assert float(line.alpha.hi - line.alpha.lo) / 2 <= np.deg2rad(0.75)
+        assert float(line.d.hi - line.d.lo) / 2 <= 0.36
+
+
+def test_clockwise_polygon_gives_the_same_region():
+    rng = np.random.default_rng(0)
+    pts = rng.normal(size=(40, 2)) * 3.0
+    ccw = convex_hull(pts)
+    assert polygon_area(ccw) > 0
+    inside = rng.uniform(-0.5, 0.5, size=(200, 2)) + ccw.mean(axis=0)
+    inside = inside[halfplanes_of_polygon(ccw).contains(inside)]
+    assert len(inside) > 50
+    cw = ccw[::-1]
+    assert polygon_area(cw) < 0
+    # the relaxed sets' shapely hull came clockwise: the bounded LM then saw an empty region
+    assert np.all(halfplanes_of_polygon(cw).contains(inside))
+    assert np.all(halfplanes_of_polygon(ccw).contains(pts, tol=1e-9))
+
+
+def test_convex_hull_of_collinear_points_contains_them():
+    pts = np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]])
+    hull = convex_hull(pts)
+    assert polygon_area(hull) >= 0
+    assert np.all(halfplanes_of_polygon(hull).contains(pts, tol=0.0))
+
+
+def _wall_with_a_small_run(rng, n_big, n_small, offset):
+    """A wall 12 m ahead: a long run of boxes and, 4 m past a gap, a short run offset by ``offset`` (m)."""
+    s = np.r_[rng.uniform(-6.0, 4.0, n_big), rng.uniform(8.0, 10.0, n_small)]
+    off = np.r_[np.zeros(n_big), np.full(n_small, offset)]
+    pts = np.stack([12.0 + off + rng.uniform(-0.03, 0.03, len(s)), s], axis=1)
+    rho, phi = np.hypot(pts[:, 0], pts[:, 1]), np.arctan2(pts[:, 1], pts[:, 0])
+    rb, ab = 0.05, np.deg2rad(0.125)
+    return Boxes2D(Interval(rho - rb, rho + rb), Interval(phi - ab, phi + ab), pts, np.arange(len(s)))
+
+
+@settings(max_examples=12, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n_small=st.integers(20, 120), offset=st.floats(-0.15, 0.15))
+def test_a_gap_split_only_widens_when_a_run_gives_no_line(seed, n_small, offset):
+    """The gap split replaces a line by its runs' lines; a run below the minimum support gives none, and
+    then the unsplit line (which may be that run's wall) stays in the hull: the split never narrows."""
+    rng = np.random.default_rng(seed)
+    boxes = _wall_with_a_small_run(rng, 300, n_small, offset)
+    win_a = Interval(np.array([-np.deg2rad(10.0)]), np.array([np.deg2rad(10.0)]))
+    win_d = Interval(np.array([9.0]), np.array([15.0]))
+    out = {}
+    for gap in (3.0, 1e9):
+        params = HoughParams(np.deg2rad(0.5), 0.01, 0.98, 2.0, 150, 3.0, max_gap_m=gap)
+        (line,) = interval_hough_many(boxes, [np.arange(len(boxes))], win_a, win_d, params, [0], [False])
+        out[gap] = line
+    split, whole = out[3.0], out[1e9]
+    if whole is None:
+        return
+    assert split is not None
+    assert float(split.alpha.lo) <= float(whole.alpha.lo) and float(whole.alpha.hi) <= float(split.alpha.hi)
+    assert float(split.d.lo) <= float(whole.d.lo) and float(whole.d.hi) <= float(split.d.hi)
+    assert set(whole.support.tolist()) <= set(split.support.tolist()) | set(range(300))
+
+
+def test_a_kinked_wall_is_not_merged_beyond_the_tolerance():
+    """A merged facade is read as one straight wall under the map bounds; a 1° kink over 10 m puts the
+    middle vertex 17 cm off the chord, so with the default tolerance (2 cm) it stays two facades, while a
+    vertex exactly on a straight edge is merged away."""
+    from shapely.geometry import Polygon
+
+    from hybridloc_cli.config.core import MapConfig
+    from hybridloc_cli.maps.facades import build_facades
+
+    kink = 10 * np.tan(np.deg2rad(1.0))
+    ring = [(0, 0), (5, 0), (10, 0), (20, kink), (20, 5), (20, 10), (12, 10), (0, 10)]
+    tol = MapConfig().merge_tolerance_m
+    f = build_facades([Polygon(ring)], merge_angle_rad=np.deg2rad(3.0), min_length_m=1.0, shared_tolerance_m=0.05,
+                      merge_tolerance_m=tol)
+    assert len(f) == 5
+    # every published vertex of the ring lies on some facade (no chord cuts a corner)
+    pts = np.array(ring, dtype=float)
+    d = np.min([np.abs((pts - a) @ n) + np.maximum(0, np.abs((pts - (a + b) / 2) @ np.array([-n[1], n[0]]))
+                                                     - np.linalg.norm(b - a) / 2)
+                for a, b, n in zip(f.a1, f.a2, f.normal, strict=True)], axis=0)
+    assert d.max() <= tol + 1e-9
