@@ -9,8 +9,4 @@ hybrid:
   max_range_m: 16.0
   max_facade_distance_m: 16.0
   hough:
-    preset: paper
-    angle_cell_deg: 0.5
-    distance_cell_m: 0.02
-    min_support: 12
-    min_facade_length_m: 0.5
+    preset: planar   # 0.5° × 2 cm cells, peaks ≥ 0.95·v and 5× the mean, walls of 12+ returns, facades ≥ 0.5 m

@@ -155,3 +155,16 @@ def test_a_kinked_wall_is_not_merged_beyond_the_tolerance():
                                                      - np.linalg.norm(b - a) / 2)
                 for a, b, n in zip(f.a1, f.a2, f.normal, strict=True)], axis=0)
     assert d.max() <= tol + 1e-9
+
+
+def test_hough_presets_by_sensor_kind():
+    """``auto`` picks the planar preset for 2D scanners (tens of returns per wall) and the authors' for 3D."""
+    from hybridloc_cli.config.methods import HOUGH_PRESETS, HoughConfig, HybridConfig
+    from hybridloc_cli.methods.hybrid.localizer import hough_params
+
+    auto = HoughConfig(preset="auto")
+    assert auto.resolved("2d") == HOUGH_PRESETS["planar"]
+    assert auto.resolved("3d") == HOUGH_PRESETS["authors-code"]
+    assert HoughConfig(preset="auto", min_support=40).resolved("2d")["min_support"] == 40
+    assert hough_params(HybridConfig(hough=HoughConfig(preset="auto")), "2d").min_support == 12
+    assert hough_params(HybridConfig(), "2d").min_support == 150  # the default stays the authors' preset

@@ -14,7 +14,11 @@ class _Section(BaseModel):
 class HoughConfig(_Section):
     """Interval Hough transform (interval paper §V-B). ``preset`` fills the values not given explicitly."""
 
-    preset: Literal["paper", "authors-code"] = "authors-code"
+    preset: Literal["auto", "paper", "authors-code", "planar"] = Field(
+        "authors-code",
+        description="planar: for 2D scanners (a 180-361-beam scan has far fewer than authors-code's 150 boxes on a "
+        "wall); auto: planar for 2D scanners, authors-code otherwise",
+    )
     angle_cell_deg: float | None = Field(None, gt=0)
     distance_cell_m: float | None = Field(None, gt=0)
     peak_fraction: float | None = Field(None, gt=0, le=1, description="cells ≥ this × the peak are kept")
@@ -22,8 +26,10 @@ class HoughConfig(_Section):
     min_support: int | None = Field(None, ge=1, description="minimum number of boxes supporting the line")
     min_facade_length_m: float | None = Field(None, ge=0)
 
-    def resolved(self) -> dict:
-        base = HOUGH_PRESETS[self.preset]
+    def resolved(self, sensor_kind: str = "3d") -> dict:
+        """The values in force: those given explicitly, the rest from the preset (``auto``: by sensor kind)."""
+        preset = self.preset if self.preset != "auto" else ("planar" if sensor_kind == "2d" else "authors-code")
+        base = HOUGH_PRESETS[preset]
         return {k: (getattr(self, k) if getattr(self, k) is not None else v) for k, v in base.items()}
 
 
@@ -45,6 +51,17 @@ HOUGH_PRESETS: dict[str, dict] = {
         significance=2.0,
         min_support=150,
         min_facade_length_m=3.0,
+    ),
+    # 2D scanners (laser logs, RPLIDAR): one return per beam, so a wall gives tens of boxes, not hundreds, and
+    # indoor walls are short: the paper's peak rule with walls of 12+ returns, 0.5 m facades (the values
+    # configs/indoor_hybrid.yaml was tuned with on 360-beam scans)
+    "planar": dict(
+        angle_cell_deg=0.5,
+        distance_cell_m=0.02,
+        peak_fraction=0.95,
+        significance=5.0,
+        min_support=12,
+        min_facade_length_m=0.5,
     ),
 }
 

@@ -62,8 +62,8 @@ class FeasibleSet:
     stages: dict[str, float] = field(default_factory=dict)
 
 
-def hough_params(cfg: HybridConfig) -> HoughParams:
-    h = cfg.hough.resolved()
+def hough_params(cfg: HybridConfig, sensor_kind: str = "3d") -> HoughParams:
+    h = cfg.hough.resolved(sensor_kind)
     return HoughParams(
         angle_cell_rad=float(np.deg2rad(h["angle_cell_deg"])),
         distance_cell_m=float(h["distance_cell_m"]),
@@ -82,7 +82,7 @@ class HybridPipeline:
         self.map = bmap
         self.sensor = sensor
         self.cfg = cfg
-        self.hough = hough_params(cfg)
+        self.hough = hough_params(cfg, sensor.kind)
 
     def feasible_set(self, frame: Frame) -> FeasibleSet:
         cfg, prior = self.cfg, frame.prior

@@ -1,0 +1,204 @@
+"""Where the interval method's set size comes from: an ablation against oracles on simulated drives.
+
+For every frame of a simulated scenario directory (``hybridloc simulate``; the true map is the file named in
+its ``scenario.yaml``) the interval pipeline runs as usual, then its associations are judged and its local
+lines replaced:
+
+* **match correctness** — a match is *correct* when the published facade it was matched to belongs to the
+  true wall its supporting boxes lie on: with the true pose, at least half of the line's primary boxes lie
+  within 0.3 m of that facade's true wall (the true map's facade of the same building nearest to it). The
+  script reports the share of correct matches (association precision);
+* **(a) oracle lines** — the pipeline's correct matches with their local lines replaced by the exact line of
+  the true wall in the true sensor frame (point intervals): the set size that the map bounds alone leave for
+  these associations — the floor under the stated bounds;
+* **(b) extracted lines, correct matches only** — the pipeline's own lines of the correct matches;
+* **(c) the full pipeline** — every match, as ``hybrid`` computes it.
+
+Usage::
+
+    .venv/bin/python benchmarks/interval_ablation.py SCENARIO_DIR [SCENARIO_DIR ...] --config configs/paper_lod2.yaml
+
+prints a table (average small-side radius, orientation radius, containment per variant over the frames
+where the full pipeline has a set) and writes it with ``--out FILE.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import yaml
+from shapely.geometry import Point, Polygon
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from hybridloc_cli.config import MapConfig  # noqa: E402
+from hybridloc_cli.evaluation.metrics import rectangle_radii  # noqa: E402
+from hybridloc_cli.evaluation.runner import config_for_run, prepare  # noqa: E402
+from hybridloc_cli.geometry.angles import Arc  # noqa: E402
+from hybridloc_cli.geometry.interval import Interval  # noqa: E402
+from hybridloc_cli.maps.loader import load_map  # noqa: E402
+from hybridloc_cli.methods.hybrid.localizer import HybridPipeline  # noqa: E402
+from hybridloc_cli.methods.hybrid.position import Match  # noqa: E402
+
+
+def _true_facades(scenario: Path, crs: str, cfg: MapConfig):
+    spec = yaml.safe_load((scenario / "scenario.yaml").read_text())
+    sim = spec.get("simulation", {})
+    path = sim.get("map_path")
+    if not path:
+        raise SystemExit(f"{scenario}: scenario.yaml names no true map (simulation.map_path); procedural "
+                         "drives are not supported by this script")
+    return load_map(path, crs=sim.get("map_crs"), config=cfg)
+
+
+def _published_ids(scenario: Path) -> dict[str, str]:
+    """Published building id → true building id: an OSM map written by ``simulate`` tags each building with
+    ``ref:hybridloc`` (its true id); a CityGML one keeps the ids."""
+    osm = scenario / "map.osm"
+    if not osm.is_file():
+        return {}
+    from lxml import etree
+
+    out = {}
+    for kind in ("way", "relation"):
+        for el in etree.parse(str(osm)).getroot().iter(kind):
+            ref = el.find("tag[@k='ref:hybridloc']")
+            if ref is not None:
+                out[f"{kind}/{el.get('id')}"] = ref.get("v")
+    return out
+
+
+def _counterpart(pub, true, f: int, ids: dict[str, str]) -> int | None:
+    """The true facade of the same building nearest (in angle and offset) to published facade f."""
+    bid = pub.buildings[pub.facades.building[f]].id
+    bid = ids.get(bid, bid)
+    cand = [k for k, b in enumerate(true.buildings) if b.id == bid]
+    if not cand:
+        return None
+    ids = np.flatnonzero(np.isin(true.facades.building, cand))
+    if not len(ids):
+        return None
+    tf, pf = true.facades, pub.facades
+    da = np.abs(np.angle(np.exp(1j * (tf.alpha[ids] - pf.alpha[f]))))
+    mid = 0.5 * (pf.a1[f] + pf.a2[f])
+    off = np.abs(np.einsum("ij,ij->i", tf.normal[ids], mid - tf.a1[ids]))
+    score = da * 20.0 + off
+    k = int(np.argmin(score))
+    return int(ids[k]) if da[k] < np.deg2rad(10) and off[k] < 5.0 else None
+
+
+def _true_wall_distance(true, g: int, pts_world: np.ndarray) -> np.ndarray:
+    a1, a2 = true.facades.a1[g], true.facades.a2[g]
+    u = (a2 - a1) / np.linalg.norm(a2 - a1)
+    s = np.clip((pts_world - a1) @ u, 0.0, np.linalg.norm(a2 - a1))
+    return np.linalg.norm(pts_world - (a1 + s[:, None] * u), axis=1)
+
+
+def _radii(poly: np.ndarray, theta) -> tuple[float, float]:
+    if theta is None or len(poly) == 0:
+        return float("nan"), float("nan")
+    small, _ = rectangle_radii(np.array([Polygon(poly)], dtype=object))
+    return float(small[0]), float(np.rad2deg(theta.width) / 2)
+
+
+def ablate(scenario: Path, config: Path | None, frames: int | None) -> dict:
+    dataset, cfg = config_for_run(scenario, config, {})
+    inp = prepare(dataset, cfg, methods=["hybrid"])
+    pub = inp.context.map
+    true = _true_facades(scenario, pub.crs, cfg.map)
+    ids = _published_ids(scenario)
+    pipe = HybridPipeline(pub, inp.context.sensor, inp.context.config.hybrid)
+    rows = []
+    n = len(inp.dataset) if frames is None else min(frames, len(inp.dataset))
+    for i in range(n):
+        fr = inp.dataset[i]
+        fs = pipe.feasible_set(fr)
+        if fs.status != "ok" or fr.truth is None:
+            continue
+        tr = fr.truth
+        loc = np.array([tr.x, tr.y]) - fs.origin
+        c, s = np.cos(tr.yaw), np.sin(tr.yaw)
+        rot = np.array([[c, -s], [s, c]])
+        correct, oracle = [], []
+        for m in fs.matches:
+            q = fs.boxes.centre[m.line.primary] @ rot.T + np.array([tr.x, tr.y])
+            good = None
+            for f in m.facades:
+                g = _counterpart(pub, true, f, ids)
+                if g is not None and np.mean(_true_wall_distance(true, g, q) < 0.3) >= 0.5:
+                    good = (f, g)
+                    break
+            if good is None:
+                continue
+            correct.append(m)
+            f, g = good
+            # the true wall's line in the true sensor frame (outward normal seen from the sensor: d < 0)
+            n_w = true.facades.normal[g]
+            a_l = float(np.arctan2(n_w[1], n_w[0]) - tr.yaw)
+            d_l = float(n_w @ (true.facades.a1[g] - np.array([tr.x, tr.y])))
+            eps = 1e-9
+            line = replace(m.line, alpha=Interval(a_l - eps, a_l + eps), d=Interval(d_l - eps, d_l + eps))
+            oracle.append(Match((f,), line))
+        th0 = Arc.around(fr.prior.yaw, fr.prior.yaw_radius_rad)
+        r = fr.prior.pos_radius_m
+        row = {"frame": i, "matches": len(fs.matches), "correct": len(correct)}
+        for key, ms in (("c_full", fs.matches), ("b_correct", correct), ("a_oracle", oracle)):
+            if key == "c_full":
+                th, poly = fs.theta, fs.polygon
+            elif ms:
+                th, poly = pipe._sets(ms, th0, fs.boxes, fs.origin, r, {})
+            else:
+                th, poly = th0, np.array([[-r, -r], [r, -r], [r, r], [-r, r]])
+            small, orient = _radii(poly, th)
+            inside = (th is not None and len(poly) > 0 and th.contains(tr.yaw)
+                      and Polygon(poly).distance(Point(*loc)) <= 1e-3)
+            row[key] = {"small": small, "orient": orient, "inside": bool(inside)}
+        rows.append(row)
+    return {"scenario": str(scenario), "rows": rows}
+
+
+def summary(results: list[dict]) -> dict:
+    rows = [r for res in results for r in res["rows"]]
+    out = {"frames": len(rows),
+           "precision_pct": 100.0 * sum(r["correct"] for r in rows) / max(1, sum(r["matches"] for r in rows))}
+    for key in ("a_oracle", "b_correct", "c_full"):
+        small = np.array([r[key]["small"] for r in rows], dtype=float)
+        orient = np.array([r[key]["orient"] for r in rows], dtype=float)
+        out[key] = {"avg_small_side_radius_m": float(np.nanmean(small)),
+                    "avg_orientation_radius_deg": float(np.nanmean(orient)),
+                    "containment_pct": 100.0 * float(np.mean([r[key]["inside"] for r in rows]))}
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scenarios", nargs="+", type=Path)
+    ap.add_argument("--config", type=Path, default=None)
+    ap.add_argument("--frames", type=int, default=None)
+    ap.add_argument("--out", type=Path, default=None)
+    a = ap.parse_args(argv)
+    results = [ablate(s, a.config, a.frames) for s in a.scenarios]
+    summ = summary(results)
+    print(f"{summ['frames']} frames with a set; association precision {summ['precision_pct']:.1f} %")
+    print("| variant | avg small-side radius (m) | avg orientation radius (°) | containment |")
+    print("| --- | ---: | ---: | ---: |")
+    names = {"a_oracle": "(a) exact lines, correct matches (floor)", "b_correct": "(b) our lines, correct matches",
+             "c_full": "(c) full pipeline"}
+    for key, label in names.items():
+        s = summ[key]
+        print(f"| {label} | {s['avg_small_side_radius_m']:.2f} | {s['avg_orientation_radius_deg']:.2f} | "
+              f"{s['containment_pct']:.1f} % |")
+    if a.out:
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        a.out.write_text(json.dumps({"summary": summ, "results": results}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
