@@ -35,7 +35,7 @@ Reader = Callable[..., SourceMap]
 
 #: detected format → reader ``(path, compression, *, crs, config) -> SourceMap``
 READERS: dict[str, Reader] = {
-    "osm": osm.read_osm_xml,
+    "osm": osm.read_osm_xml_pyosmium,
     "osm-pbf": osm.read_osm_pbf,
     "citygml": citygml.read_citygml,
 }

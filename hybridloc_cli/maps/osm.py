@@ -1,16 +1,23 @@
-"""OpenStreetMap readers: OSM XML (``.osm``, gzip, bz2) through osmnx, ``.osm.pbf`` through pyosmium.
+"""OpenStreetMap readers: OSM XML (``.osm``, gzip, bz2) and ``.osm.pbf``, both through pyosmium.
 
 Buildings are the ways and ``type=multipolygon`` relations tagged ``building`` (``building=no`` is not a
 building), inner rings included. Street centre lines are the ``highway`` ways of the drivable classes
 (:data:`DRIVABLE_HIGHWAYS`).
 
-Both readers start with one fast pyosmium pass (:func:`scan`) that checks every building way and every
-multipolygon relation: osmnx 2.1 silently drops a way whose nodes are not all in the file (extracts cut at
-the box edge leave ways with one node, or with dangling node references) and *crashes*
-(``shapely EmptyPartError`` in ``_build_relation_geometry``) on a multipolygon relation one of whose member
-ways has missing nodes (``West-Oakland_2017-10-10.osm.bz2`` does). The scan names each such element in a
-WARNING and the osmnx reader hands osmnx a copy without the broken relations. osmnx itself decompresses by
-file suffix only (``.gz`` / ``.bz2``); a compressed file with another name is given to it decompressed.
+The registered reader of both formats is :func:`read_osm_pbf` (``READERS["osm"]`` is
+:func:`read_osm_xml_pyosmium`, the same code on XML): one pyosmium pass (:func:`scan`) with libosmium's
+multipolygon assembler, about 4× faster than osmnx on the 15 122-building Kaiserslautern extract. The osmnx
+reader :func:`read_osm_xml` is kept as an independent cross-check: on every real XML file of the data both
+give the same ids, heights, warnings, footprints and facades (``tests/test_maps_osm.py``,
+``tests/test_packaging.py``).
+
+The scan checks every building way and every multipolygon relation. It also records what osmnx needs
+worked around: osmnx 2.1 silently drops a way whose nodes are not all in the file (extracts cut at the box
+edge leave ways with one node, or with dangling node references) and *crashes* (``shapely EmptyPartError``
+in ``_build_relation_geometry``) on a multipolygon relation one of whose member ways has missing nodes
+(``West-Oakland_2017-10-10.osm.bz2`` does). The scan names each such element in a WARNING and the osmnx
+reader hands osmnx a copy without the broken relations. osmnx itself decompresses by file suffix only
+(``.gz`` / ``.bz2``); a compressed file with another name is given to it decompressed.
 
 Heights: ``height`` (``"12"``, ``"12.5 m"``, ``"40 ft"``, ``"12'6\\""``), else ``building:levels`` ×
 ``MapConfig.level_height_m``, else ``MapConfig.default_height_m``.
@@ -250,7 +257,8 @@ def _add_streets(sc: OsmScan, source: SourceMap) -> None:
 
 
 def read_osm_xml(path: Path, compression: str | None, *, crs: str | None, config: MapConfig) -> SourceMap:
-    """Read OSM XML (plain, gzip or bz2, detected from the contents) with osmnx ``features_from_xml``.
+    """Read OSM XML (plain, gzip or bz2, detected from the contents) with osmnx ``features_from_xml``: the
+    independent reference the registered pyosmium reader is tested against (not registered: 4× slower).
 
     Parameters
     ----------
@@ -363,8 +371,7 @@ def read_osm_pbf(path: Path, compression: str | None, *, crs: str | None, config
     # libosmium builds no area from a self-intersecting way; like osmnx, take the ring and make it valid
     geoms = [next(geoms) if k in sc.area_wkb else shapely.Polygon(shapely.get_coordinates(
         shapely.from_wkb(sc.way_rings[k]))) for k in keys]
-    for bid, geom in zip(keys, geoms, strict=True):
-        fp = polygonal(geom)
+    for bid, fp in zip(keys, _footprints(geoms), strict=True):
         if fp is None:
             source.warn(f"{bid.replace('/', ' ')} (building): its outline encloses no area; skipped")
             continue
@@ -375,9 +382,24 @@ def read_osm_pbf(path: Path, compression: str | None, *, crs: str | None, config
     return source
 
 
+def _footprints(geoms: list) -> list:
+    """:func:`~.source.polygonal` of each geometry, the common case vectorised: libosmium hands every
+    footprint over as a MultiPolygon, and a valid one with a single part of positive area is that part (what
+    ``polygonal`` returns for it); only the others (several parts, invalid rings) go through ``polygonal``."""
+    if not geoms:
+        return []
+    arr = np.empty(len(geoms), dtype=object)
+    arr[:] = geoms
+    single = (shapely.get_num_geometries(arr) == 1) & shapely.is_valid(arr)
+    first = shapely.get_geometry(arr, 0)
+    single &= (shapely.get_type_id(first) == shapely.GeometryType.POLYGON) & (shapely.area(first) > 0)
+    return [f if ok else polygonal(g) for g, f, ok in zip(arr, first, single, strict=True)]
+
+
 def read_osm_xml_pyosmium(path: Path, compression: str | None, *, crs: str | None,
                           config: MapConfig) -> SourceMap:
-    """OSM XML through pyosmium instead of osmnx (≈ 7× faster on 15 000 buildings; same result)."""
+    """OSM XML through pyosmium (the registered XML reader; ≈ 4× faster than :func:`read_osm_xml` with osmnx on
+    15 000 buildings, same result)."""
     return read_osm_pbf(path, compression, crs=crs, config=config, pbf=False)
 
 
