@@ -40,12 +40,11 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError, HybridlocError
-from ..paths import data_root
+from ..paths import configs_dir, data_root
 from ..types import Frame
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-KITTI_CONFIG = REPO_ROOT / "configs" / "kitti_odometry_00.yaml"
-INDOOR_CONFIG = REPO_ROOT / "configs" / "indoor_all.yaml"
+KITTI_CONFIG = configs_dir() / "kitti_odometry_00.yaml"
+INDOOR_CONFIG = configs_dir() / "indoor_all.yaml"
 KITTI_DIR = "kitti_odometry_seq00_drive0027"
 SUITES = ("kitti", "simulated", "indoor")
 OUTDOOR_METHODS = ("hybrid", "unbounded", "mcl", "ekf")
@@ -527,7 +526,7 @@ def bench(
     root = (
         Path(data)
         if data is not None
-        else (data_root() or Path(os.environ.get("HYBRIDLOC_DATA", REPO_ROOT.parent / "shared" / "data")))
+        else (data_root() or Path(os.environ.get("HYBRIDLOC_DATA") or "../shared/data"))
     )
     say = progress or (lambda s: None)
     overrides: dict[str, Any] = {} if threads is None else {"hybrid.threads": int(threads)}

@@ -60,14 +60,14 @@ import yaml
 
 from .. import __version__
 from ..errors import ConfigError, HybridlocError
+from ..paths import configs_dir
 from ..results import finished_frames, read_run_json, write_json
 from .metrics import Metrics, evaluate, order_methods
 from .tables import INTERVAL_ROWS, MISSING, display_name, format_value, render_dataframe
 
 log = logging.getLogger(__name__)
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-CONFIGS_DIR = REPO_ROOT / "configs"
+CONFIGS_DIR = configs_dir()  # packaged: an installed wheel reproduces too
 STAMP = "reproduce.json"
 DEFAULT_FRAMES = 300
 SHORT_FRAMES = 20
