@@ -4,18 +4,20 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
-# The real data: $HYBRIDLOC_DATA if set, else ../shared/data next to the repository (hybridloc_cli/paths.py);
-# without it the reproduction falls back to the procedural city.
+# Exact versions of every dependency (pip constraints); `make lock` refreshes it.
+CONSTRAINTS := constraints.txt
+# The real data: $HYBRIDLOC_DATA if set, else ../shared/data next to the repository or the current directory
+# (hybridloc_cli/paths.py); without it the reproduction falls back to the procedural city.
 # Frames per scenario for `make reproduce`; `make reproduce-short` (CI) uses fewer.
 FRAMES ?= 300
 OUT    ?= results/paper
 
-.PHONY: install test lint reproduce reproduce-short bench clean
+.PHONY: install test lint reproduce reproduce-short bench lock clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[dev]'
+	$(BIN)/pip install --quiet -c $(CONSTRAINTS) -e '.[dev]'
 	@echo "compiling the interval Hough kernels (numba, once: about half a minute)"
 	$(BIN)/python -c "from hybridloc_cli.methods.hybrid.hough import warm_up; warm_up()"
 	touch $(STAMP)
@@ -36,6 +38,19 @@ reproduce-short: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/hybridloc bench
+
+# Re-resolve pyproject.toml's dependencies (newest allowed versions) in a throw-away venv and write them to
+# $(CONSTRAINTS); then `make test` reinstalls .venv from it. pip / setuptools / wheel stay unpinned.
+lock:
+	@tmp=$$(mktemp -d) && trap 'rm -rf "$$tmp"' EXIT && \
+	echo "resolving pyproject.toml in a throw-away venv ($$tmp) ..." && \
+	$(PYTHON) -m venv "$$tmp/venv" && \
+	"$$tmp/venv/bin/pip" install --quiet --upgrade pip && \
+	"$$tmp/venv/bin/pip" install --quiet '.[dev]' && \
+	{ sed -n '/^#/!q;p' $(CONSTRAINTS) 2>/dev/null; "$$tmp/venv/bin/pip" freeze --exclude hybridloc; } \
+		> "$$tmp/constraints.txt" && \
+	mv "$$tmp/constraints.txt" $(CONSTRAINTS) && \
+	echo "wrote $(CONSTRAINTS) ($$(grep -vc '^#' $(CONSTRAINTS)) pins); now run: make test"
 
 clean:
 	rm -rf $(VENV) results/paper
