@@ -7,7 +7,7 @@ import math
 
 import mpmath
 import numpy as np
-import pytest
+from conftest import skip_unless_ci
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -144,7 +144,7 @@ def test_cross_check_with_codac():
     import sys
 
     if importlib.util.find_spec("codac") is None:
-        pytest.skip("codac is not installed (test-only dependency)")
+        skip_unless_ci("codac is not installed (a dev dependency)")
     rng = np.random.default_rng(7)
     los, ws = rng.uniform(-10, 10, 200), rng.uniform(0, 4, 200)
     cases = [(float(lo), float(lo + w)) for lo, w in zip(los, ws, strict=True)]

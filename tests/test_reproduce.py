@@ -22,18 +22,6 @@ from hybridloc_cli.evaluation.reproduce import (
 from hybridloc_cli.evaluation.tables import INTERVAL_ROWS
 from hybridloc_cli.results import finished_frames
 
-
-def _papers() -> Path:
-    from hybridloc_cli.paths import data_root
-
-    root = data_root()
-    cands = [Path(__file__).resolve().parents[1].parent / "shared" / "papers", Path("/work/shared/papers")]
-    if root is not None:
-        cands.insert(0, root.parent / "papers")
-    return next((p for p in cands if p.is_dir()), cands[-1])
-
-
-PAPERS = _papers()
 FAST = ["hybrid", "unbounded", "mcl", "prior"]  # the outdoor Tables' methods, without the slow AMCL / IAMCL
 SCENARIOS = ["procedural_lod2", "procedural_kitti_osm"]
 
@@ -256,9 +244,8 @@ def _paper_table_rows(text: str, caption: str) -> dict[str, list[str]]:
     return rows
 
 
-@pytest.mark.skipif(not PAPERS.is_dir(), reason=f"paper texts not found at {PAPERS}")
-def test_quoted_paper_values_are_the_papers_tables():
-    text = next(PAPERS.glob("000_*.txt")).read_text()
+def test_quoted_paper_values_are_the_papers_tables(papers):
+    text = next(papers.glob("000_*.txt")).read_text()
     for table in PAPER_TABLES.values():
         rows = _paper_table_rows(text, table.caption)
         for r in INTERVAL_ROWS:
@@ -268,7 +255,7 @@ def test_quoted_paper_values_are_the_papers_tables():
                 assert [quoted[0], quoted[2]] == cells, (table.number, r.label)
             else:
                 assert quoted == cells, (table.number, r.label)
-    fusion = next(PAPERS.glob("001_*.txt")).read_text()
+    fusion = next(papers.glob("001_*.txt")).read_text()
     assert re.search(r"EKF-Based \(Ours\)\t0\.036\s+AMCL\t0\.112\s+IAMCL\t2\.09", fusion)
 
 
