@@ -77,7 +77,31 @@ def test_synthetic_numbers_are_the_expected_ones(run_dir):
         1,
     )
     assert m["unbounded"].max_translation_error_m > 5.5
-    assert m["unbounded"].outside_feasible_pct >= 100 * 4 / 38  # frames 4, 22, 31, 40 - 1 … at least 4
+    # "outside the feasible sets", recomputed here from the files: judged are the 38 frames where hybrid has
+    # a set (all but 11 and 13); the 6 m divergences of frames 4, 22, 31 (13 is hybrid's failed frame) are
+    # outside, and so are the frames whose 0.4 m noise left the narrow set
+    outside = _outside_hybrid_sets(run_dir, "unbounded")
+    assert m["unbounded"].outside_feasible_frames == len(outside) == 38
+    assert {4, 22, 31} <= {f for f, out in outside.items() if out}
+    assert m["unbounded"].outside_feasible_pct == pytest.approx(100 * np.mean(list(outside.values())))
+    assert m["hybrid"].outside_feasible_pct == 0.0 and not any(_outside_hybrid_sets(run_dir, "hybrid").values())
+
+
+def _outside_hybrid_sets(run_dir, method) -> dict[int, bool]:
+    """Per judged frame: is ``method``'s estimate outside hybrid's set (position > 1 mm from the polygon or
+    yaw outside [θ] modulo 2π)? Written out directly from the CSV files (independent of metrics.py)."""
+    h = pd.read_csv(run_dir / "hybrid" / "estimates.csv").set_index("frame")
+    e = pd.read_csv(run_dir / method / "estimates.csv").set_index("frame")
+    out = {}
+    for f, r in e.iterrows():
+        wkt = h.polygon_wkt.get(f)
+        if not isinstance(wkt, str) or not np.isfinite(r.easting_m):
+            continue
+        far = shapely.from_wkt(wkt).distance(shapely.Point(r.easting_m, r.northing_m)) > 1e-3
+        lo, hi = h.theta_lo_rad[f], h.theta_hi_rad[f]
+        off_yaw = np.mod(r.yaw_rad - lo, 2 * np.pi) > hi - lo + 1e-9
+        out[int(f)] = bool(far or off_yaw)
+    return out
 
 
 def test_slam_reference_is_marked_in_titles(tmp_path):
