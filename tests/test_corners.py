@@ -185,7 +185,23 @@ def test_lshape_search_minimises_the_variance_criterion():
         fine = th0 + step * np.arange(-2, 3)
         costs = [_variance_criterion(sub, g) for g in fine]
         assert theta == pytest.approx(np.mod(fine[int(np.argmin(costs))], np.pi / 2), abs=1e-12)
-        assert min(costs) <= min(_variance_criterion(sub, g) for g in grid) + 1e-12
+
+
+def test_lshape_search_finds_a_right_angle_to_the_fine_step():
+    """On right-angled Ls the criterion's minimum is the legs' direction: the coarse (4°) grid alone would be
+    up to 2° off, the fine steps bring it within one step (1°), modulo 90°."""
+    rng = np.random.default_rng(8)
+    step = np.deg2rad(1.0)
+    errs = []
+    for _ in range(30):
+        c = rng.uniform(-10, 10, 2)
+        phi = rng.uniform(0, 2 * np.pi)
+        pts = _noisy_l(rng, c, phi, np.pi / 2, lengths=tuple(rng.uniform(1.5, 4, 2)))
+        cl = Clusters(pts, np.hypot(*pts.T), np.arctan2(pts[:, 1], pts[:, 0]), np.array([0]), np.array([len(pts)]))
+        theta = fit_lshapes(cl, step).theta[0]
+        d = np.mod(theta - phi, np.pi / 2)
+        errs.append(min(d, np.pi / 2 - d))
+    assert np.rad2deg(max(errs)) <= 1.0, np.rad2deg(max(errs))
 
 
 def _dp_reference(pts, s, e, tol, out):

@@ -289,8 +289,16 @@ def test_real_daxlanden_lod2(real_data):
     z = np.concatenate([s.vertices[:, 2] for b in m.buildings for s in b.surfaces])
     assert z.min() == pytest.approx(113.955, abs=0.01) and z.max() == pytest.approx(139.809, abs=0.01)
     assert all(0 < b.height_m < 26 for b in m.buildings)
-    # every footprint lies under its roof: walls' bottom ring ≈ ground surface
     assert len(m.facades) > 95 and m.warnings == ()
+    # every footprint lies under its roofs, and the walls stand on its outline (their bottom edges, within
+    # 5 cm of each wall's lowest z, lie within 1 cm of the footprint's boundary)
+    for b in m.buildings:
+        roofs = shapely.union_all([shapely.Polygon(s.vertices[:, :2]).buffer(0) for s in b.surfaces
+                                   if s.kind == "roof"])
+        assert roofs.intersection(b.footprint).area >= 0.999 * b.footprint.area, b.id
+        bottoms = np.concatenate([s.vertices[s.vertices[:, 2] <= s.vertices[:, 2].min() + 0.05, :2]
+                                  for s in b.surfaces if s.kind == "wall"])
+        assert shapely.distance(b.footprint.boundary, shapely.points(bottoms)).max() <= 0.01, b.id
 
 
 @pytest.mark.realdata

@@ -4,6 +4,7 @@ clear of the buildings; the CityGML medial axis gives a street loop."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import shapely
 
 from hybridloc_cli.config.simulation import CityConfig, TrajectoryConfig
@@ -68,4 +69,26 @@ def test_narrow_sensor_drives_the_route_with_buildings_in_view():
                                np.random.default_rng(seed), azimuth_range_rad=(-np.pi, np.pi))
         assert np.array_equal(full.xy, first.xy)  # 360°: no selection
     assert any(b > a for a, b in shares)
-    assert 0.0 <= min(a for a, _ in shares) and max(b for _, b in shares) <= 1.0
+
+
+def test_view_share_counts_the_frames_that_see_a_building():
+    """A straight drive along y = 0 past a building at x 20…30, y 3…8 with a ±30°, 40 m sensor: heading +x it
+    is in view from x ≥ 20 − √(40² − 3²) (range to the corner (20, 3)) until x ≤ 30 − 3 / tan 30° (the
+    corner (30, 3) leaves the sector); heading −x from x ≥ 20 + 3 / tan 30°."""
+    from hybridloc_cli.simulation.trajectory import Trajectory, view_share
+
+    x = np.arange(-50.5, 50.0, 1.0)
+    n = len(x)
+    z = np.zeros(n)
+
+    def drive(yaw):
+        return Trajectory(t=0.1 * np.arange(n), xy=np.c_[x, z], yaw=np.full(n, yaw), speed=z + 10, yaw_rate=z,
+                          accel=z, path=np.c_[x, z], s=x - x[0], stopped=np.zeros(n, bool))
+
+    building = shapely.box(20.0, 3.0, 30.0, 8.0)
+    fov = (np.deg2rad(-30.0), np.deg2rad(30.0))
+    lo, hi = 20.0 - np.sqrt(40.0**2 - 3.0**2), 30.0 - 3.0 / np.tan(np.deg2rad(30.0))
+    assert view_share(drive(0.0), building, fov, 40.0) == pytest.approx(np.mean((x >= lo) & (x <= hi)))
+    # heading −x it comes into view once the corner (20, 3) is inside the sector: x ≥ 20 + 3 / tan 30°
+    lo2 = 20.0 + 3.0 / np.tan(np.deg2rad(30.0))
+    assert view_share(drive(np.pi), building, fov, 40.0) == pytest.approx(np.mean(x >= lo2))
