@@ -8,11 +8,13 @@ import json
 
 import numpy as np
 import pytest
+import shapely
 import yaml
 
 from hybridloc_cli.cli.main import main
 from hybridloc_cli.config import RunConfig, build_config
 from hybridloc_cli.config.simulation import SimulationConfig
+from hybridloc_cli.datasets.priors import read_priors
 from hybridloc_cli.evaluation.runner import run
 from hybridloc_cli.methods import METHODS
 from hybridloc_cli.methods.prior import PriorLocalizer
@@ -54,12 +56,25 @@ def test_results_files(scenario, tmp_path):
         assert header[len(BASE_COLUMNS) : len(BASE_COLUMNS) + 3] == list(TRUTH_COLUMNS)
         df = read_estimates(out / m / "estimates.csv")
         assert list(df.frame) == [0, 1, 2, 3]
-        assert df.status.isin(["ok", "no_facades", "empty_set", "failed"]).all()
         assert np.isfinite(df.gt_easting_m).all() and (df.runtime_s > 0).all()
+        # every method localises every frame of this drive (map error inside its bounds, buildings in view):
+        # status ok and an estimate inside the ±5 m prior disc around the truth
+        assert list(df.status) == ["ok"] * 4, (m, list(df.status), list(df.message))
+        err = np.hypot(df.easting_m - df.gt_easting_m, df.northing_m - df.gt_northing_m)
+        assert (err < 5.0).all(), (m, err.tolist())
     hyb = read_estimates(out / "hybrid" / "estimates.csv")
     assert {"t_select_s", "t_hough_s", "t_orientation_s", "t_polygon_s", "t_optimize_s"} <= set(hyb.columns)
     ok = hyb[hyb.status == "ok"]
     assert len(ok) and ok.polygon_wkt.str.startswith("POLYGON").all()
+    # the sets contain the truth and the bounded estimate
+    for r in ok.itertuples():
+        poly = shapely.from_wkt(r.polygon_wkt)
+        assert poly.distance(shapely.Point(r.gt_easting_m, r.gt_northing_m)) <= 1e-3, r.frame
+        assert poly.distance(shapely.Point(r.easting_m, r.northing_m)) <= 1e-6, r.frame
+    # prior: the priors file's position
+    pri = read_estimates(out / "prior" / "estimates.csv")
+    pf = read_priors(scenario / "priors.csv", meta["crs"])[:4]
+    assert np.allclose(pri.easting_m, [q.x for q in pf]) and np.allclose(pri.northing_m, [q.y for q in pf])
     # absolute UTM coordinates
     assert (ok.easting_m > 1e5).all() and (ok.northing_m > 1e6).all()
 
