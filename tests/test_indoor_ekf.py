@@ -86,11 +86,19 @@ def test_eq9_picks_the_scan_corner_nearest_to_the_code():
     assert m.z[0, :2] == pytest.approx([np.hypot(2.1, 0.35), np.arctan2(0.35, 2.1)])
     # Eq. 10 position implied by that pair: the map corner minus the measured vector (0.3 m off the truth)
     assert m.implied_position(np.zeros(3)) == pytest.approx([0.3, -0.05])
-    # farther than max_qr_corner_distance_m: no relevant corner, the gated association takes over
+    # farther than max_qr_corner_distance_m: no relevant corner, the gated association takes over; of the
+    # two map corners only (2.4, 0.3) is seen from outside its facades, and the scan corner on it is chosen
     cam.q_robot = np.array([0.0, 5.0])
     m = obs.measure(np.zeros(3), np.eye(3) * 1e-4, scan)
-    assert obs.last_mode in ("gated", "")
-    assert isinstance(obs, CornerObserver)
+    assert obs.last_mode == "gated" and m.pairs.tolist() == [[2, 0]]
+    assert m.z[0, :2] == pytest.approx([np.hypot(2.4, 0.3), np.arctan2(0.3, 2.4)])
+    # the same association as the base class's (Eq. 9 adds to it, it does not change it)
+    base = CornerObserver.measure(obs, np.zeros(3), np.eye(3) * 1e-4, scan)
+    assert base.pairs.tolist() == m.pairs.tolist()
+    # without the fallback nothing is associated, and the mode says so
+    cfg.ekf.indoor.corner_fallback = False
+    obs = _observer(cam, [[2.4, 0.3], [2.0, -1.5]], cfg)
+    assert obs.measure(np.zeros(3), np.eye(3) * 1e-4, scan) is None and obs.last_mode == ""
 
 
 def test_qr_pose_covariance_matches_finite_differences():
