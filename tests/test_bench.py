@@ -55,23 +55,55 @@ def test_bench_json_on_two_frames(real_data, capsys):
         for m, t in suite["methods"].items():
             _check_timing(t, 2, METHODS[m].stages)
     indoor = res["suites"]["indoor"]
-    if "skipped" not in indoor:
-        ms = indoor["methods"]
-        assert {"ekf_decoded", "ekf_step", "qr_detection", "amcl_10000", "ekf", "amcl", "iamcl"} <= set(ms)
-        assert ms["ekf_decoded"]["step_excludes"] == ["camera"]
-        assert ms["qr_detection"]["image_shape"] == [480, 640, 3] and ms["qr_detection"]["calls"] >= 1
-        _check_timing(ms["amcl_10000"], 2, METHODS["amcl"].stages)
+    assert "skipped" not in indoor and "failed" not in indoor, indoor
+    ms = indoor["methods"]
+    assert {"ekf_decoded", "ekf_step", "qr_detection", "amcl_10000", "ekf", "amcl", "iamcl"} <= set(ms)
+    assert ms["ekf_decoded"]["step_excludes"] == ["camera"]
+    assert ms["qr_detection"]["image_shape"] == [480, 640, 3] and ms["qr_detection"]["calls"] >= 1
+    _check_timing(ms["amcl_10000"], 2, METHODS["amcl"].stages)
+    for m in ("ekf", "amcl", "iamcl"):
+        _check_timing(ms[m], 2, METHODS[m].stages)
     rows = {r["key"]: r for r in res["targets"]}
     assert set(rows) == {t.key for t in TARGETS}
     for r in rows.values():
-        assert (r["wall_median_s"] is None) == bool(r["not_available"])
-        assert r["within_target"] in (None, True, False)
+        # every suite ran: every target has its measured median, compared with the budget where there is one
+        # (the EKF step is a wall time minus the camera stage: it has no CPU time of its own)
+        assert r["not_available"] is None and r["wall_median_s"] > 0, r
+        assert (r["cpu_median_s"] is None) == (r["key"] == "indoor_ekf_step"), r
+        if r["target_s"] is None:
+            assert r["within_target"] is None and r["within_target_cpu"] is None
+        else:
+            assert r["within_target"] is (r["wall_median_s"] <= r["target_s"])
+            cpu = r["cpu_median_s"]
+            assert r["within_target_cpu"] is (None if cpu is None else cpu <= r["target_s"])
     assert rows["hybrid"]["target_s"] == 0.025 and rows["hybrid"]["paper_s"] == 0.098
     assert rows["amcl_10k"]["target_s"] == 0.040 and rows["amcl_10k"]["paper_s"] == 0.112
     text = render_text(res)
     assert "Targets (median per frame / call, ms)" in text and "AMCL update at 10 000 particles" in text
     assert "t_hough" in text  # stages are listed under their method
     assert "iHT on 1 thread" in text
+
+
+def test_a_crashing_suite_fails_the_bench_visibly(monkeypatch, capsys):
+    """A suite that raises is reported as failed (not skipped) beside the others, and the command exits 1."""
+    from hybridloc_cli.evaluation import bench as bench_mod
+
+    def crash(*args, **kwargs):
+        raise RuntimeError("boom in the indoor suite")
+
+    monkeypatch.setattr(bench_mod, "_indoor_suite", crash)
+    code, out, err = _cli(["-q", "bench", "--suites", "indoor", "--format", "json", "--frames", "1"], capsys)
+    assert code == 1
+    assert err.startswith("Error: bench: suite(s) failed: indoor: RuntimeError: boom") and err.count("\n") == 1
+    res = json.loads(out)
+    assert res["suites"]["indoor"]["failed"] == "RuntimeError: boom in the indoor suite"
+    assert "skipped" not in res["suites"]["indoor"]
+    rows = {r["key"]: r for r in res["targets"]}
+    assert rows["amcl_10k"]["not_available"] == "suite failed: RuntimeError: boom in the indoor suite"
+    assert "indoor: FAILED (RuntimeError: boom" in render_text(res)
+    # the library returns the result when asked not to raise
+    res = bench_mod.bench(frames=1, suites=["indoor"], raise_on_failure=False)
+    assert "failed" in res["suites"]["indoor"]
 
 
 def test_bench_rejects_unknown_names(capsys):

@@ -1,5 +1,6 @@
 """``hybridloc bench``: wall and CPU time per frame and per stage of each method, beside our targets and the
-papers' timings (a benchmark: it measures and prints, it does not fail on a slow machine)."""
+papers' timings (a benchmark: it measures and prints, it does not fail on a slow machine; it exits 1 when a
+suite raised, after printing the others)."""
 
 from __future__ import annotations
 
@@ -60,7 +61,7 @@ def bench_cmd(ctx, fmt, frames, methods, suites, repeat, data_dir, seed, threads
     """Time every method and its stages on real KITTI scans, simulated HDL-64 frames and the indoor
     scenario; print the medians next to the targets and the papers' values."""
     from ..errors import ConfigError
-    from ..evaluation.bench import bench, render_text
+    from ..evaluation.bench import BenchFailed, bench
 
     quiet = (ctx.find_root().obj or {}).get("quiet", False)
     try:
@@ -79,6 +80,15 @@ def bench_cmd(ctx, fmt, frames, methods, suites, repeat, data_dir, seed, threads
         if opt in ("--methods", "--suites"):
             raise click.BadParameter(str(exc).split(": ", 1)[-1], param_hint=opt) from None
         raise
+    except BenchFailed as exc:  # print what was measured, then exit 1 with the failure's one line
+        _print(exc.result, fmt)
+        raise
+    _print(res, fmt)
+
+
+def _print(res, fmt: str) -> None:
+    from ..evaluation.bench import render_text
+
     if fmt == "json":
         click.echo(json.dumps(res, indent=2))
     else:

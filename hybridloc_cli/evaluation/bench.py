@@ -14,6 +14,10 @@ suites:
   the EKF step with the images already decoded (and without the camera stage), QR detection per 640 × 480
   image, AMCL at 10 000 particles updating on every frame, and the ``indoor_all.yaml`` methods per frame.
 
+A suite whose input data is absent (the real KITTI scans, their labels) is reported as not available
+(``"skipped"``); a suite that raises is reported as ``"failed"`` with the error, beside the other suites'
+timings, and ``hybridloc bench`` then exits 1 (:class:`BenchFailed`): a crash is never a skip.
+
 Per method the first frame is reported apart (it builds likelihood tiles, corner maps, the first particle
 set). Times are ``time.perf_counter`` (wall) and ``time.process_time`` (CPU of this process, all its
 threads): on a shared machine the wall time is inflated by other load, the CPU time much less; both are
@@ -51,6 +55,17 @@ SUITES = ("kitti", "simulated", "indoor")
 OUTDOOR_METHODS = ("hybrid", "unbounded", "mcl", "ekf")
 INDOOR_METHODS = ("ekf", "amcl", "iamcl")
 BUILDING_CLASS = 50  # SemanticKITTI "building"
+
+
+class BenchFailed(HybridlocError):
+    """One or more suites raised; ``result`` holds the whole benchmark (the failed suites' ``"failed"``)."""
+
+    def __init__(self, result: dict[str, Any]) -> None:
+        self.result = result
+        failed = {k: v["failed"] for k, v in result["suites"].items() if "failed" in v}
+        super().__init__(
+            "bench: suite(s) failed: " + "; ".join(f"{k}: {why}" for k, why in failed.items())
+        )
 
 
 @dataclass(frozen=True)
@@ -404,17 +419,12 @@ class _DecodedCamera:
 
 
 def _indoor_suite(frames: int, repeat: int, methods: Sequence[str], seed: int) -> dict[str, Any]:
-    import importlib.util
-
     from ..methods import METHODS
 
-    if importlib.util.find_spec("hybridloc_cli.simulation.indoor") is None:
-        return {"skipped": "the indoor simulator (hybridloc_cli.simulation.indoor) is not installed"}
+    # the simulator, the methods and the configuration ship with hybridloc: their absence is a failure
     missing = [m for m in INDOOR_METHODS if m not in METHODS]
     if missing:
-        return {"skipped": f"method(s) {', '.join(missing)} not in METHODS"}
-    if not INDOOR_CONFIG.is_file():
-        return {"skipped": f"{INDOOR_CONFIG} not found"}
+        raise HybridlocError(f"method(s) {', '.join(missing)} not in METHODS")
     from ..config import load_config
     from ..features.qr import detect_qr
     from ..simulation.indoor import IndoorSimConfig, simulate_indoor
@@ -494,6 +504,7 @@ def bench(
     seed: int = 0,
     progress: Callable[[str], None] | None = None,
     threads: int | None = None,
+    raise_on_failure: bool = True,
 ) -> dict[str, Any]:
     """Time every method (and stage) on each suite; returns a JSON-ready dict (see :func:`render_text`).
 
@@ -506,6 +517,8 @@ def bench(
     data : data root (default: ``$HYBRIDLOC_DATA``, else ``../shared/data`` next to the repository).
     progress : called with a line when a suite starts.
     threads : ``hybrid.threads`` of the outdoor suites (None: the configuration's default, all cores).
+    raise_on_failure : raise :class:`BenchFailed` (carrying the result) when a suite raised; else return the
+        result with that suite's ``"failed"``.
     """
     if frames < 1:
         raise ConfigError(f"--frames {frames}: expected at least 1")
@@ -554,13 +567,16 @@ def bench(
                 out = _simulated_suite(frames, repeat, methods, seed, overrides)
             else:
                 out = _indoor_suite(frames, repeat, methods, seed)
-        except HybridlocError as exc:
-            out = {"skipped": f"{type(exc).__name__}: {exc}"}
+        except Exception as exc:  # noqa: BLE001 - reported as the suite's failure, raised below (BenchFailed)
+            out = {"failed": f"{type(exc).__name__}: {exc}"}
+            say(f"bench: {s} FAILED: {out['failed']}")
         out["seconds"] = time.perf_counter() - t0
         res["suites"][s] = out
     res["machine"]["load_average_1min_end"] = os.getloadavg()[0]
     res["seconds"] = time.perf_counter() - t_all
     res["targets"] = target_rows(res)
+    if raise_on_failure and any("failed" in v for v in res["suites"].values()):
+        raise BenchFailed(res)
     return res
 
 
@@ -575,7 +591,8 @@ def target_rows(res: Mapping[str, Any]) -> list[dict[str, Any]]:
         why = None
         if wall is None:
             why = (
-                suite.get("skipped")
+                (f"suite failed: {suite['failed']}" if "failed" in suite else None)
+                or suite.get("skipped")
                 or m.get("skipped")
                 or ("not run" if t.suite not in res["settings"]["suites"] else "not available")
             )
@@ -625,6 +642,9 @@ def render_text(res: Mapping[str, Any]) -> str:
         f"{'first':>9}"
     )
     for name, suite in res["suites"].items():
+        if "failed" in suite:
+            lines += [f"{name}: FAILED ({suite['failed']})", ""]
+            continue
         if "skipped" in suite:
             lines += [f"{name}: not available ({suite['skipped']})", ""]
             continue
@@ -681,6 +701,7 @@ def render_text(res: Mapping[str, Any]) -> str:
 
 __all__ = [
     "TARGETS",
+    "BenchFailed",
     "Target",
     "bench",
     "label_building_map",
