@@ -8,6 +8,7 @@ import pytest
 from boxworld import ORIGIN, building_map, make_scene
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from shapely import affinity
 from shapely.geometry import Point, Polygon
 
 from hybridloc_cli.config import RunConfig
@@ -128,19 +129,61 @@ def test_two_buildings_and_polygon_methods_agree():
     assert a.symmetric_difference(b).area < 1e-6 * max(a.area, 1e-3)
 
 
-def test_empty_set_when_the_map_contradicts_the_scan():
-    """The map's wall is 4 m away from where the scan sees it, beyond every bound: empty set, not a wrong set."""
-    rng = np.random.default_rng(3)
-    seen = Polygon([(12, -15), (20, -15), (20, 15), (12, 15)])
-    bmap_seen, frame, truth = _scene_from_walls([seen], (0.0, 0.0, 0.0), (0.0, 0.0), 0.0, rng)
-    moved = Polygon([(16, -15), (24, -15), (24, 15), (16, 15)])
-    bmap = building_map([Polygon(np.asarray(moved.exterior.coords) + ORIGIN)], 0.5, np.deg2rad(2.0))
-    # the prior (±5 m) allows the 4 m shift, so make it tight enough to exclude it
-    prior = Prior(0, 0.0, truth.x, truth.y, truth.yaw, 2.0, np.deg2rad(10.0))
-    frame = Frame(0, 0.0, frame.scan, prior=prior, truth=truth)
-    fs = HybridPipeline(bmap, PROFILE, _cfg().hybrid).feasible_set(frame)
-    assert fs.status in ("empty_set", "no_facades")
-    assert fs.status == "empty_set" or len(fs.matches) == 0
+# three long buildings around the sensor, one wall facing it on each of three sides (east, north, west)
+_THREE_SIDES = [Polygon([(12, -15), (20, -15), (20, 15), (12, 15)]),
+                Polygon([(-15, 12), (15, 12), (15, 20), (-15, 20)]),
+                Polygon([(-20, -15), (-12, -15), (-12, 15), (-20, 15)])]
+
+
+def _published(polys, rot_deg=(0.0, 0.0, 0.0), shift_east_m=0.0, about=(0.3, -0.4)):
+    """The map of :data:`_THREE_SIDES` with building k turned by ``rot_deg[k]`` about the sensor (each alone is
+    then consistent with a yaw 8° off, inside the ±10° prior) and the east one moved east; bounds ±0.5 m /
+    ±2°."""
+    moved = [affinity.rotate(p, r, origin=about) for p, r in zip(polys, rot_deg, strict=True)]
+    moved[0] = affinity.translate(moved[0], shift_east_m, 0.0)
+    return building_map([Polygon(np.asarray(p.exterior.coords) + ORIGIN) for p in moved], 0.5, np.deg2rad(2.0))
+
+
+def _sets_strict_and_relaxed(bmap, frame):
+    out = []
+    for relax in (False, True):
+        cfg = _cfg()
+        cfg.hybrid.relax_one_match = relax
+        out.append(HybridPipeline(bmap, PROFILE, cfg.hybrid).feasible_set(frame))
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_empty_set_when_the_matched_facades_contradict_each_other(seed):
+    """The east and west buildings are published turned by −8° and +8° about the sensor (the north one true):
+    every wall is matched (each alone fits a yaw inside the prior), but no two of them agree on the
+    orientation under the ±2° bound. The set is empty — also with the q = 1 relaxation, since every
+    leave-one-out set still holds two contradicting matches — and the method gives no estimate."""
+    rng = np.random.default_rng(seed)
+    _, frame, truth = _scene_from_walls(_THREE_SIDES, (0.3, -0.4, 0.1), (1.0, -1.5), 0.0, rng)
+    bmap = _published(_THREE_SIDES, rot_deg=(-8.0, 0.0, 8.0))
+    for fs in _sets_strict_and_relaxed(bmap, frame):
+        assert fs.status == "empty_set" and len(fs.matches) == 3 and fs.relaxed == 0
+        assert fs.theta is None  # the orientation contraction (Eq. 5) is what came out empty
+    est = METHODS["hybrid"](_ctx(bmap, _cfg()), np.random.default_rng(0)).process(frame)
+    assert est.status == "empty_set" and np.isnan(est.x) and np.isnan(est.y)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_one_contradicting_facade_empties_the_strict_set_and_the_relaxation_keeps_the_truth(seed):
+    """One wrong facade among three: turned by 8° (orientation), or the east wall published 3 m east of where
+    it is (position: [θ] is consistent, the stripes of east and west are disjoint). Without relaxation the
+    set is empty; with it (documented: sound if at most one of ≥ 2 matches is wrong) the set contains the
+    truth and is marked relaxed."""
+    rng = np.random.default_rng(seed)
+    _, frame, truth = _scene_from_walls(_THREE_SIDES, (0.3, -0.4, 0.1), (1.0, -1.5), 0.0, rng)
+    for bmap, theta_empty in ((_published(_THREE_SIDES, rot_deg=(0.0, 8.0, 0.0)), True),
+                              (_published(_THREE_SIDES, shift_east_m=3.0), False)):
+        strict, relaxed = _sets_strict_and_relaxed(bmap, frame)
+        assert strict.status == "empty_set" and len(strict.matches) == 3
+        assert (strict.theta is None) is theta_empty  # which stage found the contradiction
+        assert relaxed.status == "ok" and relaxed.relaxed == 1 and len(relaxed.matches) == 3
+        assert _contains(relaxed, truth)
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -150,9 +193,19 @@ def test_truth_is_inside_the_set_in_random_scenes(seed):
     model, a prior containing the truth → the set contains the truth (or no facade was matched)."""
     scene = make_scene(np.random.default_rng(seed), PROFILE)
     fs = HybridPipeline(scene.published, PROFILE, _cfg().hybrid).feasible_set(scene.frame)
+    _check_sound(fs, scene, seed)
+
+
+def _check_sound(fs, scene, seed) -> None:
+    """What every scene of the box world must give: never an empty set (the assumptions hold, so an empty set
+    is a wrong one); ``ok`` → the set contains the truth; ``no_facades`` → no match, the prior box."""
     assert fs.status in ("ok", "no_facades"), f"seed {seed}: {fs.status}"
     if fs.status == "ok":
         assert _contains(fs, scene.truth), f"seed {seed}: truth outside the set"
+    else:
+        p = scene.frame.prior
+        assert len(fs.matches) == 0, f"seed {seed}: no_facades with {len(fs.matches)} matches"
+        assert np.hypot(p.x - scene.truth.x, p.y - scene.truth.y) <= p.pos_radius_m, f"seed {seed}"
 
 
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -160,8 +213,21 @@ def test_truth_is_inside_the_set_in_random_scenes(seed):
 def test_paper_preset_also_contains_the_truth_with_rigorous_polygons(seed):
     scene = make_scene(np.random.default_rng(seed), PROFILE, n_buildings=5)
     fs = HybridPipeline(scene.published, PROFILE, _cfg("paper").hybrid).feasible_set(scene.frame)
-    if fs.status == "ok":
-        assert _contains(fs, scene.truth), f"seed {seed}"
+    _check_sound(fs, scene, seed)
+
+
+@pytest.mark.parametrize("preset,n_buildings", [("paper", 5), ("authors-code", 6)])
+def test_both_presets_localise_nearly_every_box_world(preset, n_buildings):
+    """The containment properties above accept ``no_facades``; this one says how often the method actually
+    localises: with 5–6 buildings 12–40 m around the sensor nearly every scene must be ``ok`` (measured:
+    40 / 40 seeds for both presets), and every scene is sound."""
+    statuses = []
+    for seed in range(30):
+        scene = make_scene(np.random.default_rng(seed), PROFILE, n_buildings=n_buildings)
+        fs = HybridPipeline(scene.published, PROFILE, _cfg(preset).hybrid).feasible_set(scene.frame)
+        _check_sound(fs, scene, seed)
+        statuses.append(fs.status)
+    assert statuses.count("ok") >= 27, statuses
 
 
 @pytest.mark.parametrize("seed", [3, 11])
