@@ -42,8 +42,11 @@ def test_label_map_has_the_seen_buildings(seq00):
 
 @pytest.mark.slow
 def test_extracted_lines_are_building_points_and_sets_hold_the_truth(seq00):
+    """docs/interval.md, 'Real KITTI scans': with map bounds ±0.5 m / ±5° every one of the 10 frames is ``ok``
+    and its set contains the true pose. (±5°, not ±3°: the outline simplification of the label map (0.3 m)
+    turns short edges by more than 3°, and at ±3° two frames' [θ] miss the true yaw — a bound the map does
+    not keep, so no containment is promised there.)"""
     cfg, crs, frames, labels = seq00
-    # the outline simplification of the label map (0.3 m) turns short edges by a few degrees
     bmap = label_map([f.scan.points for f in frames], labels, [f.truth for f in frames], crs,
                      pos_bound_m=0.5, angle_bound_deg=5.0)
     pipe = HybridPipeline(bmap, get_profile("hdl64"), cfg.hybrid)
@@ -60,5 +63,5 @@ def test_extracted_lines_are_building_points_and_sets_hold_the_truth(seq00):
     assert len(fractions) >= 20
     # most extracted lines are supported by building-labelled points
     assert np.mean(fractions >= 0.5) >= 0.9, fractions
-    assert ok >= 8
-    assert inside >= 0.9 * ok
+    assert ok == len(frames) == 10
+    assert inside == ok
