@@ -39,3 +39,12 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) results/paper
+
+# Re-measure the figures README.md and docs/*.md quote (benchmarks/check_docs.py; results/check_docs/*.json);
+# fails when one no longer holds within its tolerance. Not part of `make test`; the short form is for CI.
+.PHONY: check-docs check-docs-short
+check-docs: $(STAMP)
+	$(BIN)/python benchmarks/check_docs.py
+
+check-docs-short: $(STAMP)
+	$(BIN)/python benchmarks/check_docs.py --short

@@ -1,0 +1,365 @@
+"""``make check-docs``: re-measure the figures README.md and docs/*.md quote, and fail when one no longer holds.
+
+A documented figure is registered here as a :class:`Figure`: an id, the doc file that quotes it (which carries
+the marker ``<!-- check-docs: ID -->`` next to the figure), the function that measures it, and per form
+(``full``: what the docs quote; ``short``: a smaller sample for CI) the sample size and the :class:`Claim`
+(expected value, tolerance, direction). A run measures every selected figure, writes
+``results/check_docs/<form>.json`` (value, claim, verdict, seconds and the command of each figure) and exits 1
+when a claim fails or a marker is missing from its doc (or a doc names an unknown id).
+
+Usage::
+
+    .venv/bin/python benchmarks/check_docs.py              # full form (make check-docs)
+    .venv/bin/python benchmarks/check_docs.py --short      # short form (make check-docs-short)
+    .venv/bin/python benchmarks/check_docs.py --only interval.boxworld_containment --list
+
+Adding a figure: write a ``measure(n, work) -> dict`` (``n``: the form's sample size, ``work``: a scratch
+directory; return ``{"value": float, ...details}``), append a :class:`Figure` to :data:`FIGURES`, and put the
+marker next to the figure in its doc. Measurements share simulated drives through :func:`simulated_drive`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import re
+import shutil
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "results" / "check_docs"
+MARKER = re.compile(r"<!-- check-docs: ([\w.\-]+) -->")
+
+
+# ------------------------------------------------------------------------------------------------------
+# the registry's types
+# ------------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Claim:
+    """``value`` must be ≥ ``expected − tolerance`` (``at_least``), ≤ ``expected + tolerance`` (``at_most``)
+    or within ``expected ± tolerance`` (``near``)."""
+
+    expected: float
+    tolerance: float = 0.0
+    kind: str = "near"
+
+    def holds(self, value: float) -> bool:
+        if not np.isfinite(value):
+            return False
+        if self.kind == "at_least":
+            return value >= self.expected - self.tolerance
+        if self.kind == "at_most":
+            return value <= self.expected + self.tolerance
+        return abs(value - self.expected) <= self.tolerance
+
+    def text(self) -> str:
+        sym = {"at_least": "≥", "at_most": "≤", "near": "="}[self.kind]
+        tol = f" ± {self.tolerance:g}" if self.tolerance else ""
+        return f"{sym} {self.expected:g}{tol}"
+
+
+@dataclass(frozen=True)
+class Form:
+    """One form of a check: the sample size given to ``measure`` and the claim its value must meet."""
+
+    n: int
+    claim: Claim
+
+
+@dataclass(frozen=True)
+class Figure:
+    id: str
+    doc: str  # path relative to the repository
+    what: str  # the figure as the doc states it
+    unit: str
+    measure: Callable[[int, Path], dict[str, Any]]
+    full: Form
+    short: Form
+    part_of: str = ""  # several figures may come from one measurement (the first one's id)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+# ------------------------------------------------------------------------------------------------------
+# shared pieces of the measurements
+# ------------------------------------------------------------------------------------------------------
+def _tests_module(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "tests" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def simulated_drive(work: Path, frames: int, seed: int, map_error: str = "osm", sensor: str = "hdl64") -> Path:
+    """A procedural-city drive (``hybridloc simulate --procedural --frames F --map-error E --seed S``),
+    simulated once per check-docs run into ``work``."""
+    from hybridloc_cli.config.simulation import load_simulation_config
+    from hybridloc_cli.simulation import simulate
+
+    d = work / f"drive-{map_error}-{sensor}-f{frames}-s{seed}"
+    if not (d / "scenario.yaml").exists():
+        if d.exists():
+            shutil.rmtree(d)
+        cfg = load_simulation_config(None, {"frames": frames, "seed": seed, "map_error.model": map_error,
+                                            "sensor": sensor})
+        simulate(cfg, d)
+    return d
+
+
+def hybrid_metrics(dataset: Path, out: Path, config: Path | None = None, **overrides: Any):
+    """``hybridloc run DATASET --methods hybrid`` (with config overrides) then ``hybridloc eval``: the
+    hybrid method's :class:`~hybridloc_cli.evaluation.metrics.MethodMetrics`."""
+    from hybridloc_cli.config import load_config
+    from hybridloc_cli.evaluation.metrics import evaluate
+    from hybridloc_cli.evaluation.runner import run
+
+    if out.exists():
+        shutil.rmtree(out)
+    run(dataset, load_config(config, overrides), out, methods=["hybrid"])
+    return evaluate(out).methods["hybrid"]
+
+
+_memo: dict[tuple, dict[str, Any]] = {}
+
+
+def _memoised(fn: Callable[[int, Path], dict[str, Any]]) -> Callable[[int, Path], dict[str, Any]]:
+    def wrapped(n: int, work: Path) -> dict[str, Any]:
+        key = (fn.__name__, n, str(work))
+        if key not in _memo:
+            _memo[key] = fn(n, work)
+        return _memo[key]
+
+    wrapped.__name__ = fn.__name__
+    return wrapped
+
+
+# ------------------------------------------------------------------------------------------------------
+# measurements
+# ------------------------------------------------------------------------------------------------------
+def boxworld_containment(n: int, work: Path) -> dict[str, Any]:
+    """Share (%) of ``n`` random box worlds (tests/boxworld.py, seeds 0…n−1, default configuration) whose set
+    contains the truth."""
+    from shapely.geometry import Point, Polygon
+
+    from hybridloc_cli.config import RunConfig
+    from hybridloc_cli.methods.hybrid.localizer import HybridPipeline
+    from hybridloc_cli.sensors import get_profile
+
+    bw = _tests_module("boxworld")
+    profile = get_profile("hdl64")
+    cfg = RunConfig().hybrid
+    inside, statuses = [], {}
+    for seed in range(n):
+        scene = bw.make_scene(np.random.default_rng(seed), profile)
+        fs = HybridPipeline(scene.published, profile, cfg).feasible_set(scene.frame)
+        statuses[fs.status] = statuses.get(fs.status, 0) + 1
+        ok = fs.status == "ok" and Polygon(fs.polygon + fs.origin).distance(
+            Point(scene.truth.x, scene.truth.y)) <= 1e-3 and bool(fs.theta.contains(scene.truth.yaw))
+        inside.append(ok)
+    misses = [s for s, ok in enumerate(inside) if not ok]
+    return {"value": 100.0 * float(np.mean(inside)), "scenes": n, "statuses": statuses, "seeds_missed": misses}
+
+
+GROUND_BAND_SEEDS = (7, 8, 9)
+
+
+@_memoised
+def ground_band(n: int, work: Path) -> dict[str, Any]:
+    """Containment (%) of hybrid on ``n`` drives (60 frames each, procedural city with clutter, ``osm`` map
+    error, seeds 7, 8, 9 …) with the default height band and with ``hybrid.ground_band_m: [1.8, 3.5]``."""
+    per = {"default": [], "above_cars": []}
+    for seed in GROUND_BAND_SEEDS[:n]:
+        d = simulated_drive(work, 60, seed)
+        per["default"].append(hybrid_metrics(d, work / f"gb-default-{seed}").containment_pct)
+        per["above_cars"].append(
+            hybrid_metrics(d, work / f"gb-above-{seed}", **{"hybrid.ground_band_m": [1.8, 3.5]}).containment_pct)
+    return {k: {"mean": float(np.mean(v)), "std": float(np.std(v)), "per_drive": v} for k, v in per.items()}
+
+
+def ground_band_default(n: int, work: Path) -> dict[str, Any]:
+    r = ground_band(n, work)
+    return {"value": r["default"]["mean"], **r}
+
+
+def ground_band_above_cars(n: int, work: Path) -> dict[str, Any]:
+    r = ground_band(n, work)
+    return {"value": r["above_cars"]["mean"], **r}
+
+
+@_memoised
+def polygon_modes(n: int, work: Path) -> dict[str, Any]:
+    """Containment (%) of the rigorous and the paper polygon constructions on the first ``n`` frames of the
+    procedural ``osm`` drive of seed 7 (``simulate --procedural --frames n --map-error osm --seed 7``)."""
+    d = simulated_drive(work, n, 7)
+    out = {}
+    for mode in ("rigorous", "paper"):
+        m = hybrid_metrics(d, work / f"poly-{mode}-{n}", **{"hybrid.polygon_mode": mode})
+        out[mode] = {"containment_pct": m.containment_pct, "frames": m.frames, "empty_set": m.frames_empty_set}
+    return out
+
+
+def polygon_rigorous(n: int, work: Path) -> dict[str, Any]:
+    r = polygon_modes(n, work)
+    return {"value": r["rigorous"]["containment_pct"], **r}
+
+
+def polygon_paper(n: int, work: Path) -> dict[str, Any]:
+    r = polygon_modes(n, work)
+    return {"value": r["paper"]["containment_pct"], **r}
+
+
+@_memoised
+def relaxation(n: int, work: Path) -> dict[str, Any]:
+    """Containment (%) of hybrid with ``hybrid.relax_one_match`` off and on over the first ``n`` frames of
+    ``make reproduce``'s Table III drive (``hybridloc reproduce --frames n``, scenario
+    ``kaiserslautern_kitti_osm``, or its procedural stand-in without the OSM file)."""
+    from hybridloc_cli.evaluation.metrics import evaluate
+    from hybridloc_cli.evaluation.reproduce import CONFIGS_DIR, KAISERSLAUTERN_OSM, reproduce
+    from hybridloc_cli.paths import data_root
+
+    rep = work / f"reproduce-{n}"
+    root = data_root()
+    have_osm = root is not None and (root / KAISERSLAUTERN_OSM).is_file()
+    sc = "kaiserslautern_kitti_osm" if have_osm else "procedural_kitti_osm"
+    reproduce(rep, frames=n, scenarios=[sc], _methods=["hybrid"], _plots=False, console_warnings=False)
+    data = rep / sc / "data"
+    on = evaluate(rep / sc / "results").methods["hybrid"]  # reproduce's own run: the default (relaxation on)
+    off = hybrid_metrics(data, work / f"relax-off-{n}", CONFIGS_DIR / "paper_kitti_osm.yaml",
+                         **{"hybrid.relax_one_match": False})
+    return {"scenario": sc, "frames": on.frames, "on": on.containment_pct, "off": off.containment_pct,
+            "empty_set_off": off.frames_empty_set, "empty_set_on": on.frames_empty_set}
+
+
+def relaxation_on(n: int, work: Path) -> dict[str, Any]:
+    r = relaxation(n, work)
+    return {"value": r["on"], **r}
+
+
+def relaxation_gain(n: int, work: Path) -> dict[str, Any]:
+    r = relaxation(n, work)
+    return {"value": r["on"] - r["off"], **r}
+
+
+# ------------------------------------------------------------------------------------------------------
+# the registry
+# ------------------------------------------------------------------------------------------------------
+FIGURES: tuple[Figure, ...] = (
+    Figure("interval.boxworld_containment", "docs/interval.md",
+           "300 of 300 random box worlds contain the truth (default configuration)", "%",
+           boxworld_containment, Form(300, Claim(100.0, 0.0, "at_least")), Form(60, Claim(100.0, 0.0, "at_least"))),
+    Figure("interval.relaxation_on", "docs/interval.md",
+           "relaxation on: 99.7 % (299 / 300) of the Table III drive's sets contain the truth", "%",
+           relaxation_on, Form(300, Claim(99.7, 0.5, "at_least")), Form(60, Claim(99.7, 2.0, "at_least"))),
+    Figure("interval.relaxation_gain", "docs/interval.md",
+           "relaxation off → on gains containment on the Table III drive (97.3 → 99.0 % when introduced)",
+           "percentage points", relaxation_gain, Form(300, Claim(0.0, 0.0, "at_least")),
+           Form(60, Claim(0.0, 0.0, "at_least")), part_of="interval.relaxation_on"),
+    Figure("interval.polygon_rigorous", "docs/interval.md",
+           "rigorous polygons: the sets of the seed-7 osm drive's frames contain the truth", "%",
+           polygon_rigorous, Form(300, Claim(100.0, 0.0, "at_least")), Form(60, Claim(96.7, 0.0, "at_least"))),
+    Figure("interval.polygon_paper", "docs/interval.md",
+           "paper polygons: fewer sets contain the truth (255 / 300 = 85 %)", "%",
+           polygon_paper, Form(300, Claim(85.0, 3.0)), Form(60, Claim(55.0, 10.0)),
+           part_of="interval.polygon_rigorous"),
+    Figure("simulation.ground_band_default", "docs/simulation.md",
+           "default height band: containment on 60-frame osm drives with clutter (75 %)", "%",
+           ground_band_default, Form(3, Claim(75.0, 5.0)), Form(1, Claim(75.0, 5.0))),
+    Figure("simulation.ground_band_above_cars", "docs/simulation.md",
+           "height band [1.8, 3.5] m (above the cars): containment on the same drives (100 %)", "%",
+           ground_band_above_cars, Form(3, Claim(100.0, 0.0, "at_least")), Form(1, Claim(100.0, 0.0, "at_least")),
+           part_of="simulation.ground_band_default"),
+)
+
+
+# ------------------------------------------------------------------------------------------------------
+# running the checks
+# ------------------------------------------------------------------------------------------------------
+def check_markers(figures=FIGURES) -> list[str]:
+    """Problems with the doc markers: a registered figure whose doc lacks its marker, a marker naming no
+    registered figure."""
+    problems = []
+    ids = {f.id for f in FIGURES}
+    for f in figures:
+        text = (ROOT / f.doc).read_text(encoding="utf-8")
+        if f"<!-- check-docs: {f.id} -->" not in text:
+            problems.append(f"{f.doc}: no marker <!-- check-docs: {f.id} --> next to the figure")
+    for doc in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+        for m in MARKER.finditer(doc.read_text(encoding="utf-8")):
+            if m.group(1) not in ids:
+                problems.append(f"{doc.relative_to(ROOT)}: marker {m.group(1)!r} names no registered figure")
+    return problems
+
+
+def run_checks(short: bool, only: list[str] | None = None, out: Path = OUT,
+               echo: Callable[[str], None] = print) -> dict[str, Any]:
+    form_name = "short" if short else "full"
+    figures = [f for f in FIGURES if not only or f.id in only or f.part_of in only]
+    unknown = sorted(set(only or ()) - {f.id for f in FIGURES})
+    if unknown:
+        raise SystemExit(f"Error: --only: unknown figure id(s) {', '.join(unknown)}; known: "
+                         + ", ".join(f.id for f in FIGURES))
+    work = out / f"work-{form_name}"
+    if work.exists():
+        shutil.rmtree(work)
+    work.mkdir(parents=True)
+    rows = []
+    t_all = time.perf_counter()
+    for f in figures:
+        form = f.short if short else f.full
+        t0 = time.perf_counter()
+        try:
+            res = f.measure(form.n, work)
+            value, error = float(res.pop("value")), None
+        except Exception as exc:  # noqa: BLE001 - a measurement that crashes is a failed check, reported
+            res, value, error = {}, float("nan"), f"{type(exc).__name__}: {exc}"
+        ok = error is None and form.claim.holds(value)
+        rows.append({
+            "id": f.id, "doc": f.doc, "what": f.what, "unit": f.unit, "form": form_name, "n": form.n,
+            "value": value, "claim": form.claim.text(), "expected": form.claim.expected,
+            "tolerance": form.claim.tolerance, "kind": form.claim.kind, "passed": ok, "error": error,
+            "seconds": time.perf_counter() - t0, "details": res,
+            "command": f"benchmarks/check_docs.py{' --short' if short else ''} --only {f.part_of or f.id}",
+        })
+        echo(f"{'ok  ' if ok else 'FAIL'} {f.id}: {value:.4g} {f.unit} (claim {form.claim.text()}, n = {form.n})"
+             + (f" — {error}" if error else "") + f"  [{rows[-1]['seconds']:.0f} s]")
+    markers = check_markers(figures)
+    for p in markers:
+        echo(f"FAIL marker: {p}")
+    result = {"form": form_name, "seconds": time.perf_counter() - t_all, "figures": rows, "marker_problems": markers,
+              "passed": all(r["passed"] for r in rows) and not markers}
+    out.mkdir(parents=True, exist_ok=True)
+    name = form_name if not only else f"{form_name}-only"
+    (out / f"{name}.json").write_text(json.dumps(result, indent=2, default=float) + "\n", encoding="utf-8")
+    shutil.rmtree(work, ignore_errors=True)
+    echo(f"check-docs ({form_name}): {sum(r['passed'] for r in rows)} / {len(rows)} figures hold"
+         f"{', marker problems: ' + str(len(markers)) if markers else ''}; {result['seconds']:.0f} s → "
+         f"{(out / f'{name}.json').relative_to(ROOT) if out.is_relative_to(ROOT) else out / f'{name}.json'}")
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--short", action="store_true", help="the short form (CI): smaller samples")
+    ap.add_argument("--only", help="comma-separated figure ids")
+    ap.add_argument("--list", action="store_true", help="list the registered figures and exit")
+    ap.add_argument("--out", type=Path, default=OUT, help=f"results directory (default {OUT.relative_to(ROOT)})")
+    a = ap.parse_args(argv)
+    if a.list:
+        for f in FIGURES:
+            print(f"{f.id:40} {f.doc:22} full n={f.full.n} {f.full.claim.text():14} short n={f.short.n} "
+                  f"{f.short.claim.text():14} {f.what}")
+        return 0
+    only = [s.strip() for s in a.only.split(",") if s.strip()] if a.only else None
+    return 0 if run_checks(a.short, only, a.out)["passed"] else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
