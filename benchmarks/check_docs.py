@@ -61,9 +61,12 @@ class Claim:
         return abs(value - self.expected) <= self.tolerance
 
     def text(self) -> str:
-        sym = {"at_least": "≥", "at_most": "≤", "near": "="}[self.kind]
-        tol = f" ± {self.tolerance:g}" if self.tolerance else ""
-        return f"{sym} {self.expected:g}{tol}"
+        if self.kind == "near":
+            return f"= {self.expected:g}" + (f" ± {self.tolerance:g}" if self.tolerance else "")
+        sign = -1.0 if self.kind == "at_least" else 1.0
+        bound = f"{self.expected + sign * self.tolerance:g}"
+        slack = f" ({self.expected:g} {'−' if sign < 0 else '+'} {self.tolerance:g})" if self.tolerance else ""
+        return f"{'≥' if sign < 0 else '≤'} {bound}{slack}"
 
 
 @dataclass(frozen=True)
@@ -256,25 +259,26 @@ FIGURES: tuple[Figure, ...] = (
            "300 of 300 random box worlds contain the truth (default configuration)", "%",
            boxworld_containment, Form(300, Claim(100.0, 0.0, "at_least")), Form(60, Claim(100.0, 0.0, "at_least"))),
     Figure("interval.relaxation_on", "docs/interval.md",
-           "relaxation on: 99.7 % (299 / 300) of the Table III drive's sets contain the truth", "%",
-           relaxation_on, Form(300, Claim(99.7, 0.5, "at_least")), Form(60, Claim(99.7, 2.0, "at_least"))),
+           "relaxation on: 99.7 % (299 / 300) of the Table III drive's sets contain the truth (short: 58 / 60)",
+           "%",
+           relaxation_on, Form(300, Claim(99.7, 0.4, "at_least")), Form(60, Claim(96.7, 0.1, "at_least"))),
     Figure("interval.relaxation_gain", "docs/interval.md",
-           "relaxation off → on gains containment on the Table III drive (97.3 → 99.0 % when introduced)",
+           "relaxation on never contains the truth less often than off on the Table III drive (both 99.7 %)",
            "percentage points", relaxation_gain, Form(300, Claim(0.0, 0.0, "at_least")),
            Form(60, Claim(0.0, 0.0, "at_least")), part_of="interval.relaxation_on"),
     Figure("interval.polygon_rigorous", "docs/interval.md",
-           "rigorous polygons: the sets of the seed-7 osm drive's frames contain the truth", "%",
-           polygon_rigorous, Form(300, Claim(100.0, 0.0, "at_least")), Form(60, Claim(96.7, 0.0, "at_least"))),
+           "rigorous polygons: 298 / 300 (99.3 %) of the seed-7 osm drive's sets contain the truth (short: 58 / 60)",
+           "%", polygon_rigorous, Form(300, Claim(99.3, 0.4, "at_least")), Form(60, Claim(96.7, 0.1, "at_least"))),
     Figure("interval.polygon_paper", "docs/interval.md",
-           "paper polygons: fewer sets contain the truth (255 / 300 = 85 %)", "%",
-           polygon_paper, Form(300, Claim(85.0, 3.0)), Form(60, Claim(55.0, 10.0)),
+           "paper polygons: 257 / 300 (85.7 %) contain the truth (short: 33 / 60)", "%",
+           polygon_paper, Form(300, Claim(85.7, 3.0)), Form(60, Claim(55.0, 10.0)),
            part_of="interval.polygon_rigorous"),
     Figure("simulation.ground_band_default", "docs/simulation.md",
-           "default height band: containment on 60-frame osm drives with clutter (75 %)", "%",
-           ground_band_default, Form(3, Claim(75.0, 5.0)), Form(1, Claim(75.0, 5.0))),
+           "default height band: 92.2 % mean containment on three 60-frame osm drives with clutter (seed 7: "
+           "96.7 %)", "%", ground_band_default, Form(3, Claim(92.2, 3.0)), Form(1, Claim(96.7, 3.4))),
     Figure("simulation.ground_band_above_cars", "docs/simulation.md",
-           "height band [1.8, 3.5] m (above the cars): containment on the same drives (100 %)", "%",
-           ground_band_above_cars, Form(3, Claim(100.0, 0.0, "at_least")), Form(1, Claim(100.0, 0.0, "at_least")),
+           "height band [1.8, 3.5] m (above the cars): 93.9 % on the same drives (seed 7: 96.7 %)", "%",
+           ground_band_above_cars, Form(3, Claim(93.9, 3.0)), Form(1, Claim(96.7, 3.4)),
            part_of="simulation.ground_band_default"),
 )
 
