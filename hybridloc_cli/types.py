@@ -14,14 +14,9 @@ from typing import Any
 
 import numpy as np
 
+from .geometry.se2 import wrap_angle  # noqa: F401 - re-exported: the one definition is in geometry.se2
+
 STATUSES = ("ok", "no_facades", "empty_set", "failed")
-
-
-def wrap_angle(a):
-    """Wrap angles (radians, scalar or array) to (−π, π]."""
-    w = np.mod(np.asarray(a, dtype=float) + np.pi, 2.0 * np.pi) - np.pi
-    w = np.where(w <= -np.pi, w + 2.0 * np.pi, w)
-    return float(w) if np.ndim(w) == 0 else w
 
 
 def _check_array(name: str, arr: np.ndarray, ndim: int, last: int | None = None) -> None:

@@ -16,6 +16,7 @@ from test_datasets_fixtures import (
 from hybridloc_cli.config import build_config
 from hybridloc_cli.datasets import dataset_crs, detect, kitti, open_dataset
 from hybridloc_cli.errors import DatasetError
+from hybridloc_cli.geometry import se2
 from hybridloc_cli.maps.projection import meridian_convergence
 from hybridloc_cli.types import wrap_angle
 
@@ -90,7 +91,7 @@ def test_raw_odometry_is_the_lidar_motion(tmp_path):
     rows, t = oxts_rows(4, v=10.0, w=0.3)
     ds = _open(write_kitti_raw(tmp_path, rows, t))
     truth = np.array([[f.truth.x, f.truth.y, f.truth.yaw] for f in ds])
-    rel = kitti.se2_compose(kitti.se2_inverse(truth[:-1]), truth[1:])
+    rel = se2.between(truth[:-1], truth[1:])
     odo = np.array([ds[i].odometry.delta for i in range(1, 4)])
     assert ds[0].odometry is None
     # grid metres are k ≈ 0.9996 ground metres: 0.4 mm per 1 m step

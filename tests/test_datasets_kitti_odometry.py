@@ -14,6 +14,7 @@ from test_datasets_fixtures import TR_00, car_poses_cam0, write_kitti_odometry
 from hybridloc_cli.config import build_config, load_config
 from hybridloc_cli.datasets import dataset_crs, detect, kitti, open_dataset
 from hybridloc_cli.errors import ConfigError, DatasetError
+from hybridloc_cli.geometry import se2
 from hybridloc_cli.maps.projection import grid_yaw, scale_factor, to_map, to_wgs84
 from hybridloc_cli.types import wrap_angle
 
@@ -162,11 +163,11 @@ def test_odometry_noise_model_statistics():
     rng = np.random.default_rng(1)
     n = 20_000
     delta = np.tile([1.0, 0.0, 0.0], (n, 1))
-    out = kitti.add_odometry_noise(delta, (0.0, 0.0, 0.01, 0.0), rng.standard_normal((n, 3)))
+    out = se2.perturb_odometry(delta, (0.0, 0.0, 0.01, 0.0), rng.standard_normal((n, 3)))
     # pure translation noise: σ_trans = √α3 · 1 m = 0.1 m, no rotation
     assert np.std(np.hypot(out[:, 0], out[:, 1])) == pytest.approx(0.1, rel=0.03)
     assert np.abs(out[:, 2]).max() == 0.0
-    back = kitti.add_odometry_noise(
+    back = se2.perturb_odometry(
         np.tile([-1.0, 0.0, np.pi], (n, 1)), (0.01, 0.0, 0.0, 0.0), rng.standard_normal((n, 3))
     )
     # reversing is not a half turn of rotation noise
@@ -235,7 +236,7 @@ def test_real_seq00_odometry_follows_the_ground_truth(seq00_config, real_data):
     pose = np.zeros(3)
     track = [pose]
     for i in range(1, 10):
-        pose = kitti.se2_compose(pose, ds[i].odometry.delta)
+        pose = se2.compose(pose, ds[i].odometry.delta)
         track.append(pose)
     track = np.array(track)
     assert np.abs(track[:, :2] - want[:, :2]).max() < 1e-3

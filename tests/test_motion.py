@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from hybridloc_cli.config.methods import MotionConfig
+from hybridloc_cli.geometry.se2 import between
 from hybridloc_cli.methods.motion import (
     compose,
     fuse_yaw_rate,
     increment_covariance,
     odometry_controls,
     propagate_odometry,
-    relative,
     sample_odometry,
 )
 from hybridloc_cli.types import wrap_angle
@@ -102,7 +102,7 @@ def test_compose_and_relative_are_inverse():
     rng = np.random.default_rng(0)
     a = np.c_[rng.uniform(-50, 50, (20, 2)), rng.uniform(-np.pi, np.pi, 20)]
     b = np.c_[rng.uniform(-50, 50, (20, 2)), rng.uniform(-np.pi, np.pi, 20)]
-    d = relative(b, a)
+    d = between(a, b)
     np.testing.assert_allclose(compose(a, d)[:, :2], b[:, :2], atol=1e-9)
     np.testing.assert_allclose(wrap_angle(compose(a, d)[:, 2] - b[:, 2]), 0.0, atol=1e-12)
 

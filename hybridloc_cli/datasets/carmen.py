@@ -52,7 +52,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DatasetError
-from ..types import Frame, Odometry, Pose2, Prior, Scan, wrap_angle
+from ..geometry.se2 import between as relative_motion  # the increment p1 in p0's frame
+from ..geometry.se2 import perturb_odometry, wrap_angle
+from ..types import Frame, Odometry, Pose2, Prior, Scan
 from .base import Dataset, DatasetInfo
 
 log = logging.getLogger(__name__)
@@ -346,15 +348,6 @@ def read_laser_log(path: str | Path) -> LaserLog:
 # ------------------------------------------------------------------------------------------------------
 # odometry from reference poses
 # ------------------------------------------------------------------------------------------------------
-def relative_motion(p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
-    """Pose p1 in the frame of p0: (dx m, dy m, dyaw rad); p0, p1 (..., 3)."""
-    p0 = np.asarray(p0, dtype=float)
-    p1 = np.asarray(p1, dtype=float)
-    c, s = np.cos(p0[..., 2]), np.sin(p0[..., 2])
-    dx, dy = p1[..., 0] - p0[..., 0], p1[..., 1] - p0[..., 1]
-    return np.stack([c * dx + s * dy, -s * dx + c * dy, wrap_angle(p1[..., 2] - p0[..., 2])], axis=-1)
-
-
 def noisy_odometry(delta: np.ndarray, alphas, rng: np.random.Generator) -> np.ndarray:
     """Perturb a relative motion (dx, dy, dyaw) with the odometry motion model's noise.
 
@@ -362,20 +355,7 @@ def noisy_odometry(delta: np.ndarray, alphas, rng: np.random.Generator) -> np.nd
     ``α1·rot² + α2·trans²`` (rotations) and ``α3·trans² + α4·(rot1² + rot2²)`` (translation), the
     variance form of Thrun et al., *Probabilistic Robotics*, Table 5.6 (nav2's ``DifferentialMotionModel``).
     """
-    dx, dy, dth = (float(v) for v in delta)
-    a1, a2, a3, a4 = (float(a) for a in alphas)
-    trans = np.hypot(dx, dy)
-    rot1 = np.arctan2(dy, dx) if trans > 1e-6 else 0.0
-    rot2 = wrap_angle(dth - rot1)
-    # near-reverse motion: treat as backward translation (as nav2 does) so that rot1 stays small
-    if abs(rot1) > np.pi / 2 and trans > 1e-6:
-        rot1 = wrap_angle(rot1 - np.pi)
-        rot2 = wrap_angle(dth - rot1)
-        trans = -trans
-    r1 = rot1 - rng.normal(0.0, np.sqrt(a1 * rot1**2 + a2 * trans**2))
-    t = trans - rng.normal(0.0, np.sqrt(a3 * trans**2 + a4 * (rot1**2 + rot2**2)))
-    r2 = rot2 - rng.normal(0.0, np.sqrt(a1 * rot2**2 + a2 * trans**2))
-    return np.array([t * np.cos(r1), t * np.sin(r1), wrap_angle(r1 + r2)])
+    return perturb_odometry(np.asarray(delta, dtype=float), alphas, -rng.standard_normal(3))
 
 
 def random_prior(truth: np.ndarray, pos_radius_m: float, yaw_radius_rad: float, rng: np.random.Generator):

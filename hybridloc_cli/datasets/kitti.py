@@ -38,6 +38,7 @@ from scipy.optimize import minimize_scalar
 from scipy.spatial.transform import Rotation
 
 from ..errors import ConfigError, DatasetError, PriorError
+from ..geometry.se2 import compose, inverse, perturb_odometry, wrap_angle
 from ..maps.projection import (
     geographic_heading,
     grid_yaw,
@@ -47,7 +48,7 @@ from ..maps.projection import (
     to_wgs84,
     utm_crs_for,
 )
-from ..types import Frame, Odometry, Pose2, Prior, Scan, wrap_angle
+from ..types import Frame, Odometry, Pose2, Prior, Scan
 from .base import Dataset, DatasetInfo
 from .priors import dataset_priors, frame_range
 
@@ -60,30 +61,7 @@ _POINT_BYTES = 16  # KITTI .bin: x, y, z, reflectance as float32
 
 
 # ----------------------------------------------------------------------------------------------------
-# SE(2) helpers, vectorised over rows (x m, y m, yaw rad)
-
-
-def se2_compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a ⊕ b for (..., 3) poses: b expressed in a's frame, result in a's parent frame."""
-    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
-    return np.stack(
-        [
-            a[..., 0] + c * b[..., 0] - s * b[..., 1],
-            a[..., 1] + s * b[..., 0] + c * b[..., 1],
-            wrap_angle(a[..., 2] + b[..., 2]),
-        ],
-        axis=-1,
-    )
-
-
-def se2_inverse(a: np.ndarray) -> np.ndarray:
-    """⊖a for (..., 3) poses."""
-    a = np.asarray(a, dtype=float)
-    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
-    return np.stack(
-        [-c * a[..., 0] - s * a[..., 1], s * a[..., 0] - c * a[..., 1], wrap_angle(-a[..., 2])], axis=-1
-    )
+# planar poses from homogeneous transforms (composition etc.: geometry.se2)
 
 
 def se2_from_matrix(T: np.ndarray) -> np.ndarray:
@@ -265,41 +243,8 @@ def oxts_odometry(
     b = np.where(small, th / 2.0, (1.0 - np.cos(th_safe)) / th_safe)
     d_imu = np.stack([(a * vx - b * vy) * dt, (b * vx + a * vy) * dt, th], axis=1)
     C = imu_in_velo_2d(T_velo_imu)
-    out[1:] = se2_compose(se2_compose(C, d_imu), se2_inverse(C))
+    out[1:] = compose(compose(C, d_imu), inverse(C))
     return out
-
-
-def add_odometry_noise(delta: np.ndarray, alphas: Sequence[float], normals: np.ndarray) -> np.ndarray:
-    """Perturb planar motions with the odometry motion model (Thrun et al., *Probabilistic Robotics* Table
-    5.6; nav2 AMCL's ``sample_motion_model_odometry``).
-
-    Each motion is decomposed into rot1 = atan2(dy, dx), trans = ‖(dx, dy)‖, rot2 = dyaw − rot1 and perturbed
-    by zero-mean Gaussians of standard deviation √(α1 rot1² + α2 trans²), √(α3 trans² + α4 (rot1² + rot2²)),
-    √(α1 rot2² + α2 trans²) (rot1 taken modulo π, so reversing is not a half turn of noise).
-
-    Parameters
-    ----------
-    delta
-        (N, 3) true motions (m, m, rad) in the previous frame; NaN rows stay NaN.
-    alphas
-        α1..α4 (rad²/rad², rad²/m², m²/m², m²/rad²).
-    normals
-        (N, 3) standard normal samples (drawn once per run from the seeded generator).
-    """
-    a1, a2, a3, a4 = (float(a) for a in alphas)
-    delta = np.asarray(delta, dtype=float)
-    trans = np.hypot(delta[:, 0], delta[:, 1])
-    rot1 = np.where(trans > 1e-6, np.arctan2(delta[:, 1], delta[:, 0]), 0.0)
-    rot2 = wrap_angle(delta[:, 2] - rot1)
-    r1 = np.minimum(np.abs(wrap_angle(rot1)), np.abs(wrap_angle(rot1 - np.pi)))
-    r2 = np.minimum(np.abs(rot2), np.abs(wrap_angle(rot2 - np.pi)))
-    s1 = np.sqrt(a1 * r1**2 + a2 * trans**2)
-    st = np.sqrt(a3 * trans**2 + a4 * (r1**2 + r2**2))
-    s2 = np.sqrt(a1 * r2**2 + a2 * trans**2)
-    rot1n = rot1 + s1 * normals[:, 0]
-    transn = trans + st * normals[:, 1]
-    rot2n = rot2 + s2 * normals[:, 2]
-    return np.stack([transn * np.cos(rot1n), transn * np.sin(rot1n), wrap_angle(rot1n + rot2n)], axis=1)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -907,7 +852,7 @@ class KittiOdometryDataset(KittiDataset):
             d[1:] = se2_from_matrix(_rigid_inverse(T_rel[:-1]) @ T_rel[1:])
             self.true_odometry = d
             normals = rng_odom.standard_normal((len(stems), 3))
-            self._odom = add_odometry_noise(d, dcfg.odometry_noise, normals)
+            self._odom = perturb_odometry(d, dcfg.odometry_noise, normals)
             self._odom_dt = np.concatenate([[np.nan], np.diff(self._t)])
         csv = None if config.prior.path is None else Path(config.prior.path)
         self._load_priors(config, rng_prior, csv)

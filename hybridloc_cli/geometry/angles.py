@@ -23,16 +23,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from .interval import Interval
+from .se2 import wrap_angle
 
 TWO_PI = 2.0 * np.pi
 ANGLE_SLACK = 1e-13
 
 
-def wrap_pi(a):
-    """Wrap to (−π, π]."""
-    w = np.mod(np.asarray(a, dtype=float) + np.pi, TWO_PI) - np.pi
-    w = np.where(w <= -np.pi, w + TWO_PI, w)
-    return float(w) if np.ndim(w) == 0 else w
+#: wrap to (−π, π] (the one definition is :func:`hybridloc_cli.geometry.se2.wrap_angle`)
+wrap_pi = wrap_angle
 
 
 @dataclass(frozen=True)

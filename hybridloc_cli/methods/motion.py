@@ -22,97 +22,16 @@ the odometry increment first.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
-from ..types import wrap_angle
-
-#: below this translation (m) the direction of travel is undefined and δrot1 is set to 0
-MIN_TRANSLATION_M = 1e-3
-
-
-@dataclass(frozen=True)
-class OdometryControls:
-    """An odometry increment as (δrot1, δtrans, δrot2) with the noise variances of each (rad², m², rad²)."""
-
-    rot1: float
-    trans: float
-    rot2: float
-    var_rot1: float
-    var_trans: float
-    var_rot2: float
-
-
-def odometry_controls(delta: np.ndarray, alphas: Sequence[float]) -> OdometryControls:
-    """Split an odometry increment into rotation–translation–rotation and its noise variances.
-
-    Parameters
-    ----------
-    delta
-        (3,) motion (dx m, dy m, dyaw rad) in the previous robot frame.
-    alphas
-        (α1, α2, α3, α4) of :class:`~hybridloc_cli.config.methods.MotionConfig`.
-
-    Returns
-    -------
-    OdometryControls
-        δrot1, δtrans, δrot2 (rad, m, rad) and their variances (Thrun et al. 2005, Table 5.6).
-    """
-    a1, a2, a3, a4 = (float(a) for a in alphas)
-    dx, dy, dyaw = (float(v) for v in np.asarray(delta, dtype=float))
-    trans = float(np.hypot(dx, dy))
-    rot1 = float(np.arctan2(dy, dx)) if trans >= MIN_TRANSLATION_M else 0.0
-    rot2 = float(wrap_angle(dyaw - rot1))
-    # backward motion: noise from the angle to the nearest of 0 and π (nav2_amcl)
-    r1n = min(abs(wrap_angle(rot1)), abs(wrap_angle(rot1 - np.pi)))
-    r2n = min(abs(wrap_angle(rot2)), abs(wrap_angle(rot2 - np.pi)))
-    return OdometryControls(
-        rot1=rot1,
-        trans=trans,
-        rot2=rot2,
-        var_rot1=a1 * r1n**2 + a2 * trans**2,
-        var_trans=a3 * trans**2 + a4 * (r1n**2 + r2n**2),
-        var_rot2=a1 * r2n**2 + a2 * trans**2,
-    )
-
-
-def compose(poses: np.ndarray, delta: np.ndarray) -> np.ndarray:
-    """Pose composition ``pose ⊕ delta``.
-
-    Parameters
-    ----------
-    poses
-        (N, 3) or (3,) poses (x m, y m, yaw rad) in the map frame.
-    delta
-        (N, 3) or (3,) increments (dx, dy, dyaw) in each pose's own frame.
-
-    Returns
-    -------
-    numpy.ndarray
-        Poses of the same shape as the broadcast of the inputs, yaw wrapped to (−π, π].
-    """
-    p = np.asarray(poses, dtype=float)
-    d = np.asarray(delta, dtype=float)
-    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
-    out = np.empty(np.broadcast_shapes(p.shape, d.shape))
-    out[..., 0] = p[..., 0] + c * d[..., 0] - s * d[..., 1]
-    out[..., 1] = p[..., 1] + s * d[..., 0] + c * d[..., 1]
-    out[..., 2] = wrap_angle(p[..., 2] + d[..., 2])
-    return out
-
-
-def relative(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The increment ``a ⊖ b`` from pose ``b`` to pose ``a`` in ``b``'s frame ((…, 3) → (…, 3))."""
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
-    c, s = np.cos(b[..., 2]), np.sin(b[..., 2])
-    dx, dy = a[..., 0] - b[..., 0], a[..., 1] - b[..., 1]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = c * dx + s * dy
-    out[..., 1] = -s * dx + c * dy
-    out[..., 2] = wrap_angle(a[..., 2] - b[..., 2])
-    return out
+from ..geometry.se2 import (  # noqa: F401 - the model's pieces live in geometry.se2, re-exported here
+    MIN_TRANSLATION_M,
+    OdometryControls,
+    compose,
+    odometry_controls,
+    wrap_angle,
+)
 
 
 def sample_odometry(
