@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 
 import click
 
@@ -58,6 +59,30 @@ class MethodList(click.ParamType):
 
 
 METHOD_LIST = MethodList()
+
+
+class OdometryBoundsType(click.ParamType):
+    """``FRAC,M,DEG``: odometry error bounds per step (DESIGN §2): translation ≤ M + FRAC·step per axis, yaw
+    ≤ DEG; three finite numbers ≥ 0, FRAC < 0.7071."""
+
+    name = "FRAC,M,DEG"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, tuple):
+            return value
+        try:
+            frac, m, deg = (float(v) for v in str(value).split(","))
+        except ValueError:
+            self.fail(f"expected FRAC,M,DEG (three numbers, e.g. 0.02,0.02,0.1), got {value!r}", param, ctx)
+        vals = (frac, m, deg)
+        if not all(math.isfinite(v) and v >= 0 for v in vals):
+            self.fail(f"expected three finite numbers ≥ 0, got {value!r}", param, ctx)
+        if frac >= 0.7071:
+            self.fail(f"expected FRAC < 0.7071 (a share of the step length), got {frac}", param, ctx)
+        return vals
+
+
+ODOMETRY_BOUNDS = OdometryBoundsType()
 
 
 def progress_enabled(ctx: click.Context) -> bool:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from .options import FRAME_RANGE, METHOD_LIST, progress_enabled
+from .options import FRAME_RANGE, METHOD_LIST, ODOMETRY_BOUNDS, progress_enabled
 
 
 @click.command("run")
@@ -27,9 +27,11 @@ from .options import FRAME_RANGE, METHOD_LIST, progress_enabled
 @click.option("--jobs", type=click.IntRange(min=1), help="Processes (methods are split over them).")
 @click.option("--resume", is_flag=True, help="Continue an interrupted run in --out.")
 @click.option("--seed", type=int, help="Seed of every random choice (default 0).")
+@click.option("--odometry-bounds", type=ODOMETRY_BOUNDS,
+              help="Odometry error bounds per step FRAC,M,DEG (default: the dataset's, else 0.02,0.02,0.1).")
 @click.pass_context
 def run_cmd(ctx, dataset, map_path, map_crs, priors, methods, map_pos_bound, map_angle_bound, config_file,
-            frames, out_dir, jobs, resume, seed):
+            frames, out_dir, jobs, resume, seed, odometry_bounds):
     """Run methods over DATASET (KITTI raw/odometry, a simulated scenario, a laser log, or a YAML
     experiment file) and write run.json, config.yaml and <method>/estimates.csv."""
     from ..evaluation.runner import config_for_run, run
@@ -43,6 +45,9 @@ def run_cmd(ctx, dataset, map_path, map_crs, priors, methods, map_pos_bound, map
         "jobs": jobs,
         "seed": seed,
     }
+    if odometry_bounds is not None:
+        overrides.update(zip(("odometry.trans_bound_frac", "odometry.trans_bound_m", "odometry.yaw_bound_deg"),
+                             odometry_bounds, strict=True))
     dataset_path, cfg = config_for_run(dataset, config_file, overrides)
     if out_dir is None:
         out_dir = Path("results") / dataset_path.resolve().name

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from .options import progress_enabled
+from .options import ODOMETRY_BOUNDS, progress_enabled
 
 
 class SpeedRange(click.ParamType):
@@ -91,6 +91,12 @@ class LatLon(click.ParamType):
     type=click.Path(exists=True, dir_okay=False, path_type=Path),
     help="YAML of simulator parameters (docs/simulation.md); options override it.",
 )
+@click.option(
+    "--odometry-noise",
+    type=ODOMETRY_BOUNDS,
+    help="Write dead-reckoned OXTS whose per-step increment errors stay within FRAC,M,DEG (drawn at ≤ 80 %% of "
+    "them, correlated) and declare these bounds in scenario.yaml (default: near-exact OXTS, no bounds).",
+)
 @click.pass_context
 def simulate_cmd(
     ctx,
@@ -109,6 +115,7 @@ def simulate_cmd(
     speed_range,
     anchor,
     config_file,
+    odometry_noise,
 ):
     """Simulate a drive with exact ground truth and write it as a scenario directory that
     `hybridloc run DIR` reads."""
@@ -135,6 +142,7 @@ def simulate_cmd(
         "trajectory.speed_range_mps": list(speed_range) if speed_range else None,
         "city.anchor_lat": anchor[0] if anchor else None,
         "city.anchor_lon": anchor[1] if anchor else None,
+        "odometry.bounds": list(odometry_noise) if odometry_noise else None,
     }
     cfg = load_simulation_config(config_file, overrides)
     if procedural and cfg.map_path is not None:

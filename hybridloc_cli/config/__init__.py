@@ -24,6 +24,7 @@ from .methods import (
     IAMCLConfig,
     MCLConfig,
 )
+from .tracking import OdometryConfig, TrackConfig
 
 
 class RunConfig(BaseModel):
@@ -44,6 +45,8 @@ class RunConfig(BaseModel):
     ekf: EKFConfig = Field(default_factory=EKFConfig)
     amcl: AMCLConfig = Field(default_factory=AMCLConfig)
     iamcl: IAMCLConfig = Field(default_factory=IAMCLConfig)
+    odometry: OdometryConfig = Field(default_factory=OdometryConfig)
+    hybrid_track: TrackConfig = Field(default_factory=TrackConfig)
 
 
 def _deep_merge(base: dict, over: dict) -> dict:
@@ -122,6 +125,8 @@ __all__ = [
     "EKFConfig",
     "AMCLConfig",
     "IAMCLConfig",
+    "OdometryConfig",
+    "TrackConfig",
     "load_config",
     "build_config",
     "dump_config",

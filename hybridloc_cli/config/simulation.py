@@ -7,6 +7,7 @@ complete set and the same configuration + seed reproduces the same bytes. A YAML
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any, Literal
 
@@ -153,6 +154,24 @@ class OdometryConfig(_Section):
     wu_sigma_radps: float = Field(0.005, ge=0)
     vf_scale_error: float = Field(0.01, ge=0, description="bound of a constant relative speed scale error")
     wu_bias_radps: float = Field(0.002, ge=0, description="bound of a constant yaw-rate bias")
+    bounds: tuple[float, float, float] | None = Field(
+        None,
+        description="FRAC, M, DEG: write dead-reckoned OXTS whose LiDAR increments have errors within ± (M + "
+        "FRAC·step) per axis and ± DEG per step (the velocity noise above is then not used), and declare them "
+        "in scenario.yaml (odometry_bounds)",
+    )
+    error_fraction: float = Field(0.8, ge=0, le=1, description="errors are drawn within this share of the bounds")
+    correlation_frames: float = Field(
+        10.0, gt=0, description="time constant (frames) of the slowly varying part of the increment errors"
+    )
+
+    @model_validator(mode="after")
+    def _check_bounds(self) -> OdometryConfig:
+        if self.bounds is not None:
+            frac = self.bounds[0]
+            if not all(math.isfinite(v) and v >= 0 for v in self.bounds) or frac >= 0.7071:
+                raise ValueError(f"odometry.bounds: expected FRAC, M, DEG ≥ 0 with FRAC < 0.7071, got {self.bounds}")
+        return self
 
 
 class PriorSimConfig(_Section):

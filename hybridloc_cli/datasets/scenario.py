@@ -77,6 +77,14 @@ class PriorBoundsSpec(_Strict):
     yaw_radius_deg: float = Field(gt=0)
 
 
+class OdometryBoundsSpec(_Strict):
+    """The bounds the simulated odometry's increment errors keep (``simulate --odometry-noise``)."""
+
+    trans_bound_frac: float = Field(ge=0, lt=0.7071)
+    trans_bound_m: float = Field(ge=0)
+    yaw_bound_deg: float = Field(ge=0)
+
+
 class ScenarioSpec(BaseModel):
     """The contents of scenario.yaml (strict types; unknown top-level keys are kept and logged)."""
 
@@ -96,6 +104,7 @@ class ScenarioSpec(BaseModel):
     seed: int
     frames: int = Field(ge=0)
     simulation: dict[str, Any]
+    odometry_bounds: OdometryBoundsSpec | None = None
 
 
 def read_scenario_spec(path: Path) -> ScenarioSpec:
@@ -179,6 +188,8 @@ def detect(path: Path) -> DatasetInfo | None:
             "sensor_bounds": spec.sensor_bounds.model_dump(),
             "prior_bounds": spec.prior_bounds.model_dump(),
             "seed": spec.seed,
+            # the declared odometry bounds become the run's defaults (the user's config/CLI still wins)
+            **({"config_defaults": {"odometry": spec.odometry_bounds.model_dump()}} if spec.odometry_bounds else {}),
         },
     )
 

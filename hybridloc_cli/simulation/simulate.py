@@ -333,6 +333,15 @@ def simulate(
     vf_n = traj.speed * scale + orng.normal(0, odo.vf_sigma_mps, n)
     vl_n = orng.normal(0, odo.vl_sigma_mps, n)
     wu_n = traj.yaw_rate + bias + orng.normal(0, odo.wu_sigma_radps, n)
+    if odo.bounds is not None and n > 1:
+        # dead-reckoned OXTS: the LiDAR increments it integrates to have errors within the declared bounds
+        from ..datasets.kitti import imu_in_velo_2d
+        from .odometry import dead_reckoned_oxts
+
+        v, _ = dead_reckoned_oxts(np.c_[lidar_xy, lidar_yaw], traj.t, imu_in_velo_2d(T_velo_imu),
+                                  np.array([traj.speed[0], 0.0, traj.yaw_rate[0]]), odo.bounds,
+                                  odo.error_fraction, odo.correlation_frames, orng)
+        vf_n, vl_n, wu_n = v[:, 0], v[:, 1], v[:, 2]
     geo = traj.yaw - gamma  # velocity direction w.r.t. true east
     zeros = np.zeros(n)
     packets = np.column_stack(
@@ -433,6 +442,9 @@ def simulate(
         "path_length_m": float(traj.s[-1] - traj.s[0]),
         "stopped_frames": int(traj.stopped.sum()),
     }
+    if odo.bounds is not None:  # what `hybridloc run DIR` trusts the odometry to (DESIGN §2)
+        frac_b, m_b, deg_b = (float(v) for v in odo.bounds)
+        spec["odometry_bounds"] = {"trans_bound_frac": frac_b, "trans_bound_m": m_b, "yaw_bound_deg": deg_b}
     (out / "scenario.yaml").write_text(yaml.safe_dump(spec, sort_keys=False, allow_unicode=True))
     (out / "statistics.yaml").write_text(yaml.safe_dump(stats, sort_keys=False))
     if timings is not None:
