@@ -10,6 +10,7 @@ from .amcl import AMCLLocalizer
 from .base import Localizer, MethodContext
 from .ekf import EKFLocalizer
 from .hybrid.localizer import HybridLocalizer, UnboundedLocalizer
+from .hybrid.track import HybridTrackLocalizer
 from .iamcl import IAMCLLocalizer
 from .mcl import MCLLocalizer
 from .prior import PriorLocalizer
@@ -17,6 +18,7 @@ from .prior import PriorLocalizer
 METHODS: dict[str, type[Localizer]] = {
     "hybrid": HybridLocalizer,
     "unbounded": UnboundedLocalizer,
+    "hybrid-track": HybridTrackLocalizer,
     "prior": PriorLocalizer,
     "mcl": MCLLocalizer,
     "ekf": EKFLocalizer,

@@ -29,7 +29,7 @@ from ...config.methods import HybridConfig
 from ...features.boxes import Boxes2D, lidar_boxes
 from ...geometry.angles import Arc, arc_hull, wrap_pi
 from ...geometry.interval import Interval
-from ...geometry.polygon import HalfPlanes, halfplanes_of_polygon, polygon_centroid
+from ...geometry.polygon import HalfPlanes, clip_halfplanes, halfplanes_of_polygon, polygon_centroid
 from ...sensors import LidarProfile
 from ...types import BuildingMap, Estimate, Frame, Prior
 from ..base import REUSED_KEY, Localizer, MethodContext
@@ -84,12 +84,24 @@ class HybridPipeline:
         self.cfg = cfg
         self.hough = hough_params(cfg)
 
-    def feasible_set(self, frame: Frame) -> FeasibleSet:
+    def feasible_set(self, frame: Frame, init: tuple[np.ndarray, Arc] | None = None) -> FeasibleSet:
+        """The frame's feasible set. ``init``: an initial set other than the prior box — a convex polygon
+        (V, 2, CCW) in the local frame of the prior centre and an orientation arc (``hybrid-track`` passes the
+        propagated set ∩ the prior); the selection and the iHT then use its bounding box and arc as Φ_init,
+        and the set's local frame (``FeasibleSet.origin``) is centred on that box."""
         cfg, prior = self.cfg, frame.prior
         if prior is None:
             raise ValueError(f"frame {frame.index}: the interval method needs a prior")
         o = np.array([prior.x, prior.y])
         r = prior.pos_radius_m
+        clip = None
+        if init is not None:  # the local frame is then centred on the initial polygon's bounding box
+            clip, arc0 = np.asarray(init[0], dtype=float), init[1]
+            centre = 0.5 * (clip.min(axis=0) + clip.max(axis=0))
+            o = o + centre
+            clip = clip - (o - np.array([prior.x, prior.y]))  # exact shift of the frame, up to one rounding
+            lo, hi = np.nextafter(clip.min(axis=0), -np.inf), np.nextafter(clip.max(axis=0), np.inf)
+            r = float(np.nextafter(max(np.max(np.abs(lo)), np.max(np.abs(hi))), np.inf))
         st: dict[str, float] = {}
         t0 = time.perf_counter()
 
@@ -115,6 +127,8 @@ class HybridPipeline:
         tx = Interval(np.nextafter(-r, -np.inf), np.nextafter(r, np.inf))
         ty = tx
         theta_init = Arc.around(prior.yaw, prior.yaw_radius_rad)
+        if clip is not None:
+            tx, ty, theta_init = Interval(lo[0], hi[0]), Interval(lo[1], hi[1]), arc0
         th_iv = theta_init.to_interval_near(prior.yaw)
         fp = facade_params(fac, ids, o)
         # the sensor sees a facade from its outer side: d_l = d_m − n·t < 0 must be possible in Φ_init
@@ -145,12 +159,12 @@ class HybridPipeline:
             return fs
 
         # Orientation contraction (Eq. 5) and position polygon (Eq. 6–9)
-        theta, poly = self._sets(matches, theta_init, boxes, o, r, st)
+        theta, poly = self._sets(matches, theta_init, boxes, o, r, st, clip)
         if theta is None or len(poly) == 0:
             # the measurements contradict the map: some association is wrong. With relaxation on, tolerate one
             # wrong match: the set is the hull of the sets without each match (sound if at most one is wrong)
             if cfg.relax_one_match and len(matches) >= 2:
-                theta, poly, dropped_k = self._relaxed(matches, theta_init, boxes, o, r, st)
+                theta, poly, dropped_k = self._relaxed(matches, theta_init, boxes, o, r, st, clip)
                 if theta is not None:
                     fs.relaxed = 1
                     fs.excluded = dropped_k
@@ -159,8 +173,9 @@ class HybridPipeline:
         fs.status = "ok" if theta is not None and len(fs.polygon) else "empty_set"
         return fs
 
-    def _sets(self, matches, theta_init, boxes, o, r, st) -> tuple[Arc | None, np.ndarray]:
-        """[θ] (Eq. 5) and Φ (Eq. 6–9) of a list of matches; (None, empty) when [θ] is empty."""
+    def _sets(self, matches, theta_init, boxes, o, r, st, clip=None) -> tuple[Arc | None, np.ndarray]:
+        """[θ] (Eq. 5) and Φ (Eq. 6–9) of a list of matches; (None, empty) when [θ] is empty. ``clip``: an
+        initial polygon inside the box of half-size ``r`` (the set is intersected with it)."""
         fac = self.map.facades
         t3 = time.perf_counter()
         theta = contract_orientation(theta_init, [_alpha_hull(fac, m) for m in matches],
@@ -172,17 +187,19 @@ class HybridPipeline:
             return None, np.zeros((0, 2))
         poly = position_polygon(fac, matches, boxes, theta, o, r, mode=self.cfg.polygon_mode,
                                 refinements=self.cfg.polygon_refinements)
+        if clip is not None and len(poly):
+            poly = clip_halfplanes(poly, halfplanes_of_polygon(clip))
         st["polygon"] = st.get("polygon", 0.0) + (time.perf_counter() - t4)
         return theta, poly
 
-    def _relaxed(self, matches, theta_init, boxes, o, r, st) -> tuple[Arc | None, np.ndarray, list[int]]:
+    def _relaxed(self, matches, theta_init, boxes, o, r, st, clip=None) -> tuple[Arc | None, np.ndarray, list[int]]:
         """The q = 1 relaxed sets: the hull of the non-empty sets of every leave-one-out subset, the arc hull
         of their orientations, and the matches whose removal gave a non-empty set."""
         from shapely.geometry import MultiPoint
 
         pieces, arcs, dropped = [], [], []
         for k in range(len(matches)):
-            th, poly = self._sets(matches[:k] + matches[k + 1:], theta_init, boxes, o, r, st)
+            th, poly = self._sets(matches[:k] + matches[k + 1:], theta_init, boxes, o, r, st, clip)
             if th is not None and len(poly):
                 pieces.append(poly)
                 arcs.append(th)

@@ -1,0 +1,330 @@
+"""The ``hybrid-track`` method: the interval feasible set carried through time with bounded odometry.
+
+Per frame k (the paper's future work; the authors' later code tracks the set):
+
+1. **Propagate** the previous set through the odometry increment under its declared bounds
+   (:func:`~hybridloc_cli.geometry.se2.propagate_set`: a sound, outward-rounded polygon enclosure of the
+   Minkowski sum ``Φ_{k−1} ⊕ {R(θ)·d : θ ∈ [θ_{k−1}], d ∈ [d_k]}`` and the arc ``[θ_{k−1}] + [dyaw_k]``).
+2. **Intersect** with the prior of frame k (its box and yaw arc).
+3. **Measure**: the interval pipeline of frame k with that set as Φ_init
+   (:meth:`HybridPipeline.feasible_set` with ``init``) — the map-line selection and the iHT windows shrink to
+   the propagated set, and the measurement constraints are intersected with it.
+4. A frame without facades keeps the propagated set. An empty intersection (a bound was violated, or an
+   association is wrong) **re-initialises** from the prior: the single-frame set of frame k (column
+   ``reinit`` = 1).
+5. **Estimate**: a bounded optimisation over a sliding window of the last ``hybrid_track.window`` frames —
+   the point-to-facade residuals of each frame (Eq. 10) plus the odometry residuals between consecutive
+   frames, each pose constrained to its own frame's set (SLSQP with the sets' half-planes and yaw bounds).
+
+Why the set stays sound: if the truth of frame k−1 is in set_{k−1} and the odometry error is within its
+bounds, the truth of frame k is in the propagated set (step 1 encloses every such motion); the prior and the
+measurement constraints contain it by the interval method's assumptions; the intersection of sets that
+contain the truth contains it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from shapely.geometry import Point, Polygon
+
+from ...geometry.angles import Arc, arc_hull, intersect
+from ...geometry.polygon import HalfPlanes, box_vertices, clip_halfplanes, halfplanes_of_polygon, polygon_centroid
+from ...geometry.se2 import OdometryBounds, between, compose, propagate_set, wrap_angle
+from ...types import Estimate, Frame
+from ..base import MethodContext
+from ..prior import prior_estimate
+from .bounded_lm import Problem, bounded_lm
+from .localizer import STAGES, FeasibleSet, _IntervalMethod, _lm_options
+
+TRACK_STAGES = ("propagate", *STAGES)
+
+
+@dataclass
+class _WindowFrame:
+    """One frame of the sliding window, in the tracker's anchor frame (map frame minus ``anchor``)."""
+
+    polygon: np.ndarray  # the frame's position set (V, 2) and its half-planes
+    planes: HalfPlanes
+    theta_lo: float  # its yaw bounds (a real interval on the branch of theta_lo)
+    theta_hi: float
+    moments: np.ndarray | None  # (5, 5) moments of its weighted point-to-facade residuals (anchor frame)
+    odometry: np.ndarray | None  # measured increment from the previous window frame, or None
+    odo_sigma: np.ndarray | None  # (3,) its residual scales
+    pose: np.ndarray  # (3,) current estimate (anchor frame)
+
+
+def _shift_problem(pb: Problem, origin: np.ndarray, anchor: np.ndarray, weight: np.ndarray) -> Problem:
+    """A problem posed in the local frame of ``origin`` → the anchor frame, residuals scaled by ``weight``."""
+    off = pb.offsets + pb.normals @ (origin - anchor)
+    return Problem(pb.points, pb.normals * weight[:, None], off * weight)
+
+
+def _project_inside(p: np.ndarray, poly: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """The nearest point of the polygon (if p is outside it) and the yaw clamped to [lo, hi]."""
+    q = np.array(p, dtype=float)
+    q[2] = lo + np.mod(q[2] - lo, 2 * np.pi)
+    if q[2] > hi:  # past the upper end: the nearer end of the interval
+        q[2] = hi if (q[2] - hi) < (lo + 2 * np.pi - q[2]) else lo
+    region = Polygon(poly)
+    if not region.covers(Point(q[0], q[1])):
+        from shapely.ops import nearest_points
+
+        inner = region.buffer(-1e-7) if region.area > 1e-10 else region
+        target = inner if not inner.is_empty else region
+        n = nearest_points(target, Point(q[0], q[1]))[0]
+        q[0], q[1] = n.x, n.y
+    return q
+
+
+def line_moments(pb: Problem) -> np.ndarray:
+    """(5, 5) moments of a frame's point-to-facade residuals: ``r_i = z_iᵀ u(p)`` with
+    ``u = (cos θ, sin θ, t_x, t_y, 1)`` and ``z_i = (n·q_i, n × q_i, n_x, n_y, −d_i)``, so that
+    ``Σ r_i² = uᵀ M u`` with ``M = Σ z_i z_iᵀ`` — the window's cost of a frame in O(1) per evaluation."""
+    q, n = pb.points, pb.normals
+    z = np.stack([n[:, 0] * q[:, 0] + n[:, 1] * q[:, 1], n[:, 1] * q[:, 0] - n[:, 0] * q[:, 1], n[:, 0], n[:, 1],
+                  -pb.offsets], axis=1)
+    return z.T @ z
+
+
+def _window_system(frames: list[_WindowFrame], x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Cost ½‖r‖², gradient Jᵀr and Gauss–Newton matrix JᵀJ of the window at the stacked poses x (3W,)."""
+    w = len(frames)
+    P = x.reshape(w, 3)
+    cost = 0.0
+    g = np.zeros(3 * w)
+    H = np.zeros((3 * w, 3 * w))
+    for j, f in enumerate(frames):
+        sl = slice(3 * j, 3 * j + 3)
+        if f.moments is not None:
+            c, s = np.cos(P[j, 2]), np.sin(P[j, 2])
+            u = np.array([c, s, P[j, 0], P[j, 1], 1.0])
+            D = np.zeros((5, 3))  # ∂u/∂(t_x, t_y, θ)
+            D[0, 2], D[1, 2], D[2, 0], D[3, 1] = -s, c, 1.0, 1.0
+            Mu = f.moments @ u
+            cost += 0.5 * float(u @ Mu)
+            g[sl] += D.T @ Mu
+            H[sl, sl] += D.T @ f.moments @ D
+        if j and f.odometry is not None:
+            d = between(P[j - 1], P[j])
+            r = (d - f.odometry) / f.odo_sigma
+            r[2] = wrap_angle(d[2] - f.odometry[2]) / f.odo_sigma[2]
+            c, s = np.cos(P[j - 1, 2]), np.sin(P[j - 1, 2])
+            J = np.zeros((3, 6))  # ∂r/∂(p_{j−1}, p_j)
+            J[0, :5] = [-c, -s, d[1], c, s]
+            J[1, :5] = [s, -c, -d[0], -s, c]
+            J[2, 2], J[2, 5] = -1.0, 1.0
+            J /= f.odo_sigma[:, None]
+            cost += 0.5 * float(r @ r)
+            blk = slice(3 * (j - 1), 3 * j + 3)
+            g[blk] += J.T @ r
+            H[blk, blk] += J.T @ J
+    return cost, g, H
+
+
+def _max_feasible_step(A: np.ndarray, b: np.ndarray, x: np.ndarray, step: np.ndarray) -> float:
+    """Largest α ∈ [0, 1] with A(x + α·step) ≤ b (x feasible): the steps stay inside every frame's set."""
+    slack = b - A @ x
+    rate = A @ step
+    grow = rate > 1e-15
+    if not grow.any():
+        return 1.0
+    return float(np.clip(np.min(np.maximum(slack[grow], 0.0) / rate[grow]), 0.0, 1.0))
+
+
+def window_estimate(frames: list[_WindowFrame], max_iterations: int) -> np.ndarray:
+    """(W, 3) poses minimising the stacked line and odometry residuals, each pose inside its frame's set.
+
+    Levenberg–Marquardt on the window (Gauss–Newton matrix from the frames' residual moments and the
+    odometry Jacobians) whose steps are cut at the boundary of the sets (a feasible-direction variant of the
+    bounded LM: a step is shortened to stay inside, and accepted only when it lowers the cost)."""
+    w = len(frames)
+    x = np.concatenate([f.pose for f in frames])
+    # the constraints: each pose's half-planes (position) and yaw interval
+    rows, offs = [], []
+    for j, f in enumerate(frames):
+        a = np.zeros((len(f.planes) + 2, 3 * w))
+        a[:len(f.planes), 3 * j:3 * j + 2] = f.planes.normals
+        a[len(f.planes), 3 * j + 2], a[len(f.planes) + 1, 3 * j + 2] = 1.0, -1.0
+        rows.append(a)
+        offs.append(np.r_[f.planes.offsets, f.theta_hi, -f.theta_lo])
+    A, b = np.concatenate(rows), np.concatenate(offs)
+    cost, g, H = _window_system(frames, x)
+    lam = 1e-3
+    for _ in range(max_iterations):
+        D = np.maximum(np.diag(H), 1e-9)
+        improved = False
+        while lam <= 1e10:
+            try:
+                step = np.linalg.solve(H + lam * np.diag(D), -g)
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            alpha = _max_feasible_step(A, b, x, step)
+            cand = x + alpha * step
+            c_new = _window_system(frames, cand)
+            if alpha > 0 and c_new[0] < cost:
+                rel = (cost - c_new[0]) / max(cost, 1e-300)
+                x, (cost, g, H) = cand, c_new
+                lam = max(lam / 10.0, 1e-9)
+                improved = True
+                if rel < 1e-10 or np.max(np.abs(alpha * step)) < 1e-7:
+                    return x.reshape(w, 3)
+                break
+            lam *= 10.0
+        if not improved:
+            break
+    return x.reshape(w, 3)
+
+
+class HybridTrackLocalizer(_IntervalMethod):
+    """Interval tracking: set_k = propagate(set_{k−1}, odometry_k) ∩ prior_k ∩ measurements_k; the estimate
+    from a sliding-window bounded optimisation."""
+
+    name = "hybrid-track"
+    requires = frozenset({"scan", "prior", "map", "odometry"})
+    stages = TRACK_STAGES
+    stateful = True
+    extra_columns = (*_IntervalMethod.extra_columns, "reinit", "propagated", "window")
+
+    def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
+        super().__init__(ctx, rng)
+        self.bounds = OdometryBounds.from_config(ctx.config.odometry)
+        self.tcfg = ctx.config.hybrid_track
+        self.anchor: np.ndarray | None = None
+        self.poly: np.ndarray | None = None  # previous set (anchor frame)
+        self.arc: Arc | None = None
+        self.window: deque[_WindowFrame] = deque(maxlen=self.tcfg.window)
+        self.reinits = 0
+
+    # -------------------------------------------------------------------------------------------- the set
+    def _propagated(self, frame: Frame) -> tuple[np.ndarray, Arc] | None:
+        """The previous set moved by this frame's odometry, ∩ this frame's prior, in the anchor frame; None
+        without a previous set or odometry, an empty polygon when the intersection is empty."""
+        if self.poly is None or frame.odometry is None or not np.all(np.isfinite(frame.odometry.delta)):
+            return None
+        moved, lo, width = propagate_set(self.poly, self.arc.lo, self.arc.width, frame.odometry.delta,
+                                         self.bounds)
+        p = frame.prior
+        c = np.array([p.x, p.y]) - self.anchor
+        r = float(np.nextafter(p.pos_radius_m, np.inf))
+        poly = clip_halfplanes(moved, HalfPlanes.from_box(c[0] - r, c[1] - r, c[0] + r, c[1] + r))
+        arcs = intersect(Arc(lo, width), Arc.around(p.yaw, p.yaw_radius_rad))
+        if len(poly) == 0 or not arcs:
+            return np.zeros((0, 2)), Arc(0.0, 0.0)
+        return poly, arc_hull(arcs) if len(arcs) > 1 else arcs[0]
+
+    def process(self, frame: Frame) -> Estimate:
+        prior = frame.prior
+        if prior is None:
+            raise ValueError(f"frame {frame.index}: hybrid-track needs a prior")
+        if self.anchor is None:
+            self.anchor = np.array([prior.x, prior.y])
+        t0 = time.perf_counter()
+        prop = self._propagated(frame)
+        t_prop = time.perf_counter() - t0
+        reinit = 0
+        fs: FeasibleSet
+        self._reused = 0.0
+        if prop is not None and len(prop[0]):
+            local = prop[0] - (np.array([prior.x, prior.y]) - self.anchor)
+            fs = self.pipeline.feasible_set(frame, init=(local, prop[1]))
+            if fs.status == "empty_set":
+                reinit = 1
+                fs = self._feasible(frame)
+        else:
+            reinit = int(prop is not None)  # the propagated set left the prior
+            fs = self._feasible(frame)
+        self.reinits += reinit
+        stages = {"propagate": t_prop, **fs.stages}
+        extra = {**self._extra(fs), "reinit": reinit, "propagated": int(prop is not None and not reinit),
+                 "window": 0}
+
+        # the set of this frame (anchor frame)
+        if fs.status == "ok":
+            poly = fs.polygon + (fs.origin - self.anchor)
+            arc = fs.theta
+        elif fs.status == "no_facades" and prop is not None and not reinit:
+            poly, arc = prop  # nothing measured: the propagated set
+        elif fs.status == "no_facades":
+            self._reset(prior)
+            stages["optimize"] = 0.0
+            extra["window"] = 0
+            return prior_estimate(prior, frame, status="no_facades", stages=stages, extra=extra)
+        else:  # empty even from the prior: no set to carry
+            self.poly, self.arc = None, None
+            self.window.clear()
+            stages.setdefault("polygon", 0.0)
+            stages["optimize"] = 0.0
+            return Estimate(frame.index, frame.timestamp_s, "empty_set", stages=stages, extra=extra,
+                            message="measurements inconsistent with the map under the stated bounds")
+        self.poly, self.arc = poly, arc
+
+        # the estimate: sliding-window bounded optimisation
+        t1 = time.perf_counter()
+        pose, iters, cost = self._estimate(frame, fs, poly, arc, reinit)
+        stages["optimize"] = time.perf_counter() - t1
+        extra.update(window=len(self.window), lm_iterations=iters, lm_cost=cost)
+        lo = arc.normalized()
+        world = pose[:2] + self.anchor
+        return Estimate(
+            frame.index, frame.timestamp_s, "ok", x=float(world[0]), y=float(world[1]),
+            yaw=float(wrap_angle(pose[2])), theta_lo=lo.lo, theta_hi=lo.hi,
+            polygon=Polygon(poly + self.anchor), stages=stages, extra=extra,
+        )
+
+    def _reset(self, prior) -> None:
+        """No set to carry (a first frame without facades): start again from the next frame's measurements."""
+        self.poly = box_vertices(-prior.pos_radius_m, -prior.pos_radius_m, prior.pos_radius_m, prior.pos_radius_m)
+        self.poly = self.poly + (np.array([prior.x, prior.y]) - self.anchor)
+        self.arc = Arc.around(prior.yaw, prior.yaw_radius_rad)
+        self.window.clear()
+
+    # -------------------------------------------------------------------------------------------- estimate
+    def _estimate(self, frame: Frame, fs: FeasibleSet, poly: np.ndarray, arc: Arc, reinit: int
+                  ) -> tuple[np.ndarray, int, float]:
+        h = self.ctx.config.hybrid
+        th = arc.to_interval_near(frame.prior.yaw)
+        th_lo, th_hi = float(th.lo), float(th.hi)
+        planes = halfplanes_of_polygon(poly)
+        c = polygon_centroid(poly)
+        # the frame's own residuals (as ``hybrid``), in the anchor frame, weighted per point
+        problem = None
+        p_single = np.array([c[0], c[1], float(th.mid)])
+        iters, cost = 0, float("nan")
+        if fs.status == "ok" and fs.matches:
+            p0_local = np.array([c[0] - (fs.origin - self.anchor)[0], c[1] - (fs.origin - self.anchor)[1],
+                                 float(th.mid)])
+            local = self.pipeline.problem(fs, p0_local)
+            wt = np.full(len(local.points), 1.0 / self.tcfg.line_sigma_m)
+            problem = _shift_problem(local, fs.origin, self.anchor, wt)
+            res = bounded_lm(problem, p_single, planes, th_lo, th_hi, max_iterations=h.lm_max_iterations,
+                             **_lm_options(h))
+            p_single, iters, cost = res.p, res.iterations, res.cost
+        odo = None if (reinit or not self.window or frame.odometry is None) else np.asarray(frame.odometry.delta)
+        if odo is None:
+            self.window.clear()
+        sigma = None
+        if odo is not None:
+            e = float(self.bounds.measured_translation_bound(odo))
+            sigma = np.array([max(e, 1e-4), max(e, 1e-4), max(self.bounds.yaw_rad, 1e-5)]) / np.sqrt(3.0)
+            guess = compose(self.window[-1].pose, odo)
+            guess[2] = th_lo + np.mod(guess[2] - th_lo, 2 * np.pi)
+            guess = _project_inside(guess, poly, th_lo, th_hi) if problem is None else p_single
+        else:
+            guess = p_single
+        moments = line_moments(problem) if problem is not None else None
+        self.window.append(_WindowFrame(poly, planes, th_lo, th_hi, moments, odo, sigma, guess))
+        if len(self.window) == 1:
+            return self.window[-1].pose, iters, cost
+        frames = list(self.window)
+        poses = window_estimate(frames, self.tcfg.max_iterations)
+        for f, p in zip(frames, poses, strict=True):
+            f.pose = _project_inside(p, f.polygon, f.theta_lo, f.theta_hi) if not (
+                f.planes.contains(p[None, :2], tol=1e-6)[0] and f.theta_lo - 1e-9 <= p[2] <= f.theta_hi + 1e-9
+            ) else p
+        return self.window[-1].pose, iters, cost
+
