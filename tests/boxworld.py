@@ -108,7 +108,34 @@ def make_scene(
     to_abs = lambda g: affinity.translate(g, *ORIGIN)  # noqa: E731
     published = building_map([to_abs(q) for q in pub], pos_bound, np.deg2rad(angle_bound_deg))
 
-    # exact ray cast in the true world (sensor frame = truth pose)
+    meas = cast_scan(polys, heights, truth_local, profile, rng, noise_fraction=noise_fraction,
+                     azimuth_step_deg=azimuth_step_deg, elevations_deg=elevations_deg)
+    yaw = truth_local[2]
+
+    # prior containing the truth
+    off_r = prior_radius * 0.95 * np.sqrt(rng.random())
+    off_a = rng.uniform(-np.pi, np.pi)
+    px, py = truth_local[:2] + off_r * np.array([np.cos(off_a), np.sin(off_a)])
+    pyaw = yaw + rng.uniform(-0.95, 0.95) * np.deg2rad(prior_yaw_deg)
+    truth = Pose2(ORIGIN[0] + truth_local[0], ORIGIN[1] + truth_local[1], yaw)
+    prior = Prior(0, 0.0, ORIGIN[0] + px, ORIGIN[1] + py, pyaw, prior_radius, np.deg2rad(prior_yaw_deg))
+    frame = Frame(0, 0.0, Scan(meas, 0.0), prior=prior, truth=truth)
+    return Scene(truth, polys, published, frame, heights)
+
+
+def cast_scan(
+    polys: list[Polygon],
+    heights: np.ndarray,
+    truth_local: np.ndarray,
+    profile: LidarProfile,
+    rng: np.random.Generator,
+    *,
+    noise_fraction: float = 0.9,
+    azimuth_step_deg: float = 0.3,
+    elevations_deg: tuple[float, ...] = tuple(np.linspace(-8.0, 2.0, 12)),
+) -> np.ndarray:
+    """(N, 3) scan of the sensor at ``truth_local`` (x, y, yaw in the local world frame): an exact ray cast
+    against walls (heights per building) and ground, noise inside the profile's bounds."""
     fac = facades_of(polys)
     yaw = truth_local[2]
     R = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
@@ -149,12 +176,4 @@ def make_scene(
     ev = ev + rng.uniform(-f, f, len(ev)) * profile.elevation_bound_rad
     meas = np.stack([r * np.cos(ev) * np.cos(a), r * np.cos(ev) * np.sin(a), r * np.sin(ev)], axis=1)
 
-    # prior containing the truth
-    off_r = prior_radius * 0.95 * np.sqrt(rng.random())
-    off_a = rng.uniform(-np.pi, np.pi)
-    px, py = truth_local[:2] + off_r * np.array([np.cos(off_a), np.sin(off_a)])
-    pyaw = yaw + rng.uniform(-0.95, 0.95) * np.deg2rad(prior_yaw_deg)
-    truth = Pose2(ORIGIN[0] + truth_local[0], ORIGIN[1] + truth_local[1], yaw)
-    prior = Prior(0, 0.0, ORIGIN[0] + px, ORIGIN[1] + py, pyaw, prior_radius, np.deg2rad(prior_yaw_deg))
-    frame = Frame(0, 0.0, Scan(meas, 0.0), prior=prior, truth=truth)
-    return Scene(truth, polys, published, frame, heights)
+    return meas

@@ -471,6 +471,9 @@ class MethodMetrics:
     median_runtime_s: float | None
     max_runtime_s: float | None
     runtime_stages_s: Mapping[str, float | None] = field(default_factory=dict)
+    #: frames where a tracking method re-initialised its set from the prior (column ``reinit``); None for
+    #: methods that do not track a set
+    reinit_frames: int | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """Flat mapping with DESIGN §5's keys; stage times as ``runtime_<stage>_s``."""
@@ -662,7 +665,16 @@ def _method_metrics(
         median_runtime_s=_stat(np.median, rt),
         max_runtime_s=_stat(np.max, rt),
         runtime_stages_s={st: _stat(np.mean, s[f"t_{st}_s"].to_numpy(float)) for st in stages},
+        reinit_frames=_reinit_count(s),
     )
+
+
+def _reinit_count(s: pd.DataFrame) -> int | None:
+    """Number of scored frames with ``reinit`` = 1 (a tracker's set re-initialised from the prior)."""
+    if "reinit" not in s.columns:
+        return None
+    v = pd.to_numeric(s["reinit"], errors="coerce").to_numpy(float)
+    return int(np.nansum(v > 0))
 
 
 def _locations(t: pd.DataFrame) -> tuple[LocationMAE, ...]:

@@ -30,6 +30,7 @@ DISPLAY_NAMES = {
     "amcl": "AMCL",
     "iamcl": "IAMCL",
     "prior": "Prior",
+    "hybrid-track": "Tracked (beyond the paper)",
 }
 MISSING = "–"
 
@@ -78,6 +79,7 @@ FRAME_ROWS = (
     Row("frames_empty_set", "Status empty_set", "count"),
     Row("frames_failed", "Status failed", "count"),
     Row("frames_with_estimate", "Frames with an estimate", "count"),
+    Row("reinit_frames", "Re-initialised from the prior (tracking)", "count"),
 )
 
 

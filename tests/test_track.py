@@ -1,0 +1,208 @@
+"""``hybrid-track``: the carried set contains the truth over time on random box worlds with bounded odometry,
+frames without facades keep the propagated set, violated bounds re-initialise from the prior, the window
+estimate stays in the sets; end to end on a short simulated drive with ``--odometry-noise``."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+from boxworld import ORIGIN, cast_scan, make_scene
+from shapely.geometry import Point
+
+from hybridloc_cli.cli.main import main
+from hybridloc_cli.config import RunConfig
+from hybridloc_cli.config.simulation import SimulationConfig
+from hybridloc_cli.geometry.polygon import polygon_area
+from hybridloc_cli.geometry.se2 import OdometryBounds, between
+from hybridloc_cli.methods import METHODS
+from hybridloc_cli.methods.base import MethodContext
+from hybridloc_cli.methods.hybrid.localizer import HybridPipeline
+from hybridloc_cli.results import read_estimates
+from hybridloc_cli.sensors import get_profile
+from hybridloc_cli.simulation import simulate
+from hybridloc_cli.types import Frame, Odometry, Pose2, Prior, Scan
+
+PROFILE = get_profile("hdl64")
+BOUNDS = (0.02, 0.02, 0.1)
+
+
+def _drive(seed: int, n: int = 8, *, odo_error: float = 0.8, empty_frames=(), blunder_at: int | None = None):
+    """A box world and a short drive through its free centre: frames with scans, priors containing the
+    truth, odometry whose increment errors are within ``odo_error`` × the bounds (or a 25 m blunder)."""
+    rng = np.random.default_rng(seed)
+    scene = make_scene(rng, PROFILE, pos_bound=0.5, angle_bound_deg=2.0, n_buildings=7)
+    heading = rng.uniform(-np.pi, np.pi)
+    start = -3.5 * np.array([np.cos(heading), np.sin(heading)])
+    turn = rng.uniform(-0.05, 0.05)
+    poses = np.array([[*(start + k * 1.0 * np.array([np.cos(heading + k * turn), np.sin(heading + k * turn)])),
+                       heading + k * turn] for k in range(n)])
+    b = OdometryBounds(BOUNDS[0], BOUNDS[1], np.deg2rad(BOUNDS[2]))
+    frames = []
+    for k in range(n):
+        pts = cast_scan(scene.true_polys, scene.heights, poses[k], PROFILE, rng)
+        if k in empty_frames:
+            pts = np.zeros((0, 3))
+        truth = Pose2(ORIGIN[0] + poses[k, 0], ORIGIN[1] + poses[k, 1], poses[k, 2])
+        off = 4.7 * np.sqrt(rng.random()) * np.array([np.cos(a := rng.uniform(-np.pi, np.pi)), np.sin(a)])
+        prior = Prior(k, 0.1 * k, truth.x + off[0], truth.y + off[1], truth.yaw + rng.uniform(-0.16, 0.16), 5.0,
+                      np.deg2rad(10.0))
+        odo = None
+        if k:
+            d = between(poses[k - 1], poses[k])
+            e = b.translation_bound(d)
+            err = np.r_[rng.choice([-1, 1], 2) * odo_error * e, rng.choice([-1, 1]) * odo_error * b.yaw_rad]
+            if k == blunder_at:
+                err[:2] = [25.0, 0.0]
+            odo = Odometry(d + err, 0.1)
+        frames.append(Frame(k, 0.1 * k, Scan(pts, 0.1 * k), prior=prior, truth=truth, odometry=odo))
+    return scene, frames
+
+
+def _ctx(scene, cfg=None) -> MethodContext:
+    cfg = cfg or RunConfig()
+    cfg.odometry.trans_bound_frac, cfg.odometry.trans_bound_m, cfg.odometry.yaw_bound_deg = BOUNDS
+    return MethodContext(cfg, PROFILE, scene.published.crs, frozenset({"scan", "prior", "odometry", "truth"}),
+                         map=scene.published)
+
+
+def _contains(est, truth: Pose2) -> bool:
+    return (est.polygon.distance(Point(truth.x, truth.y)) <= 1e-3
+            and (truth.yaw - est.theta_lo) % (2 * np.pi) <= (est.theta_hi - est.theta_lo) + 1e-9)
+
+
+@pytest.mark.parametrize("seed", [11, 12, 13])
+def test_the_tracked_set_contains_the_truth_over_time(seed):
+    scene, frames = _drive(seed)
+    ctx = _ctx(scene)
+    loc = METHODS["hybrid-track"](ctx, np.random.default_rng(0))
+    single = HybridPipeline(ctx.map, PROFILE, ctx.config.hybrid)
+    areas_track, areas_single = [], []
+    for f in frames:
+        est = loc.process(f)
+        assert est.status == "ok", est.message
+        assert _contains(est, f.truth), f"frame {f.index}: truth outside the tracked set"
+        # the estimate lies in its own set
+        assert est.polygon.distance(Point(est.x, est.y)) <= 1e-6
+        assert (est.yaw - est.theta_lo) % (2 * np.pi) <= (est.theta_hi - est.theta_lo) + 1e-6
+        areas_track.append(est.polygon.area)
+        fs = single.feasible_set(f)
+        areas_single.append(polygon_area(fs.polygon) if len(fs.polygon) else 100.0)
+    assert loc.reinits == 0
+    # after a few frames the carried set is smaller than the single-frame one
+    assert np.mean(areas_track[3:]) < np.mean(areas_single[3:])
+
+
+def test_frames_without_facades_keep_the_propagated_set():
+    scene, frames = _drive(21, n=6, empty_frames=(3, 4))
+    loc = METHODS["hybrid-track"](_ctx(scene), np.random.default_rng(0))
+    out = [loc.process(f) for f in frames]
+    for f, est in zip(frames, out, strict=True):
+        assert _contains(est, f.truth)
+    assert out[3].extra["matches"] == 0 and out[3].extra["propagated"] == 1
+    # not the prior box: the propagated set is much smaller than the 10 m × 10 m prior
+    assert out[3].polygon.area < 0.5 * 100.0 and out[4].polygon.area < 0.5 * 100.0
+
+
+def test_violated_bounds_reinitialise_from_the_prior():
+    scene, frames = _drive(31, n=6, blunder_at=3)
+    loc = METHODS["hybrid-track"](_ctx(scene), np.random.default_rng(0))
+    out = [loc.process(f) for f in frames]
+    assert out[3].extra["reinit"] == 1 and loc.reinits == 1
+    assert sum(e.extra["reinit"] for e in out) == 1
+    for f, est in zip(frames[3:], out[3:], strict=True):
+        assert _contains(est, f.truth)  # the set re-initialised from the prior holds the truth again
+
+
+def test_needs_odometry():
+    scene, _ = _drive(41, n=1)
+    ctx = _ctx(scene)
+    no_odo = MethodContext(ctx.config, PROFILE, ctx.crs, frozenset({"scan", "prior", "truth"}), map=ctx.map)
+    assert METHODS["hybrid-track"].applicable(ctx) and not METHODS["hybrid-track"].applicable(no_odo)
+
+
+# ------------------------------------------------------------------------------------------------------
+# end to end
+# ------------------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def noisy_drive(tmp_path_factory):
+    cfg = SimulationConfig.model_validate({"frames": 8, "seed": 4, "city": {"blocks_x": 2, "blocks_y": 2},
+                                           "map_error": {"model": "osm"}, "odometry": {"bounds": list(BOUNDS)}})
+    return simulate(cfg, tmp_path_factory.mktemp("sc") / "drive")
+
+
+def _cli(capsys, *args):
+    code = 0
+    try:
+        main(list(args))
+    except SystemExit as exc:
+        code = exc.code
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_simulated_odometry_keeps_its_declared_bounds(noisy_drive):
+    from hybridloc_cli.datasets import detect, open_dataset
+    from hybridloc_cli.evaluation.runner import apply_dataset_defaults
+
+    spec = yaml.safe_load((noisy_drive / "scenario.yaml").read_text())
+    assert spec["odometry_bounds"] == {"trans_bound_frac": 0.02, "trans_bound_m": 0.02, "yaw_bound_deg": 0.1}
+    info = detect(noisy_drive)
+    cfg = apply_dataset_defaults(RunConfig(), info)
+    ds = open_dataset(info, cfg, info.extra["crs"], np.random.default_rng(0))
+    b = OdometryBounds.from_config(cfg.odometry)
+    tr = np.array([[ds[i].truth.x, ds[i].truth.y, ds[i].truth.yaw] for i in range(len(ds))])
+    od = np.array([ds[i].odometry.delta for i in range(1, len(ds))])
+    td = between(tr[:-1], tr[1:])
+    err = od - td
+    share_t = np.abs(err[:, :2]).max(axis=1) / b.translation_bound(td)
+    share_y = np.abs(err[:, 2]) / b.yaw_rad
+    assert share_t.max() <= 0.8 + 1e-6 and share_y.max() <= 0.8 + 1e-6
+    assert share_t.mean() > 0.1  # not exact: the errors are there
+
+
+def test_end_to_end_run_and_eval(noisy_drive, tmp_path, capsys):
+    out = tmp_path / "res"
+    code, _, err = _cli(capsys, "-q", "run", str(noisy_drive), "--methods", "hybrid,hybrid-track", "--out", str(out))
+    assert code == 0, err
+    cfg = yaml.safe_load((out / "config.yaml").read_text())
+    assert cfg["odometry"] == {"trans_bound_frac": 0.02, "trans_bound_m": 0.02, "yaw_bound_deg": 0.1}
+    df = read_estimates(out / "hybrid-track" / "estimates.csv")
+    assert {"reinit", "propagated", "window", "t_propagate_s"} <= set(df.columns)
+    code, js, err = _cli(capsys, "eval", str(out), "--format", "json")
+    assert code == 0, err
+    m = json.loads(js[js.index("{"):])["methods"]["hybrid-track"]
+    assert m["containment_pct"] == 100.0 and m["reinit_frames"] == 0
+    assert m["rmse_translation_m"] < 1.0
+    # the CLI's bounds override the scenario's
+    out2 = tmp_path / "res2"
+    code, _, err = _cli(capsys, "-q", "run", str(noisy_drive), "--methods", "hybrid-track", "--out", str(out2),
+                        "--frames", "0:2", "--odometry-bounds", "0.05,0.1,0.5")
+    assert code == 0, err
+    assert yaml.safe_load((out2 / "config.yaml").read_text())["odometry"]["trans_bound_m"] == 0.1
+
+
+@pytest.mark.parametrize("value", ["-0.1,0.02,0.1", "0.02,0.02", "a,b,c", "0.9,0.02,0.1", "0.02,nan,0.1"])
+def test_bad_bounds_name_the_option(noisy_drive, tmp_path, capsys, value):
+    code, _, err = _cli(capsys, "run", str(noisy_drive), "--methods", "hybrid-track", "--out", str(tmp_path / "x"),
+                        "--odometry-bounds", value)
+    assert code == 2 and "Error: Invalid value for '--odometry-bounds'" in err
+    assert sum(line.startswith("Error") for line in err.splitlines()) == 1
+
+
+def test_a_dataset_without_odometry_is_said_in_one_line(noisy_drive, tmp_path, capsys, monkeypatch):
+    from hybridloc_cli.datasets import kitti
+
+    orig = kitti.KittiRawDataset._set_provides
+
+    def without_odometry(self):
+        orig(self)
+        self.provides = self.provides - {"odometry"}
+
+    monkeypatch.setattr(kitti.KittiRawDataset, "_set_provides", without_odometry)
+    code, _, err = _cli(capsys, "run", str(noisy_drive), "--methods", "hybrid-track", "--out", str(tmp_path / "y"))
+    assert code == 1
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "'hybrid-track' needs odometry" in lines[0] and "Traceback" not in err
