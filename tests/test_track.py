@@ -206,3 +206,30 @@ def test_a_dataset_without_odometry_is_said_in_one_line(noisy_drive, tmp_path, c
     assert code == 1
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert len(lines) == 1 and "'hybrid-track' needs odometry" in lines[0] and "Traceback" not in err
+
+
+def test_window_cost_gradient_matches_finite_differences():
+    from hybridloc_cli.geometry.polygon import HalfPlanes
+    from hybridloc_cli.methods.hybrid.bounded_lm import Problem
+    from hybridloc_cli.methods.hybrid.track import _WindowArrays, _WindowFrame, _window_system, line_moments
+
+    rng = np.random.default_rng(0)
+    frames = []
+    for j in range(4):
+        pts = rng.normal(0, 10, (30, 2))
+        ang = rng.uniform(-np.pi, np.pi, 30)
+        pb = Problem(pts, np.c_[np.cos(ang), np.sin(ang)], rng.normal(0, 5, 30))
+        frames.append(_WindowFrame(np.zeros((0, 2)), HalfPlanes(np.zeros((0, 2)), np.zeros(0)), -4.0, 4.0,
+                                   line_moments(pb) if j != 2 else None, rng.normal(0, 1, 3) if j else None,
+                                   np.array([0.05, 0.05, 0.01]) if j else None, np.zeros(3)))
+    arr = _WindowArrays.of(frames)
+    x = rng.normal(0, 1, 12)
+    cost, g, H = _window_system(arr, x)
+    # the moments give the same cost as the residuals themselves
+    num = np.zeros_like(x)
+    for i in range(len(x)):
+        e = np.zeros_like(x)
+        e[i] = 1e-6
+        num[i] = (_window_system(arr, x + e)[0] - _window_system(arr, x - e)[0]) / 2e-6
+    np.testing.assert_allclose(g, num, rtol=1e-5, atol=1e-4)
+    assert np.all(np.linalg.eigvalsh(H) > -1e-9)

@@ -25,6 +25,11 @@ class TrackConfig(_Section):
 
     window: int = Field(10, ge=1, description="frames in the sliding-window optimisation (1 = per-frame LM)")
     line_sigma_m: float = Field(
-        0.1, gt=0, description="weight of a point-to-facade residual (m, about the map and range error per point)"
+        0.5, gt=0, description="standard deviation of a facade's point-to-line residuals (m): the map's facade error "
+        "(common to a facade's points) and the range noise",
+    )
+    points_per_match: float = Field(
+        4.0, gt=0, description="independent observations a matched facade counts as in the window (its points share "
+        "the facade's map error)",
     )
     max_iterations: int = Field(30, ge=1, description="iterations of the window optimisation")

@@ -250,6 +250,12 @@ def swept_box(dx: Interval, dy: Interval, lo: float, width: float) -> np.ndarray
     return np.stack([px.ravel(), py.ravel()], axis=1)
 
 
+#: directions of the support function that represents a propagated set (its polygon has at most this many
+#: edges; an edge of length L between two directions costs at most L·tan(π/K)/2 of outward slack, ~2 cm for
+#: L = 10 m; a polygon whose edges lie on these directions is represented exactly, so it does not accumulate)
+SUPPORT_DIRECTIONS = 720
+
+
 def propagate_set(polygon: np.ndarray, theta_lo: float, theta_width: float, measured: np.ndarray,
                   bounds: OdometryBounds) -> tuple[np.ndarray, float, float]:
     """Carry a pose set through a measured odometry increment under its declared bounds.
@@ -269,29 +275,38 @@ def propagate_set(polygon: np.ndarray, theta_lo: float, theta_width: float, meas
     -------
     (vertices, lo, width)
         A convex polygon (V', 2, CCW) enclosing ``{t + R(θ)·d : t ∈ Φ, θ ∈ [θ], d ∈ [d]}`` with ``[d]`` the
-        true increments consistent with ``measured`` (:meth:`OdometryBounds.increment_box`), every edge moved
-        out by ``1e-9·(1 + |coordinates|)`` m to cover rounding; and the arc ``[θ] + [dyaw]`` (outward
-        rounded).
+        true increments consistent with ``measured`` (:meth:`OdometryBounds.increment_box`); and the arc
+        ``[θ] + [dyaw]`` (outward rounded).
+
+    Notes
+    -----
+    The Minkowski sum is built from support functions, ``h_{Φ⊕Q}(n) = h_Φ(n) + h_Q(n)`` (Q = the swept
+    increment box, :func:`swept_box`), sampled in :data:`SUPPORT_DIRECTIONS` directions: the polygon is the
+    intersection of those support half-planes, every offset raised by ``1e-9·(1 + |coordinates|)`` m to cover
+    rounding. Its size stays bounded however many steps are taken.
     """
     from scipy.spatial import ConvexHull
-
-    from .polygon import HalfPlanes, box_vertices, clip_halfplanes, halfplanes_of_polygon
 
     poly = np.asarray(polygon, dtype=float)
     dx, dy, dth = bounds.increment_box(np.asarray(measured, dtype=float))
     q = swept_box(dx, dy, float(theta_lo), float(theta_width))
-    pts = (poly[:, None, :] + q[None, :, :]).reshape(-1, 2)
-    scale = float(np.max(np.abs(pts)))
+    k = SUPPORT_DIRECTIONS
+    ang = TWO_PI * np.arange(k) / k
+    n = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    scale = float(np.max(np.abs(poly)) + np.max(np.abs(q)))
     eps = 1e-9 * (1.0 + scale)
-    try:
-        hull = pts[ConvexHull(pts).vertices]
-    except Exception:  # noqa: BLE001 - degenerate (collinear) point sets: enclose by their bounding box
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
-        hull = box_vertices(lo[0], lo[1], hi[0], hi[1])
-    planes = halfplanes_of_polygon(hull)
-    planes = HalfPlanes(planes.normals, planes.offsets + eps)
-    lo, hi = hull.min(axis=0) - 1.0, hull.max(axis=0) + 1.0
-    out = clip_halfplanes(box_vertices(lo[0], lo[1], hi[0], hi[1]), planes)
+    h = np.max(poly @ n.T, axis=0) + np.max(q @ n.T, axis=0) + eps
+    # vertices: intersections of consecutive support lines (every support line touches the set)
+    n2, h2 = np.roll(n, -1, axis=0), np.roll(h, -1)
+    det = n[:, 0] * n2[:, 1] - n[:, 1] * n2[:, 0]
+    vx = (h * n2[:, 1] - h2 * n[:, 1]) / det
+    vy = (n[:, 0] * h2 - n2[:, 0] * h) / det
+    v = np.stack([vx, vy], axis=1)
+    try:  # the hull removes rounding-sized inversions at degenerate edges (it only adds area)
+        out = v[ConvexHull(v).vertices]
+    except Exception:  # noqa: BLE001 - a degenerate (point-like) set: its bounding box, widened
+        lo, hi = v.min(axis=0) - eps, v.max(axis=0) + eps
+        out = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
     new_lo = float(_down(_down(theta_lo + float(dth.lo)) - 1e-13))
     new_width = float(_up(_up(float(theta_width) + _up(float(dth.hi) - float(dth.lo))) + 2e-13))
     return out, new_lo, new_width

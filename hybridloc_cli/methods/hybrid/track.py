@@ -33,7 +33,7 @@ from shapely.geometry import Point, Polygon
 
 from ...geometry.angles import Arc, arc_hull, intersect
 from ...geometry.polygon import HalfPlanes, box_vertices, clip_halfplanes, halfplanes_of_polygon, polygon_centroid
-from ...geometry.se2 import OdometryBounds, between, compose, propagate_set, wrap_angle
+from ...geometry.se2 import OdometryBounds, compose, propagate_set, wrap_angle
 from ...types import Estimate, Frame
 from ..base import MethodContext
 from ..prior import prior_estimate
@@ -63,6 +63,16 @@ def _shift_problem(pb: Problem, origin: np.ndarray, anchor: np.ndarray, weight: 
     return Problem(pb.points, pb.normals * weight[:, None], off * weight)
 
 
+def _match_weights(pb: Problem, sigma: float, n_eff: float) -> np.ndarray:
+    """(M,) residual weights: the points of one match (one facade line: equal normal and offset) count as
+    ``n_eff`` independent observations of standard deviation ``sigma`` — the map error of a facade is
+    common to all its points, so hundreds of points are not hundreds of independent measurements."""
+    key = np.round(np.c_[pb.normals, pb.offsets], 9)
+    _, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    n = counts[inv.ravel()].astype(float)
+    return np.sqrt(np.minimum(1.0, n_eff / n)) / sigma
+
+
 def _project_inside(p: np.ndarray, poly: np.ndarray, lo: float, hi: float) -> np.ndarray:
     """The nearest point of the polygon (if p is outside it) and the yaw clamped to [lo, hi]."""
     q = np.array(p, dtype=float)
@@ -90,38 +100,61 @@ def line_moments(pb: Problem) -> np.ndarray:
     return z.T @ z
 
 
-def _window_system(frames: list[_WindowFrame], x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+@dataclass(frozen=True)
+class _WindowArrays:
+    """The window's data stacked over its W frames (vectorised cost evaluation)."""
+
+    moments: np.ndarray  # (W, 5, 5), zeros for frames without line residuals
+    odometry: np.ndarray  # (W − 1, 3) measured increments between consecutive frames
+    inv_sigma: np.ndarray  # (W − 1, 3)
+
+    @classmethod
+    def of(cls, frames: list[_WindowFrame]) -> _WindowArrays:
+        w = len(frames)
+        M = np.zeros((w, 5, 5))
+        for j, f in enumerate(frames):
+            if f.moments is not None:
+                M[j] = f.moments
+        odo = np.array([f.odometry for f in frames[1:]]).reshape(-1, 3)
+        sig = np.array([f.odo_sigma for f in frames[1:]]).reshape(-1, 3)
+        return cls(M, odo, 1.0 / sig)
+
+
+def _window_system(arr: _WindowArrays, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
     """Cost ½‖r‖², gradient Jᵀr and Gauss–Newton matrix JᵀJ of the window at the stacked poses x (3W,)."""
-    w = len(frames)
-    P = x.reshape(w, 3)
-    cost = 0.0
-    g = np.zeros(3 * w)
+    P = x.reshape(-1, 3)
+    w = len(P)
+    c, s = np.cos(P[:, 2]), np.sin(P[:, 2])
+    # line residuals from their moments: Σ r² = uᵀ M u, u = (cos θ, sin θ, t_x, t_y, 1)
+    u = np.stack([c, s, P[:, 0], P[:, 1], np.ones(w)], axis=1)
+    D = np.zeros((w, 5, 3))  # ∂u/∂(t_x, t_y, θ)
+    D[:, 0, 2], D[:, 1, 2], D[:, 2, 0], D[:, 3, 1] = -s, c, 1.0, 1.0
+    Mu = np.einsum("wij,wj->wi", arr.moments, u)
+    cost = 0.5 * float(np.einsum("wi,wi->", u, Mu))
+    g = np.einsum("wik,wi->wk", D, Mu).ravel()
+    blocks = np.einsum("wik,wij,wjl->wkl", D, arr.moments, D)
     H = np.zeros((3 * w, 3 * w))
-    for j, f in enumerate(frames):
-        sl = slice(3 * j, 3 * j + 3)
-        if f.moments is not None:
-            c, s = np.cos(P[j, 2]), np.sin(P[j, 2])
-            u = np.array([c, s, P[j, 0], P[j, 1], 1.0])
-            D = np.zeros((5, 3))  # ∂u/∂(t_x, t_y, θ)
-            D[0, 2], D[1, 2], D[2, 0], D[3, 1] = -s, c, 1.0, 1.0
-            Mu = f.moments @ u
-            cost += 0.5 * float(u @ Mu)
-            g[sl] += D.T @ Mu
-            H[sl, sl] += D.T @ f.moments @ D
-        if j and f.odometry is not None:
-            d = between(P[j - 1], P[j])
-            r = (d - f.odometry) / f.odo_sigma
-            r[2] = wrap_angle(d[2] - f.odometry[2]) / f.odo_sigma[2]
-            c, s = np.cos(P[j - 1, 2]), np.sin(P[j - 1, 2])
-            J = np.zeros((3, 6))  # ∂r/∂(p_{j−1}, p_j)
-            J[0, :5] = [-c, -s, d[1], c, s]
-            J[1, :5] = [s, -c, -d[0], -s, c]
-            J[2, 2], J[2, 5] = -1.0, 1.0
-            J /= f.odo_sigma[:, None]
-            cost += 0.5 * float(r @ r)
-            blk = slice(3 * (j - 1), 3 * j + 3)
-            g[blk] += J.T @ r
-            H[blk, blk] += J.T @ J
+    for j in range(w):
+        H[3 * j:3 * j + 3, 3 * j:3 * j + 3] = blocks[j]
+    if w > 1:  # odometry residuals between consecutive poses (earlier pose's body frame)
+        a, b = P[:-1], P[1:]
+        ca, sa = c[:-1], s[:-1]
+        ddx, ddy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+        d = np.stack([ca * ddx + sa * ddy, -sa * ddx + ca * ddy, b[:, 2] - a[:, 2]], axis=1)
+        r = d - arr.odometry
+        r[:, 2] = np.arctan2(np.sin(r[:, 2]), np.cos(r[:, 2]))
+        r *= arr.inv_sigma
+        J = np.zeros((w - 1, 3, 6))  # ∂r/∂(p_{j−1}, p_j)
+        J[:, 0, 0], J[:, 0, 1], J[:, 0, 2], J[:, 0, 3], J[:, 0, 4] = -ca, -sa, d[:, 1], ca, sa
+        J[:, 1, 0], J[:, 1, 1], J[:, 1, 2], J[:, 1, 3], J[:, 1, 4] = sa, -ca, -d[:, 0], -sa, ca
+        J[:, 2, 2], J[:, 2, 5] = -1.0, 1.0
+        J *= arr.inv_sigma[:, :, None]
+        cost += 0.5 * float(np.sum(r * r))
+        gj = np.einsum("wik,wi->wk", J, r)
+        Hj = np.einsum("wik,wil->wkl", J, J)
+        for j in range(w - 1):
+            g[3 * j:3 * j + 6] += gj[j]
+            H[3 * j:3 * j + 6, 3 * j:3 * j + 6] += Hj[j]
     return cost, g, H
 
 
@@ -152,7 +185,8 @@ def window_estimate(frames: list[_WindowFrame], max_iterations: int) -> np.ndarr
         rows.append(a)
         offs.append(np.r_[f.planes.offsets, f.theta_hi, -f.theta_lo])
     A, b = np.concatenate(rows), np.concatenate(offs)
-    cost, g, H = _window_system(frames, x)
+    arr = _WindowArrays.of(frames)
+    cost, g, H = _window_system(arr, x)
     lam = 1e-3
     for _ in range(max_iterations):
         D = np.maximum(np.diag(H), 1e-9)
@@ -165,7 +199,7 @@ def window_estimate(frames: list[_WindowFrame], max_iterations: int) -> np.ndarr
                 continue
             alpha = _max_feasible_step(A, b, x, step)
             cand = x + alpha * step
-            c_new = _window_system(frames, cand)
+            c_new = _window_system(arr, cand)
             if alpha > 0 and c_new[0] < cost:
                 rel = (cost - c_new[0]) / max(cost, 1e-300)
                 x, (cost, g, H) = cand, c_new
@@ -299,7 +333,7 @@ class HybridTrackLocalizer(_IntervalMethod):
             p0_local = np.array([c[0] - (fs.origin - self.anchor)[0], c[1] - (fs.origin - self.anchor)[1],
                                  float(th.mid)])
             local = self.pipeline.problem(fs, p0_local)
-            wt = np.full(len(local.points), 1.0 / self.tcfg.line_sigma_m)
+            wt = _match_weights(local, self.tcfg.line_sigma_m, self.tcfg.points_per_match)
             problem = _shift_problem(local, fs.origin, self.anchor, wt)
             res = bounded_lm(problem, p_single, planes, th_lo, th_hi, max_iterations=h.lm_max_iterations,
                              **_lm_options(h))
