@@ -25,11 +25,11 @@ class TrackConfig(_Section):
 
     window: int = Field(10, ge=1, description="frames in the sliding-window optimisation (1 = per-frame LM)")
     line_sigma_m: float = Field(
-        0.5, gt=0, description="standard deviation of a facade's point-to-line residuals (m): the map's facade error "
-        "(common to a facade's points) and the range noise",
+        0.1, gt=0, description="standard deviation of a point-to-facade residual (m) in the window (as weights)",
     )
     points_per_match: float = Field(
-        4.0, gt=0, description="independent observations a matched facade counts as in the window (its points share "
-        "the facade's map error)",
+        400.0, gt=0, description="at most this many of a matched facade's points count as independent observations "
+        "(its points share the facade's map error; on a 120-frame OSM drive fewer (4 at σ 0.5 m, 30 at 0.3 m) gave "
+        "a larger RMSE: 1.87 / 1.36 m against 1.33 m)",
     )
     max_iterations: int = Field(30, ge=1, description="iterations of the window optimisation")

@@ -187,8 +187,8 @@ class HybridPipeline:
             return None, np.zeros((0, 2))
         poly = position_polygon(fac, matches, boxes, theta, o, r, mode=self.cfg.polygon_mode,
                                 refinements=self.cfg.polygon_refinements)
-        if clip is not None and len(poly):
-            poly = clip_halfplanes(poly, halfplanes_of_polygon(clip))
+        if clip is not None and len(poly):  # (clipping the initial polygon by the few stripes' edges is cheaper)
+            poly = clip_halfplanes(clip, halfplanes_of_polygon(poly))
         st["polygon"] = st.get("polygon", 0.0) + (time.perf_counter() - t4)
         return theta, poly
 
