@@ -103,7 +103,7 @@ def run_benchmark(frames: int = 10, repeat: int = 3, data_root: Path | None = No
         kitti_frames = []
         for k, pts in enumerate(scans):
             pose = truth[k] + np.r_[W.ORIGIN, 0.0]
-            odo = None if k == 0 else Odometry(delta=W.relative(truth[k], truth[k - 1]), dt_s=0.1)
+            odo = None if k == 0 else Odometry(delta=W.between(truth[k - 1], truth[k]), dt_s=0.1)
             prior = Prior(k, 0.1 * k, pose[0], pose[1], pose[2], 5.0, np.deg2rad(10.0))
             kitti_frames.append(Frame(k, 0.1 * k, Scan(pts, 0.1 * k), prior, Pose2(*pose), odo))
         out["kitti"] = {

@@ -211,7 +211,7 @@ def test_a_dataset_without_odometry_is_said_in_one_line(noisy_drive, tmp_path, c
 def test_window_cost_gradient_matches_finite_differences():
     from hybridloc_cli.geometry.polygon import HalfPlanes
     from hybridloc_cli.methods.hybrid.bounded_lm import Problem
-    from hybridloc_cli.methods.hybrid.track import _WindowArrays, _WindowFrame, _window_system, line_moments
+    from hybridloc_cli.methods.hybrid.track import _window_system, _WindowArrays, _WindowFrame, line_moments
 
     rng = np.random.default_rng(0)
     frames = []

@@ -32,4 +32,4 @@ class TrackConfig(_Section):
         "(its points share the facade's map error; on a 120-frame OSM drive fewer (4 at σ 0.5 m, 30 at 0.3 m) gave "
         "a larger RMSE: 1.87 / 1.36 m against 1.33 m)",
     )
-    max_iterations: int = Field(30, ge=1, description="iterations of the window optimisation")
+    max_iterations: int = Field(15, ge=1, description="iterations of the window optimisation")

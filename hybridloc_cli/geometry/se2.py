@@ -251,9 +251,9 @@ def swept_box(dx: Interval, dy: Interval, lo: float, width: float) -> np.ndarray
 
 
 #: directions of the support function that represents a propagated set (its polygon has at most this many
-#: edges; an edge of length L between two directions costs at most L·tan(π/K)/2 of outward slack, ~2 cm for
+#: edges; an edge of length L between two directions costs at most L·tan(π/K)/2 of outward slack, ~4 cm for
 #: L = 10 m; a polygon whose edges lie on these directions is represented exactly, so it does not accumulate)
-SUPPORT_DIRECTIONS = 720
+SUPPORT_DIRECTIONS = 360
 
 
 def propagate_set(polygon: np.ndarray, theta_lo: float, theta_width: float, measured: np.ndarray,

@@ -12,8 +12,8 @@ from shapely.geometry import Polygon, box
 from shapely.geometry.polygon import orient
 
 from hybridloc_cli.config import RunConfig
+from hybridloc_cli.geometry.se2 import between, compose
 from hybridloc_cli.methods.base import MethodContext
-from hybridloc_cli.methods.motion import compose, relative
 from hybridloc_cli.sensors import get_profile
 from hybridloc_cli.types import (
     Building,
@@ -159,7 +159,7 @@ def make_frames(
         t = k * dt_s
         odo = None
         if k > 0:
-            d = relative(pose, truth[k - 1]) + rng.standard_normal(3) * np.asarray(odo_sigma)
+            d = between(truth[k - 1], pose) + rng.standard_normal(3) * np.asarray(odo_sigma)
             wu = (
                 (wrap_angle(pose[2] - truth[k - 1][2]) / dt_s + 0.002 * rng.standard_normal())
                 if yaw_rate

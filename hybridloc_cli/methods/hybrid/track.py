@@ -133,9 +133,10 @@ def _window_system(arr: _WindowArrays, x: np.ndarray) -> tuple[float, np.ndarray
     cost = 0.5 * float(np.einsum("wi,wi->", u, Mu))
     g = np.einsum("wik,wi->wk", D, Mu).ravel()
     blocks = np.einsum("wik,wij,wjl->wkl", D, arr.moments, D)
-    H = np.zeros((3 * w, 3 * w))
-    for j in range(w):
-        H[3 * j:3 * j + 3, 3 * j:3 * j + 3] = blocks[j]
+    n = 3 * w
+    k3 = 3 * np.arange(w)[:, None, None]
+    i3 = np.arange(3)
+    H = np.bincount(((k3 + i3[:, None]) * n + (k3 + i3[None, :])).ravel(), blocks.ravel(), minlength=n * n)
     if w > 1:  # odometry residuals between consecutive poses (earlier pose's body frame)
         a, b = P[:-1], P[1:]
         ca, sa = c[:-1], s[:-1]
@@ -152,10 +153,12 @@ def _window_system(arr: _WindowArrays, x: np.ndarray) -> tuple[float, np.ndarray
         cost += 0.5 * float(np.sum(r * r))
         gj = np.einsum("wik,wi->wk", J, r)
         Hj = np.einsum("wik,wil->wkl", J, J)
-        for j in range(w - 1):
-            g[3 * j:3 * j + 6] += gj[j]
-            H[3 * j:3 * j + 6, 3 * j:3 * j + 6] += Hj[j]
-    return cost, g, H
+        k6 = 3 * np.arange(w - 1)
+        i6 = np.arange(6)
+        g += np.bincount((k6[:, None] + i6).ravel(), gj.ravel(), minlength=n)
+        H += np.bincount(((k6[:, None, None] + i6[:, None]) * n + (k6[:, None, None] + i6[None, :])).ravel(),
+                         Hj.ravel(), minlength=n * n)
+    return cost, g, H.reshape(n, n)
 
 
 def _max_feasible_step(A: np.ndarray, b: np.ndarray, x: np.ndarray, step: np.ndarray) -> float:
@@ -329,25 +332,29 @@ class HybridTrackLocalizer(_IntervalMethod):
         problem = None
         p_single = np.array([c[0], c[1], float(th.mid)])
         iters, cost = 0, float("nan")
+        odo = None if (reinit or not self.window or frame.odometry is None) else np.asarray(frame.odometry.delta)
         if fs.status == "ok" and fs.matches:
             p0_local = np.array([c[0] - (fs.origin - self.anchor)[0], c[1] - (fs.origin - self.anchor)[1],
                                  float(th.mid)])
             local = self.pipeline.problem(fs, p0_local)
-            wt = _match_weights(local, self.tcfg.line_sigma_m, self.tcfg.points_per_match)
+            if self.tcfg.points_per_match >= h.max_points_per_facade:  # every point counts: equal weights
+                wt = np.full(len(local.points), 1.0 / self.tcfg.line_sigma_m)
+            else:
+                wt = _match_weights(local, self.tcfg.line_sigma_m, self.tcfg.points_per_match)
             problem = _shift_problem(local, fs.origin, self.anchor, wt)
-            res = bounded_lm(problem, p_single, planes, th_lo, th_hi, max_iterations=h.lm_max_iterations,
-                             **_lm_options(h))
-            p_single, iters, cost = res.p, res.iterations, res.cost
-        odo = None if (reinit or not self.window or frame.odometry is None) else np.asarray(frame.odometry.delta)
+            if odo is None:  # a window's first frame: the bounded LM of this frame alone (as ``hybrid``)
+                res = bounded_lm(problem, p_single, planes, th_lo, th_hi, max_iterations=h.lm_max_iterations,
+                                 **_lm_options(h))
+                p_single, iters, cost = res.p, res.iterations, res.cost
         if odo is None:
             self.window.clear()
         sigma = None
-        if odo is not None:
+        if odo is not None:  # start from the previous estimate moved by the odometry, inside this frame's set
             e = float(self.bounds.measured_translation_bound(odo))
             sigma = np.array([max(e, 1e-4), max(e, 1e-4), max(self.bounds.yaw_rad, 1e-5)]) / np.sqrt(3.0)
             guess = compose(self.window[-1].pose, odo)
             guess[2] = th_lo + np.mod(guess[2] - th_lo, 2 * np.pi)
-            guess = _project_inside(guess, poly, th_lo, th_hi) if problem is None else p_single
+            guess = _project_inside(guess, poly, th_lo, th_hi)
         else:
             guess = p_single
         moments = line_moments(problem) if problem is not None else None
