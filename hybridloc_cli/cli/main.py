@@ -27,6 +27,7 @@ COMMANDS: dict[str, str] = {
     "show": "hybridloc_cli.cli.show_cmd:show_cmd",
     "reproduce": "hybridloc_cli.cli.reproduce_cmd:reproduce_cmd",
     "bench": "hybridloc_cli.cli.bench_cmd:bench_cmd",
+    "sweep": "hybridloc_cli.cli.sweep_cmd:sweep_cmd",
 }
 
 
