@@ -132,6 +132,16 @@ def simulate_dataset(spec: DatasetSpec, target: str) -> dict[str, Any]:
     return {"status": "ok", "path": str(out)}
 
 
+def _worker_name() -> str | None:
+    from distributed import get_worker
+
+    try:
+        worker = get_worker()
+    except ValueError:  # not on a Dask worker (called directly)
+        return None
+    return f"{worker.name} ({worker.address})"
+
+
 def _method_order(spec: RunSpec, names) -> list[str]:
     from .metrics import order_methods
 
@@ -164,6 +174,7 @@ def execute_run(spec: RunSpec, run_dir: str, dataset: str | dict[str, Any]) -> d
         "message": "",
         "methods": {},
         "host": socket.gethostname(),
+        "worker": _worker_name(),
     }
     if isinstance(dataset, dict):
         if dataset.get("status") != "ok":
@@ -281,7 +292,7 @@ def _failure(r: RunSpec, exc: BaseException) -> dict[str, Any]:
     }
 
 
-def _submit_all(client: Any, todo: list[RunSpec], out_dir: Path, retries: int) -> dict[Any, RunSpec]:
+def submit_runs(client: Any, todo: list[RunSpec], out_dir: Path, retries: int) -> dict[Any, RunSpec]:
     """One task per run, one per simulated dataset × seed (its runs depend on it)."""
     sims: dict[Path, Any] = {}
     futures: dict[Any, RunSpec] = {}
@@ -343,7 +354,7 @@ def sweep(
             n_workers = len(client.scheduler_info(n_workers=-1)["workers"])
             out_dir.mkdir(parents=True, exist_ok=True)
             (out_dir / "experiment.yaml").write_text(experiment.text)
-            futures = _submit_all(client, todo, out_dir, retries)
+            futures = submit_runs(client, todo, out_dir, retries)
             bar = None
             if progress:
                 from tqdm import tqdm

@@ -32,6 +32,7 @@ RESERVED_GRID_KEYS = {
     "methods": "the methods come from 'methods:'",
     "dataset.path": "the datasets come from 'datasets:'",
     "jobs": "a sweep runs each run in one process",
+    "frames": "runs.csv has a metric column 'frames'; give the frames per dataset (datasets[].frames)",
 }
 
 #: ``simulate:`` keys named like the ``hybridloc simulate`` options → the SimulationConfig field they set.

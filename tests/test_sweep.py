@@ -1,0 +1,267 @@
+"""``hybridloc sweep``: the experiment of DESIGN §3 on dask.distributed — 16 rows for 2 datasets × 2 seeds × 2 grid
+values × 2 methods, the same metrics on 1 and 2 local workers and on a ``dask scheduler`` + 2 ``dask worker``
+cluster that loses a worker mid-sweep, ``--resume`` recomputing nothing, failing runs recorded, and one-line
+errors for bad experiment files before anything is written."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import yaml
+
+from hybridloc_cli.cli.main import main
+from hybridloc_cli.evaluation.metrics import METRIC_KEYS
+
+REPO = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+SIM = {"procedural": True, "frames": 2, "seed": "{seed}", "city.blocks_x": 2, "city.blocks_y": 2}
+
+
+def _experiment(path: Path, **over) -> Path:
+    exp = {
+        "name": "tiny",
+        "datasets": [
+            {"name": "osm", "simulate": {**SIM, "map_error": "osm"}},
+            {"name": "lod2", "simulate": {**SIM, "map_error": "lod2"}},
+        ],
+        "methods": ["prior", "mcl"],
+        "seeds": [0, 1],
+        "grid": {"mcl.particles": [30, 60]},
+    }
+    exp.update(over)
+    path.write_text(yaml.safe_dump(exp, sort_keys=False))
+    return path
+
+
+def _cli(capsys, *args):
+    code = 0
+    try:
+        main(["-q", *map(str, args)])
+    except SystemExit as exc:
+        code = exc.code
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def _metrics(runs_csv: Path) -> pd.DataFrame:
+    """runs.csv without what may differ between executions (times)."""
+    df = pd.read_csv(runs_csv)
+    return df[[c for c in df.columns if "runtime" not in c]].sort_values(["run_id", "method"]).reset_index(drop=True)
+
+
+def _records(out: Path) -> dict[str, float]:
+    return {p.parent.name: p.stat().st_mtime_ns for p in (out / "runs").glob("*/sweep.json")}
+
+
+@pytest.fixture(scope="module")
+def exp_file(tmp_path_factory) -> Path:
+    return _experiment(tmp_path_factory.mktemp("exp") / "tiny.yaml")
+
+
+@pytest.fixture(scope="module")
+def two_workers(exp_file, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("sweep") / "two"
+    code = 0
+    try:
+        main(["-q", "sweep", str(exp_file), "--out", str(out), "--workers", "2"])
+    except SystemExit as exc:
+        code = exc.code
+    assert code in (0, None)
+    return out
+
+
+@pytest.mark.slow
+def test_runs_csv_has_a_row_per_run_and_method(two_workers):
+    runs = pd.read_csv(two_workers / "runs.csv")
+    assert len(runs) == 16 and runs.run_id.nunique() == 8
+    assert list(runs.columns[:5]) == ["run_id", "dataset", "seed", "method", "mcl.particles"]
+    assert list(runs.columns[5 : 5 + len(METRIC_KEYS)]) == list(METRIC_KEYS)
+    assert (runs.status == "ok").all()
+    assert sorted(runs.groupby(["dataset", "seed", "mcl.particles", "method"]).size().unique()) == [1]
+    assert (runs.frames == 2).all() and runs.rmse_translation_m.notna().all()
+    # every run is an ordinary run + eval directory; its record is written last
+    for rid in runs.run_id.unique():
+        d = two_workers / "runs" / rid
+        assert {"run.json", "config.yaml", "metrics.json", "report.md", "sweep.json"} <= {p.name for p in d.iterdir()}
+        metrics = json.loads((d / "metrics.json").read_text())["methods"]
+        row = runs[(runs.run_id == rid) & (runs.method == "mcl")].iloc[0]
+        assert metrics["mcl"]["rmse_translation_m"] == pytest.approx(row.rmse_translation_m, abs=1e-12)
+        cfg = yaml.safe_load((d / "config.yaml").read_text())
+        assert cfg["mcl"]["particles"] == row["mcl.particles"] and cfg["seed"] == row.seed
+    # the seed reaches the simulation and the run: seeds give different drives and errors
+    prior = runs[runs.method == "prior"]
+    assert prior.groupby("seed").rmse_translation_m.mean().nunique() == 2
+    # the grid reaches the method: prior does not depend on it, mcl does
+    p = prior.pivot_table(index=["dataset", "seed"], columns="mcl.particles", values="rmse_translation_m")
+    assert (p[30] == p[60]).all()
+    m = runs[runs.method == "mcl"].pivot_table(index=["dataset", "seed"], columns="mcl.particles",
+                                               values="rmse_translation_m")
+    assert (m[30] != m[60]).any()
+
+
+@pytest.mark.slow
+def test_summary_is_mean_and_std_over_seeds(two_workers):
+    runs = pd.read_csv(two_workers / "runs.csv")
+    summary = pd.read_csv(two_workers / "summary.csv")
+    assert len(summary) == 8 and (summary.seeds == 2).all()
+    assert list(summary.columns[:4]) == ["dataset", "mcl.particles", "method", "seeds"]
+    for _, row in summary.iterrows():
+        part = runs[(runs.dataset == row.dataset) & (runs["mcl.particles"] == row["mcl.particles"])
+                    & (runs.method == row.method)]
+        assert row.rmse_translation_m == pytest.approx(part.rmse_translation_m.mean(), rel=1e-12)
+        assert row.rmse_translation_m_std == pytest.approx(part.rmse_translation_m.std(ddof=1), rel=1e-9)
+    md = (two_workers / "summary.md").read_text()
+    assert "## osm — `mcl.particles` = 30" in md and " ± " in md
+
+
+@pytest.mark.slow
+def test_one_worker_gives_the_same_metrics_and_resume_recomputes_nothing(exp_file, two_workers, tmp_path, capsys):
+    out = tmp_path / "one"
+    code, _, err = _cli(capsys, "sweep", exp_file, "--out", out, "--workers", "1")
+    assert code in (0, None), err
+    pd.testing.assert_frame_equal(_metrics(out / "runs.csv"), _metrics(two_workers / "runs.csv"))
+
+    before = _records(out)
+    assert len(before) == 8
+    code, _, err = _cli(capsys, "sweep", exp_file, "--out", out, "--resume")
+    assert code in (0, None), err
+    assert _records(out) == before
+    # a run whose record is missing (its worker died before writing it) is the only one computed again
+    victim = sorted(before)[3]
+    (out / "runs" / victim / "sweep.json").unlink()
+    (out / "runs" / victim / "metrics.json").unlink()
+    code, _, err = _cli(capsys, "sweep", exp_file, "--out", out, "--resume", "--workers", "1")
+    assert code in (0, None), err
+    after = _records(out)
+    assert {k for k in after if after[k] != before.get(k)} == {victim}
+    pd.testing.assert_frame_equal(_metrics(out / "runs.csv"), _metrics(two_workers / "runs.csv"))
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_dask_cluster_losing_a_worker_gives_the_same_metrics(exp_file, two_workers, tmp_path):
+    env = {**os.environ, "PYTHONPATH": f"{REPO}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    procs: list[subprocess.Popen] = []
+
+    def start(*args):
+        p = subprocess.Popen([str(BIN / "dask"), *args], env=env, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL, start_new_session=True)
+        procs.append(p)
+        return p
+
+    out = tmp_path / "cluster"
+    try:
+        start("scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard")
+        workers = [start("worker", address, "--nthreads", "1", "--no-dashboard", "--name", f"w{k}")
+                   for k in range(2)]
+        sweep = subprocess.Popen([str(BIN / "hybridloc"), "-q", "sweep", str(exp_file), "--out", str(out),
+                                  "--scheduler", address], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                 text=True)
+        # once a worker has finished a run (and taken the next one), kill it with its nanny, like a machine
+        # that goes away mid-task
+        deadline = time.monotonic() + 240
+        while not (done := list((out / "runs").glob("*/sweep.json"))) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert done and sweep.poll() is None, "the sweep ended before a worker could be killed"
+        time.sleep(0.2)  # the record is replaced into place atomically; let the worker take its next task
+        first = json.loads(done[0].read_text())["worker"]
+        os.killpg(workers[int(first[1])].pid, signal.SIGKILL)
+        stdout, stderr = sweep.communicate(timeout=300)
+        assert sweep.returncode == 0, stderr
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+    pd.testing.assert_frame_equal(_metrics(out / "runs.csv"), _metrics(two_workers / "runs.csv"))
+    by = pd.Series([json.loads(p.read_text())["worker"].split()[0] for p in (out / "runs").glob("*/sweep.json")])
+    # the killed worker finished some runs, the survivor all the others, including the one lost mid-task
+    assert set(by) == {"w0", "w1"} and (by == first.split()[0]).sum() < 8
+
+
+@pytest.mark.slow
+def test_a_failing_run_is_recorded_and_the_sweep_goes_on(tmp_path, capsys):
+    exp = _experiment(tmp_path / "e.yaml", datasets=[
+        {"name": "short", "simulate": {**SIM, "map_error": "osm"}, "frames": "1:2"},
+        {"name": "long", "simulate": {**SIM, "map_error": "osm"}, "frames": "0:50"},
+    ], methods=["prior"], seeds=[0], grid={})
+    out = tmp_path / "out"
+    code, _, err = _cli(capsys, "sweep", exp, "--out", out, "--workers", "1")
+    runs = pd.read_csv(out / "runs.csv")
+    assert code == 1 and len(runs) == 2
+    ok, bad = runs[runs.frames_ok.notna()].iloc[0], runs[runs.frames_ok.isna()].iloc[0]
+    assert ok.status == "ok" and ok["frames"] == 1 and ok["frames"] == ok.frames_ok
+    assert bad.status == "failed" and "--frames 0:50: out of range" in bad.message
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("Error: 1 of 2 runs failed: ") and bad.run_id in lines[0]
+
+
+# ---------------------------------------------------------------------------------------------- bad input
+BAD = {
+    "unknown top-level key": ({"metods": ["prior"]}, "metods: unknown key in the experiment file"),
+    "unknown dataset key": ({"datasets": [{"name": "x", "path": ".", "mapp": "m.osm"}]},
+                            "datasets[0].mapp: unknown key"),
+    "missing dataset": ({"datasets": [{"name": "gone", "path": "no/such/drive"}]},
+                        "datasets[0] (gone): path: "),
+    "unknown method": ({"methods": ["prior", "mlc"]}, "methods: unknown method 'mlc'"),
+    "unknown grid key": ({"grid": {"mcl.particle": [1, 2]}}, "grid: unknown key 'mcl.particle': mcl has no field"),
+    "grid key of a section": ({"grid": {"hybrid.hough": [1]}}, "grid: unknown key 'hybrid.hough'"),
+    "bad grid value": ({"grid": {"hybrid.max_boxes_per_facade": [500, 10]}},
+                       "grid: hybrid.max_boxes_per_facade=10: field 'hybrid.max_boxes_per_facade'"),
+    "reserved grid key": ({"grid": {"seed": [1, 2]}}, "grid: 'seed' cannot be a grid key"),
+    "grid key named like a metric": ({"grid": {"frames": ["0:2"]}}, "grid: 'frames' cannot be a grid key"),
+    "unknown simulate key": ({"datasets": [{"name": "c", "simulate": {"frame": 3}}]},
+                             "datasets[0] (c): simulate: field 'frame'"),
+    "no dataset source": ({"datasets": [{"name": "c"}]}, "expected exactly one of 'path', 'simulate'"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_experiment_is_one_line_and_writes_nothing(case, tmp_path, capsys):
+    over, expected = BAD[case]
+    exp = _experiment(tmp_path / "bad.yaml", **over)
+    out = tmp_path / "out"
+    code, _, err = _cli(capsys, "sweep", exp, "--out", out)
+    lines = err.strip().splitlines()
+    assert code == 1 and len(lines) == 1, err
+    assert lines[0].startswith(f"Error: {exp}") and expected in lines[0], lines[0]
+    assert not out.exists()
+
+
+def test_unreachable_scheduler_is_one_line_within_10_s(exp_file, tmp_path, capsys):
+    out = tmp_path / "out"
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    t0 = time.monotonic()
+    code, _, err = _cli(capsys, "sweep", exp_file, "--out", out, "--scheduler", address)
+    assert time.monotonic() - t0 < 10
+    lines = err.strip().splitlines()
+    assert code == 1 and len(lines) == 1 and lines[0].startswith(f"Error: --scheduler {address}: no Dask scheduler")
+    assert not out.exists()
+
+
+def test_bad_scheduler_value_is_a_usage_error(exp_file, tmp_path, capsys):
+    code, _, err = _cli(capsys, "sweep", exp_file, "--out", tmp_path / "o", "--scheduler", "127.0.0.1:8786")
+    assert code == 2 and "--scheduler" in err and "tcp://HOST:PORT" in err
+
+
+def test_an_earlier_sweep_needs_resume(exp_file, tmp_path, capsys):
+    out = tmp_path / "out"
+    (out / "runs").mkdir(parents=True)
+    code, _, err = _cli(capsys, "sweep", exp_file, "--out", out)
+    assert code == 1 and "holds an earlier sweep" in err and "--resume" in err
