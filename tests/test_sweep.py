@@ -215,10 +215,11 @@ def test_a_failing_run_is_recorded_and_the_sweep_goes_on(tmp_path, capsys):
 # ---------------------------------------------------------------------------------------------- bad input
 BAD = {
     "unknown top-level key": ({"metods": ["prior"]}, "metods: unknown key in the experiment file"),
-    "unknown dataset key": ({"datasets": [{"name": "x", "path": ".", "mapp": "m.osm"}]},
+    "unknown dataset key": ({"datasets": [{"name": "x", "path": "bad.yaml", "mapp": "m.osm"}]},
                             "datasets[0].mapp: unknown key"),
     "missing dataset": ({"datasets": [{"name": "gone", "path": "no/such/drive"}]},
                         "datasets[0] (gone): path: "),
+    "not a dataset": ({"datasets": [{"name": "this", "path": "."}]}, "datasets[0] (this): path: "),
     "unknown method": ({"methods": ["prior", "mlc"]}, "methods: unknown method 'mlc'"),
     "unknown grid key": ({"grid": {"mcl.particle": [1, 2]}}, "grid: unknown key 'mcl.particle': mcl has no field"),
     "grid key of a section": ({"grid": {"hybrid.hough": [1]}}, "grid: unknown key 'hybrid.hough'"),
@@ -265,3 +266,20 @@ def test_an_earlier_sweep_needs_resume(exp_file, tmp_path, capsys):
     (out / "runs").mkdir(parents=True)
     code, _, err = _cli(capsys, "sweep", exp_file, "--out", out)
     assert code == 1 and "holds an earlier sweep" in err and "--resume" in err
+
+
+@pytest.mark.realdata
+def test_indoor_logs_experiment_validates(real_data):
+    """configs/experiments/indoor_logs.yaml: every corrected CARMEN log (and the Freiburg course's CSAIL log)
+    × seeds 0, 1, 2 × amcl, ekf — each path a laser log hybridloc reads."""
+    from hybridloc_cli.datasets import detect
+    from hybridloc_cli.evaluation.sweep_plan import load_experiment, plan_runs
+
+    exp = load_experiment(REPO / "configs" / "experiments" / "indoor_logs.yaml")
+    runs = plan_runs(exp)
+    logs = sorted((real_data / "radish_carmen_corrected_logs").glob("*-corrected.log.gz"))
+    assert len(logs) >= 11 and exp.methods == ("amcl", "ekf") and exp.seeds == (0, 1, 2)
+    paths = {Path(r.dataset.path) for r in runs}
+    assert set(logs) <= paths and len(runs) == 3 * len(paths)
+    assert {detect(p).kind for p in paths} == {"carmen"}
+    assert len({r.run_id for r in runs}) == len(runs)

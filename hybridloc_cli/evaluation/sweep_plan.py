@@ -343,6 +343,13 @@ def dataset_spec(experiment: Experiment, index: int, seed: int) -> DatasetSpec:
         path = _resolve(base_dir, str(_substitute(entry.path, seed)))
         if not Path(path).exists():
             raise ConfigError(f"{where}: path: {path} does not exist")
+        from ..datasets import detect
+        from ..errors import DatasetError
+
+        try:
+            detect(Path(path))  # the format is known from the contents (cheap: a few header lines)
+        except DatasetError as exc:
+            raise ConfigError(f"{where}: path: {exc}") from None
         return DatasetSpec(entry.name, kind, path, None, _digest([kind, path]))
     block = _substitute(dict(getattr(entry, kind)), seed)
     for key in ("map", "config"):
