@@ -184,7 +184,7 @@ def execute_run(spec: RunSpec, run_dir: str, dataset: str | dict[str, Any]) -> d
     if out.exists():  # what a lost or failed attempt left
         shutil.rmtree(out)
     out.mkdir(parents=True)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     with _run_log(out / "sweep.log"):
         try:
             _limit_threads()
@@ -193,7 +193,7 @@ def execute_run(spec: RunSpec, run_dir: str, dataset: str | dict[str, Any]) -> d
             metrics = evaluate(out)
             write_report(metrics, plots=spec.plots)
         except Exception as exc:  # noqa: BLE001 - a failing run is recorded and the sweep goes on
-            logging.getLogger("hybridloc_cli").debug("run %s failed", spec.run_id, exc_info=True)
+            logging.getLogger("hybridloc_cli").error("run %s failed", spec.run_id, exc_info=True)  # → sweep.log
             record["message"] = _one_line(exc)
             record["seconds"] = time.perf_counter() - t0
             write_json(out / FAILED_RECORD, record)
@@ -202,6 +202,7 @@ def execute_run(spec: RunSpec, run_dir: str, dataset: str | dict[str, Any]) -> d
     record.update(
         status="ok",
         seconds=time.perf_counter() - t0,
+        cpu_seconds=time.process_time() - c0,  # of the worker process (one task at a time on 1 thread)
         methods={name: per_method[name] for name in _method_order(spec, per_method)},
     )
     write_json(marker, record)
