@@ -283,3 +283,37 @@ def test_indoor_logs_experiment_validates(real_data):
     assert set(logs) <= paths and len(runs) == 3 * len(paths)
     assert {detect(p).kind for p in paths} == {"carmen"}
     assert len({r.run_id for r in runs}) == len(runs)
+
+
+def test_plan_ids_seeds_and_precedence(tmp_path):
+    """Run ids are deterministic and change exactly with what makes a run; "{seed}" reaches the simulator (also
+    written unquoted); a run's configuration is base config ← dataset options ← grid point ← seed."""
+    from hybridloc_cli.evaluation.sweep_plan import load_experiment, plan_runs
+
+    (tmp_path / "base.yaml").write_text("map: {pos_bound_m: 0.5, angle_bound_deg: 2.0}\nmcl: {particles: 10}\n")
+    text = """\
+name: p
+config: base.yaml
+datasets:
+  - {name: a, simulate: {procedural: true, frames: 2, seed: {seed}}, map_pos_bound: 0.7}
+  - {name: b, simulate: {procedural: true, frames: 2, seed: "{seed}", map_error: osm}}
+methods: [prior]
+seeds: [3, 4]
+grid: {map.angle_bound_deg: [1.0, 3.0]}
+"""
+    (tmp_path / "e.yaml").write_text(text)
+    runs = plan_runs(load_experiment(tmp_path / "e.yaml"))
+    assert [(r.dataset.name, r.seed, r.grid["map.angle_bound_deg"]) for r in runs] == [
+        (d, s, g) for d in "ab" for s in (3, 4) for g in (1.0, 3.0)]
+    assert all(r.dataset.simulation["seed"] == r.seed for r in runs)
+    assert runs[0].run_id.startswith("a-seed3-g0-") and len({r.run_id for r in runs}) == 8
+    a, b = runs[0].config, runs[4].config
+    assert a["map"] == {"pos_bound_m": 0.7, "angle_bound_deg": 1.0} and a["mcl"]["particles"] == 10
+    assert b["map"] == {"pos_bound_m": 0.5, "angle_bound_deg": 1.0} and a["seed"] == 3
+    # the same file elsewhere gives the same ids; a changed grid value changes exactly its runs
+    (tmp_path / "copy").mkdir()
+    (tmp_path / "copy" / "base.yaml").write_text((tmp_path / "base.yaml").read_text())
+    (tmp_path / "copy" / "e.yaml").write_text(text.replace("3.0]", "5.0]"))
+    again = plan_runs(load_experiment(tmp_path / "copy" / "e.yaml"))
+    same = {r.run_id for r in runs} & {r.run_id for r in again}
+    assert same == {r.run_id for r in runs if r.grid["map.angle_bound_deg"] == 1.0}

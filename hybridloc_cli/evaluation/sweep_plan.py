@@ -165,7 +165,10 @@ def _resolve(base: Path, value: str) -> str:
 
 
 def _substitute(value: Any, seed: int) -> Any:
-    """``"{seed}"`` → the seed (an int when it is the whole value), recursively."""
+    """``"{seed}"`` → the seed (an int when it is the whole value), recursively. An unquoted ``{seed}`` in a
+    YAML flow mapping is read as the mapping ``{"seed": None}``; it is taken for the token too."""
+    if value == {"seed": None}:
+        return seed
     if isinstance(value, str):
         return seed if value == SEED_TOKEN else value.replace(SEED_TOKEN, str(seed))
     if isinstance(value, dict):
