@@ -7,7 +7,11 @@ then the runs are submitted with :func:`hybridloc_cli.evaluation.sweep.submit_ru
 last one finished is taken. Speed-up = wall(1 worker) / wall(2 workers). ``overhead_per_task_ms`` is the wall
 time per task of 2 000 no-op tasks on the 2-worker cluster (scheduler + worker bookkeeping, no work).
 
-The machine is shared: the load average before and after each measurement is reported next to it.
+The machine is shared: the load average before and after each measurement is reported next to it, and the
+*CPU share* — CPU seconds of the tasks / (wall × workers), 1.0 when every worker had a core to itself. Linux
+schedules by autogroup (one per session, ``/proc/sys/kernel/sched_autogroup_enabled``): while other sessions
+keep the cores busy, this benchmark's session gets its fair share of the machine however many workers it runs,
+and the speed-up it measures says nothing about the engine — only measurements with a CPU share near 1 do.
 
 Usage::
 
@@ -31,12 +35,16 @@ def _noop(x):
     return x
 
 
-def _warm():
-    import hybridloc_cli.evaluation.metrics  # noqa: F401
-    import hybridloc_cli.evaluation.report  # noqa: F401
-    import hybridloc_cli.evaluation.runner  # noqa: F401
-    import hybridloc_cli.methods  # noqa: F401
+def _warm(drive: str, out: str) -> bool:
+    """One frame of every method on this worker: imports, numba's cached kernels loaded, not timed."""
+    import uuid
 
+    from hybridloc_cli.config import build_config
+    from hybridloc_cli.evaluation.runner import run
+    from hybridloc_cli.evaluation.sweep import _limit_threads
+
+    _limit_threads()
+    run(Path(drive), build_config({"frames": "0:1"}), Path(out) / uuid.uuid4().hex, methods=["prior", "mcl", "hybrid"])
     return True
 
 
@@ -65,14 +73,14 @@ def _experiment(root: Path, drives: dict[str, Path], seeds: int) -> Path:
     return path
 
 
-def measure(workers: int, runs, root: Path, tag: str) -> dict:
+def measure(workers: int, runs, root: Path, tag: str, drive: Path) -> dict:
     from distributed import wait
 
     from hybridloc_cli.evaluation.sweep import connect, submit_runs
 
     out = root / f"out_{tag}"
     with connect("local", workers) as client:
-        client.run(_warm)
+        client.run(_warm, str(drive), str(root / "warm"))
         load0 = os.getloadavg()[0]
         t0 = time.perf_counter()
         futures = submit_runs(client, list(runs), out, retries=0)
@@ -111,12 +119,13 @@ def run_benchmark(frames: int = 8, seeds: int = 4, repeat: int = 1) -> dict:
 
     with tempfile.TemporaryDirectory(prefix="sweep_bench_") as tmp:
         root = Path(tmp)
-        exp = load_experiment(_experiment(root, _datasets(root, frames), seeds))
+        drives = _datasets(root, frames)
+        exp = load_experiment(_experiment(root, drives, seeds))
         runs = plan_runs(exp)
         results = []
         for k in range(repeat):
             for n in (1, 2):
-                results.append(measure(n, runs, root, f"{n}_{k}"))
+                results.append(measure(n, runs, root, f"{n}_{k}", drives["osm"]))
     one = statistics.median(r["wall_s"] for r in results if r["workers"] == 1)
     two = statistics.median(r["wall_s"] for r in results if r["workers"] == 2)
     return {
@@ -145,7 +154,8 @@ def main() -> None:
     print(f"{res['runs']} runs of {res['frames']} frames (prior, mcl, hybrid) on {res['cpus']} cores")
     for r in res["measurements"]:
         print(f"  {r['workers']} worker(s): {r['wall_s']:.1f} s wall, {r['runs_per_min']:.1f} runs/min, "
-              f"mean task {r['task_mean_s']:.2f} s, CPU share {r['cpu_share']:.2f}; load average {r['load_before']:.1f} → {r['load_after']:.1f}")
+              f"mean task {r['task_mean_s']:.2f} s, CPU share {r['cpu_share']:.2f}; "
+              f"load average {r['load_before']:.1f} → {r['load_after']:.1f}")
     print(f"speed-up 2 vs 1 workers: {res['speedup_2_vs_1']:.2f}×; Dask overhead per task "
           f"{res['overhead_per_task_ms']:.2f} ms")
 

@@ -101,8 +101,8 @@ def render_summary_md(experiment: Experiment, runs: pd.DataFrame, summary: pd.Da
         f"# Sweep `{experiment.name}`",
         "",
         f"- experiment: `{experiment.path}`",
-        f"- {n_runs} runs ({len(experiment.datasets)} datasets × {len(experiment.seeds)} seeds × "
-        f"{max(1, len(experiment.grid_points()))} grid points), methods {', '.join(experiment.methods)}; "
+        f"- {n_runs} runs (datasets × seeds × grid points: {len(experiment.datasets)} × {len(experiment.seeds)} × "
+        f"{len(experiment.grid_points())}), methods {', '.join(experiment.methods)}; "
         f"seeds {', '.join(map(str, experiment.seeds))}",
         "- cells: mean ± sample standard deviation (ddof = 1) over the seeds that finished; per-run values in "
         "`runs.csv`",
