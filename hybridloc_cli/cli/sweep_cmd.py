@@ -54,11 +54,13 @@ def sweep_cmd(ctx, experiment, out_dir, scheduler, workers, resume):
     # importing distributed, which configures its loggers on import
     import distributed  # noqa: F401
 
-    logging.getLogger("distributed").setLevel({0: logging.ERROR, 1: logging.WARNING}.get(verbose, logging.INFO))
+    level = {0: logging.ERROR, 1: logging.WARNING}.get(verbose, logging.INFO)
+    logging.getLogger("distributed").setLevel(level)
     exp = load_experiment(experiment)
     if out_dir is None:
         out_dir = Path("results") / exp.name
-    result = sweep(exp, out_dir, scheduler=scheduler, workers=workers, resume=resume, progress=progress_enabled(ctx))
+    result = sweep(exp, out_dir, scheduler=scheduler, workers=workers, resume=resume, progress=progress_enabled(ctx),
+                   worker_log_level=logging.CRITICAL if verbose == 0 else level)
     if not (ctx.find_root().obj or {}).get("quiet"):
         click.echo(
             f"{len(result.records)} runs ({result.computed} computed, {result.reused} finished earlier) on "

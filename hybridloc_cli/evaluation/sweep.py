@@ -218,8 +218,11 @@ def check_scheduler(value: str) -> str:
 
 
 @contextlib.contextmanager
-def connect(scheduler: str, workers: int | None) -> Iterator[Any]:
-    """A ``distributed.Client``: on an embedded LocalCluster (``"local"``) or on the cluster at ``scheduler``."""
+def connect(scheduler: str, workers: int | None, worker_log_level: int = logging.CRITICAL) -> Iterator[Any]:
+    """A ``distributed.Client``: on an embedded LocalCluster (``"local"``) or on the cluster at ``scheduler``.
+
+    ``worker_log_level``: what the local workers' Dask loggers print (by default only crashes, not e.g. the
+    heartbeat that fails while the cluster shuts down)."""
     from distributed import Client, LocalCluster
 
     if scheduler == "local":
@@ -231,7 +234,7 @@ def connect(scheduler: str, workers: int | None) -> Iterator[Any]:
             dashboard_address=None,
             scheduler_kwargs={"dashboard_address": ":0"},  # its HTTP server on a free port, not 8787
             memory_limit=0,
-            silence_logs=logging.ERROR,
+            silence_logs=worker_log_level,
         ) as cluster, Client(cluster) as client:
             yield client
         return
@@ -325,6 +328,7 @@ def sweep(
     resume: bool = False,
     progress: bool = False,
     retries: int = 2,
+    worker_log_level: int = logging.CRITICAL,
 ) -> SweepResult:
     """Run every run of ``experiment`` not finished yet and write ``runs.csv``, ``summary.csv``, ``summary.md``.
 
@@ -350,7 +354,7 @@ def sweep(
     if todo:
         from distributed import as_completed
 
-        with connect(scheduler, workers) as client:
+        with connect(scheduler, workers, worker_log_level) as client:
             _check_shared(client, out_dir)
             n_workers = len(client.scheduler_info(n_workers=-1)["workers"])
             out_dir.mkdir(parents=True, exist_ok=True)
