@@ -106,6 +106,7 @@ def measure(workers: int, runs, root: Path, tag: str, drive: Path) -> dict:
         "task_mean_s": statistics.fmean(task_s),
         "task_sum_s": sum(task_s),
         "task_cpu_sum_s": cpu_s,
+        "cpu_per_run_s": cpu_s / len(records),
         # share of the workers' wall time the tasks got a core: 1.0 on an idle machine
         "cpu_share": cpu_s / (wall * workers),
         "load_before": load0,
@@ -154,7 +155,8 @@ def main() -> None:
     print(f"{res['runs']} runs of {res['frames']} frames (prior, mcl, hybrid) on {res['cpus']} cores")
     for r in res["measurements"]:
         print(f"  {r['workers']} worker(s): {r['wall_s']:.1f} s wall, {r['runs_per_min']:.1f} runs/min, "
-              f"mean task {r['task_mean_s']:.2f} s, CPU share {r['cpu_share']:.2f}; "
+              f"mean task {r['task_mean_s']:.2f} s, {r['cpu_per_run_s']:.2f} CPU s per run, CPU share "
+              f"{r['cpu_share']:.2f}; "
               f"load average {r['load_before']:.1f} → {r['load_after']:.1f}")
     print(f"speed-up 2 vs 1 workers: {res['speedup_2_vs_1']:.2f}×; Dask overhead per task "
           f"{res['overhead_per_task_ms']:.2f} ms")
