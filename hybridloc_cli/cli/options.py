@@ -60,6 +60,22 @@ class MethodList(click.ParamType):
 METHOD_LIST = MethodList()
 
 
+def _topics(ctx, param, value):
+    """``--topics lidar=/x,odom=/y,gnss=/z`` → {"lidar": "/x", …} (None when not given)."""
+    if value is None:
+        return None
+    from ..datasets.rosbag import parse_topics
+    from ..errors import ConfigError
+
+    try:
+        return parse_topics(value)
+    except ConfigError as exc:
+        raise click.BadParameter(str(exc).split(": ", 1)[-1], ctx=ctx, param=param) from None
+
+
+TOPICS = _topics
+
+
 def progress_enabled(ctx: click.Context) -> bool:
     import sys
 

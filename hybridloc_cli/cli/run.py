@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from .options import FRAME_RANGE, METHOD_LIST, progress_enabled
+from .options import FRAME_RANGE, METHOD_LIST, TOPICS, progress_enabled
 
 
 @click.command("run")
@@ -27,10 +27,13 @@ from .options import FRAME_RANGE, METHOD_LIST, progress_enabled
 @click.option("--jobs", type=click.IntRange(min=1), help="Processes (methods are split over them).")
 @click.option("--resume", is_flag=True, help="Continue an interrupted run in --out.")
 @click.option("--seed", type=int, help="Seed of every random choice (default 0).")
+@click.option("--sensor", help="LiDAR box model (hdl64, cepton-vista, rplidar) where the dataset names none.")
+@click.option("--topics", callback=TOPICS, metavar="K=TOPIC,...",
+              help="ROS bag topics where several fit: lidar=/x,odom=/y,gnss=/z.")
 @click.pass_context
 def run_cmd(ctx, dataset, map_path, map_crs, priors, methods, map_pos_bound, map_angle_bound, config_file,
-            frames, out_dir, jobs, resume, seed):
-    """Run methods over DATASET (KITTI raw/odometry, a simulated scenario, a laser log, or a YAML
+            frames, out_dir, jobs, resume, seed, sensor, topics):
+    """Run methods over DATASET (KITTI raw/odometry, a simulated scenario, a ROS bag, a laser log, or a YAML
     experiment file) and write run.json, config.yaml and <method>/estimates.csv."""
     from ..evaluation.runner import config_for_run, run
 
@@ -42,6 +45,8 @@ def run_cmd(ctx, dataset, map_path, map_crs, priors, methods, map_pos_bound, map
         "map.angle_bound_deg": map_angle_bound,
         "jobs": jobs,
         "seed": seed,
+        "sensor.profile": sensor,
+        "dataset.topics": topics,
     }
     dataset_path, cfg = config_for_run(dataset, config_file, overrides)
     if out_dir is None:

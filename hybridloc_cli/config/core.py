@@ -24,6 +24,10 @@ class DatasetConfig(_Section):
     velo_to_cam: list[float] | None = Field(
         None, description="12 numbers of KITTI's Tr (Velodyne → cam0) when calib.txt lacks it"
     )
+    # ROS bags: the topic of each role where several fit (--topics lidar=/x,odom=/y,gnss=/z)
+    topics: dict[str, str] | None = Field(
+        None, description="ROS bag topics by role: lidar, odom, gnss (default: the one topic of each fitting type)"
+    )
     # CARMEN / 2D laser logs
     odometry_noise: tuple[float, float, float, float] = Field(
         (0.05, 0.01, 0.05, 0.01),

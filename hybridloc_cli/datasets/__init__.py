@@ -1,5 +1,5 @@
-"""Datasets: KITTI raw, KITTI odometry, scenario directories (and, registered by the indoor track, 2D laser
-logs); priors.
+"""Datasets: KITTI raw, KITTI odometry, scenario directories, ROS bags (and, registered by the indoor track,
+2D laser logs); priors.
 
 :func:`detect` finds the kind of a path from its contents by asking each loader of :data:`LOADERS` in order;
 :func:`open_dataset` opens it. A new kind is one more entry in :data:`LOADERS`::
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DatasetError
-from . import carmen, indoor, kitti, scenario
+from . import carmen, indoor, kitti, rosbag, scenario
 from .base import Dataset, DatasetInfo
 
 
@@ -56,6 +56,13 @@ LOADERS: dict[str, Loader] = {
         "a KITTI odometry sequence (velodyne/, times.txt, calib.txt; poses in ../../poses/NN.txt "
         "or a poses .txt beside them)",
         kitti.odometry_crs,
+    ),
+    "rosbag": Loader(
+        rosbag.detect,
+        rosbag.open_bag,
+        "a ROS bag (rosbag2 directory with metadata.yaml and .db3 / .mcap storage, a .db3 / .mcap file, or a "
+        "ROS 1 .bag)",
+        rosbag.bag_crs,
     ),
     "carmen": Loader(
         carmen.detect_laser_log, carmen.open_laser_log, "a CARMEN laser log (FLASER / ROBOTLASER1, .log[.gz])"

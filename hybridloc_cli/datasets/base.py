@@ -41,6 +41,11 @@ class Dataset(abc.ABC):
 
     kind: str = "abstract"
     provides: frozenset[str] = frozenset({"scan"})
+    clock: str = "dataset"
+    """What ``timestamps`` count (run.json ``"clock"``, DESIGN §3): ``"posix"`` (POSIX seconds, UTC: KITTI
+    raw ``timestamps.txt``, ROS bag stamps), ``"relative"`` (seconds since the recording's start, e.g. KITTI
+    odometry ``times.txt``), ``"dataset"`` (the dataset's own clock, origin unstated) or ``"synthetic"``
+    (no usable clock: frames timed by their index)."""
 
     def __init__(self, info: DatasetInfo, crs: str) -> None:
         self.info = info

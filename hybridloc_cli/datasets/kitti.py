@@ -25,6 +25,7 @@ Scans are read lazily, one ``.bin`` per ``dataset[i]``.
 from __future__ import annotations
 
 import contextlib
+import datetime
 import io
 import logging
 import operator
@@ -670,11 +671,22 @@ def open_pykitti_raw(info: DatasetInfo):
     return raw
 
 
+def posix_seconds(stamps: Sequence[datetime.datetime]) -> np.ndarray:
+    """(N,) POSIX seconds of KITTI timestamps (``YYYY-MM-DD HH:MM:SS.fff…`` as parsed by pykitti, naive
+    datetimes): the strings are UTC, so a naive stamp is taken as UTC — never the local time zone of the
+    machine reading them."""
+    return np.array(
+        [(ts if ts.tzinfo is not None else ts.replace(tzinfo=datetime.UTC)).timestamp() for ts in stamps],
+        dtype=float,
+    )
+
+
 class KittiRawDataset(KittiDataset):
     """A KITTI raw drive read through ``pykitti.raw``: scans, OXTS truth of the LiDAR, OXTS odometry, GNSS
-    priors (or a priors CSV)."""
+    priors (or a priors CSV). Frame times are POSIX seconds (UTC) of ``oxts/timestamps.txt``."""
 
     kind = "kitti-raw"
+    clock = "posix"
 
     def __init__(
         self, info: DatasetInfo, config, crs: str, rng: np.random.Generator, priors_csv: Path | None = None
@@ -692,9 +704,9 @@ class KittiRawDataset(KittiDataset):
                 f"{len(raw.timestamps)} OXTS timestamps; "
                 "a synced drive has one of each per frame"
             )
-        t0 = raw.timestamps[0]
-        self.start_time = t0
-        self._t = np.array([(ts - t0).total_seconds() for ts in raw.timestamps], dtype=float)
+        self.start_time = raw.timestamps[0]
+        # timestamps.txt holds UTC wall-clock strings (KITTI devkit readme): POSIX seconds on that clock
+        self._t = posix_seconds(raw.timestamps)
         if np.any(np.diff(self._t) <= 0):
             i = int(np.argmax(np.diff(self._t) <= 0)) + 1
             raise DatasetError(
@@ -796,6 +808,7 @@ class KittiOdometryDataset(KittiDataset):
     odometry, GNSS-like priors from the truth (or a priors CSV)."""
 
     kind = "kitti-odometry"
+    clock = "relative"  # times.txt: seconds since the start of the sequence, no absolute clock
 
     def __init__(self, info: DatasetInfo, config, crs: str, rng: np.random.Generator) -> None:
         super().__init__(info, crs)

@@ -237,6 +237,15 @@ def config_for_run(dataset: Path, config_file: Path | None, overrides: dict[str,
     return dataset, load_config(config_file, overrides)
 
 
+def dataset_clock(inputs: RunInputs) -> str:
+    """run.json's ``"clock"`` (DESIGN §3): what ``timestamp_s`` counts — the dataset's
+    :attr:`~hybridloc_cli.datasets.base.Dataset.clock`, or ``"synthetic"`` where the loader found no usable
+    clock (laser logs timed by index, ``info.extra["timestamps"] == "synthetic"``)."""
+    if inputs.info.extra.get("timestamps") == "synthetic":
+        return "synthetic"
+    return inputs.dataset.clock
+
+
 def _failed(frame_index: int, timestamp: float, exc: BaseException) -> Estimate:
     msg = f"{type(exc).__name__}: {exc}"
     return Estimate(frame=frame_index, timestamp_s=timestamp, status="failed", message=msg)
@@ -276,6 +285,7 @@ def run(
         "frame_range": [inputs.frames.start, inputs.frames.stop],
         "sensor": inputs.context.sensor.name,
         "truth": inputs.info.extra.get("truth", "independent" if "truth" in inputs.dataset.provides else "none"),
+        "clock": dataset_clock(inputs),
         "version": __version__,
         "started": datetime.now(UTC).isoformat(timespec="seconds"),
         "finished": None,

@@ -315,6 +315,8 @@ def simulate(
     # 6. OXTS, timestamps, calibration, truth, priors, scenario.yaml
     start = _start_time(params)
     stamps = kitti_timestamps(start, traj.t)
+    # truth.csv and priors.csv on the drive's clock: POSIX seconds of the UTC timestamps (DESIGN §3)
+    t_posix = start.replace(tzinfo=dt.UTC).timestamp() + traj.t
     write_lines(velo_dir / "timestamps.txt", stamps)
     write_lines(velo_dir / "timestamps_start.txt", kitti_timestamps(start, traj.t - 0.05))
     write_lines(velo_dir / "timestamps_end.txt", kitti_timestamps(start, traj.t + 0.05))
@@ -377,7 +379,7 @@ def simulate(
     write_truth(
         out / "truth.csv",
         np.arange(n),
-        traj.t,
+        t_posix,
         lidar_xy[:, 0],
         lidar_xy[:, 1],
         lidar_yaw,
@@ -396,6 +398,8 @@ def simulate(
         np.deg2rad(params.prior.yaw_radius_deg),
         streams["priors"],
     )
+    # the same draws as before the clock was absolute; the rows carry the drive's POSIX times
+    priors = [replace(p, timestamp_s=float(tp)) for p, tp in zip(priors, t_posix, strict=True)]
     write_priors(out / "priors.csv", priors, crs)
     tm["priors"] = time.perf_counter() - t0
     pos_b, ang_b = params.map_error.resolved_bounds()
