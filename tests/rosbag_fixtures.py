@@ -134,9 +134,14 @@ def write_bag(
             "itemsize": step,
         }
     )
-    pf = [PF(name=n, offset=o, datatype=8 if ftype == "f8" else 7, count=1) for n, o in zip(names, (0, fsize, 2 * fsize))]
-    pf += [PF(name="intensity", offset=4 * fsize, datatype=7, count=1), PF(name="ring", offset=5 * fsize, datatype=4,
-                                                                             count=1)]
+    pf = [
+        PF(name=n, offset=o, datatype=8 if ftype == "f8" else 7, count=1)
+        for n, o in zip(names, (0, fsize, 2 * fsize), strict=True)
+    ]
+    pf += [
+        PF(name="intensity", offset=4 * fsize, datatype=7, count=1),
+        PF(name="ring", offset=5 * fsize, datatype=4, count=1),
+    ]
     msgs: list[tuple[int, str, object, str]] = []
     PC2 = T["sensor_msgs/msg/PointCloud2"]
     for i, s in enumerate(scans):
@@ -151,43 +156,75 @@ def write_bag(
         row_step = row_bytes + 8
         buf = np.zeros((rows, row_step), dtype=np.uint8)
         buf[:, :row_bytes] = arr.view(np.uint8).reshape(rows, row_bytes)
-        msg = PC2(header=header(t[i], "velo_link"), height=rows, width=width, fields=pf, is_bigendian=bigendian,
-                  point_step=step, row_step=row_step, data=buf.ravel(), is_dense=False)
+        msg = PC2(
+            header=header(t[i], "velo_link"),
+            height=rows,
+            width=width,
+            fields=pf,
+            is_bigendian=bigendian,
+            point_step=step,
+            row_step=row_step,
+            data=buf.ravel(),
+            is_dense=False,
+        )
         msgs.append((_ns(t[i]) + 2_000_000, lidar_topic, msg, PC2.__msgtype__))
         if extra_lidar_topic:
             msgs.append((_ns(t[i]) + 3_000_000, extra_lidar_topic, msg, PC2.__msgtype__))
     if odom:
         Odom = T["nav_msgs/msg/Odometry"]
-        G = {k: T[f"geometry_msgs/msg/{k}"] for k in ("Pose", "PoseWithCovariance", "Point", "Quaternion", "Twist",
-                                                      "TwistWithCovariance", "Vector3", "Transform",
-                                                      "TransformStamped")}
+        G = {
+            k: T[f"geometry_msgs/msg/{k}"]
+            for k in (
+                "Pose",
+                "PoseWithCovariance",
+                "Point",
+                "Quaternion",
+                "Twist",
+                "TwistWithCovariance",
+                "Vector3",
+                "Transform",
+                "TransformStamped",
+            )
+        }
         tau, p_lidar, tw = odometry_samples(t, poses, d)
         mount = np.array([MOUNT[0], MOUNT[1], MOUNT[3]])
         p_base = se2_compose(p_lidar, se2_inverse(mount))
         for k in range(len(tau)):
             q = G["Quaternion"](x=0.0, y=0.0, z=float(np.sin(p_base[k, 2] / 2)), w=float(np.cos(p_base[k, 2] / 2)))
-            pose = G["PoseWithCovariance"](pose=G["Pose"](position=G["Point"](x=float(p_base[k, 0]),
-                                                                          y=float(p_base[k, 1]), z=0.0),
-                                                          orientation=q), covariance=np.zeros(36))
-            twist = G["TwistWithCovariance"](twist=G["Twist"](linear=G["Vector3"](x=float(tw[k, 0]), y=float(tw[k, 1]),
-                                                                                  z=0.0),
-                                                              angular=G["Vector3"](x=0.0, y=0.0, z=float(tw[k, 2]))),
-                                             covariance=np.zeros(36))
+            pose = G["PoseWithCovariance"](
+                pose=G["Pose"](position=G["Point"](x=float(p_base[k, 0]), y=float(p_base[k, 1]), z=0.0), orientation=q),
+                covariance=np.zeros(36),
+            )
+            twist = G["TwistWithCovariance"](
+                twist=G["Twist"](
+                    linear=G["Vector3"](x=float(tw[k, 0]), y=float(tw[k, 1]), z=0.0),
+                    angular=G["Vector3"](x=0.0, y=0.0, z=float(tw[k, 2])),
+                ),
+                covariance=np.zeros(36),
+            )
             m = Odom(header=header(tau[k], "odom"), child_frame_id="base_link", pose=pose, twist=twist)
             msgs.append((_ns(tau[k]) + 1_000_000, "/odom", m, Odom.__msgtype__))
         TF = T["tf2_msgs/msg/TFMessage"]
         qm = G["Quaternion"](x=0.0, y=0.0, z=float(np.sin(MOUNT[3] / 2)), w=float(np.cos(MOUNT[3] / 2)))
-        tr = G["TransformStamped"](header=header(t[0], "base_link"), child_frame_id="velo_link",
-                                   transform=G["Transform"](translation=G["Vector3"](x=MOUNT[0], y=MOUNT[1], z=MOUNT[2]),
-                                                            rotation=qm))
+        tr = G["TransformStamped"](
+            header=header(t[0], "base_link"),
+            child_frame_id="velo_link",
+            transform=G["Transform"](translation=G["Vector3"](x=MOUNT[0], y=MOUNT[1], z=MOUNT[2]), rotation=qm),
+        )
         msgs.append((_ns(t[0]) - 1_000_000, "/tf_static", TF(transforms=[tr]), TF.__msgtype__))
     if gnss:
         Fix = T["sensor_msgs/msg/NavSatFix"]
         St = T["sensor_msgs/msg/NavSatStatus"]
         for i in range(len(t)):
-            m = Fix(header=header(t[i], "gps"), status=St(status=0, service=1), latitude=float(lat[i]),
-                    longitude=float(lon[i]), altitude=100.0, position_covariance=np.zeros(9),
-                    position_covariance_type=0)
+            m = Fix(
+                header=header(t[i], "gps"),
+                status=St(status=0, service=1),
+                latitude=float(lat[i]),
+                longitude=float(lon[i]),
+                altitude=100.0,
+                position_covariance=np.zeros(9),
+                position_covariance_type=0,
+            )
             msgs.append((_ns(t[i]) + 500_000, "/fix", m, Fix.__msgtype__))
     msgs.sort(key=lambda m: m[0])
     with writer:

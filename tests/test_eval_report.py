@@ -149,7 +149,7 @@ def test_cli_directory_without_estimates_is_one_line_error(tmp_path, capsys):
 
 def test_cli_bad_export_names_the_option(run_dir, capsys):
     code, _, err = _cli(["eval", str(run_dir), "--export", "tum,ply"], capsys)
-    assert code == 2 and "--export" in err and "tum, kitti, geojson" in err
+    assert code == 2 and "--export" in err and "tum, kitti, kitti-devkit, geojson" in err
 
 
 def test_cli_md_with_exports(run_dir, capsys):
@@ -177,8 +177,8 @@ def test_tum_and_kitti_exports_round_trip(run_dir, tmp_path):
     gt = np.loadtxt(tmp_path / "groundtruth.tum")
     assert gt.shape == (40, 8)
 
-    kitti = np.loadtxt(tmp_path / "hybrid.kitti")
-    kgt = np.loadtxt(tmp_path / "hybrid.gt.kitti")
+    kitti = np.loadtxt(tmp_path / "hybrid.kitti.txt")
+    kgt = np.loadtxt(tmp_path / "hybrid.gt.kitti.txt")
     frames = np.loadtxt(tmp_path / "hybrid.kitti.frames", dtype=int)
     assert kitti.shape == kgt.shape == (len(frames), 12) and len(frames) == len(est)
     R = kitti.reshape(-1, 3, 4)[:, :, :3]

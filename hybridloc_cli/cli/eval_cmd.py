@@ -32,7 +32,14 @@ def _export_formats(ctx, param, value):
     show_default=True,
     help='How to print the tables (json: {"methods": {NAME: {metric: value}}}).',
 )
-@click.option("--plots/--no-plots", default=True, show_default=True, help="Write RESULTS_DIR/plots/*.png.")
+@click.option("--plots/--no-plots", default=True, show_default=True, help="Write RESULTS_DIR/plots/*.")
+@click.option(
+    "--plot-format",
+    type=click.Choice(("png", "pdf", "svg")),
+    default="png",
+    show_default=True,
+    help="File format of the plots (pdf, svg: vector figures for papers).",
+)
 @click.option(
     "--map",
     "map_path",
@@ -49,23 +56,26 @@ def _export_formats(ctx, param, value):
     "export",
     callback=_export_formats,
     metavar="FORMATS",
-    help="Also write trajectories / sets to RESULTS_DIR/export: comma-separated tum,kitti,geojson.",
+    help="Also write trajectories / sets to RESULTS_DIR/export: comma-separated tum,kitti,kitti-devkit,geojson.",
 )
 @click.pass_context
-def eval_cmd(ctx, results_dir, fmt, plots, map_path, every, export):
+def eval_cmd(ctx, results_dir, fmt, plots, plot_format, map_path, every, export):
     """Evaluate the results of `hybridloc run` in RESULTS_DIR: print the tables and write metrics.json,
-    report.md and plots/*.png into it."""
-    from ..evaluation.export import export_results
+    report.md, <method>/errors.csv and plots/* into it."""
+    from ..evaluation.export import export_results, write_errors
     from ..evaluation.metrics import evaluate
     from ..evaluation.report import write_report
     from ..evaluation.tables import render
 
     metrics = evaluate(results_dir)
-    files = write_report(metrics, plots=plots, map_path=map_path, every=every)
+    files = write_report(metrics, plots=plots, map_path=map_path, every=every, plot_format=plot_format)
+    errors = write_errors(metrics)
     exported = export_results(metrics, export) if export else []
     click.echo(render(metrics, fmt), nl=False)
     if not (ctx.find_root().obj or {}).get("quiet"):
         note = f"wrote {files.metrics_json}, {files.report_md}"
+        if errors:
+            note += f", {len(errors)} errors.csv"
         if files.plots:
             note += f", {len(files.plots)} plots in {files.plots[0].parent}"
         if exported:

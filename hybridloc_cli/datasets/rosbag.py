@@ -227,8 +227,7 @@ def parse_topics(text: str) -> dict[str, str]:
         key, topic = key.strip(), topic.strip()
         if not eq or key not in ROLE_TYPES or not topic:
             raise ConfigError(
-                f"--topics {text}: expected ROLE=TOPIC entries with ROLE one of {', '.join(ROLE_TYPES)}, "
-                f"got {item!r}"
+                f"--topics {text}: expected ROLE=TOPIC entries with ROLE one of {', '.join(ROLE_TYPES)}, got {item!r}"
             )
         out[key] = topic
     return out
@@ -317,8 +316,7 @@ def pointcloud2_arrays(msg, where: str) -> tuple[np.ndarray, np.ndarray | None]:
     missing = [k for k in ("x", "y", "z") if k not in fields]
     if missing:
         raise DatasetError(
-            f"{where}: PointCloud2 has fields {', '.join(names) or 'none'}; expected x, y, z "
-            "(and optionally intensity)"
+            f"{where}: PointCloud2 has fields {', '.join(names) or 'none'}; expected x, y, z (and optionally intensity)"
         )
     order = ">" if msg.is_bigendian else "<"
     step = int(msg.point_step)
@@ -331,9 +329,7 @@ def pointcloud2_arrays(msg, where: str) -> tuple[np.ndarray, np.ndarray | None]:
             raise DatasetError(f"{where}: PointCloud2 field {k!r} has datatype {f.datatype}, expected 1–8")
         dt = np.dtype(order + kind)
         if int(f.offset) + dt.itemsize > step:
-            raise DatasetError(
-                f"{where}: PointCloud2 field {k!r} at offset {f.offset} does not fit point_step {step}"
-            )
+            raise DatasetError(f"{where}: PointCloud2 field {k!r} at offset {f.offset} does not fit point_step {step}")
         formats.append(dt)
         offsets.append(int(f.offset))
     dtype = np.dtype({"names": use, "formats": formats, "offsets": offsets, "itemsize": step})
@@ -641,8 +637,11 @@ class RosbagDataset(Dataset):
         inside = (t >= o["t"][0] - half) & (t <= o["t"][-1] + half)
         yaw_u = np.unwrap(o["yaw"])
         pose = np.column_stack(
-            [interp_extrapolate(t, o["t"], o["x"]), interp_extrapolate(t, o["t"], o["y"]),
-             wrap_angle(interp_extrapolate(t, o["t"], yaw_u))]
+            [
+                interp_extrapolate(t, o["t"], o["x"]),
+                interp_extrapolate(t, o["t"], o["y"]),
+                wrap_angle(interp_extrapolate(t, o["t"], yaw_u)),
+            ]
         )
         vel = np.column_stack([np.interp(t, o["t"], o[k]) for k in ("vx", "vy", "wz")])
         T = static_transform(idx.tf_static, idx.odom_child, idx.lidar_frame_id) if idx.odom_child else None
@@ -719,11 +718,18 @@ class RosbagDataset(Dataset):
         if self._odom is not None and i > 0 and np.isfinite(self._odom[i]).all():
             v = self._odom_vel[i]
             odom = Odometry(
-                delta=self._odom[i].copy(), dt_s=float(self._odom_dt[i]), vf=float(v[0]), vl=float(v[1]),
+                delta=self._odom[i].copy(),
+                dt_s=float(self._odom_dt[i]),
+                vf=float(v[0]),
+                vl=float(v[1]),
                 wu=float(v[2]),
             )
         return Frame(
-            index=i, timestamp_s=float(self._t[i]), scan=scan, prior=prior, odometry=odom,
+            index=i,
+            timestamp_s=float(self._t[i]),
+            scan=scan,
+            prior=prior,
+            odometry=odom,
             extras={"topic": self.lidar_topic, "record_time_ns": int(self._log_ns[i])},
         )
 
@@ -796,8 +802,9 @@ def navsat_priors(
     k = np.atleast_1d(scale_factor(crs, lat, lon))
     r = pos_radius_m * np.maximum(k, 1.0)
     return {
-        int(i): Prior(int(i), float(t[i]), float(x[i]), float(y[i]), float(wrap_angle(yaw[i])), float(r[i]),
-                      float(yr[i]))
+        int(i): Prior(
+            int(i), float(t[i]), float(x[i]), float(y[i]), float(wrap_angle(yaw[i])), float(r[i]), float(yr[i])
+        )
         for i in np.flatnonzero(ok)
     }
 

@@ -435,17 +435,24 @@ def plot_mae(metrics: Metrics, path: Path) -> Path | None:
     return _save(fig, path)
 
 
+PLOT_FORMATS = ("png", "pdf", "svg")
+"""File formats of the figures (``eval --plot-format``): raster PNG, or vector PDF / SVG for papers."""
+
+
 def write_plots(
-    metrics: Metrics, out_dir: Path, building_map: Any = None, every: int | None = None
+    metrics: Metrics, out_dir: Path, building_map: Any = None, every: int | None = None, fmt: str = "png"
 ) -> list[Path]:
-    """Every figure that applies to these results into ``out_dir`` (created); returns the files written."""
+    """Every figure that applies to these results into ``out_dir`` (created), as ``fmt`` files (one of
+    :data:`PLOT_FORMATS`, matplotlib picks the backend from the suffix); returns the files written."""
+    if fmt not in PLOT_FORMATS:
+        raise ValueError(f"plot format {fmt!r}: expected one of {', '.join(PLOT_FORMATS)}")
     out_dir = Path(out_dir)
     made = [
-        plot_trajectory(metrics, out_dir / "trajectory.png", building_map, every),
-        plot_errors(metrics, out_dir / "errors.png") if _truth(metrics) is not None else None,
-        plot_set_size(metrics, out_dir / "set_size.png"),
-        plot_integrity(metrics, out_dir / "integrity.png"),
-        plot_runtime(metrics, out_dir / "runtime.png"),
-        plot_mae(metrics, out_dir / "mae.png"),
+        plot_trajectory(metrics, out_dir / f"trajectory.{fmt}", building_map, every),
+        plot_errors(metrics, out_dir / f"errors.{fmt}") if _truth(metrics) is not None else None,
+        plot_set_size(metrics, out_dir / f"set_size.{fmt}"),
+        plot_integrity(metrics, out_dir / f"integrity.{fmt}"),
+        plot_runtime(metrics, out_dir / f"runtime.{fmt}"),
+        plot_mae(metrics, out_dir / f"mae.{fmt}"),
     ]
     return [p for p in made if p is not None]

@@ -129,9 +129,10 @@ def write_report(
     building_map: Any = None,
     map_path: str | Path | None = None,
     every: int | None = None,
+    plot_format: str = "png",
 ) -> ReportFiles:
-    """Write ``metrics.json``, ``report.md`` and (``plots=True``) ``plots/*.png`` into ``out_dir``
-    (default: the results directory).
+    """Write ``metrics.json``, ``report.md`` and (``plots=True``) ``plots/*.<plot_format>`` (png, pdf, svg)
+    into ``out_dir`` (default: the results directory).
 
     ``building_map`` is drawn under the trajectory; without it the map is loaded from ``map_path`` (the
     CLI's ``--map``) or run.json's ``map`` when possible.
@@ -146,7 +147,7 @@ def write_report(
 
         if building_map is None:
             building_map = load_plot_map(metrics.run, map_path)
-        made = write_plots(metrics, out_dir / "plots", building_map, every)
+        made = write_plots(metrics, out_dir / "plots", building_map, every, plot_format)
     report = out_dir / "report.md"
     report.write_text(render_report(metrics, made, out_dir))
     return ReportFiles(metrics_json, report, tuple(made))
