@@ -39,6 +39,7 @@ raise :class:`DatasetError` naming the bag, the topic and what was expected.
 
 from __future__ import annotations
 
+import atexit
 import logging
 import operator
 import sqlite3
@@ -193,12 +194,68 @@ def _topics(reader) -> dict[str, str]:
     return out
 
 
+def recover_mcap(path: Path) -> tuple[Path, int] | None:
+    """A readable copy of an MCAP file cut off part way (a recording that was killed: no summary, no footer),
+    or None when ``path`` does not look like one.
+
+    The top-level records (opcode byte, uint64 length, body) are walked from the header to the last one that
+    is complete; that prefix plus a ``DataEnd`` record and an empty footer (no summary) is written to a
+    temporary file, which rosbags reads by scanning. Returns (the copy, the bytes dropped).
+    """
+    import tempfile
+
+    data = Path(path).read_bytes()
+    if not data.startswith(_MCAP_MAGIC):
+        return None
+    pos, end = len(_MCAP_MAGIC), len(data)
+    while pos + 9 <= end:
+        op = data[pos]
+        (size,) = np.frombuffer(data, dtype="<u8", count=1, offset=pos + 1)
+        if op in (0x0F, 0x02) or pos + 9 + int(size) > end:  # DataEnd / Footer, or the cut record
+            break
+        pos += 9 + int(size)
+    if pos == end:
+        return None
+    data_end = b"\x0f" + (4).to_bytes(8, "little") + (0).to_bytes(4, "little")
+    footer = b"\x02" + (20).to_bytes(8, "little") + bytes(20)
+    fd, name = tempfile.mkstemp(prefix="hybridloc-recovered-", suffix=".mcap")
+    with open(fd, "wb") as fh:
+        fh.write(data[:pos] + data_end + footer + _MCAP_MAGIC)
+    atexit.register(Path(name).unlink, missing_ok=True)  # the copy lives as long as the process
+    return Path(name), end - pos
+
+
+def _mcap_storage(source: Path) -> Path | None:
+    if source.suffix == ".mcap":
+        return source
+    if source.is_dir():
+        files = sorted(source.glob("*.mcap"))
+        return files[0] if len(files) == 1 else None
+    return None
+
+
 def detect(path: Path) -> DatasetInfo | None:
-    """A ROS bag (see :func:`bag_source`), or None. Opens the bag's index to list its topics."""
+    """A ROS bag (see :func:`bag_source`), or None. Opens the bag's index to list its topics; an MCAP file
+    cut off part way is read through :func:`recover_mcap` (one WARNING)."""
     source = bag_source(Path(path))
     if source is None:
         return None
-    reader = _open_reader(source, Path(path))
+    try:
+        reader = _open_reader(source, Path(path))
+    except DatasetError:
+        storage = _mcap_storage(source)
+        recovered = recover_mcap(storage) if storage is not None else None
+        if recovered is None:
+            raise
+        source, dropped = recovered
+        reader = _open_reader(source, Path(path))
+        log.warning(
+            "%s: the MCAP file ends part way through a record (a recording cut off: no summary, no footer); "
+            "reading the %d bytes before the cut (%d dropped), the frames before are kept",
+            path,
+            source.stat().st_size,
+            dropped,
+        )
     try:
         topics = _topics(reader)
     finally:

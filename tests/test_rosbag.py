@@ -1,0 +1,341 @@
+"""ROS bags as datasets: a simulated drive written as rosbag2 (sqlite3, mcap) and ROS 1 gives the frames,
+estimates and sets of its KITTI-raw copy; PointCloud2 decoding against a per-point reference; priors by time
+and from NavSatFix; LaserScan; bad bags as one-line errors; timestamps on the dataset's clock."""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import shutil
+import struct
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pandas as pd
+import pytest
+import shapely
+from rosbag_fixtures import MOUNT, write_bag
+
+from hybridloc_cli.cli.main import main
+from hybridloc_cli.config import build_config
+from hybridloc_cli.config.simulation import SimulationConfig
+from hybridloc_cli.datasets import detect, open_dataset
+from hybridloc_cli.datasets.priors import read_priors
+from hybridloc_cli.datasets.rosbag import match_priors, parse_topics, pointcloud2_arrays
+from hybridloc_cli.errors import ConfigError, DatasetError
+from hybridloc_cli.evaluation.runner import run
+from hybridloc_cli.simulation import simulate
+from hybridloc_cli.types import wrap_angle
+
+CRS = "EPSG:32632"
+FRAMES = 6
+
+
+@pytest.fixture(scope="module")
+def drive(tmp_path_factory):
+    """A simulated 6-frame drive (scenario dir, KITTI raw inside) and its bags."""
+    cfg = SimulationConfig.model_validate(
+        {"frames": FRAMES, "seed": 3, "city": {"blocks_x": 2, "blocks_y": 2}, "map_error": {"model": "osm"}}
+    )
+    sc = simulate(cfg, tmp_path_factory.mktemp("sc") / "drive")
+    raw = sc / "2011_09_26" / "2011_09_26_drive_0001_sync"
+    bags = tmp_path_factory.mktemp("bags")
+    paths = {
+        "sqlite3": write_bag(raw, bags / "drive_sqlite3", CRS, "sqlite3"),
+        "mcap": write_bag(raw, bags / "drive_mcap", CRS, "mcap"),
+        "ros1": write_bag(raw, bags / "drive.bag", CRS, "ros1", bigendian=True, rows=3),
+    }
+    return SimpleNamespace(sc=sc, raw=raw, bags=paths, tmp=tmp_path_factory.mktemp("runs"))
+
+
+def _cli(capsys, *args):
+    code = 0
+    try:
+        main([str(a) for a in args])
+    except SystemExit as exc:
+        code = exc.code
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def _one_line_error(code, err):
+    assert code == 1, err
+    assert err.startswith("Error: ") and err.count("\n") == 1 and "Traceback" not in err, err
+    return err
+
+
+def _cfg(drive, **extra):
+    return build_config({"sensor": {"profile": "hdl64"}, "prior": {"path": str(drive.sc / "priors.csv")}, **extra})
+
+
+# ------------------------------------------------------------------------------------------ the loader
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap", "ros1"])
+def test_bag_frames_are_the_kitti_frames(drive, storage):
+    kitti = open_dataset(detect(drive.raw), _cfg(drive), CRS, np.random.default_rng(0))
+    bag = open_dataset(detect(drive.bags[storage]), _cfg(drive), CRS, np.random.default_rng(0))
+    assert bag.kind == "rosbag" and bag.clock == "posix"
+    assert bag.provides == frozenset({"scan", "odometry", "prior"})
+    assert len(bag) == len(kitti) == FRAMES
+    np.testing.assert_allclose(bag.timestamps, kitti.timestamps, rtol=0, atol=1e-6)
+    for i in [0, 3, 1, 2, 5, 4]:  # out of order: the bag is re-read from the message's record time
+        a, b = bag[i], kitti[i]
+        # organised cloud, padded points and rows, NaN filler points dropped, (ros1) big-endian float64
+        np.testing.assert_array_equal(a.scan.points, b.scan.points)
+        np.testing.assert_array_equal(a.scan.intensity, b.scan.intensity)
+        assert a.prior == b.prior  # matched by timestamp_s, the same rows the KITTI loader takes by frame
+        if i == 0:
+            assert a.odometry is None
+        else:
+            # base_link odometry at 50 Hz, 7 ms off the LiDAR stamps, through /tf_static: within 1 mm, 0.01°
+            np.testing.assert_allclose(a.odometry.delta[:2], b.odometry.delta[:2], atol=1e-3)
+            assert abs(wrap_angle(a.odometry.delta[2] - b.odometry.delta[2])) < 2e-4
+
+
+def test_navsat_priors_have_the_declared_radii(drive):
+    cfg = build_config({"sensor": {"profile": "hdl64"}, "prior": {"pos_radius_m": 4.0, "yaw_radius_deg": 10.0}})
+    bag = open_dataset(detect(drive.bags["sqlite3"]), cfg, CRS, np.random.default_rng(0))
+    truth = pd.read_csv(drive.sc / "truth.csv")
+    for i in range(len(bag)):
+        p = bag[i].prior
+        # the fixes are the LiDAR positions (of the OXTS track, < 1 mm from truth.csv): the centre is the
+        # truth, the radius the declared one (× k ≥ 1)
+        assert np.hypot(p.x - truth.easting_m[i], p.y - truth.northing_m[i]) < 1e-3
+        assert 4.0 <= p.pos_radius_m < 4.0 * 1.001
+        # the course over ground of a drive along a street: within the declared yaw radius of the truth
+        assert p.yaw_radius_rad == pytest.approx(np.deg2rad(10.0))
+        assert abs(wrap_angle(p.yaw - truth.yaw_rad[i])) < p.yaw_radius_rad
+
+
+def test_priors_are_matched_by_time_not_by_frame(drive):
+    priors = read_priors(drive.sc / "priors.csv", CRS)
+    t = np.array([p.timestamp_s for p in priors])
+    # frames shifted by 30 ms: still the nearest prior; half a period (50 ms) is the limit
+    got = match_priors(priors[::-1], t[1:] + 0.03, 0.05)
+    assert [g.frame for g in got.values()] == list(range(len(t) - 1))
+    assert [got[k].x for k in got] == [p.x for p in priors[1:]]
+    assert match_priors(priors, np.array([t[0] - 0.07, t[-1] + 0.07]), 0.05) == {}
+
+
+# ------------------------------------------------------------------------------------------ PointCloud2
+def _field(name, offset, datatype):
+    return SimpleNamespace(name=name, offset=offset, datatype=datatype, count=1)
+
+
+def test_pointcloud2_any_offsets_and_datatypes_against_a_per_point_reference():
+    rng = np.random.default_rng(4)
+    h, w, step, row_step = 3, 5, 23, 5 * 23 + 6  # odd point_step, padded rows
+    raw = rng.integers(0, 256, size=h * row_step, dtype=np.uint8)
+    # z float64 at 0, x int16 at 9, y float32 at 11, intensity uint8 at 22, big-endian; some NaN z
+    buf = bytearray(raw.tobytes())
+    ref = []
+    for r in range(h):
+        for c in range(w):
+            o = r * row_step + c * step
+            z = float("nan") if (r + c) % 4 == 0 else float(rng.normal())
+            x, y, i = int(rng.integers(-300, 300)), float(np.float32(rng.normal())), int(rng.integers(0, 256))
+            struct.pack_into(">d", buf, o, z)
+            struct.pack_into(">h", buf, o + 9, x)
+            struct.pack_into(">f", buf, o + 11, y)
+            struct.pack_into(">B", buf, o + 22, i)
+            if np.isfinite(z):
+                ref.append((x, y, z, i))
+    msg = SimpleNamespace(
+        fields=[_field("z", 0, 8), _field("x", 9, 3), _field("y", 11, 7), _field("intensity", 22, 2)],
+        height=h, width=w, point_step=step, row_step=row_step, is_bigendian=True,
+        data=np.frombuffer(bytes(buf), dtype=np.uint8),
+    )  # fmt: skip
+    pts, inten = pointcloud2_arrays(msg, "test")
+    ref = np.array(ref)
+    np.testing.assert_array_equal(pts, ref[:, :3])
+    np.testing.assert_array_equal(inten, ref[:, 3])
+    msg.fields = [_field("a", 0, 7), _field("b", 4, 7), _field("c", 8, 7)]
+    with pytest.raises(DatasetError, match="PointCloud2 has fields a, b, c; expected x, y, z"):
+        pointcloud2_arrays(msg, "bag: topic /p")
+
+
+def test_laserscan_bag(tmp_path):
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    T = ts.types
+    scan_t = T["sensor_msgs/msg/LaserScan"]
+    r = np.array([1.0, 2.0, np.nan, 50.0, 0.01, 3.0], dtype=np.float32)
+    with Writer(tmp_path / "scan", version=9) as w:
+        c = w.add_connection("/scan", scan_t.__msgtype__, typestore=ts)
+        for k in range(3):
+            hdr = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=1700000000, nanosec=k * 10**8),
+                                           frame_id="laser")  # fmt: skip
+            m = scan_t(header=hdr, angle_min=-0.5, angle_max=0.5, angle_increment=0.2, time_increment=0.0,
+                       scan_time=0.1, range_min=0.1, range_max=30.0, ranges=r, intensities=np.zeros(6, np.float32))  # fmt: skip
+            w.write(c, 1700000000 * 10**9 + k * 10**8, ts.serialize_cdr(m, scan_t.__msgtype__))
+    info = detect(tmp_path / "scan")
+    assert info.sensor == "rplidar"
+    ds = open_dataset(info, build_config({}), "local", np.random.default_rng(0))
+    f = ds[1]
+    assert f.timestamp_s == pytest.approx(1700000000.1, abs=1e-6) and ds.provides == frozenset({"scan"})
+    np.testing.assert_allclose(f.scan.angles, -0.5 + 0.2 * np.arange(6), atol=1e-7)
+    assert np.isinf(f.scan.ranges[[2, 3, 4]]).all()  # NaN, beyond range_max, below range_min
+    a = f.scan.angles[[0, 1, 5]]
+    np.testing.assert_allclose(f.scan.points[:, :2], np.column_stack([[1, 2, 3] * np.cos(a), [1, 2, 3] * np.sin(a)]),
+                               atol=1e-6)  # fmt: skip
+    assert info.extra["sensor_bounds"]["kind"] == "2d"
+
+
+# ------------------------------------------------------------------------------------------ runs
+def _hybrid_and_mcl(path, out, drive, cfg):
+    run(path, cfg, out, methods=["hybrid", "mcl"])
+    return {m: pd.read_csv(out / m / "estimates.csv") for m in ("hybrid", "mcl")}
+
+
+@pytest.fixture(scope="module")
+def kitti_run(drive):
+    cfg = build_config({"map": {"path": str(drive.sc / "map.osm")}, "prior": {"path": str(drive.sc / "priors.csv")}})
+    return _hybrid_and_mcl(drive.raw, drive.tmp / "kitti", drive, cfg)
+
+
+def _rmse(est, truth):
+    return float(np.sqrt(np.mean((est.easting_m - truth.easting_m) ** 2 + (est.northing_m - truth.northing_m) ** 2)))
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_bag_run_gives_the_kitti_copy_estimates_and_sets(drive, kitti_run, storage, capsys):
+    out = drive.tmp / f"bag_{storage}"
+    code, _, err = _cli(capsys, "-q", "run", drive.bags[storage], "--map", drive.sc / "map.osm", "--priors",
+                        drive.sc / "priors.csv", "--sensor", "hdl64", "--methods", "hybrid,mcl", "--out", out)  # fmt: skip
+    assert code == 0, err
+    meta = json.loads((out / "run.json").read_text())
+    assert meta["dataset_kind"] == "rosbag" and meta["clock"] == "posix" and meta["truth"] == "none"
+    a, b = kitti_run["hybrid"], pd.read_csv(out / "hybrid" / "estimates.csv")
+    assert (b.status == "ok").all() and len(b) == FRAMES
+    np.testing.assert_allclose(b.timestamp_s, a.timestamp_s, rtol=0, atol=1e-6)
+    for c in ("easting_m", "northing_m", "yaw_rad", "theta_lo_rad", "theta_hi_rad"):
+        np.testing.assert_allclose(b[c], a[c], rtol=0, atol=1e-6)
+    for wa, wb in zip(a.polygon_wkt, b.polygon_wkt, strict=True):
+        assert shapely.hausdorff_distance(shapely.from_wkt(wa), shapely.from_wkt(wb)) <= 1e-6
+    truth = pd.read_csv(drive.sc / "truth.csv")
+    rk = _rmse(kitti_run["mcl"], truth)
+    rb = _rmse(pd.read_csv(out / "mcl" / "estimates.csv"), truth)
+    assert abs(rb - rk) <= 0.10 * rk, (rb, rk)
+
+
+def test_kitti_timestamps_are_posix_utc(drive, kitti_run):
+    lines = (drive.raw / "oxts" / "timestamps.txt").read_text().split("\n")
+    want = [dt.datetime.strptime(s[:26], "%Y-%m-%d %H:%M:%S.%f").replace(tzinfo=dt.UTC).timestamp() for s in lines if s]
+    np.testing.assert_allclose(kitti_run["hybrid"].timestamp_s, want, rtol=0, atol=1e-6)
+    assert json.loads((drive.tmp / "kitti" / "run.json").read_text())["clock"] == "posix"
+    # the simulated drive's priors.csv and truth.csv are on the same clock
+    np.testing.assert_allclose(pd.read_csv(drive.sc / "priors.csv").timestamp_s, want, rtol=0, atol=1e-5)
+    np.testing.assert_allclose(pd.read_csv(drive.sc / "truth.csv").timestamp_s, want, rtol=0, atol=1e-5)
+
+
+def test_laser_log_without_a_clock_says_synthetic(tmp_path):
+    lines = []
+    for k in range(12):  # every timestamp 0: an unusable clock
+        x = 0.2 * k
+        lines.append(f"FLASER 5 {' '.join(['3.0'] * 5)} {x} 0.0 0.0 {x} 0.0 0.0 0.0 host 0.0")
+    log_path = tmp_path / "z.log"
+    log_path.write_text("\n".join(lines) + "\n")
+    run(log_path, build_config({}), tmp_path / "r", methods=["prior"])
+    assert json.loads((tmp_path / "r" / "run.json").read_text())["clock"] == "synthetic"
+
+
+# ------------------------------------------------------------------------------------------ bad input
+@pytest.mark.parametrize("layout", ["directory", "file"])
+def test_cut_off_mcap_keeps_the_frames_before(drive, tmp_path, caplog, layout):
+    """A recording killed part way: the MCAP file has no summary and no footer and ends inside a record."""
+    if layout == "directory":
+        bag = shutil.copytree(drive.bags["mcap"], tmp_path / "cut")
+        (f,) = bag.glob("*.mcap")
+    else:
+        bag = f = tmp_path / "cut.mcap"
+        shutil.copy(next(drive.bags["mcap"].glob("*.mcap")), f)
+    data = f.read_bytes()
+    f.write_bytes(data[: int(len(data) * 0.6)])
+    with caplog.at_level("WARNING"):
+        ds = open_dataset(detect(bag), _cfg(drive), CRS, np.random.default_rng(0))
+    assert 1 <= len(ds) < FRAMES
+    msg = " ".join(r.getMessage() for r in caplog.records)
+    assert str(bag) in msg and "cut off" in msg and "frames before are kept" in msg
+    kitti = open_dataset(detect(drive.raw), _cfg(drive), CRS, np.random.default_rng(0))
+    for i in range(len(ds)):
+        np.testing.assert_array_equal(ds[i].scan.points, kitti[i].scan.points)
+
+
+def test_truncated_sqlite_and_ros1_are_one_line_errors(drive, tmp_path, capsys):
+    cut = shutil.copytree(drive.bags["sqlite3"], tmp_path / "cut")
+    (db,) = cut.glob("*.db3")
+    for p, src in ((db, db), (tmp_path / "cut.bag", drive.bags["ros1"])):
+        data = src.read_bytes()
+        p.write_bytes(data[: len(data) // 2])
+    for bag in (cut, tmp_path / "cut.bag"):
+        code, _, err = _cli(
+            capsys, "run", bag, "--map", drive.sc / "map.osm", "--sensor", "hdl64", "--out", tmp_path / "o"
+        )
+        err = _one_line_error(code, err)
+        assert str(bag) in err and "cannot open the ROS bag" in err and "reindex" in err
+
+
+def test_bag_errors_name_the_bag_the_topic_and_what_was_expected(drive, tmp_path, capsys):
+    args = ("--map", drive.sc / "map.osm", "--priors", drive.sc / "priors.csv", "--out", tmp_path / "o")
+    # no LiDAR topic
+    b = write_bag(drive.raw, tmp_path / "nolidar", CRS, lidar_topic="/ignored", fields="xyz")
+    no_lidar = tmp_path / "odom_only"
+    _copy_without_topic(b, no_lidar, "/ignored")
+    err = _one_line_error(*_cli(capsys, "run", no_lidar, "--sensor", "hdl64", *args)[::2])
+    assert (
+        str(no_lidar) in err and "no LiDAR topic" in err and "sensor_msgs/PointCloud2 or sensor_msgs/LaserScan" in err
+    )
+    assert "/odom (nav_msgs/Odometry)" in err
+    # two candidate topics
+    two = write_bag(drive.raw, tmp_path / "two", CRS, extra_lidar_topic="/points_raw")
+    err = _one_line_error(*_cli(capsys, "run", two, "--sensor", "hdl64", *args)[::2])
+    assert str(two) in err and "/points_raw, /velodyne_points" in err and "--topics lidar=" in err
+    code, _, err = _cli(capsys, "-q", "run", two, "--sensor", "hdl64", "--topics", "lidar=/points_raw",
+                        "--methods", "prior", *args)  # fmt: skip
+    assert code == 0, err
+    err = _one_line_error(*_cli(capsys, "run", two, "--sensor", "hdl64", "--topics", "lidar=/odom", *args)[::2])
+    assert "topic /odom is nav_msgs/Odometry, expected sensor_msgs/PointCloud2 or sensor_msgs/LaserScan" in err
+    code, _, err = _cli(capsys, "run", two, "--topics", "camera=/x", *args)
+    assert code == 2 and "--topics" in err
+    # a PointCloud2 without x / y / z
+    abc = write_bag(drive.raw, tmp_path / "abc", CRS, fields="abc")
+    err = _one_line_error(*_cli(capsys, "run", abc, "--sensor", "hdl64", *args)[::2])
+    assert str(abc) in err and "topic /velodyne_points" in err and "expected x, y, z" in err
+    # no --sensor for a PointCloud2
+    err = _one_line_error(*_cli(capsys, "run", drive.bags["mcap"], *args)[::2])
+    assert str(drive.bags["mcap"]) in err and "--sensor" in err
+
+
+def _copy_without_topic(src: Path, dst: Path, drop: str) -> None:
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import Writer
+
+    with AnyReader([src]) as r, Writer(dst, version=9) as w:
+        conns = {}
+        for c in r.connections:
+            if c.topic != drop:
+                conns[c.id] = w.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, rihs01=c.digest)
+        for c, t, raw in r.messages([c for c in r.connections if c.topic != drop]):
+            w.write(conns[c.id], t, raw)
+
+
+def test_parse_topics():
+    assert parse_topics("lidar=/a, odom=/b,gnss=/c") == {"lidar": "/a", "odom": "/b", "gnss": "/c"}
+    with pytest.raises(ConfigError, match="ROLE one of lidar, odom, gnss"):
+        parse_topics("lidar:/a")
+
+
+def test_mount_is_read_from_tf_static(drive):
+    """The odometry is of base_link; without /tf_static the increments would be base_link's, not the
+    LiDAR's: check that the mount in the bag is what turns them into the KITTI (LiDAR) increments."""
+    from hybridloc_cli.datasets.kitti import se2_compose, se2_inverse
+
+    bag = open_dataset(detect(drive.bags["mcap"]), _cfg(drive), CRS, np.random.default_rng(0))
+    kitti = open_dataset(detect(drive.raw), _cfg(drive), CRS, np.random.default_rng(0))
+    m = np.array([MOUNT[0], MOUNT[1], MOUNT[3]])
+    d_lidar = kitti[3].odometry.delta
+    d_base = se2_compose(se2_compose(m, d_lidar), se2_inverse(m))
+    assert np.linalg.norm(d_base[:2] - d_lidar[:2]) > 5e-3  # the two differ measurably ...
+    np.testing.assert_allclose(bag[3].odometry.delta[:2], d_lidar[:2], atol=1e-3)  # ... and the bag gives the LiDAR's
