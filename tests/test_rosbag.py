@@ -142,9 +142,13 @@ def test_pointcloud2_any_offsets_and_datatypes_against_a_per_point_reference():
                 ref.append((x, y, z, i))
     msg = SimpleNamespace(
         fields=[_field("z", 0, 8), _field("x", 9, 3), _field("y", 11, 7), _field("intensity", 22, 2)],
-        height=h, width=w, point_step=step, row_step=row_step, is_bigendian=True,
+        height=h,
+        width=w,
+        point_step=step,
+        row_step=row_step,
+        is_bigendian=True,
         data=np.frombuffer(bytes(buf), dtype=np.uint8),
-    )  # fmt: skip
+    )
     pts, inten = pointcloud2_arrays(msg, "test")
     ref = np.array(ref)
     np.testing.assert_array_equal(pts, ref[:, :3])
@@ -165,10 +169,21 @@ def test_laserscan_bag(tmp_path):
     with Writer(tmp_path / "scan", version=9) as w:
         c = w.add_connection("/scan", scan_t.__msgtype__, typestore=ts)
         for k in range(3):
-            hdr = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=1700000000, nanosec=k * 10**8),
-                                           frame_id="laser")  # fmt: skip
-            m = scan_t(header=hdr, angle_min=-0.5, angle_max=0.5, angle_increment=0.2, time_increment=0.0,
-                       scan_time=0.1, range_min=0.1, range_max=30.0, ranges=r, intensities=np.zeros(6, np.float32))  # fmt: skip
+            hdr = T["std_msgs/msg/Header"](
+                stamp=T["builtin_interfaces/msg/Time"](sec=1700000000, nanosec=k * 10**8), frame_id="laser"
+            )
+            m = scan_t(
+                header=hdr,
+                angle_min=-0.5,
+                angle_max=0.5,
+                angle_increment=0.2,
+                time_increment=0.0,
+                scan_time=0.1,
+                range_min=0.1,
+                range_max=30.0,
+                ranges=r,
+                intensities=np.zeros(6, np.float32),
+            )
             w.write(c, 1700000000 * 10**9 + k * 10**8, ts.serialize_cdr(m, scan_t.__msgtype__))
     info = detect(tmp_path / "scan")
     assert info.sensor == "rplidar"
@@ -178,8 +193,9 @@ def test_laserscan_bag(tmp_path):
     np.testing.assert_allclose(f.scan.angles, -0.5 + 0.2 * np.arange(6), atol=1e-7)
     assert np.isinf(f.scan.ranges[[2, 3, 4]]).all()  # NaN, beyond range_max, below range_min
     a = f.scan.angles[[0, 1, 5]]
-    np.testing.assert_allclose(f.scan.points[:, :2], np.column_stack([[1, 2, 3] * np.cos(a), [1, 2, 3] * np.sin(a)]),
-                               atol=1e-6)  # fmt: skip
+    np.testing.assert_allclose(
+        f.scan.points[:, :2], np.column_stack([[1, 2, 3] * np.cos(a), [1, 2, 3] * np.sin(a)]), atol=1e-6
+    )
     assert info.extra["sensor_bounds"]["kind"] == "2d"
 
 
@@ -202,8 +218,22 @@ def _rmse(est, truth):
 @pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
 def test_bag_run_gives_the_kitti_copy_estimates_and_sets(drive, kitti_run, storage, capsys):
     out = drive.tmp / f"bag_{storage}"
-    code, _, err = _cli(capsys, "-q", "run", drive.bags[storage], "--map", drive.sc / "map.osm", "--priors",
-                        drive.sc / "priors.csv", "--sensor", "hdl64", "--methods", "hybrid,mcl", "--out", out)  # fmt: skip
+    code, _, err = _cli(
+        capsys,
+        "-q",
+        "run",
+        drive.bags[storage],
+        "--map",
+        drive.sc / "map.osm",
+        "--priors",
+        drive.sc / "priors.csv",
+        "--sensor",
+        "hdl64",
+        "--methods",
+        "hybrid,mcl",
+        "--out",
+        out,
+    )
     assert code == 0, err
     meta = json.loads((out / "run.json").read_text())
     assert meta["dataset_kind"] == "rosbag" and meta["clock"] == "posix" and meta["truth"] == "none"
@@ -292,8 +322,9 @@ def test_bag_errors_name_the_bag_the_topic_and_what_was_expected(drive, tmp_path
     two = write_bag(drive.raw, tmp_path / "two", CRS, extra_lidar_topic="/points_raw")
     err = _one_line_error(*_cli(capsys, "run", two, "--sensor", "hdl64", *args)[::2])
     assert str(two) in err and "/points_raw, /velodyne_points" in err and "--topics lidar=" in err
-    code, _, err = _cli(capsys, "-q", "run", two, "--sensor", "hdl64", "--topics", "lidar=/points_raw",
-                        "--methods", "prior", *args)  # fmt: skip
+    code, _, err = _cli(
+        capsys, "-q", "run", two, "--sensor", "hdl64", "--topics", "lidar=/points_raw", "--methods", "prior", *args
+    )
     assert code == 0, err
     err = _one_line_error(*_cli(capsys, "run", two, "--sensor", "hdl64", "--topics", "lidar=/odom", *args)[::2])
     assert "topic /odom is nav_msgs/Odometry, expected sensor_msgs/PointCloud2 or sensor_msgs/LaserScan" in err
