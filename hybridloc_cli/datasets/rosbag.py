@@ -353,9 +353,10 @@ def raw_header_stamp_ns(raw: bytes | memoryview, ros1: bool) -> int:
 def pointcloud2_arrays(msg, where: str) -> tuple[np.ndarray, np.ndarray | None]:
     """x, y, z (and intensity) of a ``sensor_msgs/PointCloud2``, vectorised.
 
-    A structured numpy dtype with the message's field offsets, datatypes, byte order and ``point_step`` as
-    item size is laid over the buffer (rows of ``row_step`` bytes, ``width`` points each, ``height`` rows);
-    points with a non-finite x, y or z are dropped.
+    Each field is a strided numpy view of the buffer with the field's offset, datatype and byte order
+    (rows of ``row_step`` bytes, ``width`` points of ``point_step`` bytes each, ``height`` rows) — x, y, z
+    as one (N, 3) view where they are adjacent and of one type, the usual layout —, copied out, compacted
+    where a coordinate is not finite (those points are dropped) and cast to float64.
 
     Returns
     -------
@@ -389,7 +390,6 @@ def pointcloud2_arrays(msg, where: str) -> tuple[np.ndarray, np.ndarray | None]:
             raise DatasetError(f"{where}: PointCloud2 field {k!r} at offset {f.offset} does not fit point_step {step}")
         formats.append(dt)
         offsets.append(int(f.offset))
-    dtype = np.dtype({"names": use, "formats": formats, "offsets": offsets, "itemsize": step})
     height, width, row_step = int(msg.height), int(msg.width), int(msg.row_step)
     data = np.asarray(msg.data, dtype=np.uint8).ravel()
     if width * step > row_step or data.size < height * row_step:
@@ -397,12 +397,30 @@ def pointcloud2_arrays(msg, where: str) -> tuple[np.ndarray, np.ndarray | None]:
             f"{where}: PointCloud2 of {height}×{width} points, point_step {step}, row_step {row_step} needs "
             f"{height * row_step} bytes, has {data.size}"
         )
-    rows = data[: height * row_step].reshape(height, row_step)[:, : width * step]
-    pts = np.ascontiguousarray(rows).view(dtype).ravel()
-    xyz = np.column_stack([pts["x"], pts["y"], pts["z"]]).astype(np.float64)
-    keep = np.isfinite(xyz).all(axis=1)
-    intensity = pts["intensity"].astype(np.float64)[keep] if "intensity" in use else None
-    return xyz[keep], intensity
+
+    def view(dt, off, shape=(), strides=()):
+        """A strided view of the buffer: rows of row_step bytes, points of point_step bytes."""
+        return np.ndarray(
+            (height, width, *shape), dtype=dt, buffer=data, offset=off, strides=(row_step, step, *strides)
+        )
+
+    (dx, dy, dz), (ox, oy, oz) = formats[:3], offsets[:3]
+    s = dx.itemsize
+    adjacent = dx == dy == dz and oy == ox + s and oz == ox + 2 * s  # the usual layout
+    if adjacent:
+        # one pass: the (N, 3) view cast to float64 (like reading a KITTI .bin)
+        xyz = view(dx, ox, (3,), (s,)).astype(np.float64).reshape(-1, 3)
+    else:
+        xyz = np.column_stack([view(dt, off).ravel() for dt, off in zip(formats[:3], offsets[:3], strict=True)])
+        xyz = xyz.astype(np.float64)
+    intensity = view(formats[3], offsets[3]).astype(np.float64).ravel() if len(use) == 4 else None
+    keep = np.isfinite(xyz[:, 0]) & np.isfinite(xyz[:, 1]) & np.isfinite(xyz[:, 2])
+    if not keep.all():
+        # rows compacted as single 24-byte items (a void view): far faster than a 2D boolean index
+        row = np.dtype((np.void, 24))
+        xyz = xyz.view(row).ravel()[keep].view(np.float64).reshape(-1, 3)
+        intensity = None if intensity is None else intensity[keep]
+    return xyz, intensity
 
 
 def laserscan_arrays(msg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
