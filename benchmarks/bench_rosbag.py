@@ -6,7 +6,11 @@ and its frames are read in order (``dataset[i]``: scan decoded, prior, odometry)
 frame i of every dataset in turn. Prints the mean ± std over the passes of the median time per frame, and of
 the time to open.
 
-    PYTHONPATH=$PWD .venv/bin/python benchmarks/bench_rosbag.py --frames 30 --repeat 5
+    PYTHONPATH=$PWD .venv/bin/python benchmarks/bench_rosbag.py --frames 30 --repeat 5 [--organised]
+
+``--mcl-seeds N`` instead runs MCL (seeds 0…N−1) on a 12-frame drive's KITTI-raw copy and on the same drive as
+a rosbag2 sqlite3 bag (its odometry: base_link at 50 Hz through /tf_static) and prints the translation RMSE of
+both against the simulator's truth.csv.
 """
 
 from __future__ import annotations
@@ -46,6 +50,41 @@ def _read(ds, i: int) -> float:
     return dt
 
 
+def mcl_rmse(seeds: int) -> None:
+    import pandas as pd
+
+    from hybridloc_cli.evaluation.runner import run
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        sim = SimulationConfig.model_validate(
+            {"frames": 12, "seed": 3, "city": {"blocks_x": 2, "blocks_y": 2}, "map_error": {"model": "osm"}}
+        )
+        sc = simulate(sim, tmp / "drive")
+        raw = sc / "2011_09_26" / "2011_09_26_drive_0001_sync"
+        bag = write_bag(raw, tmp / "bag", CRS, "sqlite3")
+        truth = pd.read_csv(sc / "truth.csv")
+        res = {"kitti-raw": [], "bag sqlite3": []}
+        for seed in range(seeds):
+            for name, path in (("kitti-raw", raw), ("bag sqlite3", bag)):
+                cfg = build_config(
+                    {"map": {"path": str(sc / "map.osm")}, "prior": {"path": str(sc / "priors.csv")},
+                     "sensor": {"profile": "hdl64"}, "seed": seed}
+                )  # fmt: skip
+                out = tmp / f"{name}-{seed}".replace(" ", "_")
+                run(path, cfg, out, methods=["mcl"])
+                e = pd.read_csv(out / "mcl" / "estimates.csv")
+                res[name].append(
+                    float(
+                        np.sqrt(np.mean((e.easting_m - truth.easting_m) ** 2 + (e.northing_m - truth.northing_m) ** 2))
+                    )
+                )
+        rel = [100 * (b - k) / k for k, b in zip(res["kitti-raw"], res["bag sqlite3"], strict=True)]
+        for name, v in res.items():
+            print(f"MCL RMSE {name:<12} {statistics.mean(v):.3f} ± {statistics.stdev(v):.3f} m over {seeds} seeds")
+        print(f"bag − KITTI: {statistics.mean(rel):+.2f} ± {statistics.stdev(rel):.2f} % (per seed)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=30)
@@ -55,7 +94,11 @@ def main() -> None:
         action="store_true",
         help="write organised clouds (4 rows, NaN points filling the last) instead of one dense row",
     )
+    ap.add_argument("--mcl-seeds", type=int, default=0, help="compare MCL RMSE over this many seeds instead")
     args = ap.parse_args()
+    if args.mcl_seeds:
+        mcl_rmse(args.mcl_seeds)
+        return
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         sim = SimulationConfig.model_validate(
@@ -95,6 +138,7 @@ def main() -> None:
                 f"{k:<14} {statistics.mean(f):>10.2f} ± {statistics.stdev(f):5.2f} "
                 f"{statistics.mean(o):>9.1f} ± {statistics.stdev(o):5.1f}"
             )
+
 
 if __name__ == "__main__":
     main()
