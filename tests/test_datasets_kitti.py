@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import datetime as dt
+
 import numpy as np
 import pykitti.utils
 import pytest
 from pyproj import Transformer
 from test_datasets_fixtures import (
+    START,
     T_VELO_IMU,
     independent_lidar_truth,
     oxts_rows,
@@ -115,7 +118,10 @@ def test_raw_scans_and_provides(drive):
     assert f.scan.points.dtype == np.float64 and f.scan.points.shape == (52, 3)
     assert np.array_equal(f.scan.points, raw[:, :3].astype(np.float64))
     assert np.array_equal(f.scan.intensity, raw[:, 3].astype(np.float64))
-    assert f.timestamp_s == pytest.approx(0.2, abs=1e-6) and f.scan.timestamp_s == f.timestamp_s
+    # POSIX seconds of the timestamps.txt strings read as UTC (DESIGN §3), not seconds since frame 0
+    t2 = (START.replace(tzinfo=dt.UTC) + dt.timedelta(seconds=0.2)).timestamp()
+    assert f.timestamp_s == pytest.approx(t2, abs=1e-6) and f.scan.timestamp_s == f.timestamp_s
+    assert ds.clock == "posix"
     assert f.extras["oxts"]["yaw"] == pytest.approx(0.34)
 
 
