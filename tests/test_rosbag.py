@@ -370,3 +370,21 @@ def test_mount_is_read_from_tf_static(drive):
     d_base = se2_compose(se2_compose(m, d_lidar), se2_inverse(m))
     assert np.linalg.norm(d_base[:2] - d_lidar[:2]) > 5e-3  # the two differ measurably ...
     np.testing.assert_allclose(bag[3].odometry.delta[:2], d_lidar[:2], atol=1e-3)  # ... and the bag gives the LiDAR's
+
+
+def test_kitti_strings_are_utc_whatever_the_machines_time_zone(monkeypatch):
+    import calendar
+    import time
+
+    from hybridloc_cli.datasets.kitti import posix_seconds
+
+    stamp = dt.datetime(2011, 9, 26, 13, 2, 25, 964389)  # naive, as pykitti parses timestamps.txt
+    want = calendar.timegm(stamp.timetuple()) + 0.964389
+    monkeypatch.setenv("TZ", "America/New_York")
+    time.tzset()
+    try:
+        assert posix_seconds([stamp])[0] == pytest.approx(want, abs=1e-6)
+        assert stamp.timestamp() != pytest.approx(want, abs=1.0)  # what a naive .timestamp() would give
+    finally:
+        monkeypatch.undo()
+        time.tzset()
