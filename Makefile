@@ -10,7 +10,7 @@ STAMP  := $(VENV)/.installed
 FRAMES ?= 300
 OUT    ?= results/paper
 
-.PHONY: install test lint reproduce reproduce-short bench clean
+.PHONY: install test lint reproduce reproduce-short bench bench-logs clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -39,3 +39,11 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) results/paper
+
+# AMCL (and more with METHODS=amcl,ekf) on every corrected laser log × seeds 0, 1, 2: results/indoor_logs.{json,md}
+# and the table of docs/indoor.md (benchmarks/bench_logs.py; JOBS=2 runs two at a time, RESUME=1 keeps finished runs)
+METHODS ?= amcl
+JOBS    ?= 1
+bench-logs: $(STAMP)
+	$(BIN)/python benchmarks/bench_logs.py --seeds 0,1,2 --methods $(METHODS) --jobs $(JOBS) \
+		--docs docs/indoor.md $(if $(RESUME),--resume,)

@@ -12,7 +12,7 @@ import yaml
 from hybridloc_cli.cli.main import main
 from hybridloc_cli.config import RunConfig, load_config, read_yaml
 from hybridloc_cli.datasets import detect
-from hybridloc_cli.datasets.carmen import WEAN_RUN_DEFAULTS
+from hybridloc_cli.datasets.carmen import REFERENCE_RUN_DEFAULTS, WEAN_RUN_DEFAULTS
 from hybridloc_cli.datasets.indoor import INDOOR_RUN_DEFAULTS
 from hybridloc_cli.errors import ConfigError, DatasetError
 from hybridloc_cli.evaluation.runner import prepare
@@ -100,6 +100,11 @@ def test_wean_logs_declare_their_amcl_defaults(real_data, tmp_path):
     conf.write_text("amcl:\n  max_particles: 5000\n")
     cfg = prepare(d / "robotdata1.log.gz", load_config(conf), methods=["amcl"]).config
     assert cfg.amcl.max_particles == 5000 and cfg.amcl.motion.alpha1 == 0.05
-    # other logs declare nothing: the general defaults
+    # the logs with reference poses declare the AMCL likelihood exponent (docs/indoor.md), the user's wins
     intel = real_data / "radish_carmen_corrected_logs" / "intel-corrected.log.gz"
-    assert "config_defaults" not in detect(intel).extra
+    assert detect(intel).extra["config_defaults"] == REFERENCE_RUN_DEFAULTS
+    cfg = prepare(intel, RunConfig(), methods=["amcl"]).config
+    assert cfg.amcl.likelihood_exponent == 0.25 and cfg.iamcl.base.likelihood_exponent == 0.25
+    assert cfg.amcl.motion.alpha1 == 0.2 and cfg.dataset.odometry_noise == (0.05, 0.01, 0.05, 0.01)
+    conf.write_text("amcl:\n  likelihood_exponent: 1.0\n")
+    assert prepare(intel, load_config(conf), methods=["amcl"]).config.amcl.likelihood_exponent == 1.0

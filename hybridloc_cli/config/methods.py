@@ -270,6 +270,18 @@ class AMCLConfig(_Section):
     converged_spread_m: float = Field(
         0.5, gt=0, description="converged once the RMS distance of all particles from their mean is below this"
     )
+    likelihood_exponent: float = Field(
+        1.0,
+        gt=0,
+        le=1,
+        description="each scan's log-likelihood is multiplied by this before it weights the particles "
+        "(1 = the independent-beam product of nav2's likelihood_field_prob; < 1 for beams whose errors are "
+        "correlated: people, clutter, map errors; docs/indoor.md)",
+    )
+    do_beamskip: bool = Field(False, description="nav2 do_beamskip: leave out beams most particles cannot explain")
+    beam_skip_distance: float = Field(0.5, gt=0, description="nav2 beam_skip_distance (m)")
+    beam_skip_threshold: float = Field(0.3, gt=0, lt=1, description="nav2 beam_skip_threshold")
+    beam_skip_error_threshold: float = Field(0.9, gt=0, le=1, description="nav2 beam_skip_error_threshold")
     motion: MotionConfig = Field(
         default_factory=lambda: MotionConfig(alpha1=0.2, alpha2=0.2, alpha3=0.2, alpha4=0.2),
         description="nav2_amcl's default alpha1..alpha4 (0.2 each)",

@@ -30,9 +30,10 @@ log's range (e.g. 81.83 m, 51.15 m, 8183 cm): any reading within 0.15 m of the l
 exact
 value ≥ 90 % of it repeated in ≥ 0.5 % of all readings, or ≤ 0, becomes ``inf``.
 
-Run defaults: the Wean logs declare the configuration their global localization needs
-(``DatasetInfo.extra["config_defaults"]``, :data:`WEAN_RUN_DEFAULTS`, merged by the runner under the user's
-config; docs/indoor.md "Wean" has the measurements behind each value).
+Run defaults (``DatasetInfo.extra["config_defaults"]``, merged by the runner under the user's config): the
+Wean logs declare the configuration their global localization needs (:data:`WEAN_RUN_DEFAULTS`,
+docs/indoor.md "Wean"); the logs with reference poses the AMCL likelihood exponent
+(:data:`REFERENCE_RUN_DEFAULTS`, docs/indoor.md "AMCL on the corrected logs").
 
 Timestamps: where a log's clock is unusable (quantised absolute times, wrapped counters, zeros: csail,
 belgioioso,
@@ -72,6 +73,17 @@ _WEAN_AMCL = {
 }
 #: Configuration defaults of the CMU Wean Hall logs (global localization with AMCL / IAMCL on ``wean.dat``).
 WEAN_RUN_DEFAULTS: dict = {"amcl": _WEAN_AMCL, "iamcl": {"base": _WEAN_AMCL}}
+
+_REFERENCE_AMCL = {
+    # the 60 beams of a scan are not independent measurements: people around the robot, clutter and the
+    # errors of the map built from the log make whole groups of beams miss together, and the full product
+    # lets such a group move the filter by decimetres with certainty (Intel scans 25, 249). The product raised
+    # to 0.25 (≈ 15 independent beams): Intel RMSE 7.6 / 12.1 / 2.66 m → 0.19 / 0.13 / 0.19 m, seeds 0–2
+    # (docs/indoor.md "AMCL on the corrected logs")
+    "likelihood_exponent": 0.25,
+}
+#: Configuration defaults of the logs with SLAM-reference poses (the corrected CARMEN logs, csail.log, killian).
+REFERENCE_RUN_DEFAULTS: dict = {"amcl": _REFERENCE_AMCL, "iamcl": {"base": _REFERENCE_AMCL}}
 
 
 @dataclass(frozen=True)
@@ -413,7 +425,7 @@ def detect_laser_log(path: str | Path) -> DatasetInfo | None:
             "crs": "local",
             "truth": "none" if kind == "wean" else "slam-reference",
             "map_from": "file" if wean_map is not None else ("log-reference" if kind != "wean" else None),
-            **({"config_defaults": copy.deepcopy(WEAN_RUN_DEFAULTS)} if kind == "wean" else {}),
+            "config_defaults": copy.deepcopy(WEAN_RUN_DEFAULTS if kind == "wean" else REFERENCE_RUN_DEFAULTS),
         },
     )
 
@@ -600,4 +612,5 @@ __all__ = [
     "noisy_odometry",
     "random_prior",
     "WEAN_RUN_DEFAULTS",
+    "REFERENCE_RUN_DEFAULTS",
 ]

@@ -262,6 +262,7 @@ class AMCLLocalizer(Localizer):
         self.global_init = False
         self.converged = False  # the particles' spread has fallen below converged_spread_m
         self.beta = 1.0  # likelihood exponent of the last update (< 1: tempered, global localization)
+        self.beams_skipped = 0  # beams left out by beam skipping in the last update
         self._free_xy: np.ndarray | None = None
 
     @classmethod
@@ -342,14 +343,33 @@ class AMCLLocalizer(Localizer):
             lo = self.particles[:, :2].min(axis=0) - reach
             hi = self.particles[:, :2].max(axis=0) + reach
             self.field.ensure(lo[0], lo[1], hi[0], hi[1])
-        ll = self.field.log_likelihood(self.particles, xy)
+        ll = self._scan_log_likelihood(xy)
+        # the weighting likelihood: the independent-beam product raised to likelihood_exponent (≤ 1)
+        ll_w = self.cfg.likelihood_exponent * ll
         with np.errstate(divide="ignore"):
             log_w = np.log(self.weights)
         self.beta = 1.0
         if self.global_init and not self.converged and self.cfg.global_temper_ess > 0:
-            self.beta = tempering_exponent(log_w, ll, self.cfg.global_temper_ess)
-        self.weights = normalize_log_weights(log_w + self.beta * ll)
+            self.beta = tempering_exponent(log_w, ll_w, self.cfg.global_temper_ess)
+        self.weights = normalize_log_weights(log_w + self.beta * ll_w)
         return ll / len(xy)
+
+    def _scan_log_likelihood(self, xy: np.ndarray) -> np.ndarray:
+        """(N,) scan log-likelihood of each particle; with ``do_beamskip`` (nav2's beam skipping, once the
+        set has converged) only over the beams whose end point lies within ``beam_skip_distance`` of the
+        map for more than ``beam_skip_threshold`` of the particles — unless fewer than
+        ``1 − beam_skip_error_threshold`` of the beams pass (then the set is likely wrong: all are used)."""
+        cfg = self.cfg
+        if not (cfg.do_beamskip and self.converged):
+            self.beams_skipped = 0
+            return self.field.log_likelihood(self.particles, xy)
+        pts = self.field.beam_points(self.particles, xy)
+        agree = (self.field.distance(pts) < cfg.beam_skip_distance).mean(axis=0) > cfg.beam_skip_threshold
+        skipped = int((~agree).sum())
+        if skipped >= cfg.beam_skip_error_threshold * len(agree):
+            agree[:] = True
+        self.beams_skipped = int((~agree).sum())
+        return self.field.log_prob(pts[:, agree]).sum(axis=1, dtype=float)
 
     def _recovery_update(self, mean_ll: np.ndarray) -> float:
         """Update w_slow / w_fast with this scan's average likelihood; returns the share to replace."""

@@ -374,6 +374,17 @@ class LikelihoodField:
         flat, ok = self._cells(pts)
         return np.where(ok, self._logp.ravel()[flat], self._logp_far)
 
+    def beam_points(self, poses: np.ndarray, beams_xy: np.ndarray) -> np.ndarray:
+        """(P, B, 2) end points in the field's frame of beams ``beams_xy`` (B, 2, sensor frame, m) cast
+        from poses (P, 3)."""
+        poses = np.asarray(poses, dtype=float)
+        b = np.asarray(beams_xy, dtype=float).reshape(-1, 2)
+        c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
+        pts = np.empty((len(poses), len(b), 2))
+        pts[..., 0] = poses[:, 0, None] + c * b[None, :, 0] - s * b[None, :, 1]
+        pts[..., 1] = poses[:, 1, None] + s * b[None, :, 0] + c * b[None, :, 1]
+        return pts
+
     def log_likelihood(self, poses: np.ndarray, beams_xy: np.ndarray) -> np.ndarray:
         """Log-likelihood of a scan from each pose: Σ over beams of :meth:`log_prob` of the end points.
 
@@ -393,8 +404,4 @@ class LikelihoodField:
         b = np.asarray(beams_xy, dtype=float)
         if len(b) == 0:
             return np.zeros(len(poses))
-        c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
-        pts = np.empty((len(poses), len(b), 2))
-        pts[..., 0] = poses[:, 0, None] + c * b[None, :, 0] - s * b[None, :, 1]
-        pts[..., 1] = poses[:, 1, None] + s * b[None, :, 0] + c * b[None, :, 1]
-        return self.log_prob(pts).sum(axis=1, dtype=float)
+        return self.log_prob(self.beam_points(poses, b)).sum(axis=1, dtype=float)
