@@ -17,6 +17,7 @@ from hybridloc_cli.maps.occupancy import occupancy_to_building_map, rasterize_se
 from hybridloc_cli.methods import METHODS, MethodContext
 from hybridloc_cli.methods.amcl import AMCLLocalizer, kld_bound, kld_sample
 from hybridloc_cli.methods.iamcl import IAMCLLocalizer
+from hybridloc_cli.methods.mcl import scan_beams
 from hybridloc_cli.sensors import get_profile
 from hybridloc_cli.simulation.indoor_world import cast_rays, wall_segments
 from hybridloc_cli.types import Building, BuildingMap, Facades, Frame, Odometry, Pose2, Prior, Scan
@@ -136,7 +137,10 @@ def test_iamcl_repeats_updates_while_confidence_is_low():
         assert e.extra["ess_fraction"] >= cfg.iamcl.confidence_threshold or (
             e.extra["iterations"] == cfg.iamcl.max_iterations
         )
-    assert np.hypot(est[-1].x - 1.5 - 5.0 * 14 / 15, 0) < 1.0
+    # it tracks: every estimate after the first few frames is near the truth in x and y (the prior centre is
+    # 0.25 m off, so it cannot pass for the estimate)
+    err = [np.hypot(e.x - f.truth.x, e.y - f.truth.y) for e, f in zip(est, frames, strict=True)]
+    assert max(err[3:]) < 0.1, err
     assert METHODS["amcl"] is AMCLLocalizer and METHODS["iamcl"] is IAMCLLocalizer
 
 
@@ -158,33 +162,84 @@ def test_update_at_10000_particles_keeps_them_all_and_is_not_pathological():
     assert np.median(times) <= 0.5, f"median update {np.median(times) * 1e3:.1f} ms"
 
 
-def test_amcl_tracks_the_intel_reference(real_data):
-    """AMCL on the real Intel log, map built from its SLAM-corrected reference poses, odometry = reference
-    motion + the default seeded noise: it follows the reference (measured: mean 0.10 m, median 0.07 m over
-    all 910 scans, seed 0); here the first 300 scans."""
-    from hybridloc_cli.datasets import detect, open_dataset
+def test_likelihood_exponent_tempers_the_weights():
+    """The particles are weighted by the scan likelihood raised to ``likelihood_exponent``."""
+    frames = _frames(3)
+    for beta in (1.0, 0.25):
+        cfg = build_config({"amcl": {"likelihood_exponent": beta, "update_min_d": 0.0, "update_min_a": 0.0}})
+        loc = AMCLLocalizer(_ctx(cfg), np.random.default_rng(4))
+        loc._initialise(frames[0])
+        xy = scan_beams(frames[0], loc.ctx, loc.cfg.likelihood).xy()
+        ll = loc.field.log_likelihood(loc.particles, xy)
+        loc._weight(xy)
+        expect = np.exp(beta * (ll - ll.max()))
+        np.testing.assert_allclose(loc.weights, expect / expect.sum(), rtol=1e-9, atol=1e-300)
 
-    cfg = RunConfig()
-    ds = open_dataset(
-        detect(real_data / "radish_carmen_corrected_logs" / "intel-corrected.log.gz"),
-        cfg,
-        "local",
-        np.random.default_rng(0),
+
+def test_beam_skipping_leaves_out_beams_the_map_cannot_explain():
+    """nav2's beam skipping: once converged, beams that end far from the map for (almost) every particle — a
+    person in front of the robot — are left out; when ≥ ``beam_skip_error_threshold`` of the beams are such,
+    all are used (nav2: the set is probably wrong)."""
+    f = _frames(1)[0]
+    cfg = build_config({"amcl": {"do_beamskip": True}})
+    loc = AMCLLocalizer(_ctx(cfg), np.random.default_rng(5))
+    loc._initialise(f)
+    rng = np.random.default_rng(6)
+    t = np.array([f.truth.x, f.truth.y, f.truth.yaw]) - np.r_[loc.origin, 0.0]
+    loc.particles = t + rng.normal(0, [0.03, 0.03, 0.01], (400, 3))
+    loc.converged = True
+    walls = scan_beams(f, loc.ctx, loc.cfg.likelihood).xy()
+    person = np.c_[np.full(8, 0.6), np.linspace(-0.1, 0.1, 8)]  # 0.6 m ahead: free space in the room
+    assert np.all(loc.field.distance(loc.field.beam_points(t[None], person)) > 0.5)
+    ll = loc._scan_log_likelihood(np.vstack([walls, person]))
+    assert loc.beams_skipped == len(person)
+    np.testing.assert_allclose(ll, loc.field.log_likelihood(loc.particles, walls))
+    loc.converged = False  # nav2 skips only once the set has converged
+    assert np.allclose(loc._scan_log_likelihood(np.vstack([walls, person])),
+                       loc.field.log_likelihood(loc.particles, np.vstack([walls, person])))
+    loc.converged = True  # a scan the map cannot explain at all: nav2 falls back to every beam ...
+    np.testing.assert_allclose(loc._scan_log_likelihood(person), loc.field.log_likelihood(loc.particles, person))
+    # ... unless the threshold is 1: then only a scan without one agreeing beam does
+    loc.cfg = loc.cfg.model_copy(update={"beam_skip_error_threshold": 1.0})
+    scan = np.vstack([walls[:1], person])
+    np.testing.assert_allclose(loc._scan_log_likelihood(scan), loc.field.log_likelihood(loc.particles, walls[:1]))
+
+
+def _intel_run(real_data, frames: int, overrides: dict | None = None, seed: int = 0) -> np.ndarray:
+    """Translation errors of ``amcl`` on the first ``frames`` scans of the Intel log, run as ``hybridloc run``
+    runs it (the log's default settings, the map built from its reference poses)."""
+    from hybridloc_cli.config import load_config
+    from hybridloc_cli.evaluation.runner import method_seed, prepare
+
+    cfg = load_config(None, {"seed": seed, **(overrides or {})})
+    inp = prepare(
+        real_data / "radish_carmen_corrected_logs" / "intel-corrected.log.gz", cfg, methods=["amcl"],
+        frames=(0, frames),
     )
-    grid = ds.occupancy
-    ctx = MethodContext(
-        cfg,
-        get_profile("rplidar"),
-        "local",
-        ds.provides,
-        map=occupancy_to_building_map(grid, cfg.map),
-        occupancy=grid,
-    )
-    loc = AMCLLocalizer(ctx, np.random.default_rng(0))
+    loc = AMCLLocalizer(inp.context, method_seed(seed, "amcl"))
     err = []
-    for i in range(300):
-        f = ds[i]
+    for i in inp.frames:
+        f = inp.dataset[i]
         e = loc.process(f)
         err.append(np.hypot(e.x - f.truth.x, e.y - f.truth.y))
-    err = np.asarray(err)
-    assert np.median(err) < 0.12 and np.mean(err[20:]) < 0.25 and (err[20:] < 0.5).mean() > 0.95
+    return np.asarray(err)
+
+
+@pytest.mark.slow
+def test_amcl_holds_intel_through_the_scans_that_lost_it(real_data):
+    """Intel seed 0 was lost at scan 249 (people next to the robot move the 60-beam product likelihood's peak
+    with certainty, a 1 m step with 0.54 rad of odometry error; docs/indoor.md): with the log's likelihood
+    exponent it is off for a scan or two (measured 1.6 m at scan 250) and back within 0.3 m by scan 255; with
+    the full product (exponent 1, the former default) it is lost."""
+    err = _intel_run(real_data, 262)
+    assert err[255:].max() < 0.3 and np.sqrt(np.mean(err**2)) < 0.3
+    lost = _intel_run(real_data, 262, {"amcl.likelihood_exponent": 1.0})
+    assert lost[255:].min() > 1.0
+
+
+@pytest.mark.slow
+def test_amcl_tracks_the_whole_intel_log(real_data):
+    """AMCL over all 910 Intel scans, seed 0, the log's default settings: RMSE 0.19 m against the reference
+    (docs/indoor.md's table, ``make bench-logs``); 97 % of the scans within 0.3 m."""
+    err = _intel_run(real_data, 910)
+    assert np.sqrt(np.mean(err**2)) < 0.3 and np.median(err) < 0.1 and (err < 0.3).mean() > 0.95
