@@ -9,7 +9,13 @@ Per frame (:meth:`AMCLLocalizer.process`):
 2. **predict**: every particle moved by the accumulated increment with the sampled odometry motion model
    (:func:`~hybridloc_cli.methods.motion.sample_odometry`, shared with ``mcl``);
 3. **weight** with the likelihood field (:mod:`.likelihood`, shared with ``mcl``): of the occupancy grid's
-   wall cells (indoors, nav2's map likelihood field) or of the building map's facades (outdoors, tiled);
+   wall cells (indoors, nav2's map likelihood field) or of the building map's facades (outdoors, tiled); the
+   scan's log-likelihood (the sum over its beams, nav2's ``likelihood_field_prob``) is multiplied by
+   ``likelihood_exponent`` (≤ 1: the beams' errors are correlated — people, clutter, map errors — and the full
+   product lets a group of them move the filter with certainty; docs/indoor.md measures it on the corrected
+   logs). With ``do_beamskip`` (nav2's beam skipping, once converged) the beams that end within
+   ``beam_skip_distance`` of the map for at most ``beam_skip_threshold`` of the particles are left out, unless
+   at least ``beam_skip_error_threshold`` of the beams are;
 4. **recovery**: short- and long-term averages of the measurement likelihood, ``w_fast`` and ``w_slow``
    (Thrun et al. 2005, Table 8.3, Augmented MCL); after resampling, a share ``max(0, 1 − w_fast/w_slow)`` of
    the particles is replaced by poses drawn uniformly in free space (occupancy) or in the frame's prior box
