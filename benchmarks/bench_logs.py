@@ -128,8 +128,16 @@ def markdown(rows: list[dict], summary: list[dict], command: str) -> str:
                 cells += ["–", "–"]
                 continue
             mark = "" if s["all_below_target"] else " ✗"
-            cells.append(f"{s['rmse_mean_m']:.3f} ± {s['rmse_std_m']:.3f}{mark}")
-            cells.append(" / ".join(f"{v:.3f}" for v in s["rmse_m"]))
+            if len(s["seeds"]) > 1:
+                cells.append(f"{s['rmse_mean_m']:.3f} ± {s['rmse_std_m']:.3f}{mark}")
+            else:
+                cells.append(f"{s['rmse_mean_m']:.3f}{mark} (one seed)")
+            missing = [sd for sd in seeds if sd not in s["seeds"]]
+            cells.append(
+                " / ".join(f"{v:.3f}" for v in s["rmse_m"])
+                + (f" (seed {', '.join(map(str, s['seeds']))}; not run: {', '.join(map(str, missing))})"
+                   if missing else "")
+            )
         lines.append(f"| {log} | {frames} | " + " | ".join(cells) + " |")
     for m in methods:
         ss = [s for s in summary if s["method"] == m]
