@@ -12,7 +12,7 @@ CONSTRAINTS := constraints.txt
 FRAMES ?= 300
 OUT    ?= results/paper
 
-.PHONY: install test lint reproduce reproduce-short bench lock clean
+.PHONY: install test lint reproduce reproduce-short bench bench-logs lock clean
 
 $(STAMP): pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
@@ -63,3 +63,11 @@ check-docs: $(STAMP)
 
 check-docs-short: $(STAMP)
 	$(BIN)/python benchmarks/check_docs.py --short
+
+# AMCL (and more with METHODS=amcl,ekf) on every corrected laser log × seeds 0, 1, 2: results/indoor_logs.{json,md}
+# and the table of docs/indoor.md (benchmarks/bench_logs.py; JOBS=2 runs two at a time, RESUME=1 keeps finished runs)
+METHODS ?= amcl
+JOBS    ?= 1
+bench-logs: $(STAMP)
+	$(BIN)/python benchmarks/bench_logs.py --seeds 0,1,2 --methods $(METHODS) --jobs $(JOBS) \
+		--docs docs/indoor.md $(if $(RESUME),--resume,)
