@@ -115,7 +115,8 @@ def _wall_with_a_small_run(rng, n_big, n_small, offset):
 @given(seed=st.integers(0, 2**31 - 1), n_small=st.integers(20, 120), offset=st.floats(-0.15, 0.15))
 def test_a_gap_split_only_widens_when_a_run_gives_no_line(seed, n_small, offset):
     """The gap split replaces a line by its runs' lines; a run below the minimum support gives none, and
-    then the unsplit line (which may be that run's wall) stays in the hull: the split never narrows."""
+    then, the runs lying on one straight line (one wall seen through an occlusion; here parallel within
+    0.15 m), the unsplit line (which may be that run's wall) stays in the hull: the split never narrows."""
     rng = np.random.default_rng(seed)
     boxes = _wall_with_a_small_run(rng, 300, n_small, offset)
     win_a = Interval(np.array([-np.deg2rad(10.0)]), np.array([np.deg2rad(10.0)]))
@@ -132,6 +133,38 @@ def test_a_gap_split_only_widens_when_a_run_gives_no_line(seed, n_small, offset)
     assert float(split.alpha.lo) <= float(whole.alpha.lo) and float(whole.alpha.hi) <= float(split.alpha.hi)
     assert float(split.d.lo) <= float(whole.d.lo) and float(whole.d.hi) <= float(split.d.hi)
     assert set(whole.support.tolist()) <= set(split.support.tolist()) | set(range(300))
+
+
+def _sawtooth(rng, n_per_wall, step, alpha, length=7.0, dist=24.0):
+    """Two parallel walls of normal angle ``alpha``, each ``length`` long, the second ``step`` behind the first
+    and continuing where it ends (a facade with a recess: the box-world scene that once broke containment).
+    The chord through both is tilted by about atan(step / (2·length)) against the walls."""
+    n = np.array([np.cos(alpha), np.sin(alpha)])
+    t = np.array([-n[1], n[0]])
+    s = np.r_[rng.uniform(-length, 0.0, n_per_wall), rng.uniform(0.0, length, n_per_wall)]
+    off = np.r_[np.zeros(n_per_wall), np.full(n_per_wall, step)]
+    pts = (dist + off + rng.uniform(-0.02, 0.02, len(s)))[:, None] * n + s[:, None] * t
+    rho, phi = np.hypot(pts[:, 0], pts[:, 1]), np.arctan2(pts[:, 1], pts[:, 0])
+    rb, ab = 0.05, np.deg2rad(0.1)
+    return Boxes2D(Interval(rho - rb, rho + rb), Interval(phi - ab, phi + ab), pts, np.arange(len(s)))
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), step=st.floats(0.2, 0.28), gap=st.sampled_from([3.0, 1e9]))
+def test_a_recessed_facade_is_not_read_as_its_tilted_chord(seed, step, gap):
+    """Two parallel walls offset by less than the jog thickness limit fit one line through both (the chord,
+    tilted by ~1° against the walls) within the boxes: the iHT's line would then be no wall's and its [α_l]
+    would miss the facade's direction. The bend split extracts each wall on its own, so any line extracted
+    contains the walls' true normal angle (before: the chord's alone, outside it)."""
+    rng = np.random.default_rng(seed)
+    alpha = np.deg2rad(93.6)
+    boxes = _sawtooth(rng, 200, step, alpha=alpha)
+    win_a = Interval(np.array([alpha - np.deg2rad(10.0)]), np.array([alpha + np.deg2rad(10.0)]))
+    win_d = Interval(np.array([21.0]), np.array([27.0]))
+    params = HoughParams(np.deg2rad(0.5), 0.01, 0.98, 2.0, 150, 3.0, max_gap_m=gap)
+    (line,) = interval_hough_many(boxes, [np.arange(len(boxes))], win_a, win_d, params, [0], [False])
+    if line is not None:
+        assert float(line.alpha.lo) <= alpha <= float(line.alpha.hi)
 
 
 def test_a_kinked_wall_is_not_merged_beyond_the_tolerance():

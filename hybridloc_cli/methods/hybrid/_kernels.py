@@ -445,6 +445,9 @@ def _refine(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, ma
 # --- the whole extraction of one cluster (hough.interval_hough_many's peel loop, gap and jog splits)
 
 
+_MIN_BEND_SIDE = 5  # boxes on each side of a bend split (fewer: a segment's direction is noise)
+
+
 @njit(cache=True, nogil=True)
 def _across(x, y):
     """Signed offsets of points from their total-least-squares line (the minor axis of their covariance)."""
@@ -482,6 +485,75 @@ def _quantile(sorted_x, q):
     k = int(np.floor(pos))
     k1 = min(k + 1, n - 1)
     return sorted_x[k] + (sorted_x[k1] - sorted_x[k]) * (pos - k)
+
+
+@njit(cache=True, nogil=True)
+def _bend_split(px, py, am, order, min_side, max_bend):
+    """Where a support that is thin enough to pass for one wall is two (a jog smaller than the thickness
+    limit, a sawtooth of parallel walls, a bend): the position in ``order`` (the boxes sorted along the line
+    of normal angle ``am``) of the best two-segment least-squares fit of the offsets across the line, if both
+    segments' directions differ from the whole's by more than ``max_bend`` (rad); else −1."""
+    m = order.shape[0]
+    if m < 2 * min_side:
+        return -1
+    ca = np.cos(am)
+    sa = np.sin(am)
+    s = np.empty(m)
+    r = np.empty(m)
+    for i in range(m):
+        j = order[i]
+        s[i] = -px[j] * sa + py[j] * ca
+        r[i] = px[j] * ca + py[j] * sa
+    s0 = s[0]
+    r0 = r[0]
+    c1 = np.zeros(m + 1)
+    c2 = np.zeros(m + 1)
+    d1 = np.zeros(m + 1)
+    d2 = np.zeros(m + 1)
+    e1 = np.zeros(m + 1)
+    for i in range(m):
+        u = s[i] - s0
+        v = r[i] - r0
+        c1[i + 1] = c1[i] + u
+        c2[i + 1] = c2[i] + u * u
+        d1[i + 1] = d1[i] + v
+        d2[i + 1] = d2[i] + v * v
+        e1[i + 1] = e1[i] + u * v
+    best = np.inf
+    kbest = -1
+    bl = 0.0
+    br = 0.0
+    for k in range(min_side, m - min_side + 1):
+        sse = 0.0
+        slopes = np.zeros(2)
+        for side in range(2):
+            a, b = (0, k) if side == 0 else (k, m)
+            n = b - a
+            su = c1[b] - c1[a]
+            suu = c2[b] - c2[a] - su * su / n
+            sv = d1[b] - d1[a]
+            svv = d2[b] - d2[a] - sv * sv / n
+            suv = e1[b] - e1[a] - su * sv / n
+            if suu <= 0.0:
+                sse = np.inf
+                break
+            slopes[side] = suv / suu
+            sse += svv - suv * suv / suu
+        if sse < best:
+            best = sse
+            kbest = k
+            bl = slopes[0]
+            br = slopes[1]
+    if kbest < 0:
+        return -1
+    su = c1[m]
+    suu = c2[m] - su * su / m
+    if suu <= 0.0:
+        return -1
+    bw = np.arctan((e1[m] - su * d1[m] / m) / suu)
+    if abs(np.arctan(bl) - bw) > max_bend and abs(np.arctan(br) - bw) > max_bend:
+        return kbest
+    return -1
 
 
 @njit(cache=True, nogil=True)
@@ -570,8 +642,12 @@ def extract_lines(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, cx, cy, fraction, si
             if proj[order[i + 1]] - proj[order[i]] > max_gap:
                 big_gap = True
                 break
+        keep_unsplit = False
         if big_gap:
-            # separate structures lined up by chance: every run gets its own extraction
+            # separate structures lined up by chance: every run gets its own extraction; if the runs lie on
+            # one straight line (one wall seen through an occlusion) a run too small for a line of its own
+            # keeps the unsplit line
+            keep_unsplit = _bend_split(px, py, am, order, _MIN_BEND_SIDE, da) < 0
             run = 0
             for i in range(m - 1):
                 if proj[order[i + 1]] - proj[order[i]] > max_gap:
@@ -587,6 +663,15 @@ def extract_lines(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, cx, cy, fraction, si
                 for i in range(m):
                     split[i] = 0 if resid[i] < 0 else 1
                 n_runs = 2
+            else:
+                # thin enough for one wall, yet two segments that each turn away from the whole by more than
+                # an angle cell: a smaller jog, a sawtooth of parallel walls or a bend (the whole line's
+                # direction is then none of the walls'); each segment is extracted on its own
+                kb = _bend_split(px, py, am, order, _MIN_BEND_SIDE, da)
+                if kb > 0:
+                    for i in range(m):
+                        split[order[i]] = 0 if i < kb else 1
+                    n_runs = 2
         if n_runs == 0:
             n_hyp = _record(hyps, n_hyp, label, r_lo, r_hi, kmin, kmax, idx)
             continue
@@ -615,8 +700,11 @@ def extract_lines(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, cx, cy, fraction, si
                     n_hyp = _record(hyps, n_hyp, label, a_lo, a_hi, b_lo, b_hi, idr)
                     got[r] = True
                     break
-        # a run that gave no line of its own (too few boxes, no significant peak) may be the true wall: the
-        # split only widens, so the unsplit line stays a hypothesis, supported by those runs' boxes
+        # a gap-split run that gave no line of its own (too few boxes, no significant peak) on a straight
+        # support may be the true wall: the unsplit line stays a hypothesis, supported by those runs' boxes
+        # (not after a jog or a bend: the unsplit line is then none of the walls')
+        if not keep_unsplit:
+            continue
         n_left = 0
         for i in range(m):
             if not got[split[i]]:
