@@ -201,3 +201,39 @@ def test_hough_presets_by_sensor_kind():
     assert HoughConfig(preset="auto", min_support=40).resolved("2d")["min_support"] == 40
     assert hough_params(HybridConfig(hough=HoughConfig(preset="auto")), "2d").min_support == 12
     assert hough_params(HybridConfig(), "2d").min_support == 150  # the default stays the authors' preset
+
+
+def test_more_passes_give_subsets_that_still_contain_the_truth():
+    """``hybrid.passes`` = 2 re-runs selection and iHT inside the first set: on random box worlds every second
+    set lies inside the first (orientation arc and polygon), contains the truth, and some are smaller."""
+    import sys
+    from pathlib import Path
+
+    from shapely.geometry import Point, Polygon
+
+    from hybridloc_cli.config import RunConfig
+    from hybridloc_cli.methods.hybrid.localizer import HybridPipeline
+    from hybridloc_cli.sensors import get_profile
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from boxworld import make_scene
+
+    profile = get_profile("hdl64")
+    one, two = RunConfig().hybrid, RunConfig().hybrid
+    two.passes = 2
+    shrunk = 0
+    for seed in range(12):
+        scene = make_scene(np.random.default_rng(seed), profile, n_buildings=6)
+        a = HybridPipeline(scene.published, profile, one).refined_set(scene.frame)
+        b = HybridPipeline(scene.published, profile, two).refined_set(scene.frame)
+        if a.status != "ok":
+            continue
+        assert b.status == "ok"
+        pa, pb = Polygon(a.polygon + a.origin), Polygon(b.polygon + b.origin)
+        assert pa.buffer(1e-6).contains(pb), f"seed {seed}: second pass outside the first"
+        # (outward rounding may widen an arc by a few ulp)
+        assert b.theta.width <= a.theta.width + 1e-9 and a.theta.contains(b.theta.lo + 1e-9)
+        t = scene.truth
+        assert pb.distance(Point(t.x, t.y)) <= 1e-3 and b.theta.contains(t.yaw), f"seed {seed}: truth lost"
+        shrunk += pb.area < pa.area - 1e-3 or b.theta.width < a.theta.width - 1e-9
+    assert shrunk >= 3

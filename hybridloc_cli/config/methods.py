@@ -88,6 +88,13 @@ class HybridConfig(_Section):
         "rigorous", description="paper: stripes at α_mid; rigorous: widened for the lever arm of [θ]"
     )
     polygon_refinements: int = Field(2, ge=0, description="re-centre and recompute the rigorous polygon")
+    passes: int = Field(
+        1,
+        ge=1,
+        le=5,
+        description="run selection, iHT and contraction again with the previous pass's set as Φ_init (smaller "
+        "windows: fewer competing lines); each pass costs about one more frame's time",
+    )
     relax_one_match: bool = Field(
         True,
         description="when the set is empty, tolerate one wrong association: the hull of the leave-one-out sets "

@@ -90,6 +90,24 @@ class HybridPipeline:
         self.cfg = cfg
         self.hough = hough_params(cfg, sensor.kind)
 
+    def refined_set(self, frame: Frame) -> FeasibleSet:
+        """:meth:`feasible_set` from the prior, then ``hybrid.passes − 1`` more passes, each with the previous
+        set as Φ_init (selection and iHT windows shrink, so fewer competing lines are hulled). Each pass's set
+        is a subset of the one before, so the guarantee carries over; a relaxed set (one association assumed
+        wrong) or a pass without a consistent set ends the passes with the set before it. Stage times add up."""
+        fs = self.feasible_set(frame)
+        for _ in range(self.cfg.passes - 1):
+            if fs.status != "ok" or fs.relaxed:
+                break
+            shift = fs.origin - np.array([frame.prior.x, frame.prior.y])
+            nxt = self.feasible_set(frame, init=(fs.polygon + shift, fs.theta))
+            if nxt.status != "ok":
+                break
+            for k, v in fs.stages.items():
+                nxt.stages[k] = nxt.stages.get(k, 0.0) + v
+            fs = nxt
+        return fs
+
     def feasible_set(self, frame: Frame, init: tuple[np.ndarray, Arc] | None = None) -> FeasibleSet:
         """The frame's feasible set. ``init``: an initial set other than the prior box — a convex polygon
         (V, 2, CCW) in the local frame of the prior centre and an orientation arc (``hybrid-track`` passes the
@@ -332,7 +350,7 @@ class _IntervalMethod(Localizer):
             fs = cache[key]
             self._reused = float(sum(fs.stages.values()))
             return fs
-        fs = self.pipeline.feasible_set(frame)
+        fs = self.pipeline.refined_set(frame)
         cache[key] = fs
         while len(cache) > 4:
             cache.popitem(last=False)
