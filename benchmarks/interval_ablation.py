@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -107,8 +108,8 @@ def _radii(poly: np.ndarray, theta) -> tuple[float, float]:
     return float(small[0]), float(np.rad2deg(theta.width) / 2)
 
 
-def ablate(scenario: Path, config: Path | None, frames: int | None) -> dict:
-    dataset, cfg = config_for_run(scenario, config, {})
+def ablate(scenario: Path, config: Path | None, frames: int | None, passes: int = 1) -> dict:
+    dataset, cfg = config_for_run(scenario, config, {"hybrid.passes": passes})
     inp = prepare(dataset, cfg, methods=["hybrid"])
     pub = inp.context.map
     true = _true_facades(scenario, pub.crs, cfg.map)
@@ -118,9 +119,13 @@ def ablate(scenario: Path, config: Path | None, frames: int | None) -> dict:
     n = len(inp.dataset) if frames is None else min(frames, len(inp.dataset))
     for i in range(n):
         fr = inp.dataset[i]
+        t0 = time.perf_counter()
         fs = pipe.feasible_set(fr)
+        t1 = time.perf_counter()
         if fs.status != "ok" or fr.truth is None:
             continue
+        full = pipe.refined_set(fr) if passes > 1 else fs  # (c) with hybrid.passes; (a), (b) from the first pass
+        t_full = time.perf_counter() - t1 if passes > 1 else t1 - t0
         tr = fr.truth
         loc = np.array([tr.x, tr.y]) - fs.origin
         c, s = np.cos(tr.yaw), np.sin(tr.yaw)
@@ -147,17 +152,18 @@ def ablate(scenario: Path, config: Path | None, frames: int | None) -> dict:
             oracle.append(Match((f,), line))
         th0 = Arc.around(fr.prior.yaw, fr.prior.yaw_radius_rad)
         r = fr.prior.pos_radius_m
-        row = {"frame": i, "matches": len(fs.matches), "correct": len(correct)}
+        row = {"frame": i, "matches": len(fs.matches), "correct": len(correct), "t_full_s": t_full}
         for key, ms in (("c_full", fs.matches), ("b_correct", correct), ("a_oracle", oracle)):
             if key == "c_full":
-                th, poly = fs.theta, fs.polygon
+                th, poly = full.theta, full.polygon
             elif ms:
                 th, poly = pipe._sets(ms, th0, fs.boxes, fs.origin, r, {})
             else:
                 th, poly = th0, np.array([[-r, -r], [r, -r], [r, r], [-r, r]])
             small, orient = _radii(poly, th)
+            here = loc if key != "c_full" else np.array([tr.x, tr.y]) - full.origin
             inside = (th is not None and len(poly) > 0 and th.contains(tr.yaw)
-                      and Polygon(poly).distance(Point(*loc)) <= 1e-3)
+                      and Polygon(poly).distance(Point(*here)) <= 1e-3)
             row[key] = {"small": small, "orient": orient, "inside": bool(inside)}
         rows.append(row)
     return {"scenario": str(scenario), "rows": rows}
@@ -165,7 +171,7 @@ def ablate(scenario: Path, config: Path | None, frames: int | None) -> dict:
 
 def summary(results: list[dict]) -> dict:
     rows = [r for res in results for r in res["rows"]]
-    out = {"frames": len(rows),
+    out = {"frames": len(rows), "median_time_full_ms": 1e3 * float(np.median([r["t_full_s"] for r in rows])),
            "precision_pct": 100.0 * sum(r["correct"] for r in rows) / max(1, sum(r["matches"] for r in rows))}
     for key in ("a_oracle", "b_correct", "c_full"):
         small = np.array([r[key]["small"] for r in rows], dtype=float)
@@ -181,11 +187,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("scenarios", nargs="+", type=Path)
     ap.add_argument("--config", type=Path, default=None)
     ap.add_argument("--frames", type=int, default=None)
+    ap.add_argument("--passes", type=int, default=1, help="hybrid.passes of the full pipeline (c)")
     ap.add_argument("--out", type=Path, default=None)
     a = ap.parse_args(argv)
-    results = [ablate(s, a.config, a.frames) for s in a.scenarios]
+    results = [ablate(s, a.config, a.frames, a.passes) for s in a.scenarios]
     summ = summary(results)
-    print(f"{summ['frames']} frames with a set; association precision {summ['precision_pct']:.1f} %")
+    print(f"{summ['frames']} frames with a set; association precision {summ['precision_pct']:.1f} %; "
+          f"(c) median {summ['median_time_full_ms']:.0f} ms per frame (interval part, passes {a.passes})")
     print("| variant | avg small-side radius (m) | avg orientation radius (°) | containment |")
     print("| --- | ---: | ---: | ---: |")
     names = {"a_oracle": "(a) exact lines, correct matches (floor)", "b_correct": "(b) our lines, correct matches",
