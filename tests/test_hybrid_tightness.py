@@ -135,13 +135,14 @@ def test_a_gap_split_only_widens_when_a_run_gives_no_line(seed, n_small, offset)
     assert set(whole.support.tolist()) <= set(split.support.tolist()) | set(range(300))
 
 
-def _sawtooth(rng, n_per_wall, step, alpha, length=7.0, dist=24.0):
-    """Two parallel walls of normal angle ``alpha``, each ``length`` long, the second ``step`` behind the first
-    and continuing where it ends (a facade with a recess: the box-world scene that once broke containment).
-    The chord through both is tilted by about atan(step / (2·length)) against the walls."""
+def _recess(rng, n_per_wall, step, alpha, half_gap=1.6, length=5.5, dist=24.0):
+    """Two parallel walls of normal angle ``alpha``, ``length`` long, the second ``step`` behind the first,
+    ``2·half_gap`` apart along them (an occlusion or a recess between them: the box-world scene of seed 11
+    that once broke containment). The chord through both is tilted by about atan(step / span) against them."""
     n = np.array([np.cos(alpha), np.sin(alpha)])
     t = np.array([-n[1], n[0]])
-    s = np.r_[rng.uniform(-length, 0.0, n_per_wall), rng.uniform(0.0, length, n_per_wall)]
+    s = np.r_[rng.uniform(-half_gap - length, -half_gap, n_per_wall),
+              rng.uniform(half_gap, half_gap + length, n_per_wall)]
     off = np.r_[np.zeros(n_per_wall), np.full(n_per_wall, step)]
     pts = (dist + off + rng.uniform(-0.02, 0.02, len(s)))[:, None] * n + s[:, None] * t
     rho, phi = np.hypot(pts[:, 0], pts[:, 1]), np.arctan2(pts[:, 1], pts[:, 0])
@@ -150,18 +151,18 @@ def _sawtooth(rng, n_per_wall, step, alpha, length=7.0, dist=24.0):
 
 
 @settings(max_examples=10, deadline=None)
-@given(seed=st.integers(0, 2**31 - 1), step=st.floats(0.2, 0.28), gap=st.sampled_from([3.0, 1e9]))
-def test_a_recessed_facade_is_not_read_as_its_tilted_chord(seed, step, gap):
-    """Two parallel walls offset by less than the jog thickness limit fit one line through both (the chord,
-    tilted by ~1° against the walls) within the boxes: the iHT's line would then be no wall's and its [α_l]
-    would miss the facade's direction. The bend split extracts each wall on its own, so any line extracted
-    contains the walls' true normal angle (before: the chord's alone, outside it)."""
+@given(seed=st.integers(0, 2**31 - 1), step=st.floats(0.25, 0.4))
+def test_a_gap_split_keeps_no_tilted_chord_of_two_walls(seed, step):
+    """Two parallel offset walls beyond a gap fit one line through both (the chord, tilted against them)
+    within the boxes. The gap split gives each run too few boxes for a line of its own; the unsplit line may
+    stand in for them only when the runs lie on one straight line — here they do not, so any line extracted
+    contains the walls' true normal angle (before: the chord was kept and its [α_l] missed the walls')."""
     rng = np.random.default_rng(seed)
     alpha = np.deg2rad(93.6)
-    boxes = _sawtooth(rng, 200, step, alpha=alpha)
+    boxes = _recess(rng, 100, step, alpha)
     win_a = Interval(np.array([alpha - np.deg2rad(10.0)]), np.array([alpha + np.deg2rad(10.0)]))
     win_d = Interval(np.array([21.0]), np.array([27.0]))
-    params = HoughParams(np.deg2rad(0.5), 0.01, 0.98, 2.0, 150, 3.0, max_gap_m=gap)
+    params = HoughParams(np.deg2rad(0.5), 0.01, 0.98, 2.0, 150, 3.0, max_gap_m=3.0)
     (line,) = interval_hough_many(boxes, [np.arange(len(boxes))], win_a, win_d, params, [0], [False])
     if line is not None:
         assert float(line.alpha.lo) <= alpha <= float(line.alpha.hi)

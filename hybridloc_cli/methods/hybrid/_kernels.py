@@ -489,10 +489,10 @@ def _quantile(sorted_x, q):
 
 @njit(cache=True, nogil=True)
 def _bend_split(px, py, am, order, min_side, max_bend):
-    """Where a support that is thin enough to pass for one wall is two (a jog smaller than the thickness
-    limit, a sawtooth of parallel walls, a bend): the position in ``order`` (the boxes sorted along the line
-    of normal angle ``am``) of the best two-segment least-squares fit of the offsets across the line, if both
-    segments' directions differ from the whole's by more than ``max_bend`` (rad); else −1."""
+    """Whether boxes lined up along a line of normal angle ``am`` are two straight pieces rather than one (a
+    recess, a sawtooth of parallel walls, a bend): the position in ``order`` (the boxes sorted along the line)
+    of the best two-segment least-squares fit of the offsets across the line, if both segments' directions
+    differ from the whole's by more than ``max_bend`` (rad); else −1 (one straight line)."""
     m = order.shape[0]
     if m < 2 * min_side:
         return -1
@@ -663,15 +663,6 @@ def extract_lines(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, cx, cy, fraction, si
                 for i in range(m):
                     split[i] = 0 if resid[i] < 0 else 1
                 n_runs = 2
-            else:
-                # thin enough for one wall, yet two segments that each turn away from the whole by more than
-                # an angle cell: a smaller jog, a sawtooth of parallel walls or a bend (the whole line's
-                # direction is then none of the walls'); each segment is extracted on its own
-                kb = _bend_split(px, py, am, order, _MIN_BEND_SIDE, da)
-                if kb > 0:
-                    for i in range(m):
-                        split[order[i]] = 0 if i < kb else 1
-                    n_runs = 2
         if n_runs == 0:
             n_hyp = _record(hyps, n_hyp, label, r_lo, r_hi, kmin, kmax, idx)
             continue

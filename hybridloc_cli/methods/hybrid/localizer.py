@@ -287,12 +287,17 @@ def _alpha_hull(fac, m: Match) -> Interval:
 
 
 def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int) -> tuple[list[Match], int]:
-    """Group lines extracted from the same boxes (more than a tenth of the smaller support shared) for several
-    facades.
+    """Resolve lines extracted from the same boxes (more than a tenth of the smaller support shared) for
+    several facades.
 
-    The line belongs to one facade of its group: if all of them are nearly parallel (within twice the map's
-    angle bound and a degree) the group becomes one match whose constraint is the union of theirs; otherwise
-    the association is ambiguous and the group is not used. Returns (matches, number of lines dropped)."""
+    Shared boxes lie on one wall, which is one of the sharing lines' facades. A line sharing boxes with the line
+    of a facade that is not nearly parallel to its own (beyond twice the map's angle bound and a degree) is
+    ambiguous and not used. The other lines are grouped by sharing; a group of nearly parallel facades becomes
+    one match whose constraint is the union of theirs (the hull of their lines, including the lines of
+    parallel partners that were dropped as ambiguous, since the shared boxes may be those partners' walls); a
+    group whose chain of parallel pairs spreads beyond the tolerance is not used either. (Before, one
+    non-parallel pair anywhere in a chain of sharing lines dropped the whole chain.) Returns (matches, number
+    of lines dropped)."""
     if not lines:
         return [], 0
     rows = np.concatenate([np.full(len(ln.support), i) for i, ln in enumerate(lines)])
@@ -301,25 +306,34 @@ def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int) -> tuple[list[Mat
     overlap = (M @ M.T).toarray()
     size = np.diag(overlap).astype(float)
     share = overlap > 0.1 * np.minimum(size[:, None], size[None, :])
-    n_groups, label = sparse.csgraph.connected_components(sparse.csr_matrix(share), directed=False)
     tol_a = 2.0 * fac.angle_bound_rad + np.deg2rad(1.0)
+    fid = np.array([ln.facade for ln in lines])
+    a = fac.alpha[fid]
+    parallel = np.abs(wrap_pi(a[:, None] - a[None, :])) <= tol_a
+    ambiguous = np.any(share & ~parallel, axis=1)
+    keep = np.flatnonzero(~ambiguous)
+    dropped = int(ambiguous.sum())
     matches: list[Match] = []
-    dropped = 0
+    if not len(keep):
+        return matches, dropped
+    n_groups, label = sparse.csgraph.connected_components(sparse.csr_matrix(share[np.ix_(keep, keep)]),
+                                                          directed=False)
     for g in range(n_groups):
-        members = np.flatnonzero(label == g)
-        fids = [lines[i].facade for i in members]
-        a = fac.alpha[fids]
-        spread = np.abs(wrap_pi(a[:, None] - a[None, :])).max()
+        members = keep[label == g]
+        spread = np.abs(wrap_pi(a[members][:, None] - a[members][None, :])).max()
         if spread > tol_a:
             dropped += len(members)
             continue
         usable = [i for i in members if not lines[i].claim_only]
         if not usable:
             continue
+        # dropped lines sharing boxes with a member and parallel to every member: their walls are candidates
+        extra = np.flatnonzero(ambiguous & np.any(share[:, members], axis=1) & np.all(parallel[:, members], axis=1))
+        group = list(members) + list(extra)
         # the line belongs to one facade of the group, and any member's line may be the true one: hull them
         best = usable[int(np.argmax([lines[i].votes for i in usable]))]
-        others = sorted(set(fids) - {lines[best].facade})
-        matches.append(Match((lines[best].facade, *others), _merge([lines[i] for i in members], lines[best])))
+        others = sorted({int(fid[i]) for i in group} - {lines[best].facade})
+        matches.append(Match((lines[best].facade, *others), _merge([lines[i] for i in group], lines[best])))
     return matches, dropped
 
 
