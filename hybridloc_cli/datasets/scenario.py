@@ -105,6 +105,10 @@ class ScenarioSpec(BaseModel):
     frames: int = Field(ge=0)
     simulation: dict[str, Any]
     odometry_bounds: OdometryBoundsSpec | None = None
+    # the published facades and which of them each return hit (simulation/facade_hits.py; eval's association
+    # metrics); scenarios written before them have neither
+    facades: str | None = None
+    facade_hits: dict[str, Any] | None = None
 
 
 def read_scenario_spec(path: Path) -> ScenarioSpec:

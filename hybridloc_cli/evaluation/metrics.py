@@ -40,7 +40,7 @@ import json
 import logging
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -474,16 +474,23 @@ class MethodMetrics:
     #: frames where a tracking method re-initialised its set from the prior (column ``reinit``); None for
     #: methods that do not track a set
     reinit_frames: int | None = None
+    #: association recall / precision and their counts (``evaluation.association.ASSOCIATION_KEYS``) for a
+    #: method that records its matches on a simulated drive that records its facade hits; None otherwise
+    #: (the keys are then absent from :meth:`to_dict`)
+    association: Mapping[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        """Flat mapping with DESIGN §5's keys; stage times as ``runtime_<stage>_s``."""
+        """Flat mapping with DESIGN §5's keys; stage times as ``runtime_<stage>_s``; the association keys
+        where they apply."""
         out: dict[str, Any] = {}
         for f in fields(self):
-            if f.name == "runtime_stages_s":
+            if f.name in ("runtime_stages_s", "association"):
                 continue
             out[f.name] = getattr(self, f.name)
         for stage, v in self.runtime_stages_s.items():
             out[f"runtime_{stage}_s"] = v
+        if self.association is not None:
+            out.update(self.association)
         return out
 
 
@@ -690,10 +697,37 @@ def _locations(t: pd.DataFrame) -> tuple[LocationMAE, ...]:
     return tuple(out)
 
 
+def _association(results: Results, per_frame: dict[str, pd.DataFrame]) -> dict[str, dict[str, Any]]:
+    """Association metrics of the methods that record their matches, on a simulated drive that records its
+    facade hits (``evaluation/association.py``); the per-frame counts join ``per_frame`` as ``assoc_seen``,
+    ``assoc_seen_matched``, ``assoc_seen_primary``, ``assoc_matches``, ``assoc_correct``, ``assoc_unknown``."""
+    if not any("match_facades" in t.columns for t in per_frame.values()):
+        return {}
+    from .association import association_metrics, load_truth, per_frame_association
+
+    truth = load_truth(results.run.dataset, results.run.results_dir)
+    if truth is None:
+        return {}
+    out = {}
+    for name, t in per_frame.items():
+        per = per_frame_association(t, truth, results.run.config)
+        if per is None:
+            continue
+        out[name] = association_metrics(per)
+        cols = per.rename(columns={"seen": "assoc_seen", "seen_matched": "assoc_seen_matched",
+                                   "seen_primary": "assoc_seen_primary",
+                                   "matches": "assoc_matches", "correct": "assoc_correct",
+                                   "unknown": "assoc_unknown"}).set_index("frame")
+        for c in cols.columns:
+            t[c] = t["frame"].map(cols[c])
+    return out
+
+
 def compute_metrics(results: Results) -> Metrics:
     """DESIGN §5's metrics of every method of a loaded results directory (see the module docstring for
     which frames enter each metric)."""
     per_frame = {name: _per_frame(res) for name, res in results.methods.items()}
+    assoc = _association(results, per_frame)
     hybrid = per_frame.get("hybrid")
     have_hybrid = hybrid is not None and bool(hybrid["has_set"].any())
     methods: dict[str, MethodMetrics] = {}
@@ -707,6 +741,8 @@ def compute_metrics(results: Results) -> Metrics:
         # empty_set has containment 0 %, not "not applicable"
         is_set = bool(t["has_set"].any() or (t["status"] == "empty_set").any())
         methods[name] = _method_metrics(t, results.methods[name].stages, is_set, have_hybrid)
+        if name in assoc:
+            methods[name] = replace(methods[name], association=assoc[name])
         locs = _locations(t)
         if locs:
             locations[name] = locs

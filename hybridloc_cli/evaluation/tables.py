@@ -72,6 +72,16 @@ RUNTIME_ROWS = (
     Row("median_runtime_s", "Median time per frame", "s"),
     Row("max_runtime_s", "Largest time per frame", "s"),
 )
+#: Association of the interval methods on simulated data (evaluation/association.py); shown only where known.
+ASSOCIATION_ROWS = (
+    Row("association_recall", "Association recall (seen facades matched)", "ratio"),
+    Row("association_precision", "Association precision (matches on a hit facade)", "ratio"),
+    Row("assoc_seen_facades", "Facades seen (frames × facades)", "count"),
+    Row("assoc_seen_matched", "Seen facades matched", "count"),
+    Row("assoc_seen_matched_primary", "Seen facades a line was extracted for", "count"),
+    Row("assoc_matches", "Matches", "count"),
+    Row("assoc_matches_correct", "Matches whose supporting returns hit the facade", "count"),
+)
 FRAME_ROWS = (
     Row("frames", "Frames scored", "count"),
     Row("frames_ok", "Status ok", "count"),
@@ -95,12 +105,15 @@ def runtime_rows(metrics: Metrics) -> tuple[Row, ...]:
 
 def sections(metrics: Metrics) -> list[tuple[str, tuple[Row, ...]]]:
     """The report's tables: (heading, rows)."""
-    return [
+    out = [
         ("Pose sets and estimates (interval paper, Tables I–III)", INTERVAL_ROWS),
         ("Accuracy per axis (fusion paper, Fig. 10)", ACCURACY_ROWS),
         ("Time per frame (fusion paper, Table 2)", runtime_rows(metrics)),
         ("Frames", FRAME_ROWS),
     ]
+    if any(m.association is not None for m in metrics.methods.values()):
+        out.insert(1, ("Association (simulated: the facades the returns hit)", ASSOCIATION_ROWS))
+    return out
 
 
 def title(metrics: Metrics) -> str:
@@ -144,6 +157,8 @@ def format_value(value, unit: str, se=None, style: str = "text") -> str:
     has_se = se is not None and math.isfinite(se)
     if unit == "count":
         return str(int(value))
+    if unit == "ratio":
+        return f"{value:.3f}"
     if unit == "pct":
         return f"{value:.1f}\\,\\%" if latex else f"{value:.1f} %"
     if unit == "deg":

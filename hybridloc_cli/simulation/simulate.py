@@ -33,11 +33,12 @@ from ..maps.projection import geographic_heading, meridian_convergence, to_wgs84
 from ..sensors import get_profile
 from ..types import Building, Pose2, wrap_angle
 from .city import SourceMap, procedural_city
+from .facade_hits import FacadeAttribution, hit_rows, write_facades, write_hits
 from .lidar import simulate_scan
 from .maperror import PublishedMap, publish_map
 from .scene import assemble_world, moving_vehicles
 from .trajectory import Trajectory, medial_axis, plan_trajectory
-from .world import RayCaster, World
+from .world import WALL, RayCaster, World
 from .writers import (
     OXTS_DATAFORMAT,
     kitti_timestamps,
@@ -229,6 +230,21 @@ def build_scenario(params: SimulationConfig, rng: np.random.Generator | int | No
     )
 
 
+def _facade_attribution(params: SimulationConfig, sc: Scenario, map_path: Path) -> FacadeAttribution:
+    """The published map as ``hybridloc run`` loads it, and the attribution of returns to its facades."""
+    from ..config.core import MapConfig
+    from ..maps import load_map
+
+    published = load_map(map_path, config=MapConfig())
+    pos_b, _ = params.map_error.resolved_bounds()
+    osm_like = params.map_error.model in ("osm", "kitti-osm") and sc.source.format != "citygml"
+    tau = min(params.map_error.generalisation_m, 0.25 * pos_b) if osm_like else 0.0
+    from .facade_hits import ATTRIBUTION_SLACK_M
+
+    return FacadeAttribution.build(published, sc.published, [b.id for b in sc.source.buildings], sc.world,
+                                   map_path, tau + ATTRIBUTION_SLACK_M, get_profile(params.sensor).mount_height_m)
+
+
 def simulate(
     params: SimulationConfig,
     out_dir: str | Path,
@@ -277,12 +293,19 @@ def simulate(
         map_name = "map.osm"
         write_osm(out / map_name, published.buildings, source.streets, crs)
     tm["write_map"] = time.perf_counter() - t0
+    # which published facade each return hits (the truth of eval's association metrics)
+    t0 = time.perf_counter()
+    attribution = _facade_attribution(params, sc, out / map_name)
+    write_facades(out / "facades.csv", attribution.published)
+    hit_table: list[tuple[int, int, int, int]] = []
+    tm["facades"] = time.perf_counter() - t0
 
     # 5. sweeps
     drive_dir = out / params.date / params.drive
     velo_dir = drive_dir / "velodyne_points"
     (velo_dir / "data").mkdir(parents=True, exist_ok=True)
     (velo_dir / "labels").mkdir(parents=True, exist_ok=True)
+    (velo_dir / "facades").mkdir(parents=True, exist_ok=True)
     frames = range(n)
     if progress is True:
         from tqdm import tqdm
@@ -291,6 +314,7 @@ def simulate(
     elif callable(progress):
         frames = progress(frames, n)
     counts = np.zeros(4, dtype=np.int64)  # rays, returns, outliers, moving
+    counts_wall = np.zeros(2, dtype=np.int64)  # wall returns attributed to a published facade, wall returns
     lidar_rng = streams["lidar"]
     t_cast = 0.0
     t_write = 0.0
@@ -300,6 +324,10 @@ def simulate(
         tb = time.perf_counter()
         write_velodyne(velo_dir / "data" / f"{i:010d}.bin", scan.points, scan.intensity)
         write_labels(velo_dir / "labels" / f"{i:010d}.label", scan.label, scan.primitive)
+        seen = attribution.attribute(T_w_velo[i], scan.points, scan.true_points, scan.label, scan.primitive)
+        seen.astype("<i4").tofile(velo_dir / "facades" / f"{i:010d}.bin")
+        hit_table += hit_rows(i, seen, attribution.in_band(scan.points))
+        counts_wall += [int(np.sum(seen >= 0)), int(np.sum(((scan.label & 0xFF) == WALL) & ~scan.outlier))]
         t_write += time.perf_counter() - tb
         t_cast += tb - ta
         counts += [
@@ -308,6 +336,7 @@ def simulate(
             int(scan.outlier.sum()),
             int(np.sum((scan.label & 0xFF) == 9)),
         ]
+    write_hits(out / "facade_hits.csv", hit_table)
     tm["lidar"] = t_cast
     tm["write_scans"] = t_write
     t0 = time.perf_counter()
@@ -431,6 +460,14 @@ def simulate(
         },
         "priors": "priors.csv",
         "truth": "truth.csv",
+        "facades": "facades.csv",
+        "facade_hits": {
+            "file": "facade_hits.csv",
+            "returns": "velodyne_points/facades",
+            "band_m": [float(v) for v in attribution.band_m],
+            "max_range_m": attribution.max_range_m,
+            "tolerance_m": attribution.tolerance_m,
+        },
         "seed": int(params.seed),
         "frames": int(n),
         "simulation": params.model_dump(mode="json"),
@@ -445,6 +482,8 @@ def simulate(
         "moving_vehicle_returns": int(counts[3]),
         "path_length_m": float(traj.s[-1] - traj.s[0]),
         "stopped_frames": int(traj.stopped.sum()),
+        "wall_returns": int(counts_wall[1]),
+        "wall_returns_on_published_facades": int(counts_wall[0]),
     }
     if odo.bounds is not None:  # what `hybridloc run DIR` trusts the odometry to (DESIGN §2)
         frac_b, m_b, deg_b = (float(v) for v in odo.bounds)

@@ -305,6 +305,33 @@ def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int) -> tuple[list[Mat
     return matches, dropped
 
 
+#: scan indices of a match's primary support written per match (``match_sample``)
+MATCH_SAMPLE = 16
+
+
+def match_columns(fs: FeasibleSet, fac) -> dict[str, str]:
+    """The frame's matches as text columns (docs/interval.md, *Extra columns*), for eval's association
+    metrics; nothing here feeds back into the method.
+
+    ``match_facades``: per match (``;``-separated) its facades (``|``-separated, the first the one its line
+    was extracted for), each as its endpoints ``x1 y1 x2 y2`` in the map frame (m, 4 decimals) — an
+    identity that does not depend on the order in which a map is loaded; ``match_support``: per match the
+    number of boxes of its primary support; ``match_sample``: per match up to ``MATCH_SAMPLE`` scan indices
+    (space-separated, evenly spread) of the returns of that support.
+    """
+    fac_txt, sup_txt, sample_txt = [], [], []
+    for m in fs.matches:
+        fac_txt.append("|".join(
+            f"{fac.a1[f, 0]:.4f} {fac.a1[f, 1]:.4f} {fac.a2[f, 0]:.4f} {fac.a2[f, 1]:.4f}" for f in m.facades))
+        prim = np.asarray(m.line.primary, dtype=np.int64)
+        sup_txt.append(str(len(prim)))
+        if len(prim) > MATCH_SAMPLE:
+            prim = prim[np.linspace(0, len(prim) - 1, MATCH_SAMPLE).round().astype(np.int64)]
+        sample_txt.append(" ".join(str(int(i)) for i in fs.boxes.index[prim]) if fs.boxes is not None else "")
+    return {"match_facades": ";".join(fac_txt), "match_support": ";".join(sup_txt),
+            "match_sample": ";".join(sample_txt)}
+
+
 def _lm_options(h: HybridConfig) -> dict[str, float]:
     return {"damping": h.lm_initial_damping, "increase": h.lm_damping_increase, "max_damping": h.lm_max_damping}
 
@@ -316,7 +343,8 @@ def _cache(ctx: MethodContext) -> OrderedDict:
 class _IntervalMethod(Localizer):
     requires = frozenset({"scan", "prior", "map"})
     stages = STAGES
-    extra_columns = ("matches", "candidates", "boxes", "ambiguous", "relaxed", "lm_iterations", "lm_cost")
+    extra_columns = ("matches", "candidates", "boxes", "ambiguous", "relaxed", "lm_iterations", "lm_cost",
+                     "match_facades", "match_support", "match_sample")
 
     def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
         super().__init__(ctx, rng)
@@ -348,6 +376,7 @@ class _IntervalMethod(Localizer):
             "relaxed": fs.relaxed,
             "lm_iterations": iters,
             "lm_cost": cost,
+            **match_columns(fs, self.pipeline.map.facades),
         }
 
 
