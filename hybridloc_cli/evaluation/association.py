@@ -122,7 +122,8 @@ def _split(cell) -> list[str]:
 
 def per_frame_association(t: pd.DataFrame, truth: AssociationTruth, config: dict | None) -> pd.DataFrame | None:
     """Per scored, not failed frame of one method: ``seen``, ``seen_matched``, ``matches``, ``correct``,
-    ``unknown`` (matches naming a facade that is not in facades.csv). None when the method records no
+    ``unknown`` (matches naming at least one facade that is not in facades.csv: the run's map is not the
+    published one, or was loaded with other facade settings). None when the method records no
     matches (no ``match_facades`` column)."""
     if "match_facades" not in t.columns or "match_sample" not in t.columns:
         return None
@@ -149,14 +150,15 @@ def per_frame_association(t: pd.DataFrame, truth: AssociationTruth, config: dict
         per_point = truth.returns(int(frame)) if matches else None
         for k, m in enumerate(matches):
             named = set()
-            for p, piece in enumerate(m.split("|")):
+            pieces = m.split("|")
+            for p, piece in enumerate(pieces):
                 xy = np.array(piece.split(), dtype=float)
                 d, j = tree.query(xy) if len(xy) == 4 else (np.inf, -1)
                 if d <= IDENTITY_TOL_M:
                     named.add(int(ids[j]))
                     if p == 0:
                         primary.add(int(ids[j]))
-            if not named:
+            if len(named) < len(pieces):
                 unknown += 1
             matched |= named
             sample = np.array(samples[k].split(), dtype=np.int64) if k < len(samples) else np.zeros(0, np.int64)
