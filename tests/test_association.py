@@ -89,11 +89,19 @@ def _hand_count(scenario, results, method, min_support=150, min_len=3.0):
         for r in csv.DictReader(fh):
             key[" ".join(f"{float(r[k]):.4f}" for k in ("x1_m", "y1_m", "x2_m", "y2_m"))] = int(r["facade"])
             length[int(r["facade"])] = float(r["length_m"])
+    def kept_share(frame):  # the box stage's subsampling to max_boxes = 20 000 of the band returns
+        p = np.fromfile(ddir / "velodyne_points" / "data" / f"{frame:010d}.bin", dtype=np.float32).reshape(-1, 4)
+        h = p[:, 2] + 1.73  # hdl64 mount height
+        n = np.sum((h >= 1.8) & (h <= 4.0) & (np.hypot(p[:, 0], p[:, 1]) <= 60.0))
+        return min(1.0, 20000 / n)
+
     seen = {}
     with open(scenario / "facade_hits.csv") as fh:
         for r in csv.DictReader(fh):
-            if int(r["band_hits"]) >= min_support and length[int(r["facade"])] >= min_len:
-                seen.setdefault(int(r["frame"]), set()).add(int(r["facade"]))
+            frame = int(r["frame"])
+            if (int(r["band_hits"]) * kept_share(frame) >= min_support
+                    and length[int(r["facade"])] >= min_len):
+                seen.setdefault(frame, set()).add(int(r["facade"]))
     n_seen = n_seen_matched = n_matches = n_correct = 0
     with open(results / method / "estimates.csv") as fh:
         for r in csv.DictReader(fh):

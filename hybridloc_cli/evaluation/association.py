@@ -6,10 +6,11 @@ The truth is what ``hybridloc simulate`` recorded (``simulation/facade_hits.py``
 ``match_support``, ``match_sample`` of ``estimates.csv``: the matched facades' endpoints and a sample of the
 scan indices of each match's supporting returns).
 
-- A facade is **seen** in a frame when at least the preset's minimum support (``hybrid.hough`` of the run's
-  ``config.yaml``: 150 for ``authors-code``) of its returns lie in the default height band and range
-  (``band_hits``), and it is at least the preset's minimum facade length long (shorter ones never constrain
-  the pose alone).
+- A facade is **seen** in a frame when it can give the box stage at least the preset's minimum support
+  (``hybrid.hough`` of the run's ``config.yaml``: 150 for ``authors-code``): its returns in the default height
+  band and range (``band_hits``) times the share of the frame's band returns the box stage keeps
+  (min(1, ``max_boxes`` / band returns): its uniform subsampling), and it is at least the preset's minimum
+  facade length long (shorter ones never constrain the pose alone).
 - **Recall** = Σ seen facades that some match of the frame names ÷ Σ seen facades, over the scored frames
   the method did not fail. A match names several facades when one line was extracted for collinear facades
   sharing its boxes (their stripes are hulled into one constraint); ``assoc_seen_matched_primary`` counts
@@ -55,11 +56,35 @@ class AssociationTruth:
     facades: pd.DataFrame
     hits: pd.DataFrame
     returns_dir: Path
-    sensor_kind: str
+    scans_dir: Path
+    sensor: str
+    band_m: tuple[float, float]
+    max_range_m: float
+
+    @property
+    def sensor_kind(self) -> str:
+        from ..sensors import PROFILES
+
+        return PROFILES[self.sensor].kind if self.sensor in PROFILES else "3d"
 
     def returns(self, frame: int) -> np.ndarray | None:
+        """(N,) int32 facade index of each return of the frame (−1: none), or None without the file."""
         path = self.returns_dir / f"{frame:010d}.bin"
         return np.fromfile(path, dtype="<i4") if path.is_file() else None
+
+    def band_returns(self, frame: int) -> int | None:
+        """Returns of the frame's sweep the box stage keeps before its subsampling (the band and range of
+        ``band_hits``), or None without the sweep."""
+        from ..sensors import PROFILES
+
+        path = self.scans_dir / f"{frame:010d}.bin"
+        if not path.is_file() or self.sensor not in PROFILES:
+            return None
+        p = np.fromfile(path, dtype="<f4").reshape(-1, 4).astype(float)
+        h = p[:, 2] + PROFILES[self.sensor].mount_height_m
+        hor = np.hypot(p[:, 0], p[:, 1])
+        keep = (h >= self.band_m[0]) & (h <= self.band_m[1]) & (hor > 1e-6) & (hor <= self.max_range_m)
+        return int(keep.sum())
 
 
 def _dataset_dir(dataset: str | None, results_dir: Path) -> Path | None:
@@ -80,8 +105,6 @@ def load_truth(dataset: str | None, results_dir: Path) -> AssociationTruth | Non
         return None
     import yaml
 
-    from ..sensors import PROFILES
-
     try:
         spec = yaml.safe_load((root / "scenario.yaml").read_text()) or {}
     except (OSError, yaml.YAMLError):
@@ -96,12 +119,15 @@ def load_truth(dataset: str | None, results_dir: Path) -> AssociationTruth | Non
         return None
     facades = pd.read_csv(fpath, dtype={"building": str})
     hits = pd.read_csv(hpath)
-    returns_dir = root / str(spec.get("drive", "")) / str(rec.get("returns", "velodyne_points/facades"))
-    kind = PROFILES[spec["sensor"]].kind if spec.get("sensor") in PROFILES else "3d"
-    return AssociationTruth(facades, hits, returns_dir, kind)
+    drive = root / str(spec.get("drive", ""))
+    returns_dir = drive / str(rec.get("returns", "velodyne_points/facades"))
+    band = tuple(float(v) for v in rec.get("band_m", (1.8, 4.0)))
+    return AssociationTruth(facades, hits, returns_dir, drive / "velodyne_points" / "data",
+                            str(spec.get("sensor", "")), band, float(rec.get("max_range_m", 60.0)))
 
 
-def _thresholds(config: dict | None, kind: str) -> tuple[int, float]:
+def _thresholds(config: dict | None, truth: AssociationTruth) -> tuple[int, float, int]:
+    """(minimum support, minimum facade length (m), max_boxes) of the run's interval configuration."""
     from ..config.methods import HybridConfig
 
     try:
@@ -110,8 +136,12 @@ def _thresholds(config: dict | None, kind: str) -> tuple[int, float]:
         log.warning("config.yaml: hybrid section not readable (%s); association thresholds of the defaults",
                     str(exc).splitlines()[0])
         h = HybridConfig()
-    r = h.hough.resolved(kind)
-    return int(r["min_support"]), float(r["min_facade_length_m"])
+    if tuple(h.ground_band_m) != truth.band_m or float(h.max_range_m) != truth.max_range_m:
+        log.warning("the run's height band %s / range %.0f m differ from the simulator's record of the facade "
+                    "hits (%s / %.0f m): 'seen' is judged on the record's", tuple(h.ground_band_m),
+                    h.max_range_m, truth.band_m, truth.max_range_m)
+    r = h.hough.resolved(truth.sensor_kind)
+    return int(r["min_support"]), float(r["min_facade_length_m"]), int(h.max_boxes)
 
 
 def _split(cell) -> list[str]:
@@ -129,16 +159,22 @@ def per_frame_association(t: pd.DataFrame, truth: AssociationTruth, config: dict
         return None
     from scipy.spatial import cKDTree
 
-    min_support, min_len = _thresholds(config, truth.sensor_kind)
+    min_support, min_len, max_boxes = _thresholds(config, truth)
     fac = truth.facades
     tree = cKDTree(fac[["x1_m", "y1_m", "x2_m", "y2_m"]].to_numpy(float))
     ids = fac["facade"].to_numpy(np.int64)
     long = dict(zip(ids.tolist(), (fac["length_m"].to_numpy(float) >= min_len).tolist(), strict=True))
-    h = truth.hits
-    seen_rows = h[(h["band_hits"] >= min_support) & h["facade"].map(long).fillna(False).astype(bool)]
+    s = t[t["scored"].to_numpy() & (t["status"] != "failed").to_numpy()]
+    h = truth.hits[truth.hits["frame"].isin(s["frame"].astype(np.int64))]
+    # the box stage keeps a uniform subset of max_boxes of a frame's band returns: a facade's expected boxes
+    keep = {}
+    for f in np.unique(h["frame"].to_numpy(np.int64)).tolist():
+        n = truth.band_returns(f)
+        keep[f] = min(1.0, max_boxes / n) if n else 1.0
+    expected = h["band_hits"].to_numpy(float) * h["frame"].map(keep).to_numpy(float)
+    seen_rows = h[(expected >= min_support) & h["facade"].map(long).fillna(False).astype(bool).to_numpy()]
     seen_by_frame = seen_rows.groupby("frame")["facade"].apply(set).to_dict()
     rows = []
-    s = t[t["scored"].to_numpy() & (t["status"] != "failed").to_numpy()]
     for frame, cell_f, cell_s in zip(s["frame"].to_numpy(np.int64), s["match_facades"], s["match_sample"],
                                      strict=True):
         seen = seen_by_frame.get(int(frame), set())
