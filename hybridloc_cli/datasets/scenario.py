@@ -17,6 +17,9 @@ A scenario directory holds a KITTI raw drive (read by the *same* loader as real 
     seed: 0
     frames: 100
     simulation: {...}           # every simulator parameter, free-form
+    facades: facades.csv        # optional (simulate writes them): the published facades and
+    facade_hits: {file: facade_hits.csv, returns: velodyne_points/facades, band_m: [1.8, 4.0],
+                  max_range_m: 60.0, tolerance_m: 0.35}   # which of them the returns hit (docs/simulation.md)
 
 ``truth.csv``: ``frame,timestamp_s,easting_m,northing_m,yaw_rad,lat,lon,alt_m`` — the LiDAR pose, grid yaw in
 ``map_crs``, one row per frame of the drive. It is the scenario's ground truth (exact); the OXTS-derived truth
