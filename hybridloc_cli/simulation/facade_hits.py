@@ -25,6 +25,7 @@ Files of the scenario directory (docs/simulation.md):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -94,6 +95,11 @@ class FacadeAttribution:
         return cls(published, world, facades_of, errors, float(tolerance_m), tuple(h.ground_band_m),
                    float(h.max_range_m), float(mount_height_m))
 
+    @cached_property
+    def _owner(self) -> np.ndarray:
+        """(P,) building index of each world primitive (−1: clutter, ground)."""
+        return np.array([p.owner for p in self.world.primitives], dtype=np.int64)
+
     def attribute(self, T_w_velo: np.ndarray, points: np.ndarray, true_points: np.ndarray,
                   label: np.ndarray, primitive: np.ndarray) -> np.ndarray:
         """(N,) int32 facade index (or −1) of each return.
@@ -109,7 +115,7 @@ class FacadeAttribution:
         idx = np.flatnonzero(wall)
         if not len(idx):
             return out
-        owners = np.array([self.world.primitives[p].owner for p in primitive[idx]], dtype=np.int64)
+        owners = self._owner[primitive[idx]]
         xy = (true_points[idx] @ T_w_velo[:3, :3].T + T_w_velo[:3, 3])[:, :2]
         sensor = T_w_velo[:2, 3][None, :]
         fac = self.published.facades
