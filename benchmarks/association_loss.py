@@ -101,8 +101,28 @@ def losses(scenario: Path, frames: int | None = None) -> Counter:
                 count["no line from the iHT"] += 1
             else:
                 count["line dropped (ambiguous group / claim-only)"] += 1
+                count[f"  of which {_partners(f, lines, fac)}"] += 1
         count["seen"] += len(seen)
     return count
+
+
+def _partners(f: int, lines, fac) -> str:
+    """What a dropped line of facade f shared its boxes with (more than a tenth of the smaller support, the
+    grouping rule of ``_resolve_shared``): a short facade's claim, a facade of the same building, another
+    building's."""
+    mine = next(ln for ln in lines if ln.facade == f)
+    kinds = set()
+    for ln in lines:
+        if ln.facade == f:
+            continue
+        shared = len(np.intersect1d(mine.support, ln.support, assume_unique=False))
+        if shared > 0.1 * min(len(mine.support), len(ln.support)):
+            kinds.add("a short facade's claim" if ln.claim_only else
+                      "a facade of the same building" if fac.building[ln.facade] == fac.building[f] else
+                      "another building's facade")
+    if not kinds:
+        return "shared only through other lines of the group"
+    return "shared with " + " + ".join(sorted(kinds))
 
 
 if __name__ == "__main__":
@@ -110,5 +130,5 @@ if __name__ == "__main__":
     c = losses(sc, int(sys.argv[2]) if len(sys.argv) > 2 else None)
     seen = c.pop("seen", 0)
     print(f"{sc.name}: {seen} seen facades (frames × facades)")
-    for k, v in c.most_common():
+    for k, v in sorted(c.items(), key=lambda kv: (kv[0].startswith("  "), -kv[1])):
         print(f"  {k}: {v} ({100 * v / max(seen, 1):.1f} %)")
