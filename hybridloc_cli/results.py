@@ -127,6 +127,63 @@ class EstimatesWriter:
         self.close()
 
 
+SETS_COLUMNS = ("frame", "component", "theta_lo_rad", "theta_hi_rad", "polygon_wkt", "score")
+
+
+class SetsWriter:
+    """Appends ``<method>/sets.csv`` rows (DESIGN §3): one row per disjoint set of a frame, flushed with the
+    frame. Opening it for a resumed run keeps only the rows of ``finished`` frames (a crash between a frame's
+    sets and its estimates row would otherwise leave them twice)."""
+
+    def __init__(self, path: Path, finished: set[int] | None = None) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        exists = self.path.exists() and self.path.stat().st_size > 0
+        if exists:
+            _truncate_partial_line(self.path)
+            with self.path.open(newline="") as f:
+                rows = list(csv.reader(f))
+            if not rows or tuple(rows[0]) != SETS_COLUMNS:
+                raise ResultsError(f"{self.path}: header does not match {','.join(SETS_COLUMNS)!r}; cannot resume into it")
+            keep = [r for r in rows[1:] if r and finished is not None and int(r[0]) in finished]
+            with self.path.open("w", newline="") as f:
+                w = csv.writer(f, lineterminator="\n")
+                w.writerow(SETS_COLUMNS)
+                w.writerows(keep)
+        self._fh = self.path.open("a", newline="")
+        self._csv = csv.writer(self._fh, lineterminator="\n")
+        if not exists:
+            self._csv.writerow(SETS_COLUMNS)
+            self._fh.flush()
+
+    def write(self, est: Estimate) -> None:
+        for k, c in enumerate(est.components):
+            self._csv.writerow([str(est.frame), str(k), _num(float(c.theta_lo)), _num(float(c.theta_hi)),
+                                polygon_to_wkt(c.polygon), _num(float(c.score))])
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+def read_sets(path: Path):
+    """Read a sets.csv into a pandas DataFrame (columns of :data:`SETS_COLUMNS`)."""
+    import pandas as pd
+
+    path = Path(path)
+    if not path.exists():
+        raise ResultsError(f"{path}: sets file not found")
+    try:
+        df = pd.read_csv(path, dtype={"polygon_wkt": str})
+    except Exception as exc:  # pandas raises several types for malformed CSV
+        raise ResultsError(f"{path}: not a readable sets CSV ({exc})") from None
+    missing = [c for c in SETS_COLUMNS[:5] if c not in df.columns]
+    if missing:
+        raise ResultsError(f"{path}: missing column(s) {', '.join(missing)} (DESIGN §3)")
+    return df
+
+
 def _truncate_partial_line(path: Path) -> None:
     """Drop a last line without its newline (a crash in the middle of a write)."""
     data = path.read_bytes()

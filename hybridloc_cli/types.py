@@ -199,6 +199,7 @@ class PoseSet:
     polygon: Any
     theta_lo: float
     theta_hi: float
+    score: float = float("nan")  # how well the measurements support this set (methods that rank sets)
 
     def contains(self, x: float, y: float, yaw: float, tol_m: float = 1e-3) -> bool:
         from shapely.geometry import Point
@@ -225,6 +226,8 @@ class Estimate:
     stages: Mapping[str, float] = field(default_factory=dict)
     message: str = ""
     extra: Mapping[str, Any] = field(default_factory=dict)
+    #: the disjoint pose sets of a method that yields several (``hybrid-global``: one row each in sets.csv)
+    components: tuple[PoseSet, ...] = ()
 
     def __post_init__(self) -> None:
         if self.status not in STATUSES:

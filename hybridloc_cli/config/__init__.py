@@ -24,7 +24,7 @@ from .methods import (
     IAMCLConfig,
     MCLConfig,
 )
-from .tracking import OdometryConfig, TrackConfig
+from .tracking import GlobalConfig, OdometryConfig, TrackConfig
 
 
 class RunConfig(BaseModel):
@@ -47,6 +47,7 @@ class RunConfig(BaseModel):
     iamcl: IAMCLConfig = Field(default_factory=IAMCLConfig)
     odometry: OdometryConfig = Field(default_factory=OdometryConfig)
     hybrid_track: TrackConfig = Field(default_factory=TrackConfig)
+    hybrid_global: GlobalConfig = Field(default_factory=GlobalConfig)
 
 
 def _deep_merge(base: dict, over: dict) -> dict:
@@ -127,6 +128,7 @@ __all__ = [
     "IAMCLConfig",
     "OdometryConfig",
     "TrackConfig",
+    "GlobalConfig",
     "load_config",
     "build_config",
     "dump_config",

@@ -33,3 +33,40 @@ class TrackConfig(_Section):
         "a larger RMSE: 1.87 / 1.36 m against 1.33 m)",
     )
     max_iterations: int = Field(15, ge=1, description="iterations of the window optimisation")
+
+
+class GlobalConfig(_Section):
+    """``hybrid-global``: every pose set consistent with the measurements inside a wide prior, as disjoint
+    components, pruned over time (docs/interval.md, "Global localization")."""
+
+    cell_m: float = Field(
+        10.0, gt=0, description="side of the position cells the prior box is tiled with (m); each cell × yaw cell "
+        "is one run of the interval pipeline, the regime its association was tuned in (a ±5 m prior)",
+    )
+    cell_deg: float = Field(20.0, gt=0, le=360, description="width of the yaw cells (deg; the ±10° of the tuned prior)")
+    split_factor: float = Field(
+        1.5, ge=1.0, description="a carried piece wider than this × the cell (position side or yaw) is split in two",
+    )
+    score_decay: float = Field(
+        0.8, ge=0, le=1, description="a piece's score: decay × its previous score + the boxes supporting its matches",
+    )
+    max_pieces: int = Field(
+        20000, ge=1, description="refuse (frame status failed) a prior that needs more cells than this",
+    )
+    solid_buildings: bool = Field(
+        True, description="free-space test: the sensor, its returns and its rays before them are never inside a "
+        "published building (assumed solid, opaque in the scanned band, outline within the map bound + "
+        "solid_margin_m); sub-boxes of every piece that contradict it are removed",
+    )
+    solid_margin_m: float = Field(0.5, ge=0, description="added to √2 × the map position bound when eroding footprints (m)")
+    solid_raster_m: float = Field(0.5, gt=0, description="cell of the solid-building raster (m)")
+    sub_cell_m: float = Field(2.5, gt=0, description="position side of the free-space test's sub-boxes (m)")
+    sub_cell_deg: float = Field(5.0, gt=0, description="yaw width of the free-space test's sub-boxes (deg)")
+    ray_sectors: int = Field(72, ge=1, description="azimuth sectors; one sample ray (its longest return) per sector")
+    ray_fractions: tuple[float, ...] = Field(
+        (0.2, 0.4, 0.6, 0.8, 0.95), description="free points along each sample ray, as fractions of its lower range",
+    )
+    min_solid_hits: int = Field(
+        2, ge=1, description="a sub-box is removed when at least this many sample points are inside a building "
+        "for all its poses (1 would trust every single return)",
+    )

@@ -26,7 +26,7 @@ from ..datasets.base import Dataset, DatasetInfo
 from ..errors import ConfigError, ResultsError
 from ..methods import METHODS, Localizer, MethodContext
 from ..methods.base import REUSED_KEY
-from ..results import EstimatesWriter, finished_frames, read_run_json, write_json
+from ..results import EstimatesWriter, SetsWriter, finished_frames, read_run_json, write_json
 from ..sensors import LidarProfile, get_profile
 from ..types import Estimate, Frame
 
@@ -310,6 +310,7 @@ def _loop(inputs: RunInputs, out_dir: Path, *, progress: bool) -> dict[str, dict
     cfg = inputs.config
     localizers: dict[str, Localizer] = {}
     writers: dict[str, EstimatesWriter] = {}
+    set_writers: dict[str, SetsWriter] = {}
     done: dict[str, set[int]] = {}
     counts: dict[str, dict[str, int]] = {}
     try:
@@ -319,6 +320,8 @@ def _loop(inputs: RunInputs, out_dir: Path, *, progress: bool) -> dict[str, dict
             path = out_dir / name / "estimates.csv"
             done[name] = finished_frames(path)
             writers[name] = EstimatesWriter(path, cls.stages, cls.extra_columns)
+            if cls.writes_sets:
+                set_writers[name] = SetsWriter(out_dir / name / "sets.csv", done[name])
             counts[name] = {}
         frames = inputs.frames
         # frames still to write for some method; stateful methods replay the finished ones
@@ -363,6 +366,8 @@ def _loop(inputs: RunInputs, out_dir: Path, *, progress: bool) -> dict[str, dict
                 # hybrid and unbounded) counts in both, so that runtimes compare methods, not run orders
                 elapsed += float(est.extra.get(REUSED_KEY, 0.0))
                 est = Estimate(**{**est.__dict__, "runtime_s": elapsed})
+                if name in set_writers:  # the frame's sets first: a frame counts as finished by its estimates row
+                    set_writers[name].write(est)
                 writers[name].write(est, frame.truth)
                 counts[name][est.status] = counts[name].get(est.status, 0) + 1
             if bar is not None:
@@ -370,7 +375,7 @@ def _loop(inputs: RunInputs, out_dir: Path, *, progress: bool) -> dict[str, dict
         if bar is not None:
             bar.close()
     finally:
-        for w in writers.values():
+        for w in [*writers.values(), *set_writers.values()]:
             w.close()
     return counts
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 from .amcl import AMCLLocalizer
 from .base import Localizer, MethodContext
 from .ekf import EKFLocalizer
+from .hybrid.global_search import HybridGlobalLocalizer
 from .hybrid.localizer import HybridLocalizer, UnboundedLocalizer
 from .hybrid.track import HybridTrackLocalizer
 from .iamcl import IAMCLLocalizer
@@ -19,6 +20,7 @@ METHODS: dict[str, type[Localizer]] = {
     "hybrid": HybridLocalizer,
     "unbounded": UnboundedLocalizer,
     "hybrid-track": HybridTrackLocalizer,
+    "hybrid-global": HybridGlobalLocalizer,
     "prior": PriorLocalizer,
     "mcl": MCLLocalizer,
     "ekf": EKFLocalizer,

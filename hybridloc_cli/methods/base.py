@@ -42,7 +42,8 @@ class Localizer(abc.ABC):
     Subclasses set ``name``, ``requires`` (inputs the dataset/context must provide: ``scan``, ``prior``,
     ``odometry``, ``map``, ``occupancy``, ``camera`` …), ``stages`` (names of the ``t_<stage>_s`` columns they
     time) and ``stateful`` (a filter whose output depends on earlier frames; on ``--resume`` the runner
-    replays the finished frames through it without writing them).
+    replays the finished frames through it without writing them) and ``writes_sets`` (the runner writes the
+    estimates' ``components`` to ``<method>/sets.csv``).
     """
 
     name: ClassVar[str] = "abstract"
@@ -50,6 +51,8 @@ class Localizer(abc.ABC):
     stages: ClassVar[tuple[str, ...]] = ()
     extra_columns: ClassVar[tuple[str, ...]] = ()
     stateful: ClassVar[bool] = False
+    #: the method yields several disjoint sets per frame (``Estimate.components``), written to ``sets.csv``
+    writes_sets: ClassVar[bool] = False
 
     def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
         self.ctx = ctx

@@ -90,11 +90,26 @@ class HybridPipeline:
         self.cfg = cfg
         self.hough = hough_params(cfg, sensor.kind)
 
-    def feasible_set(self, frame: Frame, init: tuple[np.ndarray, Arc] | None = None) -> FeasibleSet:
+    def frame_boxes(self, frame: Frame) -> Boxes2D:
+        """The frame's LiDAR boxes (§III-B), as :meth:`feasible_set` computes them."""
+        cfg = self.cfg
+        return lidar_boxes(
+            frame.scan,
+            self.sensor,
+            band=tuple(cfg.ground_band_m),
+            max_range_m=cfg.max_range_m,
+            max_boxes=cfg.max_boxes,
+            rng=np.random.default_rng(frame.index),
+        )
+
+    def feasible_set(self, frame: Frame, init: tuple[np.ndarray, Arc] | None = None,
+                     boxes: Boxes2D | None = None) -> FeasibleSet:
         """The frame's feasible set. ``init``: an initial set other than the prior box — a convex polygon
         (V, 2, CCW) in the local frame of the prior centre and an orientation arc (``hybrid-track`` passes the
         propagated set ∩ the prior); the selection and the iHT then use its bounding box and arc as Φ_init,
-        and the set's local frame (``FeasibleSet.origin``) is centred on that box."""
+        and the set's local frame (``FeasibleSet.origin``) is centred on that box. ``boxes``: the frame's boxes
+        from :meth:`frame_boxes`, for a caller that runs many initial sets on one frame (``hybrid-global``);
+        by default they are computed here (the same boxes)."""
         cfg, prior = self.cfg, frame.prior
         if prior is None:
             raise ValueError(f"frame {frame.index}: the interval method needs a prior")
@@ -112,14 +127,8 @@ class HybridPipeline:
         t0 = time.perf_counter()
 
         # LiDAR measurements → 2D boxes (§III-B): height band, a sound subset
-        boxes = lidar_boxes(
-            frame.scan,
-            self.sensor,
-            band=tuple(cfg.ground_band_m),
-            max_range_m=cfg.max_range_m,
-            max_boxes=cfg.max_boxes,
-            rng=np.random.default_rng(frame.index),
-        )
+        if boxes is None:
+            boxes = self.frame_boxes(frame)
         t1 = time.perf_counter()
         st["boxes"] = t1 - t0
         fs = FeasibleSet("no_facades", o, prior, boxes=boxes, stages=st)

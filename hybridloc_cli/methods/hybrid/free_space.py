@@ -1,0 +1,181 @@
+"""Free space: a pose is impossible where the scan would see through a building (``hybrid-global``).
+
+The interval pipeline only uses where the facades are seen; a wide prior also needs where they are *not*:
+a LiDAR ray travels through free space up to its return, so a pose that puts a return, or a point of a
+ray before its return, inside a solid building — or the sensor itself — is inconsistent with the map.
+
+Assumption (stated in docs/interval.md, on by default for ``hybrid-global`` only, ``hybrid_global.solid_buildings``):
+every building of the published map exists, is solid and opaque in the scanned height band (its height, when
+known, at least the band's top), and its true outline is the published one with every vertex moved by at most
+the map's position bound per axis (plus ``solid_margin_m`` for generalisation). Then every point farther than
+``d = √2·pos_bound + margin`` inside a published footprint is inside the true building: moving the vertices
+along straight lines moves every boundary point by at most d, so the boundary never crosses such a point.
+
+:class:`SolidRaster` marks the raster cells lying wholly inside the footprints eroded by d (a cell is marked
+only when its centre is inside the footprint eroded by d + half the cell's diagonal), and answers "is this
+whole axis-aligned box solid?" in O(1) from a summed-area table. :func:`prune_boxes` tests pose boxes
+(x, y, θ) against sample rays of the scan: a box is removed when the sensor box is wholly solid, or when at
+least ``min_hits`` sample points (free points along rays, returns) are wholly solid for every pose of the box
+(their world bounding boxes computed with sound cos/sin bounds of the angle interval, widened outward).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from ...features.boxes import Boxes2D
+from ...types import BuildingMap
+
+#: outward widening of computed coordinates (m): far above the rounding of the few operations involved
+COORD_SLACK = 1e-9
+#: widening of cos / sin bounds (numpy's are within an ulp)
+TRIG_SLACK = 1e-12
+
+
+@dataclass(frozen=True)
+class SolidRaster:
+    """Cells of side ``res`` (anchor frame, origin ``(x0, y0)``) wholly inside a solid building."""
+
+    x0: float
+    y0: float
+    res: float
+    sat: np.ndarray  # (H + 1, W + 1) summed-area table of the (H, W) solid mask, rows = y
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.sat.shape[0] - 1, self.sat.shape[1] - 1)
+
+    def covers(self, xmin: float, ymin: float, xmax: float, ymax: float) -> bool:
+        h, w = self.shape
+        return (xmin >= self.x0 and ymin >= self.y0 and xmax <= self.x0 + w * self.res
+                and ymax <= self.y0 + h * self.res)
+
+    @classmethod
+    def build(cls, bmap: BuildingMap, anchor: np.ndarray, extent: tuple[float, float, float, float], res: float,
+              margin_m: float, min_height_m: float) -> SolidRaster:
+        """Raster over ``extent`` (anchor frame) of the published footprints eroded by √2·pos_bound + margin."""
+        x0, y0, x1, y1 = extent
+        w = max(1, int(np.ceil((x1 - x0) / res)))
+        h = max(1, int(np.ceil((y1 - y0) / res)))
+        d = np.sqrt(2.0) * bmap.facades.pos_bound_m + margin_m + res * np.sqrt(2.0) / 2.0
+        mask = np.zeros((h, w), dtype=bool)
+        window = shapely.box(x0 + anchor[0], y0 + anchor[1], x1 + anchor[0], y1 + anchor[1])
+        xs = x0 + (np.arange(w) + 0.5) * res + anchor[0]
+        ys = y0 + (np.arange(h) + 0.5) * res + anchor[1]
+        for b in bmap.buildings:
+            if b.height_m is not None and b.height_m < min_height_m:
+                continue
+            fp = b.footprint
+            if fp is None or fp.is_empty or not fp.intersects(window):
+                continue
+            core = fp.buffer(-d)
+            if core.is_empty:
+                continue
+            bx0, by0, bx1, by1 = core.bounds
+            i0, i1 = np.searchsorted(xs, bx0), np.searchsorted(xs, bx1, side="right")
+            j0, j1 = np.searchsorted(ys, by0), np.searchsorted(ys, by1, side="right")
+            if i1 <= i0 or j1 <= j0:
+                continue
+            gx, gy = np.meshgrid(xs[i0:i1], ys[j0:j1])
+            mask[j0:j1, i0:i1] |= shapely.contains_xy(core, gx, gy)
+        sat = np.zeros((h + 1, w + 1), dtype=np.int32)
+        sat[1:, 1:] = np.cumsum(np.cumsum(mask, axis=0, dtype=np.int32), axis=1)
+        return cls(float(x0), float(y0), float(res), sat)
+
+    def all_solid(self, xmin: np.ndarray, ymin: np.ndarray, xmax: np.ndarray, ymax: np.ndarray) -> np.ndarray:
+        """Whether each box [xmin, xmax] × [ymin, ymax] (anchor frame) lies wholly in solid cells (arrays of one
+        shape; boxes reaching outside the raster are not solid)."""
+        h, w = self.shape
+        i0 = np.floor((xmin - COORD_SLACK - self.x0) / self.res)
+        i1 = np.floor((xmax + COORD_SLACK - self.x0) / self.res)
+        j0 = np.floor((ymin - COORD_SLACK - self.y0) / self.res)
+        j1 = np.floor((ymax + COORD_SLACK - self.y0) / self.res)
+        inside = (i0 >= 0) & (j0 >= 0) & (i1 < w) & (j1 < h)
+        i0c, i1c = np.clip(i0, 0, w - 1).astype(np.int64), np.clip(i1, 0, w - 1).astype(np.int64)
+        j0c, j1c = np.clip(j0, 0, h - 1).astype(np.int64), np.clip(j1, 0, h - 1).astype(np.int64)
+        s = self.sat
+        count = s[j1c + 1, i1c + 1] - s[j0c, i1c + 1] - s[j1c + 1, i0c] + s[j0c, i0c]
+        return inside & (count == (i1c - i0c + 1) * (j1c - j0c + 1))
+
+
+def cos_sin_bounds(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Bounds (cos_min, cos_max, sin_min, sin_max) of cos and sin over the angle intervals [lo, hi] (rad),
+    elementwise: the ends, and ±1 where a critical point lies in the interval; widened by :data:`TRIG_SLACK`."""
+    cl, ch = np.cos(lo), np.cos(hi)
+    sl, sh = np.sin(lo), np.sin(hi)
+    cmin, cmax = np.minimum(cl, ch), np.maximum(cl, ch)
+    smin, smax = np.minimum(sl, sh), np.maximum(sl, sh)
+
+    def has(k0: float) -> np.ndarray:  # a point k0 + 2πk inside [lo, hi] (tested with a margin)
+        k = np.ceil((lo - k0) / (2 * np.pi) - 1e-9)
+        return k0 + 2 * np.pi * k <= hi + 1e-9
+
+    cmax = np.where(has(0.0), 1.0, cmax)
+    cmin = np.where(has(np.pi), -1.0, cmin)
+    smax = np.where(has(np.pi / 2), 1.0, smax)
+    smin = np.where(has(-np.pi / 2), -1.0, smin)
+    return (np.maximum(cmin - TRIG_SLACK, -1.0), np.minimum(cmax + TRIG_SLACK, 1.0),
+            np.maximum(smin - TRIG_SLACK, -1.0), np.minimum(smax + TRIG_SLACK, 1.0))
+
+
+@dataclass(frozen=True)
+class RaySamples:
+    """Sensor-frame points the scan says are free or a return: range interval [s_lo, s_hi] (m) and azimuth
+    interval [phi_lo, phi_hi] (rad), (K,) each."""
+
+    s_lo: np.ndarray
+    s_hi: np.ndarray
+    phi_lo: np.ndarray
+    phi_hi: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.s_lo)
+
+
+def ray_samples(boxes: Boxes2D, sectors: int, fractions: tuple[float, ...]) -> RaySamples:
+    """Per azimuth sector, the return of the longest certain range: its box, and free points at ``fractions``
+    of its lower range bound (the true range is at least that, so the ray is free before it)."""
+    if len(boxes) == 0:
+        z = np.zeros(0)
+        return RaySamples(z, z, z, z)
+    rlo, rhi = np.asarray(boxes.rho.lo, float), np.asarray(boxes.rho.hi, float)
+    plo, phi = np.asarray(boxes.phi.lo, float), np.asarray(boxes.phi.hi, float)
+    mid = np.mod(0.5 * (plo + phi), 2 * np.pi)
+    sec = np.minimum((mid / (2 * np.pi) * sectors).astype(np.int64), sectors - 1)
+    order = np.lexsort((-rlo, sec))  # by sector, longest lower range first
+    first = order[np.r_[True, sec[order][1:] != sec[order][:-1]]]
+    s_lo = [rlo[first]]
+    s_hi = [rhi[first]]
+    for f in fractions:
+        s_lo.append(f * rlo[first])
+        s_hi.append(f * rlo[first])
+    n = len(fractions) + 1
+    return RaySamples(np.concatenate(s_lo), np.concatenate(s_hi), np.tile(plo[first], n), np.tile(phi[first], n))
+
+
+def prune_boxes(raster: SolidRaster, samples: RaySamples, x0: np.ndarray, y0: np.ndarray, x1: np.ndarray,
+                y1: np.ndarray, t0: np.ndarray, t1: np.ndarray, min_hits: int, chunk: int = 2048) -> np.ndarray:
+    """(B,) True for the pose boxes [x0, x1] × [y0, y1] × [t0, t1] (anchor frame, rad) that are inconsistent
+    with free space: the sensor box wholly solid, or ≥ ``min_hits`` samples wholly solid for every pose."""
+    bad = raster.all_solid(x0, y0, x1, y1)
+    if len(samples) == 0:
+        return bad
+    out = bad.copy()
+    for a in range(0, len(x0), chunk):
+        b = slice(a, min(a + chunk, len(x0)))
+        if out[b].all():
+            continue
+        lo = samples.phi_lo[None, :] + t0[b, None]
+        hi = samples.phi_hi[None, :] + t1[b, None]
+        cmin, cmax, smin, smax = cos_sin_bounds(lo, hi)
+        sl, sh = samples.s_lo[None, :], samples.s_hi[None, :]
+        wx0 = x0[b, None] + np.minimum(sl * cmin, sh * cmin) - COORD_SLACK
+        wx1 = x1[b, None] + np.maximum(sl * cmax, sh * cmax) + COORD_SLACK
+        wy0 = y0[b, None] + np.minimum(sl * smin, sh * smin) - COORD_SLACK
+        wy1 = y1[b, None] + np.maximum(sl * smax, sh * smax) + COORD_SLACK
+        hits = raster.all_solid(wx0, wy0, wx1, wy1).sum(axis=1)
+        out[b] |= hits >= min_hits
+    return out

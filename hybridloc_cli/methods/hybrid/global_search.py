@@ -1,0 +1,479 @@
+"""The ``hybrid-global`` method: every pose set consistent with the measurements inside a wide prior.
+
+When the prior is tens of metres wide and the heading unknown, one run of the interval pipeline over the
+whole prior box is useless: every facade in range becomes a candidate for every cluster and the association
+the pipeline's soundness rests on ("the lines are associated with the right facades") fails. This method
+keeps the pipeline in the regime it was built and tuned for (a ±5 m / ±10° prior) by tiling the prior:
+
+1. **Cells** (first frame, or after every set died): the prior box is tiled with square cells of side
+   ``hybrid_global.cell_m`` and the prior's yaw arc (up to the full circle) with arcs of ``cell_deg``; the
+   cells cover the prior exactly (shared edges, arcs overlapping by the rounding slack).
+2. **Test and contract** every piece (cell or carried set) with the interval pipeline,
+   :meth:`HybridPipeline.feasible_set` with the piece as ``init`` and the frame's boxes computed once: the
+   map-line selection and the iHT in the piece's window, the orientation contraction and the position
+   polygon intersected with the piece. An empty result proves that no pose of the piece is consistent with
+   the measurements (the SIVIA "outside" test), a non-empty one replaces the piece by its contraction, and a
+   piece without any matched line stays as it is (nothing is known there).
+3. **Carry** the pieces to the next frame with the bounded odometry (:func:`geometry.se2.propagate_set`, the
+   propagation of ``hybrid-track``), ∩ the next prior; pieces that grew beyond ``split_factor`` × a cell are
+   bisected (widest side or the arc), pieces that fall into the same cell-sized bin are merged into their
+   convex hull × arc hull when that still fits a cell. Both only cover at least the same poses.
+4. **Components**: pieces that overlap (positions within 1 µm and arcs intersecting) are connected; each
+   connected group becomes one component, its convex hull × the hull of its arcs (a single POLYGON in
+   sets.csv); components whose hulls still overlap are merged until they are disjoint.
+5. **Estimate**: the component with the best score (per piece: decay × previous score + the number of boxes
+   supporting its matched lines this frame; a component scores its best piece), and inside it the bounded
+   Levenberg–Marquardt of ``hybrid`` on the best piece's matches (the piece's centroid when no piece of that
+   component was measured in this frame).
+
+Why it is sound: the cells cover the prior, so the truth is in one of them; the pipeline run on that cell
+keeps the truth under the single-frame method's assumptions (bounds hold, associations right); splitting,
+merging and hulls only enlarge the covered set; the propagation encloses every motion within the odometry
+bounds. So whenever those assumptions hold at every frame, the truth is in one of the pieces, hence in one
+component. If every piece dies, an assumption failed: the method re-initialises from the prior's cells in
+the same frame (column ``reinit`` = 1).
+
+Cost: one pipeline run per piece; the first frame has ⌈2R / cell⌉² × ⌈yaw width / cell_deg⌉ pieces,
+proportional to the prior's area (measured in docs/interval.md).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import shapely
+from scipy import sparse
+from shapely.geometry import Polygon
+
+from ...geometry.angles import ANGLE_SLACK, TWO_PI, Arc, arc_hull, intersect, wrap_pi
+from ...geometry.polygon import (
+    HalfPlanes,
+    box_vertices,
+    clip_halfplanes,
+    convex_hull,
+    halfplanes_of_polygon,
+    polygon_centroid,
+)
+from ...geometry.se2 import OdometryBounds, propagate_set
+from ...types import Estimate, Frame, PoseSet, Prior
+from ..base import MethodContext
+from ..prior import prior_estimate
+from .bounded_lm import bounded_lm
+from .free_space import RaySamples, SolidRaster, prune_boxes, ray_samples
+from .localizer import STAGES, FeasibleSet, _IntervalMethod, _lm_options
+
+GLOBAL_STAGES = ("propagate", "boxes", "free_space", *STAGES[1:-1], "components", "optimize")
+#: positions closer than this (m) count as touching when pieces are connected into components
+TOUCH_M = 1e-6
+
+
+@dataclass
+class Piece:
+    """One box-like part of the hypothesis set, in the method's anchor frame (map frame minus ``anchor``)."""
+
+    poly: np.ndarray  # (V, 2) convex, counter-clockwise
+    arc: Arc
+    score: float = 0.0
+    measured: bool = False  # contracted by a measurement at some frame
+    fs: FeasibleSet | None = field(default=None, repr=False)  # this frame's pipeline result when ``ok``
+
+    def extent(self) -> np.ndarray:
+        return self.poly.max(axis=0) - self.poly.min(axis=0)
+
+
+def prior_box(prior: Prior, anchor: np.ndarray) -> tuple[float, float, float, float]:
+    """The prior's Φ_init in the anchor frame, widened by one ulp (rounding of the shift)."""
+    r = float(np.nextafter(prior.pos_radius_m, np.inf))
+    cx, cy = prior.x - anchor[0], prior.y - anchor[1]
+    return (float(np.nextafter(cx - r, -np.inf)), float(np.nextafter(cy - r, -np.inf)),
+            float(np.nextafter(cx + r, np.inf)), float(np.nextafter(cy + r, np.inf)))
+
+
+def prior_arc(prior: Prior) -> Arc:
+    """The prior's yaw arc (full circle for a yaw radius ≥ π)."""
+    if prior.yaw_radius_rad >= np.pi:
+        return Arc(-np.pi, TWO_PI)
+    return Arc.around(prior.yaw, prior.yaw_radius_rad)
+
+
+def prior_cells(prior: Prior, anchor: np.ndarray, cell_m: float, cell_rad: float) -> list[Piece]:
+    """Cells tiling the prior box × its yaw arc: ⌈2R / cell_m⌉² squares (shared edges: their union is the box)
+    times ⌈width / cell_rad⌉ arcs (each widened by the angle slack at both ends, so they overlap)."""
+    x0, y0, x1, y1 = prior_box(prior, anchor)
+    n = max(1, math.ceil((x1 - x0) / cell_m - 1e-9))
+    ex = np.linspace(x0, x1, n + 1)
+    ey = np.linspace(y0, y1, n + 1)
+    ex[-1], ey[-1] = x1, y1
+    arc0 = prior_arc(prior)
+    width = min(arc0.width, TWO_PI)
+    m = max(1, math.ceil(width / cell_rad - 1e-9))
+    w = width / m
+    arcs = [Arc(arc0.lo + j * w - ANGLE_SLACK, w + 2 * ANGLE_SLACK) for j in range(m)] if m > 1 else [arc0]
+    cells = []
+    for i in range(n):
+        for j in range(n):
+            poly = box_vertices(ex[i], ey[j], ex[i + 1], ey[j + 1])
+            cells.extend(Piece(poly, a) for a in arcs)
+    return cells
+
+
+def split_piece(piece: Piece, max_side: float, max_width: float) -> list[Piece]:
+    """Bisect a piece (the polygon across its wider bounding-box side at the middle, or the arc in two halves
+    overlapping by the slack) until every part fits ``max_side`` × ``max_width``. The parts cover the piece:
+    each half-plane clip is widened by the polygon module's slack."""
+    out, stack = [], [piece]
+    while stack:
+        p = stack.pop()
+        lo, hi = p.poly.min(axis=0), p.poly.max(axis=0)
+        ext = hi - lo
+        if ext.max() > max_side:
+            ax = int(np.argmax(ext))
+            mid = 0.5 * (lo[ax] + hi[ax])
+            nrm = np.zeros((1, 2))
+            nrm[0, ax] = 1.0
+            for sign in (1.0, -1.0):
+                part = clip_halfplanes(p.poly, HalfPlanes(sign * nrm, np.array([sign * mid])))
+                if len(part):
+                    stack.append(replace(p, poly=part, fs=None))
+        elif min(p.arc.width, TWO_PI) > max_width:
+            h = 0.5 * min(p.arc.width, TWO_PI)
+            stack.append(replace(p, arc=Arc(p.arc.lo - ANGLE_SLACK, h + 2 * ANGLE_SLACK), fs=None))
+            stack.append(replace(p, arc=Arc(p.arc.lo + h - ANGLE_SLACK, h + 2 * ANGLE_SLACK), fs=None))
+        else:
+            out.append(p)
+    return out
+
+
+def merge_pieces(pieces: list[Piece], cell_m: float, cell_rad: float, max_side: float, max_width: float
+                 ) -> list[Piece]:
+    """Merge the pieces whose bounding-box centre and arc middle fall into the same cell-sized bin into their
+    convex hull × arc hull when that fits ``max_side`` × ``max_width`` (a superset of the group: sound)."""
+    if len(pieces) < 2:
+        return pieces
+    lo = np.array([p.poly.min(axis=0) for p in pieces])
+    hi = np.array([p.poly.max(axis=0) for p in pieces])
+    c = 0.5 * (lo + hi)
+    mids = np.array([np.mod(p.arc.lo + 0.5 * min(p.arc.width, TWO_PI), TWO_PI) for p in pieces])
+    keys = np.stack([np.floor(c[:, 0] / cell_m), np.floor(c[:, 1] / cell_m), np.floor(mids / cell_rad)], axis=1)
+    _, group = np.unique(keys, axis=0, return_inverse=True)
+    group = group.ravel()
+    out: list[Piece] = []
+    for g in np.unique(group):
+        idx = np.flatnonzero(group == g)
+        if len(idx) == 1:
+            out.append(pieces[idx[0]])
+            continue
+        glo, ghi = lo[idx].min(axis=0), hi[idx].max(axis=0)
+        arc = arc_hull([pieces[i].arc for i in idx])
+        if np.max(ghi - glo) <= max_side and min(arc.width, TWO_PI) <= max_width:
+            poly = convex_hull(np.concatenate([pieces[i].poly for i in idx]))
+            out.append(Piece(poly, arc, max(pieces[i].score for i in idx), any(pieces[i].measured for i in idx)))
+        else:
+            out.extend(pieces[i] for i in idx)
+    return out
+
+
+def carve(pieces: list[Piece], raster: SolidRaster, samples: RaySamples, sub_m: float, sub_rad: float,
+          min_hits: int) -> list[Piece]:
+    """The free-space test (SIVIA's "outside" test at one level): each piece's bounding box × arc is cut into
+    sub-boxes of at most ``sub_m`` × ``sub_rad``; sub-boxes outside the polygon or inconsistent with free space
+    (:func:`free_space.prune_boxes`) are removed; every connected group of the rest becomes a piece (the
+    polygon clipped to the group's bounding box × the group's arc), so the pieces cover every pose of the
+    input that the test could not exclude."""
+    from scipy import ndimage
+
+    grids, parts = [], []
+    for p in pieces:
+        lo, hi = p.poly.min(axis=0), p.poly.max(axis=0)
+        nx = max(1, math.ceil((hi[0] - lo[0]) / sub_m - 1e-9))
+        ny = max(1, math.ceil((hi[1] - lo[1]) / sub_m - 1e-9))
+        width = min(p.arc.width, TWO_PI)
+        nt = max(1, math.ceil(width / sub_rad - 1e-9))
+        ex, ey = np.linspace(lo[0], hi[0], nx + 1), np.linspace(lo[1], hi[1], ny + 1)
+        ex[-1], ey[-1] = hi[0], hi[1]
+        et = p.arc.lo + width * np.arange(nt + 1) / nt
+        I, J, K = np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nt), indexing="ij")
+        grids.append((p, ex, ey, et, (nx, ny, nt)))
+        parts.append(np.stack([ex[I.ravel()], ey[J.ravel()], ex[I.ravel() + 1], ey[J.ravel() + 1],
+                               et[K.ravel()] - ANGLE_SLACK, et[K.ravel() + 1] + ANGLE_SLACK], axis=1))
+    if not parts:
+        return []
+    allb = np.concatenate(parts)
+    bad = prune_boxes(raster, samples, *allb.T, min_hits=min_hits)
+    out: list[Piece] = []
+    start = 0
+    for (p, ex, ey, et, shape), part in zip(grids, parts, strict=True):
+        n = len(part)
+        keep = ~bad[start:start + n]
+        start += n
+        # sub-boxes that miss the polygon: some edge's half-plane excludes the whole box
+        hp = halfplanes_of_polygon(p.poly)
+        nrm = hp.normals
+        bx = np.where(nrm[None, :, 0] > 0, part[:, None, 0], part[:, None, 2])
+        by = np.where(nrm[None, :, 1] > 0, part[:, None, 1], part[:, None, 3])
+        low = bx * nrm[None, :, 0] + by * nrm[None, :, 1]  # min of n·q over the box
+        keep &= ~np.any(low > hp.offsets[None, :] + 1e-9 * (1.0 + np.abs(hp.offsets[None, :])), axis=1)
+        if keep.all():
+            out.append(p)
+            continue
+        if not keep.any():
+            continue
+        labels, count = ndimage.label(keep.reshape(shape), structure=np.ones((3, 3, 3), dtype=bool))
+        for g in range(1, count + 1):
+            ii, jj, kk = np.nonzero(labels == g)
+            box = HalfPlanes.from_box(ex[ii.min()], ey[jj.min()], ex[ii.max() + 1], ey[jj.max() + 1])
+            poly = clip_halfplanes(p.poly, box)
+            if not len(poly):
+                continue
+            t_lo, t_hi = et[kk.min()], et[kk.max() + 1]
+            arc = p.arc if (kk.min() == 0 and kk.max() == shape[2] - 1) else Arc(
+                t_lo - ANGLE_SLACK, t_hi - t_lo + 2 * ANGLE_SLACK)
+            out.append(Piece(poly, arc, p.score, p.measured))
+    return out
+
+
+def _arcs_meet(lo: np.ndarray, width: np.ndarray) -> np.ndarray:
+    """(N, N) whether arcs i and j intersect (within twice the slack)."""
+    w = np.minimum(width, TWO_PI)
+    d = np.mod(lo[None, :] - lo[:, None], TWO_PI)  # start of j seen from the start of i
+    tol = 4 * ANGLE_SLACK
+    full = w >= TWO_PI - tol
+    meet = (d <= w[:, None] + tol) | (TWO_PI - d <= w[None, :] + tol)
+    return meet | full[:, None] | full[None, :]
+
+
+def _overlap_graph(polys: list[np.ndarray], lo: np.ndarray, width: np.ndarray) -> np.ndarray:
+    """(N, N) bool: positions within :data:`TOUCH_M` of each other and arcs intersecting."""
+    n = len(polys)
+    bmin = np.array([p.min(axis=0) for p in polys])
+    bmax = np.array([p.max(axis=0) for p in polys])
+    box = np.all((bmin[:, None, :] <= bmax[None, :, :] + TOUCH_M) & (bmin[None, :, :] <= bmax[:, None, :] + TOUCH_M),
+                 axis=2)
+    cand = box & _arcs_meet(lo, width)
+    np.fill_diagonal(cand, False)
+    i, j = np.nonzero(np.triu(cand))
+    adj = np.zeros((n, n), dtype=bool)
+    if len(i):
+        geoms = np.array([Polygon(p) for p in polys], dtype=object)
+        hit = shapely.dwithin(geoms[i], geoms[j], TOUCH_M)
+        adj[i[hit], j[hit]] = True
+        adj |= adj.T
+    return adj
+
+
+@dataclass(frozen=True)
+class Component:
+    """A connected group of pieces: the convex hull of their polygons × the hull of their arcs."""
+
+    members: tuple[int, ...]
+    poly: np.ndarray
+    arc: Arc
+    score: float
+
+
+def components_of(pieces: list[Piece]) -> list[Component]:
+    """Disjoint components: connected groups of overlapping pieces, hulled, merged until the hulls are
+    disjoint. Sorted by score, best first."""
+    if not pieces:
+        return []
+    groups = [[i] for i in range(len(pieces))]
+    polys = [p.poly for p in pieces]
+    arcs = [p.arc for p in pieces]
+    while True:
+        lo = np.array([a.lo for a in arcs])
+        width = np.array([a.width for a in arcs])
+        n_comp, label = sparse.csgraph.connected_components(sparse.csr_matrix(_overlap_graph(polys, lo, width)),
+                                                            directed=False)
+        if n_comp == len(groups):
+            break
+        new_groups, new_polys, new_arcs = [], [], []
+        for c in range(n_comp):
+            idx = np.flatnonzero(label == c)
+            new_groups.append(sorted(m for k in idx for m in groups[k]))
+            new_polys.append(polys[idx[0]] if len(idx) == 1 else convex_hull(np.concatenate([polys[k] for k in idx])))
+            new_arcs.append(arcs[idx[0]] if len(idx) == 1 else arc_hull([arcs[k] for k in idx]))
+        groups, polys, arcs = new_groups, new_polys, new_arcs
+    comps = [Component(tuple(g), polys[k], arcs[k], max(pieces[i].score for i in g)) for k, g in enumerate(groups)]
+    return sorted(comps, key=lambda c: (-c.score, len(c.members)))
+
+
+class HybridGlobalLocalizer(_IntervalMethod):
+    """Global localization: every pose set consistent with the measurements in a wide prior, as disjoint
+    components (``sets.csv``), pruned over time with the bounded odometry."""
+
+    name = "hybrid-global"
+    requires = frozenset({"scan", "prior", "map"})
+    stages = GLOBAL_STAGES
+    stateful = True
+    writes_sets = True
+    extra_columns = ("components", "pieces", "measured_pieces", "reinit", "matches", "score", "lm_iterations",
+                     "lm_cost")
+
+    def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
+        super().__init__(ctx, rng)
+        self.map_ = ctx.map
+        self.gcfg = ctx.config.hybrid_global
+        self.bounds = OdometryBounds.from_config(ctx.config.odometry)
+        self.cell_rad = float(np.deg2rad(self.gcfg.cell_deg))
+        self.anchor: np.ndarray | None = None
+        self.pieces: list[Piece] | None = None
+        self.raster: SolidRaster | None = None
+
+    # ------------------------------------------------------------------------------------------ pieces
+    def _cells(self, prior: Prior) -> list[Piece]:
+        n = math.ceil(2 * prior.pos_radius_m / self.gcfg.cell_m - 1e-9) ** 2 * math.ceil(
+            min(prior_arc(prior).width, TWO_PI) / self.cell_rad - 1e-9)
+        if n > self.gcfg.max_pieces:
+            raise ValueError(
+                f"frame {prior.frame}: a prior of radius {prior.pos_radius_m:g} m needs {n} cells of "
+                f"{self.gcfg.cell_m:g} m × {self.gcfg.cell_deg:g}°, more than hybrid_global.max_pieces = "
+                f"{self.gcfg.max_pieces}")
+        return prior_cells(prior, self.anchor, self.gcfg.cell_m, self.cell_rad)
+
+    def _carried(self, frame: Frame) -> list[Piece] | None:
+        """The previous pieces moved by this frame's odometry under its bounds, ∩ this frame's prior; None
+        without pieces or without odometry (then the method starts again from the prior's cells)."""
+        if self.pieces is None or frame.odometry is None or not np.all(np.isfinite(frame.odometry.delta)):
+            return None
+        planes = HalfPlanes.from_box(*prior_box(frame.prior, self.anchor))
+        parc = prior_arc(frame.prior)
+        out = []
+        for p in self.pieces:
+            moved, lo, width = propagate_set(p.poly, p.arc.lo, p.arc.width, frame.odometry.delta, self.bounds)
+            poly = clip_halfplanes(moved, planes)
+            if not len(poly):
+                continue
+            for a in intersect(Arc(lo, width), parc):
+                out.append(Piece(poly, a, p.score, p.measured))
+        g = self.gcfg
+        side, wmax = g.split_factor * g.cell_m, g.split_factor * self.cell_rad
+        out = merge_pieces(out, g.cell_m, self.cell_rad, side, wmax)
+        return [q for p in out for q in split_piece(p, side, wmax)]
+
+    def _solid(self, prior: Prior) -> SolidRaster:
+        """The solid-building raster covering the prior box and the sensor's range around it (rebuilt with a
+        margin when the prior leaves it)."""
+        g, h = self.gcfg, self.ctx.config.hybrid
+        x0, y0, x1, y1 = prior_box(prior, self.anchor)
+        reach = h.max_range_m + 5.0
+        need = (x0 - reach, y0 - reach, x1 + reach, y1 + reach)
+        if self.raster is None or not self.raster.covers(*need):
+            m = 50.0
+            self.raster = SolidRaster.build(self.map_, self.anchor, (need[0] - m, need[1] - m, need[2] + m, need[3] + m),
+                                            g.solid_raster_m, g.solid_margin_m, float(h.ground_band_m[1]))
+        return self.raster
+
+    def _carve(self, frame: Frame, pieces: list[Piece], boxes, st: dict[str, float]) -> list[Piece]:
+        t0 = time.perf_counter()
+        g = self.gcfg
+        if g.solid_buildings and pieces:
+            samples = ray_samples(boxes, g.ray_sectors, tuple(g.ray_fractions))
+            pieces = carve(pieces, self._solid(frame.prior), samples, g.sub_cell_m, float(np.deg2rad(g.sub_cell_deg)),
+                           g.min_solid_hits)
+            side, wmax = g.split_factor * g.cell_m, g.split_factor * self.cell_rad
+            pieces = merge_pieces(pieces, g.cell_m, self.cell_rad, side, wmax)
+        st["free_space"] = st.get("free_space", 0.0) + time.perf_counter() - t0
+        return pieces
+
+    def _measure(self, frame: Frame, pieces: list[Piece], boxes, st: dict[str, float]) -> list[Piece]:
+        """Every piece through the free-space test and the interval pipeline: dropped when empty, contracted
+        when lines matched."""
+        pieces = self._carve(frame, pieces, boxes, st)
+        shift = np.array([frame.prior.x, frame.prior.y]) - self.anchor
+        decay = self.gcfg.score_decay
+        kept = []
+        for p in pieces:
+            fs = self.pipeline.feasible_set(frame, init=(p.poly - shift, p.arc), boxes=boxes)
+            for k, v in fs.stages.items():
+                if k != "boxes":
+                    st[k] = st.get(k, 0.0) + v
+            if fs.status == "empty_set":
+                continue
+            if fs.status == "ok":
+                support = float(sum(len(m.line.support) for m in fs.matches))
+                kept.append(Piece(fs.polygon + (fs.origin - self.anchor), fs.theta, decay * p.score + support, True,
+                                  fs))
+            else:
+                kept.append(Piece(p.poly, p.arc, decay * p.score, p.measured))
+        return kept
+
+    # ------------------------------------------------------------------------------------------ frame
+    def process(self, frame: Frame) -> Estimate:
+        prior = frame.prior
+        if prior is None:
+            raise ValueError(f"frame {frame.index}: hybrid-global needs a prior (a position radius and a yaw radius)")
+        if not (np.isfinite(prior.pos_radius_m) and prior.pos_radius_m > 0 and np.isfinite(prior.yaw_radius_rad)):
+            raise ValueError(
+                f"frame {frame.index}: hybrid-global needs a prior with a finite position radius > 0 (m) and a "
+                f"yaw radius (rad), got pos_radius_m={prior.pos_radius_m!r}, yaw_radius_rad={prior.yaw_radius_rad!r}")
+        if self.anchor is None:
+            self.anchor = np.array([prior.x, prior.y])
+        st: dict[str, float] = {}
+        t0 = time.perf_counter()
+        carried = self._carried(frame)
+        st["propagate"] = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        boxes = self.pipeline.frame_boxes(frame)
+        st["boxes"] = time.perf_counter() - t1
+        reinit = 0
+        pieces = self._measure(frame, carried, boxes, st) if carried else []
+        if not pieces:  # first frame, no odometry, or every carried piece died (then: re-initialise)
+            reinit = int(carried is not None)
+            pieces = self._measure(frame, self._cells(prior), boxes, st)
+        t2 = time.perf_counter()
+        self.pieces = pieces or None
+        comps = components_of(pieces)
+        st["components"] = time.perf_counter() - t2
+        extra = {"components": len(comps), "pieces": len(pieces),
+                 "measured_pieces": sum(p.measured for p in pieces), "reinit": reinit, "matches": 0,
+                 "score": float("nan"), "lm_iterations": 0, "lm_cost": float("nan")}
+        for s in GLOBAL_STAGES[:-1]:
+            st.setdefault(s, 0.0)
+        if not pieces:
+            st["optimize"] = 0.0
+            return Estimate(frame.index, frame.timestamp_s, "empty_set", stages=st, extra=extra,
+                            message="measurements inconsistent with the map under the stated bounds in every cell "
+                                    "of the prior")
+        sets = tuple(self._pose_set(c) for c in comps)
+        if not any(p.measured for p in pieces):  # nothing matched anywhere, ever: the prior and its centre
+            st["optimize"] = 0.0
+            est = prior_estimate(prior, frame, status="no_facades", stages=st, extra=extra)
+            return replace(est, components=sets)
+        t3 = time.perf_counter()
+        best = comps[0]
+        pose, piece = self._estimate(best, pieces, frame)
+        extra.update(score=best.score, matches=len(piece.fs.matches) if piece.fs is not None else 0)
+        if piece.fs is not None:
+            extra.update(lm_iterations=pose[3], lm_cost=pose[4])
+        st["optimize"] = time.perf_counter() - t3
+        chosen = sets[0]
+        return Estimate(frame.index, frame.timestamp_s, "ok", x=float(pose[0] + self.anchor[0]),
+                        y=float(pose[1] + self.anchor[1]), yaw=float(wrap_pi(pose[2])), theta_lo=chosen.theta_lo,
+                        theta_hi=chosen.theta_hi, polygon=chosen.polygon, stages=st, extra=extra, components=sets)
+
+    def _pose_set(self, c: Component) -> PoseSet:
+        a = c.arc.normalized()
+        return PoseSet(Polygon(c.poly + self.anchor), a.lo, a.hi, c.score)
+
+    def _estimate(self, comp: Component, pieces: list[Piece], frame: Frame) -> tuple[tuple, Piece]:
+        """(x, y, yaw, LM iterations, LM cost) in the anchor frame and the piece it came from: the bounded LM
+        of ``hybrid`` in the component's best piece measured in this frame, else that piece's centre."""
+        members = [pieces[i] for i in comp.members]
+        now = [p for p in members if p.fs is not None]
+        piece = max(now or members, key=lambda p: p.score)
+        th = piece.arc.to_interval_near(frame.prior.yaw)
+        if piece.fs is None:
+            c = polygon_centroid(piece.poly)
+            return (c[0], c[1], float(th.mid), 0, float("nan")), piece
+        fs = piece.fs
+        th = fs.theta.to_interval_near(frame.prior.yaw)
+        c = polygon_centroid(fs.polygon)
+        p0 = np.array([c[0], c[1], float(th.mid)])
+        h = self.ctx.config.hybrid
+        res = bounded_lm(self.pipeline.problem(fs, p0), p0, halfplanes_of_polygon(fs.polygon), float(th.lo),
+                         float(th.hi), max_iterations=h.lm_max_iterations, **_lm_options(h))
+        o = fs.origin - self.anchor
+        return (float(res.p[0] + o[0]), float(res.p[1] + o[1]), float(res.p[2]), res.iterations, res.cost), piece
