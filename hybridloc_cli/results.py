@@ -144,7 +144,8 @@ class SetsWriter:
             with self.path.open(newline="") as f:
                 rows = list(csv.reader(f))
             if not rows or tuple(rows[0]) != SETS_COLUMNS:
-                raise ResultsError(f"{self.path}: header does not match {','.join(SETS_COLUMNS)!r}; cannot resume into it")
+                raise ResultsError(
+                    f"{self.path}: header does not match {','.join(SETS_COLUMNS)!r}; cannot resume into it")
             keep = [r for r in rows[1:] if r and finished is not None and int(r[0]) in finished]
             with self.path.open("w", newline="") as f:
                 w = csv.writer(f, lineterminator="\n")

@@ -58,7 +58,8 @@ class GlobalConfig(_Section):
         "published building (assumed solid, opaque in the scanned band, outline within the map bound + "
         "solid_margin_m); sub-boxes of every piece that contradict it are removed",
     )
-    solid_margin_m: float = Field(0.5, ge=0, description="added to √2 × the map position bound when eroding footprints (m)")
+    solid_margin_m: float = Field(
+        0.5, ge=0, description="added to √2 × the map position bound when eroding footprints (m)")
     solid_raster_m: float = Field(0.5, gt=0, description="cell of the solid-building raster (m)")
     sub_cell_m: float = Field(2.5, gt=0, description="position side of the free-space test's sub-boxes (m)")
     sub_cell_deg: float = Field(5.0, gt=0, description="yaw width of the free-space test's sub-boxes (deg)")

@@ -362,8 +362,9 @@ class HybridGlobalLocalizer(_IntervalMethod):
         need = (x0 - reach, y0 - reach, x1 + reach, y1 + reach)
         if self.raster is None or not self.raster.covers(*need):
             m = 50.0
-            self.raster = SolidRaster.build(self.map_, self.anchor, (need[0] - m, need[1] - m, need[2] + m, need[3] + m),
-                                            g.solid_raster_m, g.solid_margin_m, float(h.ground_band_m[1]))
+            ext = (need[0] - m, need[1] - m, need[2] + m, need[3] + m)
+            self.raster = SolidRaster.build(self.map_, self.anchor, ext, g.solid_raster_m, g.solid_margin_m,
+                                            float(h.ground_band_m[1]))
         return self.raster
 
     def _carve(self, frame: Frame, pieces: list[Piece], boxes, st: dict[str, float]) -> list[Piece]:
