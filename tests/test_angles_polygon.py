@@ -38,6 +38,29 @@ def test_two_piece_intersection():
     assert arc_hull(pieces).contains(0.1) and arc_hull(pieces).contains(np.pi + 0.1)
 
 
+def test_arc_hull_keeps_an_arc_that_ends_past_a_later_one():
+    # [0°, 10°] and [2°, 8°]: the hull is [0°, 10°] (it was [0°, 8°]: the gap was measured from the later
+    # arc's end, not from the union's)
+    hull = arc_hull([Arc(0.0, np.deg2rad(10.0)), Arc(np.deg2rad(2.0), np.deg2rad(6.0))])
+    assert hull.contains(np.deg2rad(9.0)) and hull.contains(0.0)
+    assert abs(hull.width - np.deg2rad(10.0)) < 1e-9
+    # an arc wrapping past 2π covers the first ones beyond their end
+    hull = arc_hull([Arc(np.deg2rad(350.0), np.deg2rad(30.0)), Arc(np.deg2rad(10.0), np.deg2rad(5.0))])
+    assert hull.contains(np.deg2rad(18.0)) and abs(hull.width - np.deg2rad(30.0)) < 1e-9
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(st.floats(-10.0, 10.0), st.floats(0.0, 7.0)), min_size=1, max_size=6))
+def test_arc_hull_contains_every_piece(arcs):
+    pieces = [Arc(lo, w) for lo, w in arcs]
+    hull = arc_hull(pieces)
+    for p in pieces:
+        for f in np.linspace(0.0, 1.0, 11):
+            assert hull.contains(p.lo + f * min(p.width, TWO_PI))
+    if len(pieces) == 1 and pieces[0].width < TWO_PI:
+        assert abs(hull.width - pieces[0].width) < 1e-9
+
+
 def test_disjoint_is_empty():
     assert intersect(Arc.around(0.0, 0.1), Arc.around(1.0, 0.1)) == []
     assert intersect_many([Arc.around(0.0, 0.1), Arc.around(0.15, 0.1), Arc.around(0.3, 0.05)]) == []

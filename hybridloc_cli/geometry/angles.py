@@ -122,26 +122,37 @@ def intersect_many(arcs: list[Arc]) -> list[Arc]:
 
 
 def arc_hull(pieces: list[Arc]) -> Arc:
-    """The shortest single arc containing all pieces (the complement of the largest gap)."""
+    """The shortest single arc containing all pieces (the complement of the largest gap of their union)."""
     if not pieces:
         raise ValueError("arc_hull of nothing")
     if len(pieces) == 1 or any(p.full for p in pieces):
         return pieces[0].normalized() if len(pieces) == 1 else Arc(-np.pi, TWO_PI)
     starts = np.array([np.mod(p.lo, TWO_PI) for p in pieces])
     order = np.argsort(starts)
-    ps = [pieces[i] for i in order]
     starts = starts[order]
-    ends = starts + np.array([p.width for p in ps])
-    # gap after piece i = start of next − end of i (cyclic)
-    nxt = np.roll(starts, -1)
-    nxt[-1] += TWO_PI
-    gaps = nxt - ends
+    ends = starts + np.array([pieces[i].width for i in order])
+    # the union as disjoint intervals on [s0, s0 + 2π) (running end: an arc may lie inside an earlier one)
+    merged: list[list[float]] = []
+    for s, e in zip(starts.tolist(), ends.tolist(), strict=True):
+        if merged and s <= merged[-1][1]:
+            merged[-1][1] = max(merged[-1][1], e)
+        else:
+            merged.append([s, e])
+    # the last interval may reach past 2π onto the first ones
+    while len(merged) > 1 and merged[-1][1] >= merged[0][0] + TWO_PI:
+        merged[-1][1] = max(merged[-1][1], merged[0][1] + TWO_PI)
+        merged.pop(0)
+    if len(merged) == 1:
+        lo, hi = merged[0]
+        return Arc(-np.pi, TWO_PI) if hi - lo >= TWO_PI else Arc(lo, hi - lo).normalized()
+    lo_m = np.array([m[0] for m in merged])
+    hi_m = np.array([m[1] for m in merged])
+    gaps = np.r_[lo_m[1:] - hi_m[:-1], lo_m[0] + TWO_PI - hi_m[-1]]  # gap after interval i
     g = int(np.argmax(gaps))
     if gaps[g] <= 0:
         return Arc(-np.pi, TWO_PI)
-    lo = starts[(g + 1) % len(ps)]
-    width = TWO_PI - gaps[g]
-    return Arc(lo, width).normalized()
+    lo = lo_m[(g + 1) % len(merged)]
+    return Arc(lo, TWO_PI - gaps[g]).normalized()
 
 
 def angular_difference(a, b):
