@@ -21,6 +21,8 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .errors import ResultsError
 from .types import Estimate, Pose2
 
@@ -182,6 +184,18 @@ def read_sets(path: Path):
     missing = [c for c in SETS_COLUMNS[:5] if c not in df.columns]
     if missing:
         raise ResultsError(f"{path}: missing column(s) {', '.join(missing)} (DESIGN §3)")
+    import shapely
+
+    wkt = df["polygon_wkt"].fillna("").to_numpy(str)
+    try:
+        geoms = shapely.from_wkt(wkt)
+    except shapely.errors.GEOSException as exc:
+        raise ResultsError(f"{path}: polygon_wkt is not valid WKT ({exc})") from None
+    kinds = shapely.get_type_id(geoms)
+    bad = np.flatnonzero(kinds != 3)  # 3 = POLYGON
+    if len(bad):
+        raise ResultsError(f"{path}: line {int(bad[0]) + 2}: polygon_wkt must be one POLYGON per row (DESIGN §3)")
+    df["geometry"] = geoms
     return df
 
 

@@ -50,6 +50,10 @@ class GlobalConfig(_Section):
     score_decay: float = Field(
         0.8, ge=0, le=1, description="a piece's score: decay × its previous score + the boxes supporting its matches",
     )
+    retest_every: int = Field(
+        4, ge=1, description="a piece in which no line matched is tested by the pipeline again only every this many "
+        "frames (fresh cells in turn); it is carried untested in between — sound, a test only removes poses",
+    )
     max_pieces: int = Field(
         20000, ge=1, description="refuse (frame status failed) a prior that needs more cells than this",
     )

@@ -49,7 +49,7 @@ import pandas as pd
 import shapely
 
 from ..errors import ResultsError
-from ..results import BASE_COLUMNS, TRUTH_COLUMNS, method_dirs, read_run_json
+from ..results import BASE_COLUMNS, TRUTH_COLUMNS, method_dirs, read_run_json, read_sets
 from ..types import STATUSES, wrap_angle
 
 log = logging.getLogger(__name__)
@@ -218,6 +218,8 @@ class MethodResults:
     path: Path
     table: pd.DataFrame
     stages: tuple[str, ...]
+    #: ``<method>/sets.csv`` (methods yielding several disjoint sets per frame) with a ``geometry`` column, or None
+    sets: pd.DataFrame | None = None
 
 
 @dataclass(frozen=True)
@@ -417,7 +419,8 @@ def load_results(results_dir: Path) -> Results:
     for name in names:
         path = results_dir / name / "estimates.csv"
         table, stages = read_estimates(path)
-        methods[name] = MethodResults(name, path, table, stages)
+        sets_path = results_dir / name / "sets.csv"
+        methods[name] = MethodResults(name, path, table, stages, read_sets(sets_path) if sets_path.exists() else None)
     truth = meta.get("truth")
     if truth is None:
         known = any(m.table["gt_easting_m"].notna().any() for m in methods.values())
@@ -474,6 +477,16 @@ class MethodMetrics:
     #: frames where a tracking method re-initialised its set from the prior (column ``reinit``); None for
     #: methods that do not track a set
     reinit_frames: int | None = None
+    #: methods with several disjoint sets per frame (``sets.csv``), over scored frames: % of frames whose truth
+    #: is in one of the components, mean / largest number of components, % of frames with exactly one, the
+    #: frames from the first scored one until the first frame with one component (None: never), and the frames
+    #: with one component that does not contain the truth
+    components_containment_pct: float | None = None
+    mean_components: float | None = None
+    max_components: int | None = None
+    single_set_pct: float | None = None
+    frames_until_unique: int | None = None
+    wrong_unique_frames: int | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """Flat mapping with DESIGN §5's keys; stage times as ``runtime_<stage>_s``."""
@@ -616,7 +629,8 @@ def _outside_feasible(t: pd.DataFrame, hybrid: pd.DataFrame) -> np.ndarray:
 
 
 def _method_metrics(
-    t: pd.DataFrame, stages: tuple[str, ...], is_set_method: bool, have_hybrid: bool
+    t: pd.DataFrame, stages: tuple[str, ...], is_set_method: bool, have_hybrid: bool,
+    sets_table: pd.DataFrame | None = None,
 ) -> MethodMetrics:
     s = t[t["scored"].to_numpy()]
     truth = bool(s["has_truth"].any()) if len(s) else False
@@ -666,7 +680,43 @@ def _method_metrics(
         max_runtime_s=_stat(np.max, rt),
         runtime_stages_s={st: _stat(np.mean, s[f"t_{st}_s"].to_numpy(float)) for st in stages},
         reinit_frames=_reinit_count(s),
+        **_component_metrics(s, sets_table, truth),
     )
+
+
+def _component_rows(t: pd.DataFrame, sets: pd.DataFrame) -> pd.DataFrame:
+    """Per-frame ``n_components`` and ``in_component`` (truth inside one of them) of the rows of ``t``."""
+    frame = sets["frame"].to_numpy(np.int64)
+    geoms = sets["geometry"].to_numpy(object)
+    idx = pd.Index(t["frame"].to_numpy(np.int64)).get_indexer(frame)
+    ok = idx >= 0
+    gx, gy, gyaw = (t[c].to_numpy(float)[idx[ok]] for c in TRUTH_COLUMNS)
+    inside = np.zeros(len(frame), dtype=bool)
+    if ok.any():
+        inside[ok] = contains_position(geoms[ok], gx, gy) & yaw_in_interval(
+            gyaw, sets["theta_lo_rad"].to_numpy(float)[ok], sets["theta_hi_rad"].to_numpy(float)[ok])
+    n = np.bincount(idx[ok], minlength=len(t))
+    hit = np.bincount(idx[ok], weights=inside[ok].astype(float), minlength=len(t)) > 0
+    return pd.DataFrame({"n_components": n[:len(t)], "in_component": hit[:len(t)]}, index=t.index)
+
+
+def _component_metrics(s: pd.DataFrame, sets: pd.DataFrame | None, truth: bool) -> dict[str, Any]:
+    if sets is None or not len(s):
+        return {}
+    c = _component_rows(s, sets)
+    n = c["n_components"].to_numpy()
+    unique = n == 1
+    first = int(np.argmax(unique)) if unique.any() else None
+    has_truth = s["has_truth"].to_numpy(bool)
+    wrong = unique & has_truth & ~c["in_component"].to_numpy(bool)
+    return {
+        "components_containment_pct": 100.0 * float(c["in_component"].mean()) if truth else None,
+        "mean_components": float(n.mean()),
+        "max_components": int(n.max()),
+        "single_set_pct": 100.0 * float(unique.mean()),
+        "frames_until_unique": first,
+        "wrong_unique_frames": int(wrong.sum()) if truth else None,
+    }
 
 
 def _reinit_count(s: pd.DataFrame) -> int | None:
@@ -706,7 +756,8 @@ def compute_metrics(results: Results) -> Metrics:
         # a set method writes polygons, or says its set came out empty: a hybrid run whose every frame is
         # empty_set has containment 0 %, not "not applicable"
         is_set = bool(t["has_set"].any() or (t["status"] == "empty_set").any())
-        methods[name] = _method_metrics(t, results.methods[name].stages, is_set, have_hybrid)
+        methods[name] = _method_metrics(t, results.methods[name].stages, is_set, have_hybrid,
+                                        results.methods[name].sets)
         locs = _locations(t)
         if locs:
             locations[name] = locs

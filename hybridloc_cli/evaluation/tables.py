@@ -31,13 +31,14 @@ DISPLAY_NAMES = {
     "iamcl": "IAMCL",
     "prior": "Prior",
     "hybrid-track": "Tracked (beyond the paper)",
+    "hybrid-global": "Global (beyond the paper)",
 }
 MISSING = "–"
 
 
 @dataclass(frozen=True)
 class Row:
-    """One table row: a metric key, its label and how to show it (``pct``, ``m``, ``deg``, ``s``, ``count``);
+    """One table row: a metric key, its label and how to show it (``pct``, ``m``, ``deg``, ``s``, ``count``, ``mean``);
     ``se_key`` adds "± SE" from another key."""
 
     key: str
@@ -82,6 +83,16 @@ FRAME_ROWS = (
     Row("reinit_frames", "Re-initialised from the prior (tracking)", "count"),
 )
 
+#: Methods with several disjoint sets per frame (``sets.csv``: ``hybrid-global``).
+COMPONENT_ROWS = (
+    Row("components_containment_pct", "Truth inside one of the sets", "pct"),
+    Row("mean_components", "Sets per frame (mean)", "mean"),
+    Row("max_components", "Sets per frame (largest)", "count"),
+    Row("single_set_pct", "Frames with a single set", "pct"),
+    Row("frames_until_unique", "Frames until a single set", "count"),
+    Row("wrong_unique_frames", "Single set without the truth", "count"),
+)
+
 
 def display_name(method: str) -> str:
     return DISPLAY_NAMES.get(method, method)
@@ -100,7 +111,8 @@ def sections(metrics: Metrics) -> list[tuple[str, tuple[Row, ...]]]:
         ("Accuracy per axis (fusion paper, Fig. 10)", ACCURACY_ROWS),
         ("Time per frame (fusion paper, Table 2)", runtime_rows(metrics)),
         ("Frames", FRAME_ROWS),
-    ]
+    ] + ([("Several disjoint sets (global localization)", COMPONENT_ROWS)]
+         if any(m.mean_components is not None for m in metrics.methods.values()) else [])
 
 
 def title(metrics: Metrics) -> str:
@@ -144,6 +156,8 @@ def format_value(value, unit: str, se=None, style: str = "text") -> str:
     has_se = se is not None and math.isfinite(se)
     if unit == "count":
         return str(int(value))
+    if unit == "mean":  # a mean of counts
+        return f"{value:.2f}"
     if unit == "pct":
         return f"{value:.1f}\\,\\%" if latex else f"{value:.1f} %"
     if unit == "deg":

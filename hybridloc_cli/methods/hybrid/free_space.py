@@ -85,9 +85,7 @@ class SolidRaster:
         sat[1:, 1:] = np.cumsum(np.cumsum(mask, axis=0, dtype=np.int32), axis=1)
         return cls(float(x0), float(y0), float(res), sat)
 
-    def all_solid(self, xmin: np.ndarray, ymin: np.ndarray, xmax: np.ndarray, ymax: np.ndarray) -> np.ndarray:
-        """Whether each box [xmin, xmax] × [ymin, ymax] (anchor frame) lies wholly in solid cells (arrays of one
-        shape; boxes reaching outside the raster are not solid)."""
+    def _counts(self, xmin, ymin, xmax, ymax):
         h, w = self.shape
         i0 = np.floor((xmin - COORD_SLACK - self.x0) / self.res)
         i1 = np.floor((xmax + COORD_SLACK - self.x0) / self.res)
@@ -98,7 +96,17 @@ class SolidRaster:
         j0c, j1c = np.clip(j0, 0, h - 1).astype(np.int64), np.clip(j1, 0, h - 1).astype(np.int64)
         s = self.sat
         count = s[j1c + 1, i1c + 1] - s[j0c, i1c + 1] - s[j1c + 1, i0c] + s[j0c, i0c]
-        return inside & (count == (i1c - i0c + 1) * (j1c - j0c + 1))
+        return count, (i1c - i0c + 1) * (j1c - j0c + 1), inside
+
+    def any_solid(self, xmin: np.ndarray, ymin: np.ndarray, xmax: np.ndarray, ymax: np.ndarray) -> np.ndarray:
+        """Whether each box touches a solid cell (its part inside the raster)."""
+        return self._counts(xmin, ymin, xmax, ymax)[0] > 0
+
+    def all_solid(self, xmin: np.ndarray, ymin: np.ndarray, xmax: np.ndarray, ymax: np.ndarray) -> np.ndarray:
+        """Whether each box [xmin, xmax] × [ymin, ymax] (anchor frame) lies wholly in solid cells (arrays of one
+        shape; boxes reaching outside the raster are not solid)."""
+        count, cells, inside = self._counts(xmin, ymin, xmax, ymax)
+        return inside & (count == cells)
 
 
 def cos_sin_bounds(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -156,26 +164,58 @@ def ray_samples(boxes: Boxes2D, sectors: int, fractions: tuple[float, ...]) -> R
     return RaySamples(np.concatenate(s_lo), np.concatenate(s_hi), np.tile(plo[first], n), np.tile(phi[first], n))
 
 
-def prune_boxes(raster: SolidRaster, samples: RaySamples, x0: np.ndarray, y0: np.ndarray, x1: np.ndarray,
-                y1: np.ndarray, t0: np.ndarray, t1: np.ndarray, min_hits: int, chunk: int = 2048) -> np.ndarray:
-    """(B,) True for the pose boxes [x0, x1] × [y0, y1] × [t0, t1] (anchor frame, rad) that are inconsistent
-    with free space: the sensor box wholly solid, or ≥ ``min_hits`` samples wholly solid for every pose."""
-    bad = raster.all_solid(x0, y0, x1, y1)
-    if len(samples) == 0:
+def _world_boxes(samples: RaySamples, j: np.ndarray, x0, y0, x1, y1, trig):
+    """World bounding boxes of samples ``j`` seen from the pose boxes (arrays of one shape); ``trig``: the
+    (cos_min, cos_max, sin_min, sin_max) of their angle intervals."""
+    cmin, cmax, smin, smax = trig
+    sl, sh = samples.s_lo[j], samples.s_hi[j]
+    return (x0 + np.minimum(sl * cmin, sh * cmin) - COORD_SLACK, y0 + np.minimum(sl * smin, sh * smin) - COORD_SLACK,
+            x1 + np.maximum(sl * cmax, sh * cmax) + COORD_SLACK, y1 + np.maximum(sl * smax, sh * smax) + COORD_SLACK)
+
+
+def prune_boxes(raster: SolidRaster, samples: RaySamples, boxes: np.ndarray, parents: np.ndarray,
+                parent_of: np.ndarray, min_hits: int, max_pairs: int = 1 << 21) -> np.ndarray:
+    """(B,) True for the pose boxes (rows ``x0, y0, x1, y1, t0, t1``: anchor frame, rad) that are inconsistent
+    with free space: the sensor box wholly solid, or ≥ ``min_hits`` samples wholly solid for every pose.
+
+    ``parents`` (P, 6) are boxes containing them (``parent_of``: (B,) row of each box's parent): a sample
+    whose world box seen from the parent touches no solid cell cannot be wholly solid from any of its
+    children, so only the other (parent, sample) pairs are evaluated for the children."""
+    bad = raster.all_solid(boxes[:, 0], boxes[:, 1], boxes[:, 2], boxes[:, 3])
+    if len(samples) == 0 or len(boxes) == 0:
         return bad
-    out = bad.copy()
-    for a in range(0, len(x0), chunk):
-        b = slice(a, min(a + chunk, len(x0)))
-        if out[b].all():
-            continue
-        lo = samples.phi_lo[None, :] + t0[b, None]
-        hi = samples.phi_hi[None, :] + t1[b, None]
-        cmin, cmax, smin, smax = cos_sin_bounds(lo, hi)
-        sl, sh = samples.s_lo[None, :], samples.s_hi[None, :]
-        wx0 = x0[b, None] + np.minimum(sl * cmin, sh * cmin) - COORD_SLACK
-        wx1 = x1[b, None] + np.maximum(sl * cmax, sh * cmax) + COORD_SLACK
-        wy0 = y0[b, None] + np.minimum(sl * smin, sh * smin) - COORD_SLACK
-        wy1 = y1[b, None] + np.maximum(sl * smax, sh * smax) + COORD_SLACK
-        hits = raster.all_solid(wx0, wy0, wx1, wy1).sum(axis=1)
-        out[b] |= hits >= min_hits
-    return out
+    jj = np.arange(len(samples))
+    # relevance per parent: the sample's world box from the parent reaches a solid cell
+    rel = np.zeros((len(parents), len(samples)), dtype=bool)
+    step = max(1, max_pairs // len(samples))
+    for a in range(0, len(parents), step):
+        P = parents[a:a + step, :, None]
+        trig = cos_sin_bounds(samples.phi_lo[None, :] + P[:, 4], samples.phi_hi[None, :] + P[:, 5])
+        w = _world_boxes(samples, jj[None, :], P[:, 0], P[:, 1], P[:, 2], P[:, 3], trig)
+        rel[a:a + step] = raster.any_solid(*w)
+    # the boxes' yaw intervals repeat (cells share their arcs): cos / sin bounds once per (interval, sample)
+    tu, tinv = np.unique(boxes[:, 4:6], axis=0, return_inverse=True)
+    tinv = tinv.ravel()
+    table = cos_sin_bounds(samples.phi_lo[None, :] + tu[:, :1], samples.phi_hi[None, :] + tu[:, 1:])
+    per_parent = rel.sum(axis=1)
+    pj = np.nonzero(rel)[1]  # relevant samples, grouped by parent (row-major)
+    start = np.concatenate([[0], np.cumsum(per_parent)[:-1]])
+    n_pairs = per_parent[parent_of]
+    hits = np.zeros(len(boxes))
+    todo = np.flatnonzero((n_pairs >= min_hits) & ~bad)
+    ends = np.cumsum(n_pairs[todo])
+    a = 0
+    while a < len(todo):  # chunks of at most max_pairs (box, sample) pairs
+        base = ends[a - 1] if a else 0
+        b = max(a + 1, int(np.searchsorted(ends, base + max_pairs, side="right")))
+        idx = todo[a:b]
+        cnt = n_pairs[idx]
+        bi = np.repeat(idx, cnt)
+        off = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        j = pj[np.repeat(start[parent_of[idx]], cnt) + off]
+        u = tinv[bi]
+        w = _world_boxes(samples, j, boxes[bi, 0], boxes[bi, 1], boxes[bi, 2], boxes[bi, 3],
+                         tuple(t[u, j] for t in table))
+        hits += np.bincount(bi, weights=raster.all_solid(*w), minlength=len(boxes))
+        a = b
+    return bad | (hits >= min_hits)

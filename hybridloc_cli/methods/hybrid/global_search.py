@@ -78,6 +78,7 @@ class Piece:
     arc: Arc
     score: float = 0.0
     measured: bool = False  # contracted by a measurement at some frame
+    wait: int = 0  # frames until the pipeline tests it again (pieces without matched lines are tested in turn)
     fs: FeasibleSet | None = field(default=None, repr=False)  # this frame's pipeline result when ``ok``
 
     def extent(self) -> np.ndarray:
@@ -118,6 +119,11 @@ def prior_cells(prior: Prior, anchor: np.ndarray, cell_m: float, cell_rad: float
             poly = box_vertices(ex[i], ey[j], ex[i + 1], ey[j + 1])
             cells.extend(Piece(poly, a) for a in arcs)
     return cells
+
+
+def stagger(pieces: list[Piece], every: int) -> list[Piece]:
+    """Spread the first pipeline test of fresh cells over ``every`` frames (cell k waits k mod every)."""
+    return [replace(p, wait=k % every) for k, p in enumerate(pieces)]
 
 
 def split_piece(piece: Piece, max_side: float, max_width: float) -> list[Piece]:
@@ -170,7 +176,8 @@ def merge_pieces(pieces: list[Piece], cell_m: float, cell_rad: float, max_side: 
         arc = arc_hull([pieces[i].arc for i in idx])
         if np.max(ghi - glo) <= max_side and min(arc.width, TWO_PI) <= max_width:
             poly = convex_hull(np.concatenate([pieces[i].poly for i in idx]))
-            out.append(Piece(poly, arc, max(pieces[i].score for i in idx), any(pieces[i].measured for i in idx)))
+            out.append(Piece(poly, arc, max(pieces[i].score for i in idx), any(pieces[i].measured for i in idx),
+                             min(pieces[i].wait for i in idx)))
         else:
             out.extend(pieces[i] for i in idx)
     return out
@@ -185,8 +192,8 @@ def carve(pieces: list[Piece], raster: SolidRaster, samples: RaySamples, sub_m: 
     input that the test could not exclude."""
     from scipy import ndimage
 
-    grids, parts = [], []
-    for p in pieces:
+    grids, parts, parents, parent_of = [], [], [], []
+    for k, p in enumerate(pieces):
         lo, hi = p.poly.min(axis=0), p.poly.max(axis=0)
         nx = max(1, math.ceil((hi[0] - lo[0]) / sub_m - 1e-9))
         ny = max(1, math.ceil((hi[1] - lo[1]) / sub_m - 1e-9))
@@ -199,10 +206,12 @@ def carve(pieces: list[Piece], raster: SolidRaster, samples: RaySamples, sub_m: 
         grids.append((p, ex, ey, et, (nx, ny, nt)))
         parts.append(np.stack([ex[I.ravel()], ey[J.ravel()], ex[I.ravel() + 1], ey[J.ravel() + 1],
                                et[K.ravel()] - ANGLE_SLACK, et[K.ravel() + 1] + ANGLE_SLACK], axis=1))
+        parents.append([lo[0], lo[1], hi[0], hi[1], et[0] - ANGLE_SLACK, et[-1] + ANGLE_SLACK])
+        parent_of.append(np.full(len(parts[-1]), k))
     if not parts:
         return []
     allb = np.concatenate(parts)
-    bad = prune_boxes(raster, samples, *allb.T, min_hits=min_hits)
+    bad = prune_boxes(raster, samples, allb, np.array(parents), np.concatenate(parent_of), min_hits)
     out: list[Piece] = []
     start = 0
     for (p, ex, ey, et, shape), part in zip(grids, parts, strict=True):
@@ -231,7 +240,7 @@ def carve(pieces: list[Piece], raster: SolidRaster, samples: RaySamples, sub_m: 
             t_lo, t_hi = et[kk.min()], et[kk.max() + 1]
             arc = p.arc if (kk.min() == 0 and kk.max() == shape[2] - 1) else Arc(
                 t_lo - ANGLE_SLACK, t_hi - t_lo + 2 * ANGLE_SLACK)
-            out.append(Piece(poly, arc, p.score, p.measured))
+            out.append(Piece(poly, arc, p.score, p.measured, p.wait))
     return out
 
 
@@ -347,7 +356,7 @@ class HybridGlobalLocalizer(_IntervalMethod):
             if not len(poly):
                 continue
             for a in intersect(Arc(lo, width), parc):
-                out.append(Piece(poly, a, p.score, p.measured))
+                out.append(Piece(poly, a, p.score, p.measured, max(p.wait - 1, 0)))
         g = self.gcfg
         side, wmax = g.split_factor * g.cell_m, g.split_factor * self.cell_rad
         out = merge_pieces(out, g.cell_m, self.cell_rad, side, wmax)
@@ -386,7 +395,11 @@ class HybridGlobalLocalizer(_IntervalMethod):
         shift = np.array([frame.prior.x, frame.prior.y]) - self.anchor
         decay = self.gcfg.score_decay
         kept = []
+        every = self.gcfg.retest_every
         for p in pieces:
+            if p.wait > 0:  # not its turn: carried untested (a test could only shrink it)
+                kept.append(Piece(p.poly, p.arc, decay * p.score, p.measured, p.wait))
+                continue
             fs = self.pipeline.feasible_set(frame, init=(p.poly - shift, p.arc), boxes=boxes)
             for k, v in fs.stages.items():
                 if k != "boxes":
@@ -396,9 +409,9 @@ class HybridGlobalLocalizer(_IntervalMethod):
             if fs.status == "ok":
                 support = float(sum(len(m.line.support) for m in fs.matches))
                 kept.append(Piece(fs.polygon + (fs.origin - self.anchor), fs.theta, decay * p.score + support, True,
-                                  fs))
-            else:
-                kept.append(Piece(p.poly, p.arc, decay * p.score, p.measured))
+                                  fs=fs))
+            else:  # no line matched: nothing learnt here; tested again in ``retest_every`` frames
+                kept.append(Piece(p.poly, p.arc, decay * p.score, p.measured, every - 1))
         return kept
 
     # ------------------------------------------------------------------------------------------ frame
@@ -423,7 +436,7 @@ class HybridGlobalLocalizer(_IntervalMethod):
         pieces = self._measure(frame, carried, boxes, st) if carried else []
         if not pieces:  # first frame, no odometry, or every carried piece died (then: re-initialise)
             reinit = int(carried is not None)
-            pieces = self._measure(frame, self._cells(prior), boxes, st)
+            pieces = self._measure(frame, stagger(self._cells(prior), self.gcfg.retest_every), boxes, st)
         t2 = time.perf_counter()
         self.pieces = pieces or None
         comps = components_of(pieces)
