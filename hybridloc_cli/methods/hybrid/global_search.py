@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -62,6 +63,7 @@ from ...types import Estimate, Frame, PoseSet, Prior
 from ..base import MethodContext
 from ..prior import prior_estimate
 from .bounded_lm import bounded_lm
+from .completeness import strong_lines, unexplained
 from .free_space import RaySamples, SolidRaster, prune_boxes, ray_samples
 from .localizer import STAGES, FeasibleSet, _IntervalMethod, _lm_options
 
@@ -183,13 +185,15 @@ def merge_pieces(pieces: list[Piece], cell_m: float, cell_rad: float, max_side: 
     return out
 
 
-def carve(pieces: list[Piece], raster: SolidRaster, samples: RaySamples, sub_m: float, sub_rad: float,
-          min_hits: int) -> list[Piece]:
+def carve(pieces: list[Piece], raster: SolidRaster | None, samples: RaySamples | None, sub_m: float, sub_rad: float,
+          min_hits: int, walls: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None
+          ) -> list[Piece]:
     """The free-space test (SIVIA's "outside" test at one level): each piece's bounding box × arc is cut into
     sub-boxes of at most ``sub_m`` × ``sub_rad``; sub-boxes outside the polygon or inconsistent with free space
     (:func:`free_space.prune_boxes`) are removed; every connected group of the rest becomes a piece (the
     polygon clipped to the group's bounding box × the group's arc), so the pieces cover every pose of the
-    input that the test could not exclude."""
+    input that the test could not exclude. ``walls(boxes, parents, parent_of)``: a further test giving True
+    for the sub-boxes to remove (the long-wall test, :func:`completeness.unexplained`)."""
     from scipy import ndimage
 
     grids, parts, parents, parent_of = [], [], [], []
@@ -211,7 +215,17 @@ def carve(pieces: list[Piece], raster: SolidRaster, samples: RaySamples, sub_m: 
     if not parts:
         return []
     allb = np.concatenate(parts)
-    bad = prune_boxes(raster, samples, allb, np.array(parents), np.concatenate(parent_of), min_hits)
+    parents_a, parent_of_a = np.array(parents), np.concatenate(parent_of)
+    bad = np.zeros(len(allb), dtype=bool)
+    if raster is not None:
+        bad = prune_boxes(raster, samples, allb, parents_a, parent_of_a, min_hits)
+    if walls is not None:
+        keep = np.flatnonzero(~bad)
+        if len(keep):
+            used = np.unique(parent_of_a[keep])
+            remap = np.full(len(parents_a), -1)
+            remap[used] = np.arange(len(used))
+            bad[keep] |= walls(allb[keep], parents_a[used], remap[parent_of_a[keep]])
     out: list[Piece] = []
     start = 0
     for (p, ex, ey, et, shape), part in zip(grids, parts, strict=True):
@@ -379,10 +393,26 @@ class HybridGlobalLocalizer(_IntervalMethod):
     def _carve(self, frame: Frame, pieces: list[Piece], boxes, st: dict[str, float]) -> list[Piece]:
         t0 = time.perf_counter()
         g = self.gcfg
-        if g.solid_buildings and pieces:
-            samples = ray_samples(boxes, g.ray_sectors, tuple(g.ray_fractions))
-            pieces = carve(pieces, self._solid(frame.prior), samples, g.sub_cell_m, float(np.deg2rad(g.sub_cell_deg)),
-                           g.min_solid_hits)
+        if (g.solid_buildings or g.mapped_walls) and pieces:
+            samples = ray_samples(boxes, g.ray_sectors, tuple(g.ray_fractions)) if g.solid_buildings else None
+            raster = self._solid(frame.prior) if g.solid_buildings else None
+            walls = None
+            if g.mapped_walls:
+                lines = strong_lines(boxes, g.wall_min_support, g.wall_min_span_m)
+                fac = self.map_.facades
+                reach = self.ctx.config.hybrid.max_range_m + 2 * g.cell_m
+                x0, y0, x1, y1 = prior_box(frame.prior, self.anchor)
+                near = self.map_.facades_near(x0 - reach + self.anchor[0], y0 - reach + self.anchor[1],
+                                              x1 + reach + self.anchor[0], y1 + reach + self.anchor[1])
+                sub = fac.subset(near)
+
+                def walls(bx, par, par_of):
+                    return unexplained(lines, sub, bx, par, par_of, self.anchor, g.wall_tol_m,
+                                       g.wall_tol_deg) >= g.max_unexplained
+
+                self._lines = len(lines)
+            pieces = carve(pieces, raster, samples, g.sub_cell_m, float(np.deg2rad(g.sub_cell_deg)),
+                           g.min_solid_hits, walls)
             side, wmax = g.split_factor * g.cell_m, g.split_factor * self.cell_rad
             pieces = merge_pieces(pieces, g.cell_m, self.cell_rad, side, wmax)
         st["free_space"] = st.get("free_space", 0.0) + time.perf_counter() - t0
