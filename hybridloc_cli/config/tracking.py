@@ -75,11 +75,11 @@ class GlobalConfig(_Section):
         True, description="long walls in the scan are mapped: a sub-box is removed when at least max_unexplained "
         "long straight runs of returns have no published facade near them for any of its poses",
     )
-    wall_min_support: int = Field(100, ge=10, description="boxes of a long run (mapped_walls)")
-    wall_min_span_m: float = Field(10.0, gt=0, description="length of a long run (m; mapped_walls)")
+    wall_min_support: int = Field(50, ge=10, description="boxes of a long run (mapped_walls)")
+    wall_min_span_m: float = Field(6.0, gt=0, description="length of a long run (m; mapped_walls)")
     wall_tol_m: float = Field(1.0, ge=0, description="added to √2 × the map position bound around a run's point (m)")
-    wall_tol_deg: float = Field(5.0, ge=0, description="added to the map angle bound for a run's direction (deg)")
-    max_unexplained: int = Field(2, ge=1, description="runs without a facade that remove a sub-box (mapped_walls)")
+    wall_tol_deg: float = Field(6.0, ge=0, description="added to the map angle bound for a run's direction (deg)")
+    max_unexplained: int = Field(1, ge=1, description="runs without a facade that remove a sub-box (mapped_walls)")
     min_solid_hits: int = Field(
         2, ge=1, description="a sub-box is removed when at least this many sample points are inside a building "
         "for all its poses (1 would trust every single return)",
