@@ -437,7 +437,7 @@ class HybridGlobalLocalizer(_IntervalMethod):
             if fs.status == "empty_set":
                 continue
             if fs.status == "ok":
-                support = float(sum(len(m.line.support) for m in fs.matches))
+                support = float(sum(np.log1p(len(m.line.support)) for m in fs.matches))
                 kept.append(Piece(fs.polygon + (fs.origin - self.anchor), fs.theta, decay * p.score + support, True,
                                   fs=fs))
             else:  # no line matched: nothing learnt here; tested again in ``retest_every`` frames
