@@ -38,7 +38,7 @@ TARGETS = {"components_containment_pct": (">=", 99.0), "single_set_pct": (">", 5
 
 
 def _hl(*args: str) -> None:
-    subprocess.run([sys.executable, "-m", "hybridloc_cli", "-q", *args], check=True)
+    subprocess.run([sys.executable, "-m", "hybridloc_cli", "-q", *args], check=True, stdout=subprocess.DEVNULL)
 
 
 def widen_priors(scenario: Path, radius_m: float) -> None:

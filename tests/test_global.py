@@ -233,7 +233,7 @@ def test_over_a_drive_the_truth_stays_in_a_component_and_pieces_die(seed):
         assert sum(_in_some(est, f.truth)) >= 1, f"frame {f.index}: the truth left every component"
         assert est.extra["reinit"] == 0
         pieces.append(est.extra["pieces"])
-    assert pieces[-1] < pieces[0]
+    assert pieces[0] < 9 * 18 and pieces[-1] <= pieces[0]  # cells were removed, and carrying adds none
 
 
 def _twin_of(poly: np.ndarray, arc: Arc, pieces) -> float:
@@ -251,8 +251,7 @@ def _twin_of(poly: np.ndarray, arc: Arc, pieces) -> float:
 def test_a_point_symmetric_world_gives_point_symmetric_components():
     """Buildings and their copies turned by π about the sensor: the poses (0, 0, ψ) and (0, 0, ψ + π) see the
     same scan, so every piece and every component has a twin turned by π (polygon about the origin, arc + π).
-    With the prior centred on the origin the cells are symmetric too; every cell is tested in the first frame
-    (``retest_every`` = 1), otherwise the testing order would break the symmetry."""
+    With the prior centred on the origin the cells are symmetric too."""
     rng = np.random.default_rng(8)
     polys = [box(9, -5, 19, 3), affinity.rotate(box(-6, 12, 8, 20), 20, origin=(1, 16)), box(-20, -2, -12, 9)]
     polys += [affinity.rotate(p, 180, origin=(0, 0)) for p in polys]
@@ -262,9 +261,7 @@ def test_a_point_symmetric_world_gives_point_symmetric_components():
     bmap = building_map([affinity.translate(p, *ORIGIN) for p in polys], 0.5, np.deg2rad(2.0))
     truth = Pose2(ORIGIN[0], ORIGIN[1], yaw)
     frame = Frame(0, 0.0, Scan(pts, 0.0), prior=Prior(0, 0.0, ORIGIN[0], ORIGIN[1], 0.0, 10.0, np.pi), truth=truth)
-    cfg = RunConfig()
-    cfg.hybrid_global.retest_every = 1
-    loc = METHODS["hybrid-global"](_ctx(bmap, cfg), np.random.default_rng(0))
+    loc = METHODS["hybrid-global"](_ctx(bmap), np.random.default_rng(0))
     est = loc.process(frame)
     twin = Pose2(ORIGIN[0], ORIGIN[1], yaw - np.pi)
     assert any(_in_some(est, truth)) and any(_in_some(est, twin))
@@ -318,7 +315,9 @@ def test_sets_writer_round_trip_and_resume(tmp_path):
     # resuming after frame 0 only: the rows of frame 1 go (its estimates row was never written)
     SetsWriter(path, finished={0}).close()
     assert list(read_sets(path)["frame"]) == [0, 0]
-    path.write_text(path.read_text().replace("POLYGON ((0 0", "LINESTRING ((0 0", 1))
+    df = pd.read_csv(path)
+    df.loc[1, "polygon_wkt"] = "LINESTRING (0 0, 1 1)"
+    df.to_csv(path, index=False)
     with pytest.raises(Exception, match="POLYGON"):
         read_sets(path)
 

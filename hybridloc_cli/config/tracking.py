@@ -52,7 +52,7 @@ class GlobalConfig(_Section):
     )
     retest_every: int = Field(
         4, ge=1, description="a piece in which no line matched is tested by the pipeline again only every this many "
-        "frames (fresh cells in turn); it is carried untested in between — sound, a test only removes poses",
+        "frames; it is carried untested in between — sound, a test only removes poses",
     )
     max_pieces: int = Field(
         20000, ge=1, description="refuse (frame status failed) a prior that needs more cells than this",

@@ -123,10 +123,6 @@ def prior_cells(prior: Prior, anchor: np.ndarray, cell_m: float, cell_rad: float
     return cells
 
 
-def stagger(pieces: list[Piece], every: int) -> list[Piece]:
-    """Spread the first pipeline test of fresh cells over ``every`` frames (cell k waits k mod every)."""
-    return [replace(p, wait=k % every) for k, p in enumerate(pieces)]
-
 
 def split_piece(piece: Piece, max_side: float, max_width: float) -> list[Piece]:
     """Bisect a piece (the polygon across its wider bounding-box side at the middle, or the arc in two halves
@@ -332,8 +328,8 @@ class HybridGlobalLocalizer(_IntervalMethod):
     stages = GLOBAL_STAGES
     stateful = True
     writes_sets = True
-    extra_columns = ("components", "pieces", "measured_pieces", "reinit", "matches", "score", "lm_iterations",
-                     "lm_cost")
+    extra_columns = ("components", "pieces", "measured_pieces", "reinit", "matches", "score", "long_runs",
+                     "lm_iterations", "lm_cost")
 
     def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
         super().__init__(ctx, rng)
@@ -397,20 +393,20 @@ class HybridGlobalLocalizer(_IntervalMethod):
             samples = ray_samples(boxes, g.ray_sectors, tuple(g.ray_fractions)) if g.solid_buildings else None
             raster = self._solid(frame.prior) if g.solid_buildings else None
             walls = None
-            if g.mapped_walls:
+            fac = self.map_.facades
+            reach = self.ctx.config.hybrid.max_range_m + 2 * g.cell_m
+            x0, y0, x1, y1 = prior_box(frame.prior, self.anchor)
+            near = self.map_.facades_near(x0 - reach + self.anchor[0], y0 - reach + self.anchor[1],
+                                          x1 + reach + self.anchor[0], y1 + reach + self.anchor[1])
+            if g.mapped_walls and len(near):  # (a map without facades here does not cover the area: no test)
                 lines = strong_lines(boxes, g.wall_min_support, g.wall_min_span_m)
-                fac = self.map_.facades
-                reach = self.ctx.config.hybrid.max_range_m + 2 * g.cell_m
-                x0, y0, x1, y1 = prior_box(frame.prior, self.anchor)
-                near = self.map_.facades_near(x0 - reach + self.anchor[0], y0 - reach + self.anchor[1],
-                                              x1 + reach + self.anchor[0], y1 + reach + self.anchor[1])
                 sub = fac.subset(near)
 
                 def walls(bx, par, par_of):
                     return unexplained(lines, sub, bx, par, par_of, self.anchor, g.wall_tol_m,
                                        g.wall_tol_deg) >= g.max_unexplained
 
-                self._lines = len(lines)
+                self._runs = len(lines)
             pieces = carve(pieces, raster, samples, g.sub_cell_m, float(np.deg2rad(g.sub_cell_deg)),
                            g.min_solid_hits, walls)
             side, wmax = g.split_factor * g.cell_m, g.split_factor * self.cell_rad
@@ -463,17 +459,18 @@ class HybridGlobalLocalizer(_IntervalMethod):
         boxes = self.pipeline.frame_boxes(frame)
         st["boxes"] = time.perf_counter() - t1
         reinit = 0
+        self._runs = 0
         pieces = self._measure(frame, carried, boxes, st) if carried else []
         if not pieces:  # first frame, no odometry, or every carried piece died (then: re-initialise)
             reinit = int(carried is not None)
-            pieces = self._measure(frame, stagger(self._cells(prior), self.gcfg.retest_every), boxes, st)
+            pieces = self._measure(frame, self._cells(prior), boxes, st)
         t2 = time.perf_counter()
         self.pieces = pieces or None
         comps = components_of(pieces)
         st["components"] = time.perf_counter() - t2
         extra = {"components": len(comps), "pieces": len(pieces),
                  "measured_pieces": sum(p.measured for p in pieces), "reinit": reinit, "matches": 0,
-                 "score": float("nan"), "lm_iterations": 0, "lm_cost": float("nan")}
+                 "score": float("nan"), "long_runs": self._runs, "lm_iterations": 0, "lm_cost": float("nan")}
         for s in GLOBAL_STAGES[:-1]:
             st.setdefault(s, 0.0)
         if not pieces:
