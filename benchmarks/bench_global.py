@@ -37,6 +37,15 @@ TARGETS = {"components_containment_pct": (">=", 99.0), "single_set_pct": (">", 5
            "rmse_translation_m": ("<=", 1.5), "median_runtime_s": ("<=", 2.0)}
 
 
+def markdown(rows: list[dict]) -> str:
+    """A markdown table of rows of one set of keys (numbers to 3 significant digits)."""
+    keys = list(rows[0])
+    fmt = lambda v: f"{v:.3g}" if isinstance(v, float) else ("–" if v is None else str(v))  # noqa: E731
+    lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+    lines += ["| " + " | ".join(fmt(r[k]) for k in keys) + " |" for r in rows]
+    return "\n".join(lines)
+
+
 def _hl(*args: str) -> None:
     subprocess.run([sys.executable, "-m", "hybridloc_cli", "-q", *args], check=True, stdout=subprocess.DEVNULL)
 
@@ -69,6 +78,38 @@ def drive(out: Path, name: str, seed: int, frames: int, radius: float, offset: f
     return {"map": name, "seed": seed, **{k: m.get(k) for k in KEYS}}
 
 
+def scaling(scenario: Path, radii: list[float], frames: int = 1) -> list[dict]:
+    """Cost of the first ``frames`` frames against the prior radius (the same drive, the priors' radius
+    replaced): cells, pieces left after the free-space and long-wall tests, pipeline time, total time."""
+    import time
+    from dataclasses import replace
+
+    import numpy as np
+
+    from hybridloc_cli.evaluation.runner import config_for_run, prepare
+    from hybridloc_cli.methods import METHODS
+
+    _, cfg = config_for_run(scenario, None, {})
+    inputs = prepare(scenario, cfg, methods=["hybrid-global"])
+    data = [inputs.dataset[i] for i in range(frames)]
+    out = []
+    for r in radii:
+        loc = METHODS["hybrid-global"](inputs.context, np.random.default_rng(0))
+        t0 = time.process_time()
+        w0 = time.perf_counter()
+        ests = [loc.process(replace(f, prior=replace(f.prior, pos_radius_m=r))) for f in data]
+        cpu, wall = time.process_time() - t0, time.perf_counter() - w0
+        e = ests[0]
+        g = cfg.hybrid_global
+        cells = int(np.ceil(2 * r / g.cell_m - 1e-9)) ** 2 * int(round(360 / g.cell_deg))
+        pipe = sum(e.stages.get(k, 0.0) for k in ("select", "hough", "orientation", "polygon"))
+        out.append({"radius_m": r, "area_m2": (2 * r) ** 2, "cells": cells, "pieces_after_frame0": e.extra["pieces"],
+                    "free_space_s": e.stages["free_space"], "pipeline_s": pipe, "wall_s": wall, "cpu_s": cpu,
+                    "truth_in_a_set": any(c.contains(data[0].truth.x, data[0].truth.y, data[0].truth.yaw)
+                                          for c in e.components)})
+    return out
+
+
 def _met(value, op: str, bound: float) -> bool:
     return value is not None and {"<=": value <= bound, ">=": value >= bound, ">": value > bound}[op]
 
@@ -81,11 +122,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=120)
     ap.add_argument("--radius", type=float, default=50.0, help="prior radius (m)")
     ap.add_argument("--offset", type=float, default=40.0, help="largest true offset of the prior centre (m)")
+    ap.add_argument("--scaling", nargs="*", type=float, default=None,
+                    help="instead: time the first frame of the first drive for these prior radii (m)")
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
+    if a.scaling is not None:
+        drive(a.out, a.maps[0], a.seeds[0], a.frames, a.radius, a.offset)
+        rows = scaling(a.out / f"{a.maps[0]}_s{a.seeds[0]}", a.scaling or [12.5, 25.0, 50.0, 100.0])
+        print(markdown(rows))
+        (a.out / "bench_global_scaling.json").write_text(json.dumps(rows, indent=2))
+        return 0
     rows = [drive(a.out, name, seed, a.frames, a.radius, a.offset) for name in a.maps for seed in a.seeds]
     table = pd.DataFrame(rows)
-    print(table.to_markdown(index=False, floatfmt=".3g"))
+    print(markdown(rows))
     summary = {}
     for key, (op, bound) in TARGETS.items():
         vals = table[key].astype(float)
