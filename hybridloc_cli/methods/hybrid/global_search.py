@@ -70,6 +70,8 @@ from .localizer import STAGES, FeasibleSet, _IntervalMethod, _lm_options
 GLOBAL_STAGES = ("propagate", "boxes", "free_space", *STAGES[1:-1], "components", "optimize")
 #: positions closer than this (m) count as touching when pieces are connected into components
 TOUCH_M = 1e-6
+#: a point within this distance of its facade line at the fitted pose counts for the piece's evidence (m)
+INLIER_M = 0.3
 
 
 @dataclass
@@ -82,6 +84,7 @@ class Piece:
     measured: bool = False  # contracted by a measurement at some frame
     wait: int = 0  # frames until the pipeline tests it again (pieces without matched lines are tested in turn)
     fs: FeasibleSet | None = field(default=None, repr=False)  # this frame's pipeline result when ``ok``
+    fit: tuple | None = None  # this frame's bounded LM in the piece: (x, y, yaw) anchor frame, iterations, cost
 
     def extent(self) -> np.ndarray:
         return self.poly.max(axis=0) - self.poly.min(axis=0)
@@ -433,9 +436,9 @@ class HybridGlobalLocalizer(_IntervalMethod):
             if fs.status == "empty_set":
                 continue
             if fs.status == "ok":
-                support = float(sum(np.log1p(len(m.line.support)) for m in fs.matches))
-                kept.append(Piece(fs.polygon + (fs.origin - self.anchor), fs.theta, decay * p.score + support, True,
-                                  fs=fs))
+                fit, evidence = self._fit(fs, frame)
+                kept.append(Piece(fs.polygon + (fs.origin - self.anchor), fs.theta, decay * p.score + evidence, True,
+                                  fs=fs, fit=fit))
             else:  # no line matched: nothing learnt here; tested again in ``retest_every`` frames
                 kept.append(Piece(p.poly, p.arc, decay * p.score, p.measured, every - 1))
         return kept
@@ -499,6 +502,25 @@ class HybridGlobalLocalizer(_IntervalMethod):
         a = c.arc.normalized()
         return PoseSet(Polygon(c.poly + self.anchor), a.lo, a.hi, c.score)
 
+    def _fit(self, fs: FeasibleSet, frame: Frame) -> tuple[tuple, float]:
+        """The bounded LM of ``hybrid`` inside a piece's contracted set, and the piece's evidence in this frame:
+        Σ over its matched facades of log(1 + the points within ``INLIER_M`` of that facade at the fit), so
+        that more matched facades count more than more points, and a fit that leaves points off their facade
+        counts less. Returns ((x, y, yaw) in the anchor frame, iterations, cost), evidence."""
+        th = fs.theta.to_interval_near(frame.prior.yaw)
+        c = polygon_centroid(fs.polygon)
+        p0 = np.array([c[0], c[1], float(th.mid)])
+        h = self.ctx.config.hybrid
+        pb = self.pipeline.problem(fs, p0)
+        res = bounded_lm(pb, p0, halfplanes_of_polygon(fs.polygon), float(th.lo), float(th.hi),
+                         max_iterations=h.lm_max_iterations, **_lm_options(h))
+        r = np.abs(pb.residuals(res.p))
+        _, group = np.unique(np.round(np.c_[pb.normals, pb.offsets], 9), axis=0, return_inverse=True)
+        inliers = np.bincount(group.ravel(), weights=(r <= INLIER_M).astype(float))
+        o = fs.origin - self.anchor
+        pose = (float(res.p[0] + o[0]), float(res.p[1] + o[1]), float(res.p[2]))
+        return (pose, res.iterations, res.cost), float(np.sum(np.log1p(inliers)))
+
     def _estimate(self, comp: Component, pieces: list[Piece], frame: Frame) -> tuple[tuple, Piece]:
         """(x, y, yaw, LM iterations, LM cost) in the anchor frame and the piece it came from: the bounded LM
         of ``hybrid`` in the component's best piece measured in this frame, else that piece's centre."""
@@ -506,15 +528,8 @@ class HybridGlobalLocalizer(_IntervalMethod):
         now = [p for p in members if p.fs is not None]
         piece = max(now or members, key=lambda p: p.score)
         th = piece.arc.to_interval_near(frame.prior.yaw)
-        if piece.fs is None:
+        if piece.fit is None:
             c = polygon_centroid(piece.poly)
             return (c[0], c[1], float(th.mid), 0, float("nan")), piece
-        fs = piece.fs
-        th = fs.theta.to_interval_near(frame.prior.yaw)
-        c = polygon_centroid(fs.polygon)
-        p0 = np.array([c[0], c[1], float(th.mid)])
-        h = self.ctx.config.hybrid
-        res = bounded_lm(self.pipeline.problem(fs, p0), p0, halfplanes_of_polygon(fs.polygon), float(th.lo),
-                         float(th.hi), max_iterations=h.lm_max_iterations, **_lm_options(h))
-        o = fs.origin - self.anchor
-        return (float(res.p[0] + o[0]), float(res.p[1] + o[1]), float(res.p[2]), res.iterations, res.cost), piece
+        (x, y, yaw), iters, cost = piece.fit
+        return (x, y, yaw, iters, cost), piece
