@@ -58,7 +58,7 @@ from ...geometry.polygon import (
     halfplanes_of_polygon,
     polygon_centroid,
 )
-from ...geometry.se2 import OdometryBounds, propagate_set
+from ...geometry.se2 import OdometryBounds, compose, propagate_set
 from ...types import Estimate, Frame, PoseSet, Prior
 from ..base import MethodContext
 from ..prior import prior_estimate
@@ -343,6 +343,8 @@ class HybridGlobalLocalizer(_IntervalMethod):
         self.anchor: np.ndarray | None = None
         self.pieces: list[Piece] | None = None
         self.raster: SolidRaster | None = None
+        self.last: np.ndarray | None = None  # the previous estimate (x, y, yaw), anchor frame
+        self.predicted: np.ndarray | None = None  # the previous estimate moved by this frame's odometry
 
     # ------------------------------------------------------------------------------------------ pieces
     def _cells(self, prior: Prior) -> list[Piece]:
@@ -456,6 +458,11 @@ class HybridGlobalLocalizer(_IntervalMethod):
             self.anchor = np.array([prior.x, prior.y])
         st: dict[str, float] = {}
         t0 = time.perf_counter()
+        odo = frame.odometry
+        self.predicted = None
+        if self.last is not None and odo is not None and np.all(np.isfinite(odo.delta)):
+            self.predicted = compose(self.last, np.asarray(odo.delta, dtype=float))
+        self.last = None
         carried = self._carried(frame)
         st["propagate"] = time.perf_counter() - t0
         t1 = time.perf_counter()
@@ -493,6 +500,7 @@ class HybridGlobalLocalizer(_IntervalMethod):
         if piece.fs is not None:
             extra.update(lm_iterations=pose[3], lm_cost=pose[4])
         st["optimize"] = time.perf_counter() - t3
+        self.last = np.array(pose[:3], dtype=float)
         chosen = sets[0]
         return Estimate(frame.index, frame.timestamp_s, "ok", x=float(pose[0] + self.anchor[0]),
                         y=float(pose[1] + self.anchor[1]), yaw=float(wrap_pi(pose[2])), theta_lo=chosen.theta_lo,
@@ -502,14 +510,28 @@ class HybridGlobalLocalizer(_IntervalMethod):
         a = c.arc.normalized()
         return PoseSet(Polygon(c.poly + self.anchor), a.lo, a.hi, c.score)
 
+    def _start(self, poly: np.ndarray, arc: Arc, frame: Frame) -> np.ndarray:
+        """The LM's start in a piece (anchor frame): the previous estimate moved by the odometry when that lies
+        in the piece (the LM's isotropic damping then keeps it where the residuals see nothing, e.g. along a
+        single facade: dead reckoning there), else the piece's centroid and its arc's middle."""
+        th = arc.to_interval_near(frame.prior.yaw)
+        q = self.predicted
+        if q is not None and halfplanes_of_polygon(poly).contains(q[None, :2])[0] and arc.contains(q[2]):
+            yaw = float(th.lo) + np.mod(q[2] - float(th.lo), 2 * np.pi)
+            return np.array([q[0], q[1], min(yaw, float(th.hi))])
+        c = polygon_centroid(poly)
+        return np.array([c[0], c[1], float(th.mid)])
+
     def _fit(self, fs: FeasibleSet, frame: Frame) -> tuple[tuple, float]:
         """The bounded LM of ``hybrid`` inside a piece's contracted set, and the piece's evidence in this frame:
         Σ over its matched facades of log(1 + the points within ``INLIER_M`` of that facade at the fit), so
         that more matched facades count more than more points, and a fit that leaves points off their facade
         counts less. Returns ((x, y, yaw) in the anchor frame, iterations, cost), evidence."""
         th = fs.theta.to_interval_near(frame.prior.yaw)
-        c = polygon_centroid(fs.polygon)
-        p0 = np.array([c[0], c[1], float(th.mid)])
+        o = fs.origin - self.anchor
+        p0 = self._start(fs.polygon + o, fs.theta, frame)
+        p0[:2] -= o
+        p0[2] = float(th.lo) + np.mod(p0[2] - float(th.lo), 2 * np.pi)
         h = self.ctx.config.hybrid
         pb = self.pipeline.problem(fs, p0)
         res = bounded_lm(pb, p0, halfplanes_of_polygon(fs.polygon), float(th.lo), float(th.hi),
@@ -517,7 +539,6 @@ class HybridGlobalLocalizer(_IntervalMethod):
         r = np.abs(pb.residuals(res.p))
         _, group = np.unique(np.round(np.c_[pb.normals, pb.offsets], 9), axis=0, return_inverse=True)
         inliers = np.bincount(group.ravel(), weights=(r <= INLIER_M).astype(float))
-        o = fs.origin - self.anchor
         pose = (float(res.p[0] + o[0]), float(res.p[1] + o[1]), float(res.p[2]))
         return (pose, res.iterations, res.cost), float(np.sum(np.log1p(inliers)))
 
@@ -527,9 +548,8 @@ class HybridGlobalLocalizer(_IntervalMethod):
         members = [pieces[i] for i in comp.members]
         now = [p for p in members if p.fs is not None]
         piece = max(now or members, key=lambda p: p.score)
-        th = piece.arc.to_interval_near(frame.prior.yaw)
         if piece.fit is None:
-            c = polygon_centroid(piece.poly)
-            return (c[0], c[1], float(th.mid), 0, float("nan")), piece
+            q = self._start(piece.poly, piece.arc, frame)
+            return (q[0], q[1], q[2], 0, float("nan")), piece
         (x, y, yaw), iters, cost = piece.fit
         return (x, y, yaw, iters, cost), piece
