@@ -78,9 +78,10 @@ def drive(out: Path, name: str, seed: int, frames: int, radius: float, offset: f
     return {"map": name, "seed": seed, **{k: m.get(k) for k in KEYS}}
 
 
-def scaling(scenario: Path, radii: list[float], frames: int = 1) -> list[dict]:
-    """Cost of the first ``frames`` frames against the prior radius (the same drive, the priors' radius
-    replaced): cells, pieces left after the free-space and long-wall tests, pipeline time, total time."""
+def scaling(scenario: Path, radii: list[float], radius0: float, frames: int = 1) -> list[dict]:
+    """Cost of the first ``frames`` frames against the prior radius r (the same drive; each prior's radius
+    replaced by r and its offset from the truth scaled by r / ``radius0``, so the truth stays inside): cells,
+    pieces left after the first frame, time of the free-space / long-wall tests and of the pipeline."""
     import time
     from dataclasses import replace
 
@@ -97,7 +98,9 @@ def scaling(scenario: Path, radii: list[float], frames: int = 1) -> list[dict]:
         loc = METHODS["hybrid-global"](inputs.context, np.random.default_rng(0))
         t0 = time.process_time()
         w0 = time.perf_counter()
-        ests = [loc.process(replace(f, prior=replace(f.prior, pos_radius_m=r))) for f in data]
+        k = r / radius0
+        ests = [loc.process(replace(f, prior=replace(f.prior, pos_radius_m=r, x=f.truth.x + k * (f.prior.x - f.truth.x),
+                                                      y=f.truth.y + k * (f.prior.y - f.truth.y)))) for f in data]
         cpu, wall = time.process_time() - t0, time.perf_counter() - w0
         e = ests[0]
         g = cfg.hybrid_global
@@ -128,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     a.out.mkdir(parents=True, exist_ok=True)
     if a.scaling is not None:
         drive(a.out, a.maps[0], a.seeds[0], a.frames, a.radius, a.offset)
-        rows = scaling(a.out / f"{a.maps[0]}_s{a.seeds[0]}", a.scaling or [12.5, 25.0, 50.0, 100.0])
+        rows = scaling(a.out / f"{a.maps[0]}_s{a.seeds[0]}", a.scaling or [12.5, 25.0, 50.0, 100.0], a.radius)
         print(markdown(rows))
         (a.out / "bench_global_scaling.json").write_text(json.dumps(rows, indent=2))
         return 0

@@ -3,38 +3,41 @@
 When the prior is tens of metres wide and the heading unknown, one run of the interval pipeline over the
 whole prior box is useless: every facade in range becomes a candidate for every cluster and the association
 the pipeline's soundness rests on ("the lines are associated with the right facades") fails. This method
-keeps the pipeline in the regime it was built and tuned for (a ±5 m / ±10° prior) by tiling the prior:
+keeps the pipeline in the regime it was built and tuned for (a ±5 m / ±10° prior) by tiling the prior and
+testing the tiles, SIVIA style (a box is dropped only on a proof that it holds no consistent pose):
 
 1. **Cells** (first frame, or after every set died): the prior box is tiled with square cells of side
    ``hybrid_global.cell_m`` and the prior's yaw arc (up to the full circle) with arcs of ``cell_deg``; the
    cells cover the prior exactly (shared edges, arcs overlapping by the rounding slack).
-2. **Test and contract** every piece (cell or carried set) with the interval pipeline,
-   :meth:`HybridPipeline.feasible_set` with the piece as ``init`` and the frame's boxes computed once: the
-   map-line selection and the iHT in the piece's window, the orientation contraction and the position
-   polygon intersected with the piece. An empty result proves that no pose of the piece is consistent with
-   the measurements (the SIVIA "outside" test), a non-empty one replaces the piece by its contraction, and a
-   piece without any matched line stays as it is (nothing is known there).
-3. **Carry** the pieces to the next frame with the bounded odometry (:func:`geometry.se2.propagate_set`, the
+2. **Free space and long walls** (:func:`carve`): each piece is cut into sub-boxes; those that put the sensor
+   or the scan's rays inside a solid building (:mod:`.free_space`), or that leave a long straight run of
+   returns without a published facade (:mod:`.completeness`), are removed; the rest is regrouped into pieces.
+3. **Test and contract** every piece with the interval pipeline, :meth:`HybridPipeline.feasible_set` with the
+   piece as ``init`` and the frame's boxes computed once: an empty result proves that no pose of the piece is
+   consistent with the measurements, a non-empty one replaces the piece by its contraction, and a piece
+   without any matched line stays as it is (re-tested every ``retest_every`` frames).
+4. **Carry** the pieces to the next frame with the bounded odometry (:func:`geometry.se2.propagate_set`, the
    propagation of ``hybrid-track``), ∩ the next prior; pieces that grew beyond ``split_factor`` × a cell are
    bisected (widest side or the arc), pieces that fall into the same cell-sized bin are merged into their
-   convex hull × arc hull when that still fits a cell. Both only cover at least the same poses.
-4. **Components**: pieces that overlap (positions within 1 µm and arcs intersecting) are connected; each
+   convex hull × arc hull when that still fits a cell. Both cover at least the same poses.
+5. **Components**: pieces that touch (positions within 1 µm and arcs intersecting) are connected; each
    connected group becomes one component, its convex hull × the hull of its arcs (a single POLYGON in
    sets.csv); components whose hulls still overlap are merged until they are disjoint.
-5. **Estimate**: the component with the best score (per piece: decay × previous score + the number of boxes
-   supporting its matched lines this frame; a component scores its best piece), and inside it the bounded
-   Levenberg–Marquardt of ``hybrid`` on the best piece's matches (the piece's centroid when no piece of that
-   component was measured in this frame).
+6. **Estimate**: every measured piece gets the bounded Levenberg–Marquardt of ``hybrid`` inside its set and an
+   evidence (Σ over its matched facades of log(1 + the points on that facade at the fit)); a piece scores
+   ``score_decay`` × its previous score + its evidence, a component its best piece; the estimate is the best
+   component's best piece's fit (its centre, or the odometry prediction, when none of it was measured).
 
-Why it is sound: the cells cover the prior, so the truth is in one of them; the pipeline run on that cell
-keeps the truth under the single-frame method's assumptions (bounds hold, associations right); splitting,
-merging and hulls only enlarge the covered set; the propagation encloses every motion within the odometry
-bounds. So whenever those assumptions hold at every frame, the truth is in one of the pieces, hence in one
-component. If every piece dies, an assumption failed: the method re-initialises from the prior's cells in
-the same frame (column ``reinit`` = 1).
+Why it is sound: the cells cover the prior, so the truth is in one of them; the two extra tests remove only
+sub-boxes that contradict their stated assumptions (docs/interval.md); the pipeline run on a piece keeps the
+truth under the single-frame method's assumptions (bounds hold, associations right); splitting, merging and
+hulls only enlarge the covered set; the propagation encloses every motion within the odometry bounds. So
+whenever those assumptions hold at every frame, the truth is in one of the pieces, hence in one component.
+If every piece dies, an assumption failed: the method re-initialises from the prior's cells in the same frame
+(column ``reinit`` = 1).
 
-Cost: one pipeline run per piece; the first frame has ⌈2R / cell⌉² × ⌈yaw width / cell_deg⌉ pieces,
-proportional to the prior's area (measured in docs/interval.md).
+Cost: the first frame has ⌈2R / cell⌉² × ⌈yaw width / cell_deg⌉ cells, proportional to the prior's area; the
+cheap tests of step 2 run on all of them, the pipeline only on what survives (measured in docs/interval.md).
 """
 
 from __future__ import annotations
