@@ -356,6 +356,10 @@ def test_end_to_end_sets_csv_and_component_metrics(drive, tmp_path, capsys):
     assert m["wrong_unique_frames"] == 0
     single = (est["components"] == 1).to_numpy()
     assert m["frames_until_unique"] == (int(np.argmax(single)) if single.any() else None)
+    code, _, err = _cli(capsys, "-q", "eval", str(out), "--plots")
+    assert code == 0, err
+    assert (out / "plots" / "components.png").stat().st_size > 10_000
+    assert "Several disjoint sets" in (out / "report.md").read_text()
 
 
 def test_a_priors_file_without_radius_is_one_error_line(drive, tmp_path, capsys):

@@ -527,6 +527,8 @@ class Metrics:
     per_frame: Mapping[str, pd.DataFrame]
     stages: Mapping[str, tuple[str, ...]]
     locations: Mapping[str, tuple[LocationMAE, ...]] = field(default_factory=dict)
+    #: ``sets.csv`` of the methods that write one (with a ``geometry`` column)
+    sets: Mapping[str, pd.DataFrame] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: ``{"methods": {NAME: {metric: value}}, "locations": …, "truth": …, "run": …}``."""
@@ -762,7 +764,8 @@ def compute_metrics(results: Results) -> Metrics:
         if locs:
             locations[name] = locs
     stages = {name: res.stages for name, res in results.methods.items()}
-    return Metrics(results.run, methods, per_frame, stages, locations)
+    sets = {name: res.sets for name, res in results.methods.items() if res.sets is not None}
+    return Metrics(results.run, methods, per_frame, stages, locations, sets)
 
 
 def consistency_notes(metrics: Metrics) -> list[str]:

@@ -439,6 +439,56 @@ PLOT_FORMATS = ("png", "pdf", "svg")
 """File formats of the figures (``eval --plot-format``): raster PNG, or vector PDF / SVG for papers."""
 
 
+def plot_components(metrics: Metrics, path: Path, building_map: Any = None) -> Path | None:
+    """For each method with ``sets.csv`` (``hybrid-global``): its disjoint sets over the map in the frame with
+    the most sets (the earliest such frame), each set labelled with its yaw arc, the truth as an arrow, the
+    estimate as a dot. None when no method writes sets."""
+    names = [m for m in order_methods(metrics.sets) if len(metrics.sets[m])]
+    if not names:
+        return None
+    fig = Figure(figsize=(7.0 * len(names), 6.5), layout="constrained")
+    axes = fig.subplots(1, len(names), squeeze=False)
+    for ax, name in zip(axes[0], names, strict=True):
+        sets = metrics.sets[name]
+        counts = sets.groupby("frame").size()
+        frame = int(counts.idxmax())
+        rows = sets[sets["frame"] == frame]
+        geoms = rows["geometry"].to_numpy(object)
+        x0, y0, x1, y1 = shapely.total_bounds(geoms)
+        pad = 0.15 * max(x1 - x0, y1 - y0, 20.0)
+        view = (x0 - pad, y0 - pad, x1 + pad, y1 + pad)
+        origin = (float(np.floor(view[0])), float(np.floor(view[1])))
+        if building_map is not None:
+            _draw_map(ax, building_map, view, origin)
+        for k, (g, lo, hi) in enumerate(zip(geoms, rows["theta_lo_rad"], rows["theta_hi_rad"], strict=True)):
+            p = polygons_path([g], origin)
+            col = _CYCLE[k % len(_CYCLE)]
+            ax.add_patch(PathPatch(p, facecolor=col, alpha=0.35, edgecolor=col, lw=1.0,
+                                   label="sets" if k == 0 else None))
+            c = g.representative_point()
+            ax.annotate(f"{np.rad2deg(lo):.0f}°…{np.rad2deg(hi):.0f}°", (c.x - origin[0], c.y - origin[1]), fontsize=7,
+                        ha="center")
+        t = metrics.per_frame[name]
+        row = t[t["frame"] == frame]
+        if len(row) and row["has_truth"].iloc[0]:
+            gx, gy, gyaw = (float(row[c].iloc[0]) for c in ("gt_easting_m", "gt_northing_m", "gt_yaw_rad"))
+            ax.arrow(gx - origin[0], gy - origin[1], 4 * np.cos(gyaw), 4 * np.sin(gyaw), color="red", width=0.3,
+                     label="truth")
+        if len(row) and row["has_estimate"].iloc[0]:
+            ax.plot(float(row["easting_m"].iloc[0]) - origin[0], float(row["northing_m"].iloc[0]) - origin[1], "k.",
+                    ms=8, label="estimate")
+        ax.set_xlim(view[0] - origin[0], view[2] - origin[0])
+        ax.set_ylim(view[1] - origin[1], view[3] - origin[1])
+        ax.set_aspect("equal")
+        ax.set_xlabel(f"easting − {origin[0]:.0f} m")
+        ax.set_ylabel(f"northing − {origin[1]:.0f} m")
+        ax.set_title(f"{display_name(name)}: frame {frame}, {len(rows)} sets", fontsize=9)
+        ax.grid(True, lw=0.3, alpha=0.5)
+        ax.legend(loc="upper right", fontsize=7)
+    fig.suptitle(_short_title(metrics, "Disjoint pose sets"), fontsize=9)
+    return _save(fig, path)
+
+
 def write_plots(
     metrics: Metrics, out_dir: Path, building_map: Any = None, every: int | None = None, fmt: str = "png"
 ) -> list[Path]:
@@ -454,5 +504,6 @@ def write_plots(
         plot_integrity(metrics, out_dir / f"integrity.{fmt}"),
         plot_runtime(metrics, out_dir / f"runtime.{fmt}"),
         plot_mae(metrics, out_dir / f"mae.{fmt}"),
+        plot_components(metrics, out_dir / f"components.{fmt}", building_map),
     ]
     return [p for p in made if p is not None]
