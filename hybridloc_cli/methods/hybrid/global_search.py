@@ -260,33 +260,23 @@ def carve(pieces: list[Piece], raster: SolidRaster | None, samples: RaySamples |
     return out
 
 
-def _arcs_meet(lo: np.ndarray, width: np.ndarray) -> np.ndarray:
-    """(N, N) whether arcs i and j intersect (within twice the slack)."""
-    w = np.minimum(width, TWO_PI)
-    d = np.mod(lo[None, :] - lo[:, None], TWO_PI)  # start of j seen from the start of i
+def _arcs_meet(lo_a: np.ndarray, w_a: np.ndarray, lo_b: np.ndarray, w_b: np.ndarray) -> np.ndarray:
+    """Whether arcs a and b (elementwise) intersect, within twice the slack."""
+    wa, wb = np.minimum(w_a, TWO_PI), np.minimum(w_b, TWO_PI)
+    d = np.mod(lo_b - lo_a, TWO_PI)  # start of b seen from the start of a
     tol = 4 * ANGLE_SLACK
-    full = w >= TWO_PI - tol
-    meet = (d <= w[:, None] + tol) | (TWO_PI - d <= w[None, :] + tol)
-    return meet | full[:, None] | full[None, :]
+    return (d <= wa + tol) | (TWO_PI - d <= wb + tol) | (wa >= TWO_PI - tol) | (wb >= TWO_PI - tol)
 
 
-def _overlap_graph(polys: list[np.ndarray], lo: np.ndarray, width: np.ndarray) -> np.ndarray:
-    """(N, N) bool: positions within :data:`TOUCH_M` of each other and arcs intersecting."""
+def _overlap_graph(polys: list[np.ndarray], lo: np.ndarray, width: np.ndarray) -> sparse.csr_matrix:
+    """(N, N) sparse adjacency: positions within :data:`TOUCH_M` of each other (an STR tree's query) and arcs
+    intersecting."""
     n = len(polys)
-    bmin = np.array([p.min(axis=0) for p in polys])
-    bmax = np.array([p.max(axis=0) for p in polys])
-    box = np.all((bmin[:, None, :] <= bmax[None, :, :] + TOUCH_M) & (bmin[None, :, :] <= bmax[:, None, :] + TOUCH_M),
-                 axis=2)
-    cand = box & _arcs_meet(lo, width)
-    np.fill_diagonal(cand, False)
-    i, j = np.nonzero(np.triu(cand))
-    adj = np.zeros((n, n), dtype=bool)
-    if len(i):
-        geoms = np.array([Polygon(p) for p in polys], dtype=object)
-        hit = shapely.dwithin(geoms[i], geoms[j], TOUCH_M)
-        adj[i[hit], j[hit]] = True
-        adj |= adj.T
-    return adj
+    geoms = np.array([Polygon(p) for p in polys], dtype=object)
+    i, j = shapely.STRtree(geoms).query(geoms, predicate="dwithin", distance=TOUCH_M)
+    keep = (i < j) & _arcs_meet(lo[i], width[i], lo[j], width[j])
+    i, j = i[keep], j[keep]
+    return sparse.csr_matrix((np.ones(2 * len(i)), (np.r_[i, j], np.r_[j, i])), shape=(n, n))
 
 
 @dataclass(frozen=True)
@@ -310,8 +300,7 @@ def components_of(pieces: list[Piece]) -> list[Component]:
     while True:
         lo = np.array([a.lo for a in arcs])
         width = np.array([a.width for a in arcs])
-        n_comp, label = sparse.csgraph.connected_components(sparse.csr_matrix(_overlap_graph(polys, lo, width)),
-                                                            directed=False)
+        n_comp, label = sparse.csgraph.connected_components(_overlap_graph(polys, lo, width), directed=False)
         if n_comp == len(groups):
             break
         new_groups, new_polys, new_arcs = [], [], []
