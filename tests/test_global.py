@@ -174,6 +174,26 @@ def test_carving_keeps_the_truth_and_removes_poses(seed):
     assert area(kept) < 0.8 * area(cells)  # the test removes poses (it is not vacuous)
 
 
+@pytest.mark.parametrize("seed", [3, 5, 9])
+def test_long_runs_are_explained_at_the_truth_and_not_far_from_it(seed):
+    from hybridloc_cli.methods.hybrid.completeness import strong_lines, unexplained
+
+    scene = make_scene(np.random.default_rng(seed), PROFILE, pos_bound=1.8, angle_bound_deg=4.5, n_buildings=7)
+    pipe = HybridPipeline(scene.published, PROFILE, RunConfig().hybrid)
+    lines = strong_lines(pipe.frame_boxes(scene.frame), 50, 6.0)
+    assert len(lines) >= 2 and np.all(lines.span >= 6.0) and np.all(lines.support >= 50)
+    t = np.array([scene.truth.x, scene.truth.y]) - ORIGIN
+    yaw = scene.truth.yaw
+    # pose boxes (x0, y0, x1, y1, t0, t1): at the truth (as wide as a sub-box), and the same box moved 25 m
+    at = np.array([[t[0] - 1.2, t[1] - 1.2, t[0] + 1.3, t[1] + 1.3, yaw - 0.04, yaw + 0.05]])
+    far = at + np.array([25.0, -25.0, 25.0, -25.0, 0.0, 0.0])
+    turned = at + np.array([0.0, 0.0, 0.0, 0.0, 0.6, 0.6])
+    boxes = np.concatenate([at, far, turned])
+    n = unexplained(lines, scene.published.facades, boxes, boxes, np.arange(3), ORIGIN, 1.0, 6.0)
+    assert n[0] == 0  # sound: every long run has a facade at the true pose
+    assert n[1] > 0 or n[2] > 0  # and the test removes wrong poses
+
+
 # ------------------------------------------------------------------------------------------------------
 # the method
 # ------------------------------------------------------------------------------------------------------
