@@ -31,13 +31,14 @@ DISPLAY_NAMES = {
     "iamcl": "IAMCL",
     "prior": "Prior",
     "hybrid-track": "Tracked (beyond the paper)",
+    "hybrid-global": "Global (beyond the paper)",
 }
 MISSING = "–"
 
 
 @dataclass(frozen=True)
 class Row:
-    """One table row: a metric key, its label and how to show it (``pct``, ``m``, ``deg``, ``s``, ``count``);
+    """One table row: a metric key, its label and how to show it (``pct``, ``m``, ``deg``, ``s``, ``count``, ``mean``);
     ``se_key`` adds "± SE" from another key."""
 
     key: str
@@ -72,6 +73,16 @@ RUNTIME_ROWS = (
     Row("median_runtime_s", "Median time per frame", "s"),
     Row("max_runtime_s", "Largest time per frame", "s"),
 )
+#: Association of the interval methods on simulated data (evaluation/association.py); shown only where known.
+ASSOCIATION_ROWS = (
+    Row("association_recall", "Association recall (seen facades matched)", "ratio"),
+    Row("association_precision", "Association precision (matches on a hit facade)", "ratio"),
+    Row("assoc_seen_facades", "Facades seen (frames × facades)", "count"),
+    Row("assoc_seen_matched", "Seen facades matched", "count"),
+    Row("assoc_seen_matched_primary", "Seen facades a line was extracted for", "count"),
+    Row("assoc_matches", "Matches", "count"),
+    Row("assoc_matches_correct", "Matches whose supporting returns hit the facade", "count"),
+)
 FRAME_ROWS = (
     Row("frames", "Frames scored", "count"),
     Row("frames_ok", "Status ok", "count"),
@@ -80,6 +91,16 @@ FRAME_ROWS = (
     Row("frames_failed", "Status failed", "count"),
     Row("frames_with_estimate", "Frames with an estimate", "count"),
     Row("reinit_frames", "Re-initialised from the prior (tracking)", "count"),
+)
+
+#: Methods with several disjoint sets per frame (``sets.csv``: ``hybrid-global``).
+COMPONENT_ROWS = (
+    Row("components_containment_pct", "Truth inside one of the sets", "pct"),
+    Row("mean_components", "Sets per frame (mean)", "mean"),
+    Row("max_components", "Sets per frame (largest)", "count"),
+    Row("single_set_pct", "Frames with a single set", "pct"),
+    Row("frames_until_unique", "Frames until a single set", "count"),
+    Row("wrong_unique_frames", "Single set without the truth", "count"),
 )
 
 
@@ -95,12 +116,17 @@ def runtime_rows(metrics: Metrics) -> tuple[Row, ...]:
 
 def sections(metrics: Metrics) -> list[tuple[str, tuple[Row, ...]]]:
     """The report's tables: (heading, rows)."""
-    return [
+    out = [
         ("Pose sets and estimates (interval paper, Tables I–III)", INTERVAL_ROWS),
         ("Accuracy per axis (fusion paper, Fig. 10)", ACCURACY_ROWS),
         ("Time per frame (fusion paper, Table 2)", runtime_rows(metrics)),
         ("Frames", FRAME_ROWS),
     ]
+    if any(m.association is not None for m in metrics.methods.values()):
+        out.insert(1, ("Association (simulated: the facades the returns hit)", ASSOCIATION_ROWS))
+    if any(m.mean_components is not None for m in metrics.methods.values()):
+        out.append(("Several disjoint sets (global localization)", COMPONENT_ROWS))
+    return out
 
 
 def title(metrics: Metrics) -> str:
@@ -144,6 +170,10 @@ def format_value(value, unit: str, se=None, style: str = "text") -> str:
     has_se = se is not None and math.isfinite(se)
     if unit == "count":
         return str(int(value))
+    if unit == "ratio":
+        return f"{value:.3f}"
+    if unit == "mean":  # a mean of counts
+        return f"{value:.2f}"
     if unit == "pct":
         return f"{value:.1f}\\,\\%" if latex else f"{value:.1f} %"
     if unit == "deg":

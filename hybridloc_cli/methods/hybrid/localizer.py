@@ -100,7 +100,7 @@ class HybridPipeline:
             if fs.status != "ok" or fs.relaxed:
                 break
             shift = fs.origin - np.array([frame.prior.x, frame.prior.y])
-            nxt = self.feasible_set(frame, init=(fs.polygon + shift, fs.theta))
+            nxt = self.feasible_set(frame, init=(fs.polygon + shift, fs.theta), boxes=fs.boxes)
             if nxt.status != "ok":
                 break
             for k, v in fs.stages.items():
@@ -108,11 +108,26 @@ class HybridPipeline:
             fs = nxt
         return fs
 
-    def feasible_set(self, frame: Frame, init: tuple[np.ndarray, Arc] | None = None) -> FeasibleSet:
+    def frame_boxes(self, frame: Frame) -> Boxes2D:
+        """The frame's LiDAR boxes (§III-B), as :meth:`feasible_set` computes them."""
+        cfg = self.cfg
+        return lidar_boxes(
+            frame.scan,
+            self.sensor,
+            band=tuple(cfg.ground_band_m),
+            max_range_m=cfg.max_range_m,
+            max_boxes=cfg.max_boxes,
+            rng=np.random.default_rng(frame.index),
+        )
+
+    def feasible_set(self, frame: Frame, init: tuple[np.ndarray, Arc] | None = None,
+                     boxes: Boxes2D | None = None) -> FeasibleSet:
         """The frame's feasible set. ``init``: an initial set other than the prior box — a convex polygon
         (V, 2, CCW) in the local frame of the prior centre and an orientation arc (``hybrid-track`` passes the
         propagated set ∩ the prior); the selection and the iHT then use its bounding box and arc as Φ_init,
-        and the set's local frame (``FeasibleSet.origin``) is centred on that box."""
+        and the set's local frame (``FeasibleSet.origin``) is centred on that box. ``boxes``: the frame's boxes
+        from :meth:`frame_boxes`, for a caller that runs many initial sets on one frame (``hybrid-global``);
+        by default they are computed here (the same boxes)."""
         cfg, prior = self.cfg, frame.prior
         if prior is None:
             raise ValueError(f"frame {frame.index}: the interval method needs a prior")
@@ -130,14 +145,8 @@ class HybridPipeline:
         t0 = time.perf_counter()
 
         # LiDAR measurements → 2D boxes (§III-B): height band, a sound subset
-        boxes = lidar_boxes(
-            frame.scan,
-            self.sensor,
-            band=tuple(cfg.ground_band_m),
-            max_range_m=cfg.max_range_m,
-            max_boxes=cfg.max_boxes,
-            rng=np.random.default_rng(frame.index),
-        )
+        if boxes is None:
+            boxes = self.frame_boxes(frame)
         t1 = time.perf_counter()
         st["boxes"] = t1 - t0
         fs = FeasibleSet("no_facades", o, prior, boxes=boxes, stages=st)
@@ -337,6 +346,33 @@ def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int) -> tuple[list[Mat
     return matches, dropped
 
 
+#: scan indices of a match's primary support written per match (``match_sample``)
+MATCH_SAMPLE = 16
+
+
+def match_columns(fs: FeasibleSet, fac) -> dict[str, str]:
+    """The frame's matches as text columns (docs/interval.md, *Extra columns*), for eval's association
+    metrics; nothing here feeds back into the method.
+
+    ``match_facades``: per match (``;``-separated) its facades (``|``-separated, the first the one its line
+    was extracted for), each as its endpoints ``x1 y1 x2 y2`` in the map frame (m, 4 decimals) — an
+    identity that does not depend on the order in which a map is loaded; ``match_support``: per match the
+    number of boxes of its primary support; ``match_sample``: per match up to ``MATCH_SAMPLE`` scan indices
+    (space-separated, evenly spread) of the returns of that support.
+    """
+    fac_txt, sup_txt, sample_txt = [], [], []
+    for m in fs.matches:
+        fac_txt.append("|".join(
+            f"{fac.a1[f, 0]:.4f} {fac.a1[f, 1]:.4f} {fac.a2[f, 0]:.4f} {fac.a2[f, 1]:.4f}" for f in m.facades))
+        prim = np.asarray(m.line.primary, dtype=np.int64)
+        sup_txt.append(str(len(prim)))
+        if len(prim) > MATCH_SAMPLE:
+            prim = prim[np.linspace(0, len(prim) - 1, MATCH_SAMPLE).round().astype(np.int64)]
+        sample_txt.append(" ".join(str(int(i)) for i in fs.boxes.index[prim]) if fs.boxes is not None else "")
+    return {"match_facades": ";".join(fac_txt), "match_support": ";".join(sup_txt),
+            "match_sample": ";".join(sample_txt)}
+
+
 def _lm_options(h: HybridConfig) -> dict[str, float]:
     return {"damping": h.lm_initial_damping, "increase": h.lm_damping_increase, "max_damping": h.lm_max_damping}
 
@@ -348,7 +384,8 @@ def _cache(ctx: MethodContext) -> OrderedDict:
 class _IntervalMethod(Localizer):
     requires = frozenset({"scan", "prior", "map"})
     stages = STAGES
-    extra_columns = ("matches", "candidates", "boxes", "ambiguous", "relaxed", "lm_iterations", "lm_cost")
+    extra_columns = ("matches", "candidates", "boxes", "ambiguous", "relaxed", "lm_iterations", "lm_cost",
+                     "match_facades", "match_support", "match_sample")
 
     def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
         super().__init__(ctx, rng)
@@ -380,6 +417,7 @@ class _IntervalMethod(Localizer):
             "relaxed": fs.relaxed,
             "lm_iterations": iters,
             "lm_cost": cost,
+            **match_columns(fs, self.pipeline.map.facades),
         }
 
 
