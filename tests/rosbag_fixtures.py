@@ -15,7 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from hybridloc_cli.datasets import detect
-from hybridloc_cli.datasets.kitti import KittiRawDataset, se2_compose, se2_inverse
+from hybridloc_cli.datasets.kitti import KittiRawDataset
+from hybridloc_cli.geometry.se2 import compose as se2_compose
+from hybridloc_cli.geometry.se2 import inverse as se2_inverse
 
 # where the LiDAR sits on base_link (x, y, z m; yaw rad), declared in /tf_static
 MOUNT = (1.2, 0.1, 1.6, 0.03)

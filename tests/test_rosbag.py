@@ -361,7 +361,8 @@ def test_parse_topics():
 def test_mount_is_read_from_tf_static(drive):
     """The odometry is of base_link; without /tf_static the increments would be base_link's, not the
     LiDAR's: check that the mount in the bag is what turns them into the KITTI (LiDAR) increments."""
-    from hybridloc_cli.datasets.kitti import se2_compose, se2_inverse
+    from hybridloc_cli.geometry.se2 import compose as se2_compose
+    from hybridloc_cli.geometry.se2 import inverse as se2_inverse
 
     bag = open_dataset(detect(drive.bags["mcap"]), _cfg(drive), CRS, np.random.default_rng(0))
     kitti = open_dataset(detect(drive.raw), _cfg(drive), CRS, np.random.default_rng(0))

@@ -51,10 +51,12 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, DatasetError, PriorError
+from ..geometry.se2 import between as se2_between
+from ..geometry.se2 import compose as se2_compose
 from ..maps.projection import to_map, utm_crs_for
 from ..types import Frame, Odometry, Prior, Scan, wrap_angle
 from .base import Dataset, DatasetInfo
-from .kitti import se2_compose, se2_from_matrix, se2_inverse
+from .kitti import se2_from_matrix
 from .priors import read_priors
 
 log = logging.getLogger(__name__)
@@ -734,7 +736,7 @@ class RosbagDataset(Dataset):
             mount = se2_from_matrix(T)
         lidar = se2_compose(pose, mount)  # the LiDAR's pose in the odometry frame
         delta = np.full((len(t), 3), np.nan)
-        delta[1:] = se2_compose(se2_inverse(lidar[:-1]), lidar[1:])
+        delta[1:] = se2_between(lidar[:-1], lidar[1:])
         delta[1:][~(inside[1:] & inside[:-1])] = np.nan
         dt = np.concatenate([[np.nan], np.diff(t)])
         v = np.vstack([np.full((1, 3), np.nan), 0.5 * (vel[1:] + vel[:-1])])
