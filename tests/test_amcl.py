@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -205,16 +206,16 @@ def test_beam_skipping_leaves_out_beams_the_map_cannot_explain():
     np.testing.assert_allclose(loc._scan_log_likelihood(scan), loc.field.log_likelihood(loc.particles, walls[:1]))
 
 
-def _intel_run(real_data, frames: int, overrides: dict | None = None, seed: int = 0) -> np.ndarray:
-    """Translation errors of ``amcl`` on the first ``frames`` scans of the Intel log, run as ``hybridloc run``
-    runs it (the log's default settings, the map built from its reference poses)."""
+def _log_run(real_data, log: str, frames: int | None, overrides: dict | None = None, seed: int = 0) -> np.ndarray:
+    """Translation errors of ``amcl`` on the first ``frames`` scans (all: None) of a corrected log, run as
+    ``hybridloc run`` runs it (the log's default settings, the map built from its reference poses)."""
     from hybridloc_cli.config import load_config
     from hybridloc_cli.evaluation.runner import method_seed, prepare
 
     cfg = load_config(None, {"seed": seed, **(overrides or {})})
     inp = prepare(
-        real_data / "radish_carmen_corrected_logs" / "intel-corrected.log.gz", cfg, methods=["amcl"],
-        frames=(0, frames),
+        real_data / "radish_carmen_corrected_logs" / f"{log}-corrected.log.gz", cfg, methods=["amcl"],
+        frames=None if frames is None else (0, frames),
     )
     loc = AMCLLocalizer(inp.context, method_seed(seed, "amcl"))
     err = []
@@ -225,21 +226,72 @@ def _intel_run(real_data, frames: int, overrides: dict | None = None, seed: int 
     return np.asarray(err)
 
 
+def _intel_run(real_data, frames: int, overrides: dict | None = None, seed: int = 0) -> np.ndarray:
+    return _log_run(real_data, "intel", frames, overrides, seed)
+
+
+#: nav2's motion noise (alpha1..alpha4 = 0.2), the former default on the logs
+NAV2_MOTION = {"amcl.motion": {"alpha1": 0.2, "alpha2": 0.2, "alpha3": 0.2, "alpha4": 0.2}}
+
+
+def test_log_defaults_take_the_odometry_noise_of_the_data():
+    """The corrected logs declare AMCL's α2..α4 = the synthetic odometry's default noise and nav2's α1 (docs/
+    indoor.md, "AMCL on the corrected logs"); a user's motion section still wins."""
+    from hybridloc_cli.config import DatasetConfig, load_config
+    from hybridloc_cli.datasets.base import DatasetInfo
+    from hybridloc_cli.datasets.carmen import REFERENCE_RUN_DEFAULTS
+    from hybridloc_cli.evaluation.runner import apply_dataset_defaults
+
+    noise = DatasetConfig().odometry_noise
+    for section in (REFERENCE_RUN_DEFAULTS["amcl"], REFERENCE_RUN_DEFAULTS["iamcl"]["base"]):
+        m = section["motion"]
+        assert (m["alpha2"], m["alpha3"], m["alpha4"]) == tuple(noise[1:]) and m["alpha1"] == 0.2
+    info = DatasetInfo(kind="carmen", path=Path("x.log"), extra={"config_defaults": REFERENCE_RUN_DEFAULTS})
+    cfg = apply_dataset_defaults(load_config(None, {}), info)
+    assert cfg.amcl.motion.alphas == (0.2, *noise[1:]) and cfg.amcl.likelihood_exponent == 0.25
+    assert cfg.amcl.max_particles == 10000  # the rest of the section keeps nav2's values
+    cfg = apply_dataset_defaults(load_config(None, NAV2_MOTION), info)
+    assert cfg.amcl.motion.alphas == (0.2, 0.2, 0.2, 0.2)
+
+
 @pytest.mark.slow
-def test_amcl_holds_intel_through_the_scans_that_lost_it(real_data):
-    """Intel seed 0 was lost at scan 249 (people next to the robot move the 60-beam product likelihood's peak
-    with certainty, a 1 m step with 0.54 rad of odometry error; docs/indoor.md): with the log's likelihood
-    exponent it is off for a scan or two (measured 1.6 m at scan 250) and back by scan 255 (0.04–0.33 m over
-    scans 255–261); with the full product (exponent 1, the former default) it is lost (2.9–6.1 m)."""
-    err = _intel_run(real_data, 262)
-    assert err[255:].max() < 0.5 and np.sqrt(np.mean(err**2)) < 0.3
-    lost = _intel_run(real_data, 262, {"amcl.likelihood_exponent": 1.0})
-    assert lost[255:].min() > 1.0
+def test_amcl_holds_orebro_with_the_motion_noise_of_the_data(real_data):
+    """Örebro's scans are up to 3.3 m apart: nav2's α = 0.2 spreads the few hundred particles KLD keeps over
+    ±0.9 m × ±50° per 2 m step and the likelihood picks a wrong one (seed 0 lost at scan 13, RMSE 3.5 m);
+    with the data's α2..α4 every seed tracks (measured 0.12 / 0.21 / 0.10 m)."""
+    for seed in (0, 1, 2):
+        err = _log_run(real_data, "orebro", None, seed=seed)
+        assert np.sqrt(np.mean(err**2)) < 0.3, seed
+    lost = _log_run(real_data, "orebro", None, NAV2_MOTION, seed=0)
+    assert np.sqrt(np.mean(lost**2)) > 1.0
+
+
+@pytest.mark.slow
+def test_amcl_covers_the_heading_errors_of_in_place_turns(real_data):
+    """In the in-place turns the laser pose moves a few cm sideways (rot1 ≈ ±90°) and the synthetic odometry's
+    heading error, drawn with the true rot1, can be several σ of a model that takes its variance from the
+    measured rot1 (Intel scan 397: 62° off). nav2's α1 = 0.2 covers it (measured max 0.2 m over scans
+    390–420, seed 0); the data's α1 = 0.05 loses the track there (> 1 m from scan 398 on)."""
+    err = _intel_run(real_data, 421)
+    assert err[390:].max() < 0.5
+    matched = {"amcl.motion": {"alpha1": 0.05, "alpha2": 0.01, "alpha3": 0.05, "alpha4": 0.01}}
+    lost = _intel_run(real_data, 421, matched)
+    assert lost[399:].min() > 1.0
+
+
+@pytest.mark.slow
+def test_the_full_product_likelihood_loses_intel(real_data):
+    """The 60 beams' errors are correlated (people, clutter, map errors): with the motion noise of the data the
+    independent-beam product (exponent 1) makes the filter follow a handful of particles and seed 0 loses the
+    Intel log (measured RMSE 5.6 m; 5.60 / 0.11 / 1.50 m seeds 0–2), the log's exponent 0.25 holds it
+    (:func:`test_amcl_tracks_the_whole_intel_log`)."""
+    lost = _intel_run(real_data, 910, {"amcl.likelihood_exponent": 1.0})
+    assert np.sqrt(np.mean(lost**2)) > 1.0
 
 
 @pytest.mark.slow
 def test_amcl_tracks_the_whole_intel_log(real_data):
-    """AMCL over all 910 Intel scans, seed 0, the log's default settings: RMSE 0.19 m against the reference
-    (docs/indoor.md's table, ``make bench-logs``); 97 % of the scans within 0.3 m."""
+    """AMCL over all 910 Intel scans, seed 0, the log's default settings: RMSE 0.13 m against the reference
+    (docs/indoor.md's table, ``make bench-logs``)."""
     err = _intel_run(real_data, 910)
     assert np.sqrt(np.mean(err**2)) < 0.3 and np.median(err) < 0.1 and (err < 0.3).mean() > 0.95

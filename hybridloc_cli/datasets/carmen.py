@@ -32,8 +32,8 @@ value ≥ 90 % of it repeated in ≥ 0.5 % of all readings, or ≤ 0, becomes ``
 
 Run defaults (``DatasetInfo.extra["config_defaults"]``, merged by the runner under the user's config): the
 Wean logs declare the configuration their global localization needs (:data:`WEAN_RUN_DEFAULTS`,
-docs/indoor.md "Wean"); the logs with reference poses the AMCL likelihood exponent
-(:data:`REFERENCE_RUN_DEFAULTS`, docs/indoor.md "AMCL on the corrected logs").
+docs/indoor.md "Wean"); the logs with reference poses AMCL's motion noise (that of their synthetic odometry)
+and likelihood exponent (:data:`REFERENCE_RUN_DEFAULTS`, docs/indoor.md "AMCL on the corrected logs").
 
 Timestamps: where a log's clock is unusable (quantised absolute times, wrapped counters, zeros: csail,
 belgioioso,
@@ -76,12 +76,30 @@ _WEAN_AMCL = {
 #: Configuration defaults of the CMU Wean Hall logs (global localization with AMCL / IAMCL on ``wean.dat``).
 WEAN_RUN_DEFAULTS: dict = {"amcl": _WEAN_AMCL, "iamcl": {"base": _WEAN_AMCL}}
 
+#: the default synthetic odometry noise of these logs (``DatasetConfig.odometry_noise``), which AMCL's motion
+#: model takes for α2..α4 below
+_LOG_ODOMETRY_NOISE = (0.05, 0.01, 0.05, 0.01)
 _REFERENCE_AMCL = {
+    # the motion model of the data's odometry (nav2: "alpha1..alpha5 should be set to the robot's odometry"):
+    # nav2's α2..α4 = 0.2 turn a 1 m step into a translation σ of 0.45 m and a heading σ of 25°, so the few
+    # hundred particles KLD keeps sample a cloud far wider than the odometry's error and the likelihood picks
+    # a wrong one (Örebro seed 0: 3.5 m, acapulco 10.9 m, infinite-corridor 91 m); the data's own α2..α4
+    # (0.01, 0.05, 0.01): Örebro 0.12 / 0.21 / 0.10 m, acapulco 0.10 / 0.12 / 0.11 m (seeds 0–2). α1 stays
+    # nav2's 0.2: in the in-place turns of these logs the laser pose moves a few centimetres sideways, rot1 ≈
+    # ±90°, and the synthetic odometry's heading error (drawn with the *true* rot1) can be 4σ of a model that
+    # computes the variance from the *measured* rot1 (Intel scan 397: 62° off; α1 = 0.05 loses Intel at
+    # scan 398, 5.6 m; α1 = 0.1: 6.9 m seed 2; α1 = 0.2: 0.13 / 0.10 / 0.12 m). docs/indoor.md
+    "motion": {
+        "alpha1": 0.2,
+        "alpha2": _LOG_ODOMETRY_NOISE[1],
+        "alpha3": _LOG_ODOMETRY_NOISE[2],
+        "alpha4": _LOG_ODOMETRY_NOISE[3],
+    },
     # the 60 beams of a scan are not independent measurements: people around the robot, clutter and the
     # errors of the map built from the log make whole groups of beams miss together, and the full product
-    # lets such a group move the filter by decimetres with certainty (Intel scans 25, 249). The product raised
-    # to 0.25 (≈ 15 independent beams): Intel RMSE 7.6 / 12.1 / 2.66 m → 0.19 / 0.13 / 0.19 m, seeds 0–2
-    # (docs/indoor.md "AMCL on the corrected logs")
+    # lets such a group move the filter by decimetres with certainty (Intel scan 25). The product raised to 0.25
+    # (≈ 15 independent beams), with the motion noise above: Intel RMSE 0.13 / 0.10 / 0.12 m, seeds 0–2; the
+    # full product 5.60 / 0.11 / 1.50 m (docs/indoor.md "AMCL on the corrected logs")
     "likelihood_exponent": 0.25,
 }
 #: Configuration defaults of the logs with SLAM-reference poses (the corrected CARMEN logs, csail.log, killian).
