@@ -192,13 +192,19 @@ def main(argv: list[str] | None = None) -> int:
     )
     out_json = a.out.with_suffix(".json")
     rows: list[dict] = []
+    earlier = ""
     if (a.resume or a.render_only) and out_json.is_file():
-        rows = json.loads(out_json.read_text())["runs"]
+        old = json.loads(out_json.read_text())
+        rows, earlier = old["runs"], old.get("command", "")
     done = {(r["log"], r["seed"], r["method"]) for r in rows}
     jobs = [] if a.render_only else [j for j in jobs if (j[0], j[2], j[3]) not in done]
     command = "make bench-logs" if a.seeds == "0,1,2" and not a.logs else (
         "python benchmarks/bench_logs.py " + " ".join(argv if argv is not None else sys.argv[1:])
     )
+    if a.render_only and earlier:
+        command = earlier
+    elif earlier and earlier != command:  # a resumed run adds to the rows of the earlier command(s)
+        command = f"{earlier}` + `{command}"
 
     def save(row: dict | None) -> None:
         if row is not None:

@@ -197,6 +197,26 @@ class EKFConfig(_Section):
     )
     yaw_rate_sigma_rad_s: float = Field(0.005, gt=0, description="σ of the yaw rate (IMU) when there is one")
     disagreement_threshold_m: float = Field(2.0, gt=0, description="D_ther of the fusion switch (0.2 indoor)")
+    use_gnss: bool = Field(
+        True,
+        description="outdoors (no landmark file): the frames' priors correct the state as GNSS pose measurements "
+        "(the first initialises it either way); false = the LiDAR configuration, odometry + corners only",
+    )
+    map_bounds_in_corner_sigma: bool = Field(
+        True,
+        description="add the map's declared position / angle bounds (as uniform variances) to each map corner's "
+        "σ; false for a map built from the same scans (a laser log's grid), whose corners are as good as the scan's",
+    )
+    init_align: bool = Field(
+        False,
+        description="start from the pose in the first prior where the first scan fits the map best (exhaustive "
+        "likelihood-field search, methods/align.py) instead of the prior's centre",
+    )
+    init_align_sigma_m: float = Field(0.1, gt=0, description="position σ of the aligned start (m)")
+    init_align_sigma_deg: float = Field(1.0, gt=0, description="yaw σ of the aligned start (deg)")
+    init_likelihood: LikelihoodConfig = Field(
+        default_factory=lambda: _amcl_likelihood(), description="likelihood field and beams of the alignment"
+    )
     motion: MotionConfig = Field(default_factory=MotionConfig.outdoor)
     indoor: EKFIndoorConfig = Field(default_factory=lambda: EKFIndoorConfig())
 

@@ -102,8 +102,28 @@ _REFERENCE_AMCL = {
     # full product 5.60 / 0.11 / 1.50 m (docs/indoor.md "AMCL on the corrected logs")
     "likelihood_exponent": 0.25,
 }
+_REFERENCE_EKF = {
+    # the odometry's own noise (the car defaults are 10× too confident in heading: the gate then rejects the
+    # right corners; freiburg-101 seed 0 RMSE 1.02 → 0.82 m with this alone)
+    "motion": dict(zip(("alpha1", "alpha2", "alpha3", "alpha4"), _LOG_ODOMETRY_NOISE, strict=True)),
+    # a SICK-class 2D laser indoors (180–361 beams, ~1 cm noise): short walls and door jambs, not facades
+    "min_range_m": 0.1,
+    "max_range_m": 20.0,
+    "min_cluster_points": 6,
+    "min_leg_length_m": 0.3,
+    "max_leg_rms_m": 0.05,
+    "max_corner_gap_m": 0.3,
+    "abp_sigma_r_m": 0.01,
+    "corner_sigma_m": 0.05,
+    # the grid is built from these scans at 5 cm: its corners are not off by the OSM-type ±1.8 m map bound
+    # (σ 1.04 m per corner, i.e. corners that hardly correct), measured 0.09 m median scan-to-map distance
+    "map_bounds_in_corner_sigma": False,
+    # the 5 m prior admits wrong corners through the gate at the start (edmonton: 9.6 m at scan 0): start
+    # where the first scan fits the grid best inside the prior
+    "init_align": True,
+}
 #: Configuration defaults of the logs with SLAM-reference poses (the corrected CARMEN logs, csail.log, killian).
-REFERENCE_RUN_DEFAULTS: dict = {"amcl": _REFERENCE_AMCL, "iamcl": {"base": _REFERENCE_AMCL}}
+REFERENCE_RUN_DEFAULTS: dict = {"amcl": _REFERENCE_AMCL, "iamcl": {"base": _REFERENCE_AMCL}, "ekf": _REFERENCE_EKF}
 
 
 @dataclass(frozen=True)

@@ -419,6 +419,8 @@ class CornerObserver:
         self.n_in = np.asarray(normals_in, dtype=float)
         self.n_out = np.asarray(normals_out, dtype=float)
         self.cfg = cfg
+        if not cfg.map_bounds_in_corner_sigma:
+            pos_bound_m, angle_bound_rad = 0.0, 0.0
         self.sigma_pos = float(np.hypot(cfg.corner_sigma_m, pos_bound_m / np.sqrt(3.0)))
         self.sigma_beta = float(
             np.hypot(np.deg2rad(cfg.corner_orientation_sigma_deg), angle_bound_rad / np.sqrt(3.0))
@@ -567,6 +569,8 @@ class EKFLocalizer(Localizer):
         (:mod:`.ekf_sources`, made with the corner observer)."""
         if self.ctx.landmarks is not None:
             return list(self._indoor_sources)
+        if not self.cfg.use_gnss:
+            return []
         return [GnssPoseSource(origin, self.cfg.gnss_sigma_scale)]
 
     def make_corner_observer(self, origin: np.ndarray) -> CornerObserver:
@@ -589,8 +593,43 @@ class EKFLocalizer(Localizer):
         s = self.cfg.gnss_sigma_scale
         self.x = np.array([p.x - self.origin[0], p.y - self.origin[1], p.yaw])
         self.P = np.diag([(s * p.pos_radius_m) ** 2, (s * p.pos_radius_m) ** 2, (s * p.yaw_radius_rad) ** 2])
+        if self.cfg.init_align:
+            self._align_start(frame)
         self.observer = self.make_corner_observer(self.origin)
         self.sources = self.make_pose_sources(self.origin)
+
+    def _align_start(self, frame: Frame) -> None:
+        """``ekf.init_align``: the start is the pose in the first prior (box × yaw interval) where the first
+        scan fits the map's likelihood field best (:func:`~.align.align_scan`), with σ ``init_align_sigma_*``."""
+        from .align import align_scan
+        from .likelihood import LikelihoodField, LikelihoodParams
+        from .mcl import scan_beams
+
+        lc = self.cfg.init_likelihood
+        grid = self.ctx.occupancy
+        if grid is not None and abs(grid.origin[2]) < 1e-9:
+            params = LikelihoodParams(
+                resolution_m=grid.resolution_m, sigma_hit_m=lc.sigma_hit_m, z_hit=lc.z_hit, z_rand=lc.z_rand,
+                max_distance_m=lc.max_distance_m, z_max_m=lc.max_range_m,
+            )
+            corner = (grid.origin[0] - self.origin[0], grid.origin[1] - self.origin[1])
+            field = LikelihoodField.from_occupancy(grid.walls, corner, params)
+        else:
+            field = LikelihoodField.from_map(
+                self.ctx.map, LikelihoodParams.from_config(lc), self.origin, tile_cells=lc.tile_cells,
+                max_tiles=lc.max_tiles,
+            )
+        xy = scan_beams(frame, self.ctx, lc).xy()
+        if len(xy) == 0:
+            log.warning("ekf: frame %d has no beams to align; starting from the prior's centre", frame.index)
+            return
+        p = frame.prior
+        xmin, ymin, xmax, ymax = p.box()
+        box = (xmin - self.origin[0], ymin - self.origin[1], xmax - self.origin[0], ymax - self.origin[1])
+        a = align_scan(field, xy, box, p.yaw, p.yaw_radius_rad)
+        self.x = a.pose
+        sm, sa = self.cfg.init_align_sigma_m, np.deg2rad(self.cfg.init_align_sigma_deg)
+        self.P = np.diag([sm**2, sm**2, sa**2])
 
     def _predict(self, frame: Frame) -> None:
         """Odometry prediction; a yaw rate (IMU) conditions the odometry's yaw increment first."""

@@ -1,0 +1,113 @@
+"""The EKF on laser logs: the scan-to-map alignment that starts it inside the prior, the log defaults (the
+data's motion noise, corner σ without the OSM-type map bound, the LiDAR-only switch), and the real
+freiburg-101 log."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+from shapely.geometry import box
+
+from hybridloc_cli.config import DatasetConfig, build_config, load_config
+from hybridloc_cli.datasets.carmen import REFERENCE_RUN_DEFAULTS
+from hybridloc_cli.methods.align import align_scan
+from hybridloc_cli.methods.ekf import EKFLocalizer, GnssPoseSource, corner_observer_from_map
+from hybridloc_cli.methods.likelihood import LikelihoodField, LikelihoodParams
+from hybridloc_cli.simulation.indoor_world import cast_rays, wall_segments
+
+# an asymmetric room with a pillar and an alcove (no pose is the mirror of another)
+FREE = box(0, 0, 9, 6).difference(box(3.0, 2.0, 3.6, 2.6)).union(box(9, 4, 11, 6))
+A1, A2 = wall_segments(FREE)
+ANG = np.deg2rad(np.arange(-90.0, 90.5, 1.0))  # a 181-beam SICK-like scan
+PARAMS = LikelihoodParams(
+    resolution_m=0.05, sigma_hit_m=0.2, z_hit=0.5, z_rand=0.5, max_distance_m=2.0, z_max_m=16.0
+)
+
+
+def _scan_xy(pose, noise=0.01, seed=0):
+    r, _ = cast_rays(pose[:2], np.c_[np.cos(pose[2] + ANG), np.sin(pose[2] + ANG)], A1, A2, max_range=16)
+    r = r + np.random.default_rng(seed).normal(0, noise, len(r))
+    ok = np.isfinite(r)
+    return np.c_[r[ok] * np.cos(ANG[ok]), r[ok] * np.sin(ANG[ok])][::3]  # 60 beams, as nav2's max_beams
+
+
+@pytest.mark.parametrize("pose", [(2.2, 1.3, 0.4), (6.5, 4.1, -2.6), (1.0, 4.8, -1.2)])
+def test_alignment_finds_the_pose_inside_a_5m_prior(pose):
+    """From a prior 5 m / 10° wide whose centre is 2–3 m and 8° off, the search lands within 0.1 m and 1.5° of
+    the truth (measured: within 0.03 m / 0.5°); the prior's centre scores clearly worse."""
+    pose = np.array(pose)
+    field = LikelihoodField.from_segments(A1, A2, PARAMS)
+    xy = _scan_xy(pose)
+    c = pose + np.array([1.8, -1.6, np.deg2rad(8.0)])
+    box_ = (c[0] - 5.0, c[1] - 5.0, c[0] + 5.0, c[1] + 5.0)
+    a = align_scan(field, xy, box_, c[2], np.deg2rad(10.0))
+    assert np.hypot(*(a.pose[:2] - pose[:2])) < 0.1
+    assert abs(np.rad2deg(a.pose[2] - pose[2])) < 1.5
+    at_centre = field.log_likelihood(c[None], xy)[0] / len(xy)
+    assert a.mean_log_likelihood > at_centre + 0.5
+    with pytest.raises(ValueError, match="no beams"):
+        align_scan(field, np.zeros((0, 2)), box_, c[2], 0.1)
+
+
+def test_log_defaults_of_the_ekf():
+    """The logs declare the odometry's own noise, 2D-laser corner thresholds, corner σ without the map bound
+    and the aligned start; the rest of the section keeps its defaults (the GNSS-like prior stays a source)."""
+    ekf = REFERENCE_RUN_DEFAULTS["ekf"]
+    motion = tuple(ekf["motion"][k] for k in ("alpha1", "alpha2", "alpha3", "alpha4"))
+    assert motion == tuple(DatasetConfig().odometry_noise)
+    assert ekf["init_align"] is True and ekf["map_bounds_in_corner_sigma"] is False
+    cfg = build_config({"ekf": ekf})
+    assert cfg.ekf.use_gnss and cfg.ekf.gate_chi2 == build_config({}).ekf.gate_chi2
+
+
+def _filters_world():
+    """The fabricated street world of the EKF tests (tests/data/filters_world.py)."""
+    spec = importlib.util.spec_from_file_location(
+        "filters_world", Path(__file__).parent / "data" / "filters_world.py"
+    )
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_corner_sigma_without_the_map_bound_and_the_lidar_only_switch():
+    W = _filters_world()
+    bmap = W.make_map(pos_bound_m=1.0, angle_bound_deg=2.0)
+    with_bound = corner_observer_from_map(bmap, W.ORIGIN, build_config({}).ekf)
+    cfg = build_config({"ekf": {"map_bounds_in_corner_sigma": False, "use_gnss": False}})
+    without = corner_observer_from_map(bmap, W.ORIGIN, cfg.ekf)
+    assert bmap.facades.pos_bound_m > 0 and with_bound.sigma_pos > without.sigma_pos
+    assert without.sigma_pos == pytest.approx(cfg.ekf.corner_sigma_m)
+    assert without.sigma_beta == pytest.approx(np.deg2rad(cfg.ekf.corner_orientation_sigma_deg))
+    lidar_only = EKFLocalizer(W.make_context(bmap, cfg), np.random.default_rng(0))
+    assert lidar_only.make_pose_sources(W.ORIGIN) == []
+    gnss = EKFLocalizer(W.make_context(bmap), np.random.default_rng(0)).make_pose_sources(W.ORIGIN)
+    assert len(gnss) == 1 and isinstance(gnss[0], GnssPoseSource)
+
+
+def _fr101(real_data, overrides=None):
+    from hybridloc_cli.evaluation.runner import method_seed, prepare
+
+    cfg = load_config(None, {"seed": 0, **(overrides or {})})
+    inp = prepare(real_data / "radish_carmen_corrected_logs" / "freiburg-101-corrected.log.gz", cfg,
+                  methods=["ekf"])
+    loc = EKFLocalizer(inp.context, method_seed(0, "ekf"))
+    err = []
+    for i in inp.frames:
+        f = inp.dataset[i]
+        e = loc.process(f)
+        err.append(np.hypot(e.x - f.truth.x, e.y - f.truth.y))
+    return np.asarray(err)
+
+
+@pytest.mark.slow
+def test_ekf_on_freiburg_101_with_the_log_defaults(real_data):
+    """freiburg-101, seed 0: RMSE 1.02 m with the car defaults, 0.42 m with the log's (measured); the aligned
+    start is within 0.3 m at scan 0, the prior's centre 3.4 m off."""
+    err = _fr101(real_data)
+    assert np.sqrt(np.mean(err**2)) < 0.5 and err[0] < 0.3
+    unaligned = _fr101(real_data, {"ekf.init_align": False})
+    assert unaligned[0] > 1.0
