@@ -116,7 +116,12 @@ def test_code_out_of_range_is_not_decoded(renderer):
     pose = (q.x - 0.12, q.y - 4.5, np.pi / 2)  # 4.4 m: under 2 px per module
     view = r.render(pose, np.random.default_rng(0))
     assert "QR1" in view.visible  # drawn ...
-    assert "QR1" not in [o.text for o in observe_qr(view.rgb, view.depth_m, K, EXT)]  # ... but not decodable
+    # ... but not decodable by OpenCV's detector; zxing-cpp still reads it, and gives the position within 5 cm
+    assert "QR1" not in [o.text for o in observe_qr(view.rgb, view.depth_m, K, EXT, backend="opencv")]
+    far = {o.text: o for o in observe_qr(view.rgb, view.depth_m, K, EXT, backend="zxing")}
+    assert "QR1" in far
+    p = robot_position_from_qr((q.x, q.y), far["QR1"].range_m, far["QR1"].bearing, np.pi / 2, EXT)
+    assert np.hypot(p[0] - pose[0], p[1] - pose[1]) < 0.05  # measured 6 mm
 
 
 @pytest.mark.slow
@@ -137,3 +142,21 @@ def test_detection_of_640x480_views_is_not_pathological(renderer):
             assert detect_qr(img)
             times.append(time.perf_counter() - t)
     assert np.median(times) <= 0.5, f"median detection time {np.median(times) * 1e3:.1f} ms"
+
+
+@pytest.mark.parametrize("distance", [0.8, 1.8, 2.3])
+def test_zxing_and_opencv_decoders_agree(renderer, distance):
+    """zxing-cpp (the default decoder, ~100× faster here) and OpenCV's detector (the reference) read the same
+    code with the same corners, in the same order (top-left, top-right, bottom-right, bottom-left)."""
+    world, r = renderer
+    q = world.landmarks.qr_by_id["QR1"]
+    for yaw_off in (-15.0, 0.0, 15.0):
+        th = np.pi / 2 + np.deg2rad(yaw_off)
+        cam = np.array([q.x, q.y - distance])
+        img = r.render((cam[0] - 0.12 * np.cos(th), cam[1] - 0.12 * np.sin(th), th), np.random.default_rng(5)).rgb
+        zx, cv = detect_qr(img, "zxing"), detect_qr(img, "opencv")
+        assert [d.text for d in zx] == [d.text for d in cv] == ["QR1"]
+        assert np.abs(zx[0].corners - cv[0].corners).max() < 2.5
+        assert np.hypot(*(zx[0].centre - cv[0].centre)) < 1.5
+    with pytest.raises(ValueError, match="QR backend 'pyzbar'"):
+        detect_qr(img, "pyzbar")

@@ -237,6 +237,11 @@ class EKFIndoorConfig(_Section):
 
     use_camera: bool = Field(True, description="QR-code pose source (RGB-D)")
     use_lidar: bool = Field(True, description="LiDAR corner source")
+    qr_backend: Literal["zxing", "opencv"] = Field(
+        "zxing",
+        description="QR decoder (features/qr.py detect_qr): zxing-cpp (0.7 ms per 640×480 view) or OpenCV's "
+        "QRCodeDetector (the reference; ~100× slower, decodes to ≈3.5 m where zxing reads codes at 4.4 m)",
+    )
     qr_heading: Literal["plane", "motion", "state"] = Field(
         "plane",
         description="heading of the QR pose: from the code's plane (depth at its corners), Eq. 11c "

@@ -109,27 +109,53 @@ def _diagonal_centre(c: np.ndarray) -> np.ndarray:
         return c.mean(axis=0)
 
 
-def detect_qr(image: np.ndarray) -> list[QRDetection]:
-    """Detect and decode QR codes in an image with OpenCV's ``QRCodeDetector``.
+#: QR decoders :func:`detect_qr` can use
+QR_BACKENDS = ("zxing", "opencv")
+
+
+def detect_qr(image: np.ndarray, backend: str = "zxing") -> list[QRDetection]:
+    """Detect and decode QR codes in an image.
 
     Parameters
     ----------
     image
         (H, W) uint8 grey or (H, W, 3) uint8 BGR.
+    backend
+        ``zxing`` (default: zxing-cpp's ``read_barcodes`` restricted to QR codes; measured 0.7 ms median per
+        rendered 640 × 480 ubot-lab view against 98 ms for OpenCV on the same loaded machine, the same 36 of 36
+        views decoded) or ``opencv`` (``cv2.QRCodeDetector``: ``detectAndDecodeMulti``, and when it finds none
+        the single-code ``detectAndDecode``, more sensitive to small codes; kept as the reference).
 
     Returns
     -------
     list of QRDetection
-        Decoded codes (codes found but not decoded are left out). Several codes: ``detectAndDecodeMulti``;
-        when it finds none, the single-code ``detectAndDecode`` is tried (it is more sensitive to small
-        codes).
+        Decoded codes (codes found but not decoded are left out); corners in the symbol's order top-left,
+        top-right, bottom-right, bottom-left (both backends), pixels (u right, v down).
+
+    Raises
+    ------
+    ValueError
+        An unknown backend.
     """
     import cv2
 
-    # a fresh detector per image (construction costs ~5 µs): no module-level state
-    det = cv2.QRCodeDetector()
+    if backend not in QR_BACKENDS:
+        raise ValueError(f"QR backend {backend!r}: expected one of {', '.join(QR_BACKENDS)}")
     grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     out: list[QRDetection] = []
+    if backend == "zxing":
+        import zxingcpp
+
+        for b in zxingcpp.read_barcodes(np.ascontiguousarray(grey), formats=zxingcpp.BarcodeFormat.QRCode):
+            if b.valid and b.text:
+                q = b.position
+                c = np.array(
+                    [[p.x, p.y] for p in (q.top_left, q.top_right, q.bottom_right, q.bottom_left)], dtype=float
+                )
+                out.append(QRDetection(str(b.text), c, _diagonal_centre(c)))
+        return out
+    # a fresh detector per image (construction costs ~5 µs): no module-level state
+    det = cv2.QRCodeDetector()
     ok, texts, pts, _ = det.detectAndDecodeMulti(grey)
     if ok and pts is not None:
         for text, c in zip(texts, pts, strict=False):
@@ -243,15 +269,20 @@ class QRObservation:
 
 
 def observe_qr(
-    rgb: np.ndarray, depth_m: np.ndarray, K: CameraIntrinsics, extrinsics: CameraExtrinsics
+    rgb: np.ndarray,
+    depth_m: np.ndarray,
+    K: CameraIntrinsics,
+    extrinsics: CameraExtrinsics,
+    backend: str = "zxing",
 ) -> list[QRObservation]:
-    """Algorithm 1 lines 4–9: detect the codes, read d(u, v) at each centre, Eq. 3 and Eq. 4.
+    """Algorithm 1 lines 4–9: detect the codes (:func:`detect_qr` with ``backend``), read d(u, v) at each
+    centre, Eq. 3 and Eq. 4.
 
     ``depth_m`` (H, W) float depth along the optical axis (m, 0 / nan = invalid), registered to ``rgb``.
     Codes whose centre depth is invalid or outside [depth_min, depth_max] are dropped.
     """
     out: list[QRObservation] = []
-    for det in detect_qr(rgb):
+    for det in detect_qr(rgb, backend):
         d = depth_at(depth_m, det.centre)
         if not (K.depth_min_m <= d <= K.depth_max_m):
             continue
@@ -276,6 +307,7 @@ __all__ = [
     "QRDetection",
     "QRObservation",
     "detect_qr",
+    "QR_BACKENDS",
     "pixel_to_camera",
     "observation_angle",
     "bearing_range",

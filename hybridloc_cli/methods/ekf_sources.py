@@ -100,7 +100,7 @@ class QRCameraSource(PoseSource):
             return
         obs = [
             o
-            for o in observe_qr(cam.rgb(), cam.depth_m(), cam.intrinsics, cam.extrinsics)
+            for o in observe_qr(cam.rgb(), cam.depth_m(), cam.intrinsics, cam.extrinsics, self.icfg.qr_backend)
             if o.text in self.landmarks.qr_by_id
         ]
         if not obs:
