@@ -242,6 +242,12 @@ class EKFIndoorConfig(_Section):
         description="QR decoder (features/qr.py detect_qr): zxing-cpp (0.7 ms per 640×480 view) or OpenCV's "
         "QRCodeDetector (the reference; ~100× slower, decodes to ≈3.5 m where zxing reads codes at 4.4 m)",
     )
+    min_qr_side_px: float = Field(
+        46.0,
+        ge=0,
+        description="codes whose mean image side is shorter are not used (the heading from the code's plane "
+        "degrades with range): OpenCV's decoding limit in ubot-lab (last decoded at 47 px, 3.0 m; 0.30 m codes)",
+    )
     qr_heading: Literal["plane", "motion", "state"] = Field(
         "plane",
         description="heading of the QR pose: from the code's plane (depth at its corners), Eq. 11c "

@@ -73,6 +73,11 @@ def qr_pose_covariance(
     return R
 
 
+def _side_px(corners: np.ndarray) -> float:
+    """Mean side length (px) of a detected code's (4, 2) corner quadrilateral."""
+    return float(np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
+
+
 class QRCameraSource(PoseSource):
     """The camera's QR-code pose of a frame (see the module docstring).
 
@@ -101,7 +106,7 @@ class QRCameraSource(PoseSource):
         obs = [
             o
             for o in observe_qr(cam.rgb(), cam.depth_m(), cam.intrinsics, cam.extrinsics, self.icfg.qr_backend)
-            if o.text in self.landmarks.qr_by_id
+            if o.text in self.landmarks.qr_by_id and _side_px(o.detection.corners) >= self.icfg.min_qr_side_px
         ]
         if not obs:
             return
