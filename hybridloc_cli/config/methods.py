@@ -204,6 +204,26 @@ class EKFConfig(_Section):
     )
     yaw_rate_sigma_rad_s: float = Field(0.005, gt=0, description="σ of the yaw rate (IMU) when there is one")
     disagreement_threshold_m: float = Field(2.0, gt=0, description="D_ther of the fusion switch (0.2 indoor)")
+    use_gnss: bool = Field(
+        True,
+        description="outdoors (no landmark file): the frames' priors correct the state as GNSS pose measurements "
+        "(the first initialises it either way); false = the LiDAR configuration, odometry + corners only",
+    )
+    map_bounds_in_corner_sigma: bool = Field(
+        True,
+        description="add the map's declared position / angle bounds (as uniform variances) to each map corner's "
+        "σ; false for a map built from the same scans (a laser log's grid), whose corners are as good as the scan's",
+    )
+    init_align: bool = Field(
+        False,
+        description="start from the pose in the first prior where the first scan fits the map best (exhaustive "
+        "likelihood-field search, methods/align.py) instead of the prior's centre",
+    )
+    init_align_sigma_m: float = Field(0.1, gt=0, description="position σ of the aligned start (m)")
+    init_align_sigma_deg: float = Field(1.0, gt=0, description="yaw σ of the aligned start (deg)")
+    init_likelihood: LikelihoodConfig = Field(
+        default_factory=lambda: _amcl_likelihood(), description="likelihood field and beams of the alignment"
+    )
     motion: MotionConfig = Field(default_factory=MotionConfig.outdoor)
     indoor: EKFIndoorConfig = Field(default_factory=lambda: EKFIndoorConfig())
 
@@ -224,6 +244,17 @@ class EKFIndoorConfig(_Section):
 
     use_camera: bool = Field(True, description="QR-code pose source (RGB-D)")
     use_lidar: bool = Field(True, description="LiDAR corner source")
+    qr_backend: Literal["zxing", "opencv"] = Field(
+        "zxing",
+        description="QR decoder (features/qr.py detect_qr): zxing-cpp (0.7 ms per 640×480 view) or OpenCV's "
+        "QRCodeDetector (the reference; ~100× slower, decodes to ≈3.5 m where zxing reads codes at 4.4 m)",
+    )
+    min_qr_side_px: float = Field(
+        46.0,
+        ge=0,
+        description="codes whose mean image side is shorter are not used (the heading from the code's plane "
+        "degrades with range): OpenCV's decoding limit in ubot-lab (last decoded at 47 px, 3.0 m; 0.30 m codes)",
+    )
     qr_heading: Literal["plane", "motion", "state"] = Field(
         "plane",
         description="heading of the QR pose: from the code's plane (depth at its corners), Eq. 11c "
