@@ -51,10 +51,12 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, DatasetError, PriorError
+from ..geometry.se2 import compose as se2_compose
+from ..geometry.se2 import inverse as se2_inverse
 from ..maps.projection import to_map, utm_crs_for
 from ..types import Frame, Odometry, Prior, Scan, wrap_angle
 from .base import Dataset, DatasetInfo
-from .kitti import se2_compose, se2_from_matrix, se2_inverse
+from .kitti import se2_from_matrix
 from .priors import read_priors
 
 log = logging.getLogger(__name__)
