@@ -10,6 +10,11 @@ CONSTRAINTS := constraints.txt
 # (hybridloc_cli/paths.py); without it the reproduction falls back to the procedural city.
 # Frames per scenario for `make reproduce`; `make reproduce-short` (CI) uses fewer.
 FRAMES ?= 300
+# Seeds of every drive and run (the tables give mean ± std over them); reproduce-short uses SHORT_SEEDS.
+SEEDS  ?= 3
+SHORT_SEEDS ?= 2
+# Worker processes of the sweep's local Dask cluster (default: one per core).
+WORKERS ?=
 OUT    ?= results/paper
 
 .PHONY: install test lint reproduce reproduce-short bench bench-logs lock clean
@@ -31,10 +36,10 @@ lint: $(STAMP)
 	$(BIN)/ruff check hybridloc_cli tests
 
 reproduce: $(STAMP)
-	$(BIN)/hybridloc reproduce --out $(OUT) --frames $(FRAMES)
+	$(BIN)/hybridloc reproduce --out $(OUT) --frames $(FRAMES) --seeds $(SEEDS) $(if $(WORKERS),--workers $(WORKERS),)
 
 reproduce-short: $(STAMP)
-	$(BIN)/hybridloc reproduce --out $(OUT) --frames 20 --short
+	$(BIN)/hybridloc reproduce --out $(OUT) --frames 20 --short --seeds $(SHORT_SEEDS) $(if $(WORKERS),--workers $(WORKERS),)
 
 bench: $(STAMP)
 	$(BIN)/hybridloc bench

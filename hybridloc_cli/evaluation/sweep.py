@@ -273,8 +273,17 @@ def _check_shared(client: Any, out_dir: Path) -> None:
         )
 
 
-def _dataset_dir(out_dir: Path, spec: DatasetSpec, seed: int) -> Path:
-    return out_dir / "datasets" / f"{spec.name}-seed{seed}-{spec.digest}"
+def dataset_dirs(runs: list[RunSpec], out_dir: Path) -> dict[tuple[str, str, int], Path]:
+    """The directory of every simulated dataset × seed, keyed by (kind, digest, seed): datasets of the same
+    simulation (the same parameters under other names, e.g. one drive run with several configurations) share
+    one directory, named after the first of them in plan order."""
+    dirs: dict[tuple[str, str, int], Path] = {}
+    for r in runs:
+        if r.dataset.simulated:
+            key = (r.dataset.kind, r.dataset.digest, r.seed)
+            if key not in dirs:
+                dirs[key] = out_dir / "datasets" / f"{r.dataset.name}-seed{r.seed}-{r.dataset.digest}"
+    return dirs
 
 
 def check_out_dir(out_dir: Path, resume: bool) -> None:
@@ -296,15 +305,19 @@ def _failure(r: RunSpec, exc: BaseException) -> dict[str, Any]:
     }
 
 
-def submit_runs(client: Any, todo: list[RunSpec], out_dir: Path, retries: int) -> dict[Any, RunSpec]:
-    """One task per run, one per simulated dataset × seed (its runs depend on it)."""
+def submit_runs(
+    client: Any, todo: list[RunSpec], out_dir: Path, retries: int, runs: list[RunSpec] | None = None
+) -> dict[Any, RunSpec]:
+    """One task per run, one per simulated dataset × seed (its runs depend on it; ``runs``: the whole plan, which
+    names the datasets' directories — default ``todo``)."""
     sims: dict[Path, Any] = {}
     futures: dict[Any, RunSpec] = {}
+    dirs = dataset_dirs(runs if runs is not None else todo, out_dir)
     tag = uuid.uuid4().hex[:6]  # keys unique to this sweep on a shared cluster
     for r in todo:
         dataset: Any = r.dataset.path
         if r.dataset.simulated:
-            target = _dataset_dir(out_dir, r.dataset, r.seed)
+            target = dirs[(r.dataset.kind, r.dataset.digest, r.seed)]
             if target not in sims:
                 sims[target] = client.submit(
                     simulate_dataset, r.dataset, str(target), key=f"simulate-{target.name}-{tag}",
@@ -329,13 +342,15 @@ def sweep(
     progress: bool = False,
     retries: int = 2,
     worker_log_level: int = logging.CRITICAL,
+    tables: tuple[str, str, str] | None = None,
 ) -> SweepResult:
-    """Run every run of ``experiment`` not finished yet and write ``runs.csv``, ``summary.csv``, ``summary.md``.
+    """Run every run of ``experiment`` not finished yet and write ``runs.csv``, ``summary.csv``, ``summary.md``
+    (``tables``: other names for these three files, in that order).
 
     Every check (the plan, the results directory, the scheduler) happens before anything is written. With
     nothing left to compute (``resume`` of a finished sweep) no cluster is started.
     """
-    from .sweep_tables import write_tables
+    from .sweep_tables import TABLES, write_tables
 
     t0 = time.perf_counter()
     out_dir = Path(out_dir).resolve()
@@ -359,7 +374,7 @@ def sweep(
             n_workers = len(client.scheduler_info(n_workers=-1)["workers"])
             out_dir.mkdir(parents=True, exist_ok=True)
             (out_dir / "experiment.yaml").write_text(experiment.text)
-            futures = submit_runs(client, todo, out_dir, retries)
+            futures = submit_runs(client, todo, out_dir, retries, runs)
             bar = None
             if progress:
                 from tqdm import tqdm
@@ -381,5 +396,6 @@ def sweep(
                 if bar is not None:
                     bar.close()
     ordered = [records[r.run_id] for r in runs]
-    tables = write_tables(experiment, ordered, out_dir)
-    return SweepResult(out_dir, ordered, len(todo), reused, time.perf_counter() - t0, n_workers, tables)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = write_tables(experiment, ordered, out_dir, tables or TABLES)
+    return SweepResult(out_dir, ordered, len(todo), reused, time.perf_counter() - t0, n_workers, written)

@@ -67,12 +67,26 @@ class DatasetEntry(_Strict):
     odometry_bounds: str | None = None
     frames: str | None = Field(None, pattern=r"^\d*:\d*$")
     config: str | None = None
+    methods: list[str] | None = Field(None, min_length=1)
+    fallback: DatasetEntry | None = None
 
     def source(self) -> str:
         given = [k for k in ("path", "simulate", "simulate_indoor") if getattr(self, k) is not None]
         if len(given) != 1:
             raise ValueError("expected exactly one of 'path', 'simulate', 'simulate_indoor'")
         return given[0]
+
+    def named_files(self) -> list[tuple[str, str]]:
+        """(element, value) of every file this entry names: ``path``, ``map``, ``priors``, ``config`` and the
+        ``map`` / ``config`` of a ``simulate:`` block (unresolved, ``{seed}`` not substituted)."""
+        out = [(k, getattr(self, k)) for k in ("path", "map", "priors", "config") if getattr(self, k) is not None]
+        for kind in ("simulate", "simulate_indoor"):
+            block = getattr(self, kind) or {}
+            out += [(f"{kind}.{k}", block[k]) for k in ("map", "config") if isinstance(block.get(k), str)]
+        return out
+
+
+DatasetEntry.model_rebuild()
 
 
 class ExperimentFile(_Strict):
@@ -136,6 +150,8 @@ class Experiment:
     grid: Mapping[str, tuple[Any, ...]]
     plots: bool
     text: str
+    #: datasets replaced by their ``fallback:`` (a file they name is missing): (name, fallback name, why)
+    substituted: tuple[tuple[str, str, str], ...] = ()
 
     @property
     def grid_keys(self) -> tuple[str, ...]:
@@ -208,12 +224,9 @@ def check_dotted_key(key: str, model: type[BaseModel] | None = None) -> None:
         model = sub
 
 
-def load_experiment(path: Path) -> Experiment:
-    """Read and validate an experiment file; every error names the file and the element at fault."""
+def read_experiment_file(path: Path) -> tuple[Any, str]:
+    """The parsed YAML of an experiment file and its text (errors name the file and the line)."""
     import yaml
-
-    from ..config import read_yaml
-    from ..methods import METHODS
 
     path = Path(path)
     try:
@@ -228,8 +241,38 @@ def load_experiment(path: Path) -> Experiment:
         mark = getattr(exc, "problem_mark", None)
         where = f" line {mark.line + 1}:" if mark is not None else ""
         raise ConfigError(f"{path}:{where} is not valid YAML ({getattr(exc, 'problem', exc)})") from None
+    return data, text
+
+
+def _missing_file(entry: DatasetEntry, base_dir: Path) -> str | None:
+    """The first file ``entry`` names that does not exist (as ``"<element>: <path> does not exist"``), else None.
+    A ``{seed}`` in a name is not checked here (``dataset_spec`` checks it per seed)."""
+    for element, value in entry.named_files():
+        if SEED_TOKEN in value:
+            continue
+        resolved = _resolve(base_dir, value)
+        if not Path(resolved).exists():
+            return f"{element}: {resolved} does not exist"
+    return None
+
+
+def load_experiment(path: Path) -> Experiment:
+    """Read and validate an experiment file; every error names the file and the element at fault."""
+    data, text = read_experiment_file(path)
+    return build_experiment(data, Path(path), text)
+
+
+def build_experiment(data: Any, path: Path, text: str) -> Experiment:
+    """Validate an experiment read from ``path`` (``data``: its parsed YAML, possibly edited; ``text``: what is
+    written to ``DIR/experiment.yaml``). Relative paths are relative to ``path``'s directory."""
+    from ..config import read_yaml
+    from ..methods import METHODS
+
+    path = Path(path)
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a YAML mapping (name, datasets, methods, seeds, config, grid)")
+    # top-level keys "x-…" hold blocks for YAML anchors (as in compose files); they are not part of the experiment
+    data = {k: v for k, v in data.items() if not (isinstance(k, str) and k.startswith("x-"))}
     try:
         exp = ExperimentFile.model_validate(data)
     except ValidationError as exc:
@@ -240,9 +283,12 @@ def load_experiment(path: Path) -> Experiment:
         raise ConfigError(f"{_where(path, loc)}: {err['msg']}") from None
     base_dir = path.resolve().parent
 
-    for m in exp.methods:
-        if m != "all" and m not in METHODS:
-            raise ConfigError(f"{path}: methods: unknown method {m!r}; expected 'all' or some of: {', '.join(METHODS)}")
+    def check_methods(methods: list[str], where: str) -> None:
+        for m in methods:
+            if m != "all" and m not in METHODS:
+                raise ConfigError(f"{where}: unknown method {m!r}; expected 'all' or some of: {', '.join(METHODS)}")
+
+    check_methods(exp.methods, f"{path}: methods")
 
     base_config: dict[str, Any] = {}
     if exp.config is not None:
@@ -251,9 +297,24 @@ def load_experiment(path: Path) -> Experiment:
             raise ConfigError(f"{path}: config: {cfg_path} not found")
         base_config = read_yaml(cfg_path)
 
+    # a dataset whose files are missing is replaced by its fallback (said in Experiment.substituted)
+    entries: list[DatasetEntry] = []
+    substituted: list[tuple[str, str, str]] = []
+    for k, d in enumerate(exp.datasets):
+        if d.fallback is not None:
+            if d.fallback.fallback is not None:
+                raise ConfigError(f"{path}: datasets[{k}] ({d.name}).fallback: a fallback cannot have a fallback")
+            why = _missing_file(d, base_dir)
+            if why is not None:
+                substituted.append((d.name, d.fallback.name, why))
+                d = d.fallback
+        entries.append(d)
+    exp.datasets = entries
     names = [d.name for d in exp.datasets]
     for k, d in enumerate(exp.datasets):
         where = f"{path}: datasets[{k}] ({d.name})"
+        if d.methods is not None:
+            check_methods(d.methods, f"{where}: methods")
         if names.count(d.name) > 1:
             raise ConfigError(f"{where}: dataset name {d.name!r} is used twice; names must be unique")
         try:
@@ -279,6 +340,7 @@ def load_experiment(path: Path) -> Experiment:
         grid={k: tuple(v) for k, v in exp.grid.items()},
         plots=exp.plots,
         text=text,
+        substituted=tuple(substituted),
     )
     # every dataset resolvable for every seed, every grid value accepted by the configuration models
     for k, entry in enumerate(experiment.datasets):
@@ -433,7 +495,8 @@ def plan_runs(experiment: Experiment) -> list[RunSpec]:
             for g, point in enumerate(points):
                 where = f"{experiment.path}: datasets[{k}] ({entry.name}), seed {seed}, grid point {point}"
                 cfg = _config_for(experiment, entry, spec, seed, point, where=where)
-                identity = [spec.digest, seed, point, list(experiment.methods), cfg]
+                methods = tuple(entry.methods) if entry.methods is not None else experiment.methods
+                identity = [spec.digest, seed, point, list(methods), cfg]
                 rid = run_id(entry.name, seed, g if experiment.grid else None, identity)
-                runs.append(RunSpec(rid, spec, seed, point, experiment.methods, cfg, experiment.plots))
+                runs.append(RunSpec(rid, spec, seed, point, methods, cfg, experiment.plots))
     return runs

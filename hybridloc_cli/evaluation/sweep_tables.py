@@ -130,13 +130,19 @@ def _write(path: Path, text: str) -> None:
     tmp.replace(path)
 
 
-def write_tables(experiment: Experiment, records: Sequence[Mapping[str, Any]], out_dir: Path) -> dict[str, Path]:
-    """Write ``runs.csv``, ``summary.csv``, ``summary.md`` into ``out_dir`` (each replaced atomically)."""
+TABLES = ("runs.csv", "summary.csv", "summary.md")
+
+
+def write_tables(
+    experiment: Experiment, records: Sequence[Mapping[str, Any]], out_dir: Path, names: Sequence[str] = TABLES
+) -> dict[str, Path]:
+    """Write ``runs.csv``, ``summary.csv``, ``summary.md`` into ``out_dir`` (each replaced atomically; ``names``:
+    the three file names, in that order). Returns ``{"runs.csv" | "summary.csv" | "summary.md": path}``."""
     out_dir = Path(out_dir)
     grid_keys = list(experiment.grid_keys)
     runs = runs_frame(records, grid_keys)
     summary = summary_frame(runs, grid_keys)
-    paths = {name: out_dir / name for name in ("runs.csv", "summary.csv", "summary.md")}
+    paths = {key: out_dir / name for key, name in zip(TABLES, names, strict=True)}
     _write(paths["runs.csv"], runs.to_csv(index=False))
     _write(paths["summary.csv"], summary.to_csv(index=False))
     _write(paths["summary.md"], render_summary_md(experiment, runs, summary))
