@@ -222,20 +222,22 @@ def polygon_paper(n: int, work: Path) -> dict[str, Any]:
 @_memoised
 def relaxation(n: int, work: Path) -> dict[str, Any]:
     """Containment (%) of hybrid with ``hybrid.relax_one_match`` off and on over the first ``n`` frames of
-    ``make reproduce``'s Table III drive (``hybridloc reproduce --frames n``, scenario
-    ``kaiserslautern_kitti_osm``, or its procedural stand-in without the OSM file)."""
+    ``make reproduce``'s Table III drive (seed 0 of ``kaiserslautern_kitti_osm`` in
+    ``configs/experiments/reproduce.yaml``, or its procedural stand-in without the OSM file)."""
     from hybridloc_cli.evaluation.metrics import evaluate
-    from hybridloc_cli.evaluation.reproduce import CONFIGS_DIR, KAISERSLAUTERN_OSM, reproduce
-    from hybridloc_cli.paths import data_root
+    from hybridloc_cli.evaluation.reproduce import experiment_variant, plan, reproduce
+    from hybridloc_cli.paths import configs_dir, data_root
 
     rep = work / f"reproduce-{n}"
-    root = data_root()
-    have_osm = root is not None and (root / KAISERSLAUTERN_OSM).is_file()
-    sc = "kaiserslautern_kitti_osm" if have_osm else "procedural_kitti_osm"
-    reproduce(rep, frames=n, scenarios=[sc], _methods=["hybrid"], _plots=False, console_warnings=False)
-    data = rep / sc / "data"
-    on = evaluate(rep / sc / "results").methods["hybrid"]  # reproduce's own run: the default (relaxation on)
-    off = hybrid_metrics(data, work / f"relax-off-{n}", CONFIGS_DIR / "paper_kitti_osm.yaml",
+    exp_file = experiment_variant(work / "reproduce-hybrid.yaml", methods=["hybrid"], plots=False)
+    names = [s.name for s in plan(data_root(), experiment_file=exp_file).scenarios]
+    sc = "kaiserslautern_kitti_osm" if "kaiserslautern_kitti_osm" in names else "procedural_kitti_osm"
+    res = reproduce(rep, frames=n, seeds=1, workers=1, scenarios=[sc], experiment_file=exp_file, echo=lambda s: None)
+    (outcome,) = res.outcomes
+    run_dir = rep / "runs" / outcome.run_id
+    on = evaluate(run_dir).methods["hybrid"]  # reproduce's own run: the default (relaxation on)
+    data = Path(json.loads((run_dir / "run.json").read_text())["dataset"])
+    off = hybrid_metrics(data, work / f"relax-off-{n}", configs_dir() / "paper_kitti_osm.yaml",
                          **{"hybrid.relax_one_match": False})
     return {"scenario": sc, "frames": on.frames, "on": on.containment_pct, "off": off.containment_pct,
             "empty_set_off": off.frames_empty_set, "empty_set_on": on.frames_empty_set}

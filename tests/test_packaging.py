@@ -125,7 +125,8 @@ def test_configs_are_package_data_without_a_second_copy():
     assert (pkg / "paper_osm.yaml").is_file() and (pkg / "indoor_all.yaml").is_file()
     from hybridloc_cli.evaluation import bench, reproduce
 
-    assert reproduce.CONFIGS_DIR == pkg and bench.KITTI_CONFIG.parent == pkg and bench.INDOOR_CONFIG.is_file()
+    assert reproduce.EXPERIMENTS_DIR == pkg / "experiments" and (reproduce.EXPERIMENTS_DIR / "reproduce.yaml").is_file()
+    assert bench.KITTI_CONFIG.parent == pkg and bench.INDOOR_CONFIG.is_file()
     data = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
     assert "resources/*" not in data["hybridloc_cli"]
 
@@ -185,7 +186,8 @@ def test_an_installed_wheel_has_the_configs_and_runs(tmp_path):
         "d = configs_dir()\n"
         f"assert str(d).startswith({str(site)!r}) and not d.is_symlink()\n"
         "print(sorted(str(p.relative_to(d)) for p in d.rglob('*.yaml')))\n"
-        "assert reproduce.CONFIGS_DIR == d and bench.KITTI_CONFIG.is_file() and bench.INDOOR_CONFIG.is_file()\n"
+        "assert reproduce.EXPERIMENTS_DIR == d / 'experiments' and (d / 'experiments' / 'reproduce.yaml').is_file()\n"
+        "assert bench.KITTI_CONFIG.is_file() and bench.INDOOR_CONFIG.is_file()\n"
     )
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"} | {"PYTHONPATH": str(site)}
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True)

@@ -230,6 +230,15 @@ BAD = {
     "unknown simulate key": ({"datasets": [{"name": "c", "simulate": {"frame": 3}}]},
                              "datasets[0] (c): simulate: field 'frame'"),
     "no dataset source": ({"datasets": [{"name": "c"}]}, "expected exactly one of 'path', 'simulate'"),
+    "unknown method of a dataset": ({"datasets": [{"name": "c", "simulate": {"frames": 2}, "methods": ["mlc"]}]},
+                                    "datasets[0] (c): methods: unknown method 'mlc'"),
+    "missing map without fallback": ({"datasets": [{"name": "c", "simulate": {"map": "nowhere.osm"}}]},
+                                     "datasets[0] (c): simulate.map:"),
+    "fallback of a fallback": ({"datasets": [{"name": "c", "simulate": {"map": "nowhere.osm"}, "fallback": {
+        "name": "d", "simulate": {"frames": 2}, "fallback": {"name": "e", "simulate": {"frames": 2}}}}]},
+        "datasets[0] (c).fallback: a fallback cannot have a fallback"),
+    "unknown key in a fallback": ({"datasets": [{"name": "c", "simulate": {"frames": 2}, "fallback": {
+        "name": "d", "simulate": {"frames": 2}, "mapp": "x"}}]}, "datasets[0].fallback.mapp: unknown key"),
 }
 
 
@@ -317,3 +326,44 @@ grid: {map.angle_bound_deg: [1.0, 3.0]}
     again = plan_runs(load_experiment(tmp_path / "copy" / "e.yaml"))
     same = {r.run_id for r in runs} & {r.run_id for r in again}
     assert same == {r.run_id for r in runs if r.grid["map.angle_bound_deg"] == 1.0}
+
+
+def test_fallbacks_per_dataset_methods_anchor_blocks_and_shared_simulations(tmp_path):
+    """A dataset whose file is missing is replaced by its ``fallback:`` (said in ``substituted``), one whose files
+    exist is not; ``datasets[].methods`` replaces the experiment's methods for that dataset; top-level ``x-`` keys
+    hold YAML anchors and are not part of the experiment; datasets simulating the same drive share its directory."""
+    from hybridloc_cli.evaluation.sweep import dataset_dirs
+    from hybridloc_cli.evaluation.sweep_plan import load_experiment, plan_runs
+
+    (tmp_path / "city.osm").write_text("<osm version='0.6'></osm>")
+    text = """\
+name: f
+x-sim: &sim {procedural: true, frames: 2, seed: "{seed}"}
+datasets:
+  - name: real
+    simulate: {map: missing.osm, frames: 2}
+    fallback: {name: stand-in, simulate: *sim, methods: [prior]}
+  - name: here
+    simulate: {map: city.osm, frames: 2}
+    fallback: {name: never, simulate: *sim}
+  - {name: twin.a, simulate: *sim}
+  - {name: twin.b, simulate: *sim, methods: [mcl]}
+methods: [prior, mcl]
+seeds: [0, 1]
+"""
+    (tmp_path / "e.yaml").write_text(text)
+    exp = load_experiment(tmp_path / "e.yaml")
+    assert [d.name for d in exp.datasets] == ["stand-in", "here", "twin.a", "twin.b"]
+    ((name, fallback, why),) = exp.substituted
+    assert (name, fallback) == ("real", "stand-in")
+    assert why == f"simulate.map: {tmp_path / 'missing.osm'} does not exist"
+    runs = plan_runs(exp)
+    methods = {r.dataset.name: r.methods for r in runs}
+    assert methods == {"stand-in": ("prior",), "here": ("prior", "mcl"), "twin.a": ("prior", "mcl"),
+                       "twin.b": ("mcl",)}
+    dirs = dataset_dirs(runs, tmp_path / "out")
+    twins = {r.dataset.name: dirs[(r.dataset.kind, r.dataset.digest, r.seed)] for r in runs if r.seed == 0}
+    # stand-in and the twins simulate the same procedural drive: one directory, named after the first
+    assert twins["stand-in"] == twins["twin.a"] == twins["twin.b"] != twins["here"]
+    assert twins["twin.b"].name.startswith("stand-in-seed0-")
+    assert len(dirs) == 2 * 2  # (the procedural drive, the city) × 2 seeds

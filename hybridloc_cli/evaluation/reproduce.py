@@ -32,11 +32,13 @@ from pathlib import Path
 from ..errors import ConfigError, HybridlocError
 from ..results import write_json
 from .reproduce_plan import (
+    EXPERIMENTS_DIR,
     INDOOR_RUNS,
     SCENARIOS,
     ReproducePlan,
     RunEntry,
     Scenario,
+    experiment_variant,
     plan,
     resolve_data_root,
 )
@@ -190,6 +192,7 @@ def reproduce(
 
 
 __all__ = [
+    "EXPERIMENTS_DIR",
     "PAPER_TABLES",
     "PAPER_RUNTIME_S",
     "FUSION_TABLE2_S",
@@ -202,6 +205,7 @@ __all__ = [
     "ReproduceError",
     "RunOutcome",
     "resolve_data_root",
+    "experiment_variant",
     "plan",
     "reproduce",
     "build_summary",

@@ -260,6 +260,35 @@ def _scenarios(exp: Experiment) -> list[Scenario]:
     return out
 
 
+def experiment_variant(
+    dest: str | Path,
+    *,
+    short: bool = False,
+    methods: Sequence[str] | None = None,
+    plots: bool | None = None,
+    dataset_options: Mapping[str, Mapping[str, Any]] | None = None,
+) -> Path:
+    """Write a copy of the reproduction's experiment file to ``dest`` with other ``methods`` / ``plots`` and, per
+    dataset name (fallbacks included), entries of ``dataset_options`` merged in; its configuration paths are made
+    absolute, so that it may lie anywhere. For checks and tests that need a cheaper reproduction
+    (``plan(..., experiment_file=dest)``)."""
+    source = EXPERIMENTS_DIR / (SHORT_EXPERIMENT if short else FULL_EXPERIMENT)
+    data, _ = read_experiment_file(source)
+    data = {k: v for k, v in data.items() if not (isinstance(k, str) and k.startswith("x-"))}
+    if methods is not None:
+        data["methods"] = list(methods)
+    if plots is not None:
+        data["plots"] = bool(plots)
+    for entry in _entries_with_fallbacks(data):
+        if isinstance(entry.get("config"), str):
+            entry["config"] = str((source.parent / entry["config"]).resolve())
+        entry.update((dataset_options or {}).get(entry.get("name"), {}))
+    dest = Path(dest)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    dest.write_text(f"# {source} with other settings (experiment_variant)\n" + yaml.safe_dump(data, sort_keys=False))
+    return dest
+
+
 def plan(
     data_root: Path | None,
     *,
@@ -366,5 +395,6 @@ __all__ = [
     "ReproducePlan",
     "resolve_data_root",
     "scenario_of",
+    "experiment_variant",
     "plan",
 ]

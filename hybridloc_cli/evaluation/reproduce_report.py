@@ -16,6 +16,7 @@ drive's facts — from the run and dataset directories it names (``runs/<run-id>
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 from collections.abc import Mapping, Sequence
@@ -188,6 +189,19 @@ def view_coverage(
     }
 
 
+def _quiet_view_coverage(data_dir: Path, sensor: str, cfg: Mapping[str, Any]) -> dict[str, Any]:
+    """:func:`view_coverage` without the map reader's warnings (the simulation wrote them to its log)."""
+    from ..config import build_config
+
+    maps_log = logging.getLogger("hybridloc_cli.maps")
+    level = maps_log.level
+    maps_log.setLevel(logging.ERROR)
+    try:
+        return view_coverage(data_dir, sensor, build_config(dict(cfg)).map)
+    finally:
+        maps_log.setLevel(level)
+
+
 SCENARIO_YAML_KEYS = (
     "map_error", "sensor", "prior_bounds", "map_bounds", "prior", "frames", "frames_count", "duration_s", "seed",
     "map_crs", "crs", "parameters", "odometry_bounds",
@@ -355,9 +369,7 @@ def _scenario_entry(sc: Scenario, out: Path, ok: pd.DataFrame, outcomes: Sequenc
                 for d in dirs:
                     data_dir = Path(str(json.loads((d / "run.json").read_text()).get("dataset")))
                     if (data_dir / "scenario.yaml").exists():
-                        from ..config import build_config
-
-                        coverage.append(view_coverage(data_dir, sc.sensor or "hdl64", build_config(cfg).map))
+                        coverage.append(_quiet_view_coverage(data_dir, sc.sensor or "hdl64", cfg))
         runs[r.key] = run
     entry["runs"] = runs
     if first_data is not None:

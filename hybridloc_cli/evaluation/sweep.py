@@ -102,11 +102,17 @@ def _run_log(path: Path) -> Iterator[None]:
 
 def simulate_dataset(spec: DatasetSpec, target: str) -> dict[str, Any]:
     """Simulate one dataset × seed into ``target`` (skipped when it exists: it is renamed into place only when
-    complete). Returns ``{"status": "ok", "path"}`` or ``{"status": "failed", "message"}``."""
+    complete; its warnings, e.g. map elements skipped, go to ``target + ".log"``). Returns
+    ``{"status": "ok", "path"}`` or ``{"status": "failed", "message"}``."""
     out = Path(target)
     if out.exists():
         return {"status": "ok", "path": str(out)}
     out.parent.mkdir(parents=True, exist_ok=True)
+    with _run_log(out.parent / f"{out.name}.log"):
+        return _simulate(spec, out)
+
+
+def _simulate(spec: DatasetSpec, out: Path) -> dict[str, Any]:
     tmp = out.parent / f".{out.name}.tmp-{uuid.uuid4().hex[:8]}"
     try:
         _limit_threads()
@@ -314,19 +320,21 @@ def submit_runs(
     futures: dict[Any, RunSpec] = {}
     dirs = dataset_dirs(runs if runs is not None else todo, out_dir)
     tag = uuid.uuid4().hex[:6]  # keys unique to this sweep on a shared cluster
-    for r in todo:
+    # Dask runs ready tasks in priority order (higher first): the plan's order, the simulations before the runs
+    # (list long runs first in an experiment file and the last wave of runs is short)
+    for k, r in enumerate(todo):
         dataset: Any = r.dataset.path
         if r.dataset.simulated:
             target = dirs[(r.dataset.kind, r.dataset.digest, r.seed)]
             if target not in sims:
                 sims[target] = client.submit(
                     simulate_dataset, r.dataset, str(target), key=f"simulate-{target.name}-{tag}",
-                    retries=retries, pure=False,
+                    retries=retries, pure=False, priority=2 * len(todo) - k,
                 )
             dataset = sims[target]
         fut = client.submit(
             execute_run, r, str(out_dir / "runs" / r.run_id), dataset, key=f"run-{r.run_id}-{tag}",
-            retries=retries, pure=False,
+            retries=retries, pure=False, priority=len(todo) - k,
         )
         futures[fut] = r
     return futures
