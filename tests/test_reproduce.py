@@ -118,7 +118,7 @@ def test_the_experiment_files_are_sweep_experiments():
     for name in (FULL_EXPERIMENT, SHORT_EXPERIMENT):
         exp = load_experiment(EXPERIMENTS_DIR / name)
         assert exp.seeds == (0, 1, 2) and exp.plots
-        sims = {r.dataset.simulation.get("odometry", {}).get("bounds") for r in plan_runs(exp)
+        sims = {tuple(r.dataset.simulation["odometry"]["bounds"]) for r in plan_runs(exp)
                 if r.dataset.kind == "simulate"}
         assert sims == {(0.02, 0.02, 0.1)}  # issue 12: realistic odometry noise on every outdoor drive
 

@@ -341,6 +341,8 @@ def plan(
     exp = build(data)
     skipped: list[tuple[str, str]] = []
     for name, fallback, why in exp.substituted:
+        if data_root is None and DATA_TOKEN in why:  # "${HYBRIDLOC_DATA}" unresolved: say why, not a bogus path
+            why = f"{why.split(':')[0]}: the data root was not found ({data_note or 'no data root'})"
         info = SCENARIOS.get(scenario_of(name)[0])
         what = f"{name} (Table {info.table})" if info and info.table else name
         skipped.append((what, f"{why}: `{fallback}` stands in"))
