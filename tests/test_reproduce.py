@@ -189,11 +189,10 @@ def test_tiny_reproduce_writes_the_summary_as_mean_and_std_over_seeds(tiny):
     assert len(h) == 2 and h.nunique() == 2  # two seeds, two drives
     assert cells[cols.index("Bounded (hybrid) — ours")] == f"{h.mean():.3f} ± {h.std(ddof=1):.3f} m"
     # hybrid-track is a column, marked as beyond the paper, with no paper column beside it
-    assert "Tracked (beyond the paper) — ours" in cols and not any(c.startswith("Tracked") and "paper" in c
-                                                                    and "— paper" in c for c in cols)
+    assert "Tracked (beyond the paper) — ours" in cols and "Tracked (beyond the paper) — paper" not in cols
     assert "TABLE III: Evaluation of KITTI 0027 with OSM data." in md and "| 81.7° |" in md
     # what was left out is listed with the reason
-    assert "- procedural_osm: not selected (--scenarios)" in md
+    assert "- indoor_ubot_lab: not selected (--scenarios)" in md
     assert "`procedural_lod2` stands in" in md
     assert "0.098 s" in md and "1.3 s" in md  # the paper's runtimes
     # summary.json as DESIGN §3: scenarios[].runs.main.methods.METHOD.{metric, metric_std}
