@@ -12,12 +12,12 @@ import numpy as np
 import pandas as pd
 import pytest
 from boxworld import ORIGIN, building_map, cast_scan, make_scene
+from cli_helpers import run_cli
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from shapely import affinity
 from shapely.geometry import Point, Polygon, box
 
-from hybridloc_cli.cli.main import main
 from hybridloc_cli.config import RunConfig
 from hybridloc_cli.config.simulation import SimulationConfig
 from hybridloc_cli.geometry.angles import Arc
@@ -350,14 +350,7 @@ def drive(tmp_path_factory):
     return simulate(cfg, tmp_path_factory.mktemp("sc") / "drive")
 
 
-def _cli(capsys, *args):
-    code = 0
-    try:
-        main(list(args))
-    except SystemExit as exc:
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
+_cli = run_cli
 
 
 def test_end_to_end_sets_csv_and_component_metrics(drive, tmp_path, capsys):

@@ -15,9 +15,9 @@ import numpy as np
 import pandas as pd
 import pytest
 import shapely
+from cli_helpers import run_cli
 from rosbag_fixtures import MOUNT, write_bag
 
-from hybridloc_cli.cli.main import main
 from hybridloc_cli.config import build_config
 from hybridloc_cli.config.simulation import SimulationConfig
 from hybridloc_cli.datasets import detect, open_dataset
@@ -49,14 +49,7 @@ def drive(tmp_path_factory):
     return SimpleNamespace(sc=sc, raw=raw, bags=paths, tmp=tmp_path_factory.mktemp("runs"))
 
 
-def _cli(capsys, *args):
-    code = 0
-    try:
-        main([str(a) for a in args])
-    except SystemExit as exc:
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
+_cli = run_cli
 
 
 def _one_line_error(code, err):

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import shapely
 import yaml
+from cli_helpers import run_cli
 
 from hybridloc_cli.cli.main import main
 from hybridloc_cli.config import RunConfig, build_config
@@ -29,14 +30,7 @@ def scenario(tmp_path_factory):
     return simulate(cfg, tmp_path_factory.mktemp("sc") / "drive")
 
 
-def _cli(capsys, *args):
-    code = 0
-    try:
-        main(list(args))
-    except SystemExit as exc:
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
+_cli = run_cli
 
 
 def test_results_files(scenario, tmp_path):

@@ -17,6 +17,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import yaml
+from cli_helpers import run_cli
 
 from hybridloc_cli.cli.main import main
 from hybridloc_cli.evaluation.metrics import METRIC_KEYS
@@ -43,13 +44,7 @@ def _experiment(path: Path, **over) -> Path:
 
 
 def _cli(capsys, *args):
-    code = 0
-    try:
-        main(["-q", *map(str, args)])
-    except SystemExit as exc:
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
+    return run_cli(capsys, "-q", *args)
 
 
 def _metrics(runs_csv: Path) -> pd.DataFrame:

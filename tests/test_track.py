@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import yaml
 from boxworld import ORIGIN, cast_scan, make_scene
+from cli_helpers import run_cli
 from shapely.geometry import Point
 
-from hybridloc_cli.cli.main import main
 from hybridloc_cli.config import RunConfig
 from hybridloc_cli.config.simulation import SimulationConfig
 from hybridloc_cli.geometry.polygon import polygon_area
@@ -133,14 +133,7 @@ def noisy_drive(tmp_path_factory):
     return simulate(cfg, tmp_path_factory.mktemp("sc") / "drive")
 
 
-def _cli(capsys, *args):
-    code = 0
-    try:
-        main(list(args))
-    except SystemExit as exc:
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
+_cli = run_cli
 
 
 def test_simulated_odometry_keeps_its_declared_bounds(noisy_drive):
