@@ -523,9 +523,9 @@ def _bend_split(px, py, am, order, min_side, max_bend):
     kbest = -1
     bl = 0.0
     br = 0.0
+    slopes = np.zeros(2)
     for k in range(min_side, m - min_side + 1):
         sse = 0.0
-        slopes = np.zeros(2)
         for side in range(2):
             a, b = (0, k) if side == 0 else (k, m)
             n = b - a
