@@ -112,11 +112,14 @@ def _wall_with_a_small_run(rng, n_big, n_small, offset):
 
 
 @settings(max_examples=12, deadline=None)
-@given(seed=st.integers(0, 2**31 - 1), n_small=st.integers(20, 120), offset=st.floats(-0.15, 0.15))
+@given(seed=st.integers(0, 2**31 - 1), n_small=st.integers(20, 120), offset=st.floats(-0.06, 0.06))
 def test_a_gap_split_only_widens_when_a_run_gives_no_line(seed, n_small, offset):
     """The gap split replaces a line by its runs' lines; a run below the minimum support gives none, and
-    then, the runs lying on one straight line (one wall seen through an occlusion; here parallel within
-    0.15 m), the unsplit line (which may be that run's wall) stays in the hull: the split never narrows."""
+    then, the runs lying on one straight line (one wall seen through an occlusion), the unsplit line (which
+    may be that run's wall) stays in the hull: the split never narrows. "One straight line" is the bend
+    test's: the runs' chord tilts by less than one angle cell (0.5° here; an offset of 6 cm over the 10 m
+    between the runs is 0.34°). A larger offset (0.14 m: 0.8°) is two walls, whose chord is not kept — see
+    the next test; hypothesis found such offsets when this test drew them up to 0.15 m."""
     rng = np.random.default_rng(seed)
     boxes = _wall_with_a_small_run(rng, 300, n_small, offset)
     win_a = Interval(np.array([-np.deg2rad(10.0)]), np.array([np.deg2rad(10.0)]))

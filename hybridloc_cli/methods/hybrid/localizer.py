@@ -182,8 +182,10 @@ class HybridPipeline:
         short = (fp.length < self.hough.min_length_m).tolist()
         results = interval_hough_many(boxes, clusters, fp.alpha - th_iv, d_wins, self.hough, fp.ids.tolist(), short,
                                       threads=cfg.threads)
-        lines: list[LocalLine] = [line for line in results if line is not None]
-        matches, dropped = _resolve_shared(lines, fac, len(boxes))
+        found = [k for k, line in enumerate(results) if line is not None]
+        lines: list[LocalLine] = [results[k] for k in found]
+        fits = _window_fits(lines, found, fp, fp.alpha - th_iv, d_wins, clusters, len(boxes))
+        matches, dropped = _resolve_shared(lines, fac, len(boxes), fits)
         fs.matches, fs.dropped_ambiguous = matches, dropped
         t3 = time.perf_counter()
         st["hough"] = t3 - t2
@@ -295,7 +297,40 @@ def _alpha_hull(fac, m: Match) -> Interval:
     return Interval(np.nextafter(np.min(a - d), -np.inf), np.nextafter(np.max(a + d), np.inf))
 
 
-def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int) -> tuple[list[Match], int]:
+#: a line counts as one another candidate facade could have given when more than this share of its peak
+#: support lies in that facade's cluster (Eq. 4) and its [α_l] × [d_l] meets that facade's window
+WINDOW_FIT_SHARE = 0.5
+
+
+def _window_fits(lines: list[LocalLine], own: list[int], fp, alpha_wins: Interval, d_wins: Interval,
+                 clusters: list[np.ndarray], n_boxes: int) -> list[np.ndarray]:
+    """Per extracted line, the other candidate facades (map indices) whose iHT could have extracted that
+    line too: most of its peak support lies in the facade's cluster (the boxes that can lie on it under the
+    bounds, Eq. 4) and its [α_l] × [d_l] meets the facade's window. If the line's wall is such a facade's,
+    the line names the wrong facade — so the line is ambiguous between them, whether or not that facade's
+    own iHT found another (stronger) wall in its window. ``own``: each line's index into ``fp``."""
+    if not lines or len(fp) < 2:
+        return [np.zeros(0, dtype=np.int64) for _ in lines]
+    prim = [np.asarray(ln.primary, dtype=np.int64) for ln in lines]
+    n_prim, n_clu = [len(q) for q in prim], [len(c) for c in clusters]
+    P = sparse.csr_matrix((np.ones(sum(n_prim)), (np.repeat(np.arange(len(lines)), n_prim), np.concatenate(prim))),
+                          shape=(len(lines), n_boxes))
+    C = sparse.csr_matrix((np.ones(sum(n_clu)), (np.concatenate(clusters), np.repeat(np.arange(len(clusters)), n_clu))),
+                          shape=(n_boxes, len(clusters)))
+    inside = (P @ C).toarray() > WINDOW_FIT_SHARE * np.maximum(n_prim, 1)[:, None]
+    la = Interval(np.array([float(ln.alpha.lo) for ln in lines]), np.array([float(ln.alpha.hi) for ln in lines]))
+    ld = Interval(np.array([float(ln.d.lo) for ln in lines]), np.array([float(ln.d.hi) for ln in lines]))
+    # angles meet on the circle: the half-widths add up to at least the wrapped distance of the mid-points
+    gap = np.abs(wrap_pi(la.mid[:, None] - alpha_wins.mid[None, :]))
+    a_meet = gap <= 0.5 * (la.hi - la.lo)[:, None] + 0.5 * (alpha_wins.hi - alpha_wins.lo)[None, :] + 1e-12
+    d_meet = (ld.lo[:, None] <= d_wins.hi[None, :] + 1e-12) & (d_wins.lo[None, :] <= ld.hi[:, None] + 1e-12)
+    fit = inside & a_meet & d_meet
+    fit[np.arange(len(lines)), own] = False
+    return [fp.ids[np.flatnonzero(row)] for row in fit]
+
+
+def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int,
+                    fits: list[np.ndarray] | None = None) -> tuple[list[Match], int]:
     """Resolve lines extracted from the same boxes (more than a tenth of the smaller support shared) for
     several facades.
 
@@ -320,6 +355,13 @@ def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int) -> tuple[list[Mat
     a = fac.alpha[fid]
     parallel = np.abs(wrap_pi(a[:, None] - a[None, :])) <= tol_a
     ambiguous = np.any(share & ~parallel, axis=1)
+    if fits is None:
+        fits = [np.zeros(0, dtype=np.int64) for _ in lines]
+    # a line another candidate facade's window could have given: ambiguous between the two facades — not used
+    # when that facade is not nearly parallel, one of the match's facades when it is
+    for i, g in enumerate(fits):
+        if len(g) and np.any(np.abs(wrap_pi(fac.alpha[g] - a[i])) > tol_a):
+            ambiguous[i] = True
     keep = np.flatnonzero(~ambiguous)
     dropped = int(ambiguous.sum())
     matches: list[Match] = []
@@ -341,7 +383,9 @@ def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int) -> tuple[list[Mat
         group = list(members) + list(extra)
         # the line belongs to one facade of the group, and any member's line may be the true one: hull them
         best = usable[int(np.argmax([lines[i].votes for i in usable]))]
-        others = sorted({int(fid[i]) for i in group} - {lines[best].facade})
+        fitting = {int(f) for i in group for f in fits[i]
+                   if abs(wrap_pi(fac.alpha[f] - fac.alpha[lines[best].facade])) <= tol_a}
+        others = sorted(({int(fid[i]) for i in group} | fitting) - {lines[best].facade})
         matches.append(Match((lines[best].facade, *others), _merge([lines[i] for i in group], lines[best])))
     return matches, dropped
 
