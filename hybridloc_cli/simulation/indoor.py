@@ -451,7 +451,10 @@ def simulate_indoor(
             view = renderer.render(pose, rng_cam, qr_depth_bias_m=bias)
             rgb_name = f"camera/rgb/{f:06d}.png"
             depth_name = f"camera/depth/{f:06d}.png"
-            png = [cv2.IMWRITE_PNG_COMPRESSION, 6]
+            # zlib level 1: lossless like any level (the same pixels), 2.7× faster to write than level 6 (26 vs 70
+            # ms per RGB + depth pair, measured) for ~30 % larger files; at level 6 writing was 163 of the 265 s
+            # a seed of ubot-lab took (cProfile)
+            png = [cv2.IMWRITE_PNG_COMPRESSION, 1]
             cv2.imwrite(str(out / rgb_name), view.rgb, png)
             cv2.imwrite(str(out / depth_name), np.round(view.depth_m * 1000.0).astype(np.uint16), png)
         # prior: truth displaced uniformly in the disc / yaw interval (bounds hold by construction)
