@@ -100,6 +100,13 @@ class HybridConfig(_Section):
         description="when the set is empty, tolerate one wrong association: the hull of the leave-one-out sets "
         "(column 'relaxed' = 1)",
     )
+    max_behind_share: float = Field(
+        0.15, ge=0, le=1,
+        description="a wall is opaque in the height band: a line is not used when more than this share of the band "
+        "boxes in its azimuth bins lie over behind_margin_m behind it (rays passing a row of trees; column "
+        "'see_through'); 1 turns the test off",
+    )
+    behind_margin_m: float = Field(2.5, gt=0, description="how far behind a line a box counts as seen through it (m)")
     hough: HoughConfig = Field(default_factory=HoughConfig)
     lm_max_iterations: int = Field(50, ge=1)
     lm_initial_damping: float = Field(1e-3, gt=0)
