@@ -311,10 +311,11 @@ def behind_shares(lines: list[LocalLine], boxes: Boxes2D, margin_m: float) -> np
     its peak support) that lie more than ``margin_m`` behind the total-least-squares line through that support.
 
     A building wall is opaque in the box stage's height band, so every ray of those bins stops at it and the
-    share is ~0 (0–0.6 % on the real KITTI seq-00 frames; recessed parts of a generalised facade lie
+    share is ~0 (at most 0.6 % on the real KITTI seq-00 frames; recessed parts of a generalised facade lie
     within the margin). A line through tree trunks and crowns, or other clutter a facade's window holds, lets
-    the lower rays through to the wall behind it: measured 0.2–0.35 on the simulated OSM / LoD2 drives' wrong
-    matches (street trees, balcony sides) against ≤ 0.17 for all but 5 of 648 correct ones. Dropping a
+    the lower rays through to the wall behind it. Measured on simulated drives (every third frame, matches
+    judged by the simulator's per-return facade labels): correct matches 0.12 at the 95th percentile (OSM,
+    388 matches; LoD2, 260), wrong ones 0.17–0.35 (street trees; docs/interval.md, safeguard 10). Dropping a
     line only removes a constraint, so the test cannot make a set exclude the truth."""
     out = np.zeros(len(lines))
     if not lines:
