@@ -476,8 +476,8 @@ def _cache(ctx: MethodContext) -> OrderedDict:
 class _IntervalMethod(Localizer):
     requires = frozenset({"scan", "prior", "map"})
     stages = STAGES
-    extra_columns = ("matches", "candidates", "boxes", "ambiguous", "see_through", "relaxed", "lm_iterations", "lm_cost",
-                     "match_facades", "match_support", "match_sample")
+    extra_columns = ("matches", "candidates", "boxes", "ambiguous", "see_through", "relaxed", "lm_iterations",
+                     "lm_cost", "match_facades", "match_support", "match_sample")
 
     def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
         super().__init__(ctx, rng)
