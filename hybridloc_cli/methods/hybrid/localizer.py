@@ -307,9 +307,8 @@ BEHIND_BIN_RAD = float(np.deg2rad(0.2))
 
 
 def behind_shares(lines: list[LocalLine], boxes: Boxes2D, margin_m: float) -> np.ndarray:
-    """(L,) per line, the share of the frame's boxes in the line's azimuth bins (0.2° bins of absolute azimuth
-    holding some of its peak support) that lie more than ``margin_m`` behind the total-least-squares line
-    through that support.
+    """(L,) per line, the share of the frame's boxes in the line's azimuth bins (0.2° bins holding some of
+    its peak support) that lie more than ``margin_m`` behind the total-least-squares line through that support.
 
     A building wall is opaque in the box stage's height band, so every ray of those bins stops at it and the
     share is ~0 (at most 0.6 % on the real KITTI seq-00 frames; recessed parts of a generalised facade lie
@@ -321,31 +320,6 @@ def behind_shares(lines: list[LocalLine], boxes: Boxes2D, margin_m: float) -> np
     out = np.zeros(len(lines))
     if not lines:
         return out
-    ph = boxes.phi.mid
-    ctr = boxes.centre
-    # the boxes by azimuth bin (absolute bins of BEHIND_BIN_RAD), so each line gathers only its bins' boxes
-    n_bins = int(np.ceil(2 * np.pi / BEHIND_BIN_RAD))
-    bin_of = np.floor((np.asarray(ph) + np.pi) / BEHIND_BIN_RAD).astype(np.int64) % n_bins
-    order = np.argsort(bin_of, kind="stable")
-    starts = np.searchsorted(bin_of[order], np.arange(n_bins + 1))
-    for i, ln in enumerate(lines):
-        prim = np.asarray(ln.primary, dtype=np.int64)
-        if len(prim) < 3:
-            continue
-        q = ctr[prim]
-        c0 = q.mean(axis=0)
-        n = np.linalg.svd(q - c0, full_matrices=False)[2][1]
-        if n @ c0 > 0:  # the normal towards the sensor: the sensor is in front (positive side)
-            n = -n
-        bins = np.unique(bin_of[prim])
-        cnt = starts[bins + 1] - starts[bins]
-        if not cnt.sum():
-            continue
-        pos = np.repeat(starts[bins] - np.concatenate([[0], np.cumsum(cnt)[:-1]]), cnt) + np.arange(cnt.sum())
-        members = order[pos]
-        s = ctr[members] @ n - float(n @ c0)
-        out[i] = float(np.mean(s < -margin_m))
-    return out
     ph = boxes.phi.mid
     ctr = boxes.centre
     for i, ln in enumerate(lines):
