@@ -181,7 +181,8 @@ class HybridPipeline:
         # Interval Hough transform per cluster, in a facade-centred window (§V-B)
         d_wins = Interval(d_win_all.lo, np.minimum(d_win_all.hi, 0.0))
         short = (fp.length < self.hough.min_length_m).tolist()
-        results = interval_hough_many(boxes, clusters, fp.alpha - th_iv, d_wins, self.hough, fp.ids.tolist(), short,
+        alpha_wins = fp.alpha - th_iv
+        results = interval_hough_many(boxes, clusters, alpha_wins, d_wins, self.hough, fp.ids.tolist(), short,
                                       threads=cfg.threads)
         found = [k for k, line in enumerate(results) if line is not None]
         if found and cfg.max_behind_share < 1.0:  # a wall is opaque: lines the scan sees through are not walls
@@ -189,7 +190,7 @@ class HybridPipeline:
             fs.see_through = int(np.sum(share > cfg.max_behind_share))
             found = [k for k, s in zip(found, share, strict=True) if s <= cfg.max_behind_share]
         lines: list[LocalLine] = [results[k] for k in found]
-        fits = _window_fits(lines, found, fp, fp.alpha - th_iv, d_wins, clusters, len(boxes))
+        fits = _window_fits(lines, found, fp, alpha_wins, d_wins, clusters, len(boxes))
         matches, dropped = _resolve_shared(lines, fac, len(boxes), fits)
         fs.matches, fs.dropped_ambiguous = matches, dropped
         t3 = time.perf_counter()
