@@ -334,11 +334,18 @@ def behind_shares(lines: list[LocalLine], boxes: Boxes2D, margin_m: float) -> np
             n = -n
         pc = float(np.angle(np.mean(np.exp(1j * ph[prim]))))
         rel = wrap_pi(ph[prim] - pc)
+        lo, hi = float(rel.min()), float(rel.max())
         bins = np.unique(np.floor(rel / BEHIND_BIN_RAD).astype(np.int64))
-        r_all = wrap_pi(ph - pc)
-        near = (r_all >= rel.min()) & (r_all <= rel.max())
-        cand = np.flatnonzero(near)
-        in_bins = cand[np.isin(np.floor(r_all[cand] / BEHIND_BIN_RAD).astype(np.int64), bins)]
+        # the boxes within the line's azimuth range: a cheap pre-filter on the raw azimuths (widened for
+        # rounding), then the exact test on the few that pass — the same boxes as testing all of them
+        a, b = float(wrap_pi(pc + lo - 1e-9)), float(wrap_pi(pc + hi + 1e-9))
+        if hi - lo >= np.pi:
+            cand = np.arange(len(ph))
+        else:
+            cand = np.flatnonzero((ph >= a) & (ph <= b) if a <= b else (ph >= a) | (ph <= b))
+        r = wrap_pi(ph[cand] - pc)
+        keep = (r >= lo) & (r <= hi)
+        in_bins = cand[keep][np.isin(np.floor(r[keep] / BEHIND_BIN_RAD).astype(np.int64), bins)]
         if not len(in_bins):
             continue
         s = ctr[in_bins] @ n - float(n @ c0)
