@@ -45,6 +45,7 @@ from hybridloc_cli.geometry.angles import Arc  # noqa: E402
 from hybridloc_cli.geometry.interval import Interval  # noqa: E402
 from hybridloc_cli.maps.loader import load_map  # noqa: E402
 from hybridloc_cli.methods.hybrid.localizer import HybridPipeline  # noqa: E402
+from hybridloc_cli.methods.hybrid.hough import LocalLine  # noqa: E402
 from hybridloc_cli.methods.hybrid.position import Match  # noqa: E402
 
 
@@ -94,6 +95,25 @@ def _counterpart(pub, true, f: int, ids: dict[str, str]) -> int | None:
     return int(ids[k]) if da[k] < np.deg2rad(10) and off[k] < 5.0 else None
 
 
+def _seen_facades(scenario: Path, config, pub):
+    """The simulator's record: per frame the facades.csv ids seen well enough for the preset (as ``eval``'s
+    association recall counts them), the map from facades.csv ids to the published map's facade indices, and
+    the record itself (None without one)."""
+    from scipy.spatial import cKDTree
+
+    from hybridloc_cli.evaluation.association import IDENTITY_TOL_M, load_truth, per_frame_seen
+
+    truth = load_truth(str(scenario), scenario)
+    if truth is None:
+        return {}, {}, None
+    seen = per_frame_seen(truth, {"hybrid": config.hybrid.model_dump()})
+    fac = truth.facades
+    ends = np.concatenate([pub.facades.a1, pub.facades.a2], axis=1)
+    d, j = cKDTree(ends).query(fac[["x1_m", "y1_m", "x2_m", "y2_m"]].to_numpy(float))
+    ok = d <= IDENTITY_TOL_M
+    return seen, dict(zip(fac["facade"].to_numpy(int)[ok].tolist(), j[ok].tolist(), strict=True)), truth
+
+
 def _true_wall_distance(true, g: int, pts_world: np.ndarray) -> np.ndarray:
     a1, a2 = true.facades.a1[g], true.facades.a2[g]
     u = (a2 - a1) / np.linalg.norm(a2 - a1)
@@ -108,13 +128,15 @@ def _radii(poly: np.ndarray, theta) -> tuple[float, float]:
     return float(small[0]), float(np.rad2deg(theta.width) / 2)
 
 
-def ablate(scenario: Path, config: Path | None, frames: int | None, passes: int = 1) -> dict:
-    dataset, cfg = config_for_run(scenario, config, {"hybrid.passes": passes})
+def ablate(scenario: Path, config: Path | None, frames: int | None, passes: int = 1,
+           overrides: dict | None = None) -> dict:
+    dataset, cfg = config_for_run(scenario, config, {"hybrid.passes": passes, **(overrides or {})})
     inp = prepare(dataset, cfg, methods=["hybrid"])
     pub = inp.context.map
     true = _true_facades(scenario, pub.crs, cfg.map)
     ids = _published_ids(scenario)
     pipe = HybridPipeline(pub, inp.context.sensor, inp.context.config.hybrid)
+    seen_by_frame, csv_to_pub, truth = _seen_facades(scenario, inp.context.config, pub)
     rows = []
     n = len(inp.dataset) if frames is None else min(frames, len(inp.dataset))
     for i in range(n):
@@ -130,7 +152,7 @@ def ablate(scenario: Path, config: Path | None, frames: int | None, passes: int 
         loc = np.array([tr.x, tr.y]) - fs.origin
         c, s = np.cos(tr.yaw), np.sin(tr.yaw)
         rot = np.array([[c, -s], [s, c]])
-        correct, oracle = [], []
+        correct, oracle, single = [], [], []
         for m in fs.matches:
             q = fs.boxes.centre[m.line.primary] @ rot.T + np.array([tr.x, tr.y])
             good = None
@@ -143,17 +165,42 @@ def ablate(scenario: Path, config: Path | None, frames: int | None, passes: int 
                 continue
             correct.append(m)
             f, g = good
+            single.append(Match((f,), m.line))
             # the true wall's line in the true sensor frame (outward normal seen from the sensor: d < 0)
             n_w = true.facades.normal[g]
             a_l = float(np.arctan2(n_w[1], n_w[0]) - tr.yaw)
             d_l = float(n_w @ (true.facades.a1[g] - np.array([tr.x, tr.y])))
             eps = 1e-9
-            line = replace(m.line, alpha=Interval(a_l - eps, a_l + eps), d=Interval(d_l - eps, d_l + eps))
+            line = replace(m.line, alpha=Interval(a_l - eps, a_l + eps), d=Interval(d_l - eps, d_l + eps),
+                           pivot=None, e=None)
             oracle.append(Match((f,), line))
+        # (a0) every facade the scan sees well enough (the simulator's record), with its exact line and its
+        # own boxes: the floor with perfect recall as well as perfect lines
+        seen = []
+        labels = truth.returns(i) if truth is not None else None
+        for fid in sorted(seen_by_frame.get(i, ())):
+            f = csv_to_pub.get(fid)
+            g = _counterpart(pub, true, f, ids) if f is not None else None
+            if g is None or labels is None:
+                continue
+            sup = np.flatnonzero(labels[fs.boxes.index] == fid)
+            if len(sup) < 2:
+                continue
+            n_w = true.facades.normal[g]
+            a_l = float(np.arctan2(n_w[1], n_w[0]) - tr.yaw)
+            d_l = float(n_w @ (true.facades.a1[g] - np.array([tr.x, tr.y])))
+            u = np.array([-np.sin(a_l), np.cos(a_l)])
+            along = fs.boxes.centre[sup] @ u
+            ends = np.array([sup[np.argmin(along)], sup[np.argmax(along)]])
+            line = LocalLine(f, Interval(a_l - 1e-9, a_l + 1e-9), Interval(d_l - 1e-9, d_l + 1e-9), ends, sup,
+                             len(sup), float(np.ptp(along)), sup)
+            seen.append(Match((f,), line))
         th0 = Arc.around(fr.prior.yaw, fr.prior.yaw_radius_rad)
         r = fr.prior.pos_radius_m
         row = {"frame": i, "matches": len(fs.matches), "correct": len(correct), "t_full_s": t_full}
-        for key, ms in (("c_full", fs.matches), ("b_correct", correct), ("a_oracle", oracle)):
+        row["seen"] = len(seen)
+        for key, ms in (("c_full", fs.matches), ("b_correct", correct), ("a_oracle", oracle), ("a0_seen", seen),
+                        ("b1_single", single)):
             if key == "c_full":
                 th, poly = full.theta, full.polygon
             elif ms:
@@ -173,7 +220,9 @@ def summary(results: list[dict]) -> dict:
     rows = [r for res in results for r in res["rows"]]
     out = {"frames": len(rows), "median_time_full_ms": 1e3 * float(np.median([r["t_full_s"] for r in rows])),
            "precision_pct": 100.0 * sum(r["correct"] for r in rows) / max(1, sum(r["matches"] for r in rows))}
-    for key in ("a_oracle", "b_correct", "c_full"):
+    out["seen_per_frame"] = float(np.mean([r.get("seen", 0) for r in rows]))
+    out["matches_per_frame"] = float(np.mean([r["matches"] for r in rows]))
+    for key in ("a0_seen", "a_oracle", "b1_single", "b_correct", "c_full"):
         small = np.array([r[key]["small"] for r in rows], dtype=float)
         orient = np.array([r[key]["orient"] for r in rows], dtype=float)
         out[key] = {"avg_small_side_radius_m": float(np.nanmean(small)),
@@ -188,15 +237,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--config", type=Path, default=None)
     ap.add_argument("--frames", type=int, default=None)
     ap.add_argument("--passes", type=int, default=1, help="hybrid.passes of the full pipeline (c)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a dotted config override for every variant, e.g. hybrid.orientation_splits=4")
     ap.add_argument("--out", type=Path, default=None)
     a = ap.parse_args(argv)
-    results = [ablate(s, a.config, a.frames, a.passes) for s in a.scenarios]
+    overrides = {}
+    for item in a.set:
+        key, sep, value = item.partition("=")
+        if not sep:
+            ap.error(f"--set {item}: expected KEY=VALUE")
+        overrides[key] = yaml.safe_load(value)
+    results = [ablate(s, a.config, a.frames, a.passes, overrides) for s in a.scenarios]
     summ = summary(results)
     print(f"{summ['frames']} frames with a set; association precision {summ['precision_pct']:.1f} %; "
           f"(c) median {summ['median_time_full_ms']:.0f} ms per frame (interval part, passes {a.passes})")
+    print(f"seen facades per frame {summ['seen_per_frame']:.2f}, matches per frame {summ['matches_per_frame']:.2f}")
     print("| variant | avg small-side radius (m) | avg orientation radius (°) | containment |")
     print("| --- | ---: | ---: | ---: |")
-    names = {"a_oracle": "(a) exact lines, correct matches (floor)", "b_correct": "(b) our lines, correct matches",
+    names = {"a0_seen": "(a0) exact lines, every seen facade (recall 1)", "a_oracle": "(a) exact lines, correct matches (floor)", "b1_single": "(b1) our lines, correct matches, the right facade only",
+             "b_correct": "(b) our lines, correct matches",
              "c_full": "(c) full pipeline"}
     for key, label in names.items():
         s = summ[key]

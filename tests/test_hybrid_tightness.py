@@ -79,6 +79,62 @@ def test_far_oblique_wall_gives_a_narrow_line_that_contains_the_truth():
         assert float(line.d.hi - line.d.lo) / 2 <= 0.36
 
 
+def test_the_pivot_form_of_a_far_oblique_wall_contains_the_true_line_and_is_narrow():
+    """The iHT keeps each line's own form about its cluster's reference point p: n(α)·(m − p) ∈ [e] for
+    α ∈ [α_l]. For the true line (α, d) that means d − n(α)·p ∈ [e]; and [e] is far narrower than [d_l]
+    (measured on these walls: ±0.01–0.02 m against ±0.3 m), which is what the position stripes gain."""
+    rng = np.random.default_rng(5)
+    params = HoughParams(np.deg2rad(0.5), 0.01, 0.98, 2.0, 150, 3.0)
+    for _ in range(5):
+        boxes, alpha, d = _oblique_wall(rng)
+        win_a = Interval(np.array([alpha - np.deg2rad(13.5)]), np.array([alpha + np.deg2rad(13.5)]))
+        win_d = Interval(np.array([d - 8.0]), np.array([min(d + 8.0, 0.0)]))
+        (line,) = interval_hough_many(boxes, [np.arange(len(boxes))], win_a, win_d, params, [0], [False])
+        assert line is not None and line.pivot is not None and line.e is not None
+        e_true = d - float(np.cos(alpha) * line.pivot[0] + np.sin(alpha) * line.pivot[1])
+        assert float(line.e.lo) <= e_true <= float(line.e.hi)
+        assert float(line.e.hi - line.e.lo) < 0.25 * float(line.d.hi - line.d.lo)
+
+
+def test_orientation_splits_give_subsets_that_contain_the_truth():
+    """``hybrid.orientation_splits``: the polygon per sub-arc of [θ] (with the pivot form of each line's
+    normal stripe), the set their hull. Over random box worlds (map errors and LiDAR noise near their
+    bounds) every split set contains the truth, lies inside the unsplit one, and on average is smaller."""
+    import sys
+    from pathlib import Path
+
+    from shapely.geometry import Point, Polygon
+
+    from hybridloc_cli.config import RunConfig
+    from hybridloc_cli.evaluation.metrics import rectangle_radii
+    from hybridloc_cli.methods.hybrid.localizer import HybridPipeline
+    from hybridloc_cli.sensors import get_profile
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from boxworld import make_scene
+
+    profile = get_profile("hdl64")
+    one, many = RunConfig().hybrid, RunConfig().hybrid
+    one.orientation_splits, many.orientation_splits = 1, 8
+    small_one, small_many = [], []
+    for seed in range(40):
+        scene = make_scene(np.random.default_rng(1000 + seed), profile, n_buildings=5)
+        a = HybridPipeline(scene.published, profile, one).feasible_set(scene.frame)
+        b = HybridPipeline(scene.published, profile, many).feasible_set(scene.frame)
+        assert a.status in ("ok", "no_facades") and b.status == a.status, f"seed {seed}: {a.status} {b.status}"
+        if a.status != "ok":
+            continue
+        t = scene.truth
+        pa, pb = Polygon(a.polygon + a.origin), Polygon(b.polygon + b.origin)
+        assert pb.distance(Point(t.x, t.y)) <= 1e-6 and b.theta.contains(t.yaw), f"seed {seed}: truth outside"
+        assert pa.buffer(1e-6).contains(pb), f"seed {seed}: split set outside the unsplit one"
+        assert b.theta.width <= a.theta.width + 1e-9
+        small_one.append(rectangle_radii(np.array([pa], dtype=object))[0][0])
+        small_many.append(rectangle_radii(np.array([pb], dtype=object))[0][0])
+    assert len(small_one) >= 30
+    assert np.mean(small_many) < 0.97 * np.mean(small_one), (np.mean(small_one), np.mean(small_many))
+
+
 def test_clockwise_polygon_gives_the_same_region():
     rng = np.random.default_rng(0)
     pts = rng.normal(size=(40, 2)) * 3.0

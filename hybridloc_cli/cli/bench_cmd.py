@@ -56,14 +56,29 @@ def _names(value: str | None, param: str) -> list[str] | None:
     type=click.IntRange(min=0),
     help="hybrid.threads for hybrid/unbounded (default: the configuration's, 0 = all cores).",
 )
+@click.option(
+    "--set",
+    "settings",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="A dotted configuration key for the outdoor suites, e.g. hybrid.orientation_splits=4 (repeatable).",
+)
 @click.pass_context
-def bench_cmd(ctx, fmt, frames, methods, suites, repeat, data_dir, seed, threads):
+def bench_cmd(ctx, fmt, frames, methods, suites, repeat, data_dir, seed, threads, settings):
     """Time every method and its stages on real KITTI scans, simulated HDL-64 frames and the indoor
     scenario; print the medians next to the targets and the papers' values."""
     from ..errors import ConfigError
     from ..evaluation.bench import BenchFailed, bench
 
     quiet = (ctx.find_root().obj or {}).get("quiet", False)
+    overrides = {}
+    for item in settings:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise click.BadParameter(f"{item!r}: expected KEY=VALUE", param_hint="--set")
+        import yaml
+
+        overrides[key.strip()] = yaml.safe_load(value)
     try:
         res = bench(
             frames=frames,
@@ -73,6 +88,7 @@ def bench_cmd(ctx, fmt, frames, methods, suites, repeat, data_dir, seed, threads
             data=data_dir,
             seed=seed,
             threads=threads,
+            overrides=overrides,
             progress=None if quiet else (lambda line: click.echo(line, err=True)),
         )
     except ConfigError as exc:

@@ -88,6 +88,13 @@ class HybridConfig(_Section):
         "rigorous", description="paper: stripes at α_mid; rigorous: widened for the lever arm of [θ]"
     )
     polygon_refinements: int = Field(2, ge=0, description="re-centre and recompute the rigorous polygon")
+    orientation_splits: int = Field(
+        4,
+        ge=1,
+        le=64,
+        description="rigorous polygon per this many sub-arcs of the contracted [θ], the set their hull (smaller "
+        "lever arms; sub-arcs without a polygon leave [θ]); each costs one more polygon",
+    )
     passes: int = Field(
         1,
         ge=1,

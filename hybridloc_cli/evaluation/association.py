@@ -150,6 +150,23 @@ def _split(cell) -> list[str]:
     return cell.split(";")
 
 
+def per_frame_seen(truth: AssociationTruth, config: dict | None, frames=None) -> dict[int, set[int]]:
+    """Frame → the facades.csv ids *seen* in it (module docstring), over ``frames`` (default: all recorded)."""
+    min_support, min_len, max_boxes = _thresholds(config, truth)
+    fac = truth.facades
+    ids = fac["facade"].to_numpy(np.int64)
+    long = dict(zip(ids.tolist(), (fac["length_m"].to_numpy(float) >= min_len).tolist(), strict=True))
+    h = truth.hits if frames is None else truth.hits[truth.hits["frame"].isin(frames)]
+    # the box stage keeps a uniform subset of max_boxes of a frame's band returns: a facade's expected boxes
+    keep = {}
+    for f in np.unique(h["frame"].to_numpy(np.int64)).tolist():
+        n = truth.band_returns(f)
+        keep[f] = min(1.0, max_boxes / n) if n else 1.0
+    expected = h["band_hits"].to_numpy(float) * h["frame"].map(keep).to_numpy(float)
+    seen_rows = h[(expected >= min_support) & h["facade"].map(long).fillna(False).astype(bool).to_numpy()]
+    return {int(k): v for k, v in seen_rows.groupby("frame")["facade"].apply(set).to_dict().items()}
+
+
 def per_frame_association(t: pd.DataFrame, truth: AssociationTruth, config: dict | None) -> pd.DataFrame | None:
     """Per scored, not failed frame of one method: ``seen``, ``seen_matched``, ``matches``, ``correct``,
     ``unknown`` (matches naming at least one facade that is not in facades.csv: the run's map is not the
@@ -159,21 +176,11 @@ def per_frame_association(t: pd.DataFrame, truth: AssociationTruth, config: dict
         return None
     from scipy.spatial import cKDTree
 
-    min_support, min_len, max_boxes = _thresholds(config, truth)
     fac = truth.facades
     tree = cKDTree(fac[["x1_m", "y1_m", "x2_m", "y2_m"]].to_numpy(float))
     ids = fac["facade"].to_numpy(np.int64)
-    long = dict(zip(ids.tolist(), (fac["length_m"].to_numpy(float) >= min_len).tolist(), strict=True))
     s = t[t["scored"].to_numpy() & (t["status"] != "failed").to_numpy()]
-    h = truth.hits[truth.hits["frame"].isin(s["frame"].astype(np.int64))]
-    # the box stage keeps a uniform subset of max_boxes of a frame's band returns: a facade's expected boxes
-    keep = {}
-    for f in np.unique(h["frame"].to_numpy(np.int64)).tolist():
-        n = truth.band_returns(f)
-        keep[f] = min(1.0, max_boxes / n) if n else 1.0
-    expected = h["band_hits"].to_numpy(float) * h["frame"].map(keep).to_numpy(float)
-    seen_rows = h[(expected >= min_support) & h["facade"].map(long).fillna(False).astype(bool).to_numpy()]
-    seen_by_frame = seen_rows.groupby("frame")["facade"].apply(set).to_dict()
+    seen_by_frame = per_frame_seen(truth, config, s["frame"].astype(np.int64))
     rows = []
     for frame, cell_f, cell_s in zip(s["frame"].to_numpy(np.int64), s["match_facades"], s["match_sample"],
                                      strict=True):

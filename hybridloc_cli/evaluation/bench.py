@@ -504,6 +504,7 @@ def bench(
     progress: Callable[[str], None] | None = None,
     threads: int | None = None,
     raise_on_failure: bool = True,
+    overrides: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Time every method (and stage) on each suite; returns a JSON-ready dict (see :func:`render_text`).
 
@@ -518,6 +519,8 @@ def bench(
     threads : ``hybrid.threads`` of the outdoor suites (None: the configuration's default, all cores).
     raise_on_failure : raise :class:`BenchFailed` (carrying the result) when a suite raised; else return the
         result with that suite's ``"failed"``.
+    overrides : dotted configuration keys for the outdoor suites (``bench --set``), e.g.
+        ``{"hybrid.orientation_splits": 4}``; a key the configuration does not have is a ConfigError.
     """
     if frames < 1:
         raise ConfigError(f"--frames {frames}: expected at least 1")
@@ -542,7 +545,9 @@ def bench(
         else (data_root() or Path(os.environ.get("HYBRIDLOC_DATA") or "../shared/data"))
     )
     say = progress or (lambda s: None)
-    overrides: dict[str, Any] = {} if threads is None else {"hybrid.threads": int(threads)}
+    overrides = dict(overrides or {})
+    if threads is not None:
+        overrides["hybrid.threads"] = int(threads)
     res: dict[str, Any] = {
         "machine": {
             "load_average_1min": os.getloadavg()[0],
@@ -552,7 +557,7 @@ def bench(
             "platform": platform.platform(),
         },
         "settings": {"frames": frames, "repeat": repeat, "methods": methods, "suites": suites, "seed": seed,
-                     "threads": threads},
+                     "threads": threads, "overrides": overrides},
         "suites": {},
     }
     t_all = time.perf_counter()

@@ -75,7 +75,16 @@ def clip_halfplanes(vertices: np.ndarray, planes: HalfPlanes) -> np.ndarray:
     poly = np.asarray(vertices, dtype=float)
     scale = float(np.max(np.abs(poly))) if len(poly) else 1.0
     offs = planes.offsets + _slack(scale)
-    for n, c in zip(planes.normals, offs, strict=True):
+    normals = planes.normals
+    if len(poly) and len(offs) > 4:
+        # planes that every vertex satisfies cannot cut (the clipped polygon stays inside the start): skip
+        # them all at once; one that no vertex satisfies empties the polygon
+        s0 = poly @ normals.T - offs
+        if np.any(np.all(s0 > 0.0, axis=0)):
+            return np.zeros((0, 2))
+        cuts = np.flatnonzero(np.any(s0 > 0.0, axis=0))
+        normals, offs = normals[cuts], offs[cuts]
+    for n, c in zip(normals, offs, strict=True):
         if len(poly) == 0:
             break
         s = poly @ n - c  # > 0 outside

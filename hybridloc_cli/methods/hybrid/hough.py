@@ -55,6 +55,10 @@ class LocalLine:
     ``primary``: the peak line's own supporting boxes; ``hypotheses``: how many lines were hulled;
     ``claim_only``: extracted for a facade shorter than the minimum length — it never constrains the pose
     alone, but claims its boxes so that another facade's line made of them is recognised as shared.
+    ``pivot``, ``e``: the same line in the iHT's own form about its cluster's reference point p (sensor
+    frame, an exact point): n(α)·(m − p) ∈ [e] for α ∈ [α_l] — [d_l] = [e] + n([α_l])·p loses the coupling
+    of α and d, which the position stripes use (``position._stripes_rigorous``); None for a line that is
+    not one cluster's (merged lines).
     """
 
     facade: int
@@ -67,6 +71,8 @@ class LocalLine:
     primary: np.ndarray
     hypotheses: int = 1
     claim_only: bool = False
+    pivot: np.ndarray | None = None
+    e: Interval | None = None
 
 
 #: numba's workqueue threading layer (the fallback without OpenMP or TBB) is not thread-safe: one parallel
@@ -181,7 +187,7 @@ def interval_hough_many(
         cluster = members[q]
         lab = labels[starts[q]:starts[q + 1]]
         a0, d0 = a0s[q], d0s[q]
-        alphas, ds = [], []
+        alphas, ds, es = [], [], []
         for r_lo, r_hi, kmin, kmax in hyps[hyp_starts[q]:hyp_starts[q] + n_hyp[q]].tolist():
             a = Interval(_down(a0 + da * r_lo), _up(a0 + da * (r_hi + 1)))
             e = Interval(_down(d0 + dd * kmin), _up(d0 + dd * (kmax + 1)))
@@ -191,6 +197,7 @@ def interval_hough_many(
                 continue
             alphas.append(a)
             ds.append(d)
+            es.append(e)
         if not alphas:
             continue
         # the hypotheses' supports are disjoint subsets of the (sorted) cluster: their union, sorted
@@ -198,7 +205,7 @@ def interval_hough_many(
         if len(union) > 1 and np.any(np.diff(union) <= 0):  # a caller's unsorted cluster
             union = np.unique(union)
         out[c] = _segment(boxes, alphas, ds, cluster[lab == 0], union, int(v1s[q]) * steps[q], params, facades[c],
-                          claim_only[c])
+                          claim_only[c], refs[q], es)
     return out
 
 
@@ -243,7 +250,8 @@ def recentred_boxes(rho: Interval, phi: Interval, ref: np.ndarray) -> tuple[np.n
 
 
 def _segment(boxes: Boxes2D, alphas: list[Interval], ds: list[Interval], primary: np.ndarray,
-             support: np.ndarray, votes: int, params: HoughParams, facade: int, claim_only: bool) -> LocalLine | None:
+             support: np.ndarray, votes: int, params: HoughParams, facade: int, claim_only: bool,
+             pivot: np.ndarray | None = None, es: list[Interval] | None = None) -> LocalLine | None:
     """The hull of a cluster's line hypotheses as one segment (``primary``: the first hypothesis' support;
     ``support``: the union of all of theirs, sorted), or None when it is too short."""
     am = float(np.mean([float(a.mid) for a in alphas]))
@@ -254,7 +262,9 @@ def _segment(boxes: Boxes2D, alphas: list[Interval], ds: list[Interval], primary
         return None
     alpha = Interval(min(float(a.lo) for a in alphas), max(float(a.hi) for a in alphas))
     d = Interval(min(float(x.lo) for x in ds), max(float(x.hi) for x in ds))
-    return LocalLine(facade, alpha, d, np.array([i1, i2]), support, votes, length, primary, len(alphas), claim_only)
+    e = Interval(min(float(x.lo) for x in es), max(float(x.hi) for x in es)) if es else None
+    return LocalLine(facade, alpha, d, np.array([i1, i2]), support, votes, length, primary, len(alphas), claim_only,
+                     None if e is None else np.array(pivot, dtype=float), e)
 
 
 def warm_up() -> None:

@@ -27,7 +27,7 @@ from shapely.geometry import Polygon
 
 from ...config.methods import HybridConfig
 from ...features.boxes import Boxes2D, lidar_boxes
-from ...geometry.angles import Arc, arc_hull, wrap_pi
+from ...geometry.angles import ANGLE_SLACK, Arc, arc_hull, wrap_pi
 from ...geometry.interval import Interval
 from ...geometry.polygon import (
     HalfPlanes,
@@ -44,7 +44,7 @@ from .bounded_lm import Problem, bounded_lm, unbounded_lm
 from .facades import facade_params
 from .hough import HoughParams, LocalLine, interval_hough_many
 from .orientation import contract_orientation
-from .position import Match, ndot_box, position_polygon
+from .position import Match, ndot_box, position_polygon, position_polygons
 from .select import select_clusters
 
 STAGES = ("boxes", "select", "hough", "orientation", "polygon", "optimize")
@@ -226,12 +226,43 @@ class HybridPipeline:
         if theta is None:
             st.setdefault("polygon", 0.0)
             return None, np.zeros((0, 2))
-        poly = position_polygon(fac, matches, boxes, theta, o, r, mode=self.cfg.polygon_mode,
-                                refinements=self.cfg.polygon_refinements)
+        theta, poly = self._split_polygon(matches, boxes, theta, o, r)
+        if theta is None:
+            st["polygon"] = st.get("polygon", 0.0) + (time.perf_counter() - t4)
+            return None, np.zeros((0, 2))
         if clip is not None and len(poly):  # (clipping the initial polygon by the few stripes' edges is cheaper)
             poly = clip_halfplanes(clip, halfplanes_of_polygon(poly))
         st["polygon"] = st.get("polygon", 0.0) + (time.perf_counter() - t4)
         return theta, poly
+
+    def _split_polygon(self, matches, boxes, theta: Arc, o, r) -> tuple[Arc | None, np.ndarray]:
+        """Φ for [θ] as the hull of the polygons of ``hybrid.orientation_splits`` sub-arcs of [θ] (the true θ
+        is in one of them, so the hull encloses Φ), and [θ] contracted to the hull of the sub-arcs whose
+        polygon is not empty. Per sub-arc the facade directions [α*] = [α_m] ∩ ([θ_k] + [α_l]) are narrower,
+        so the lever term R·|α_c − [α*]| of each stripe shrinks, and a sub-arc for which the stripes do not
+        meet inside Φ_init cannot hold the true heading."""
+        fac, k = self.map.facades, self.cfg.orientation_splits
+        mode, ref = self.cfg.polygon_mode, self.cfg.polygon_refinements
+        whole = position_polygon(fac, matches, boxes, theta, o, r, mode=mode, refinements=ref)
+        if k <= 1 or mode != "rigorous" or theta.full or not len(whole):
+            return theta, whole
+        step = theta.width / k
+        subs = []
+        for i in range(k):  # consecutive sub-arcs share their ends exactly: their union covers [θ]
+            lo = theta.lo + i * step
+            hi = theta.hi if i == k - 1 else theta.lo + (i + 1) * step
+            subs.append(Arc(lo - ANGLE_SLACK, (hi - lo) + 2.0 * ANGLE_SLACK))
+        # started from the whole arc's polygon (it holds the position too): short levers from the start
+        got = position_polygons(fac, matches, boxes, subs, o, r, refinements=max(0, ref - 1), start=whole)
+        polys = [p for p in got if len(p)]
+        arcs = [a for a, p in zip(subs, got, strict=True) if len(p)]
+        if not polys:
+            return None, np.zeros((0, 2))
+        hull = polys[0] if len(polys) == 1 else convex_hull(np.concatenate(polys))
+        # the contracted arc never exceeds [θ] (the sub-arcs' slack beyond its ends is cut off again)
+        lo = max(arcs[0].lo, theta.lo)
+        hi = min(arcs[-1].hi, theta.hi)
+        return Arc(lo, hi - lo), hull
 
     def _relaxed(self, matches, theta_init, boxes, o, r, st, clip=None) -> tuple[Arc | None, np.ndarray, list[int]]:
         """The q = 1 relaxed sets: the hull of the non-empty sets of every leave-one-out subset, the arc hull

@@ -125,64 +125,143 @@ def _stripes_rigorous(
     R: float,
 ) -> tuple[HalfPlanes, bool]:
     """Stripes in coordinates ``t − ref`` (map frame). Returns (planes, empty)."""
-    owner, fids = _pairs(matches)
-    fp = facade_params(facades, fids, ref)
+    (planes,) = _stripes_batch(facades, matches, extents, [theta], np.asarray(ref, float)[None, :],
+                               np.array([R], dtype=float))
+    if planes is None:
+        return HalfPlanes(np.zeros((0, 2)), np.zeros(0)), True
+    return planes, False
+
+
+def _stripes_batch(
+    facades: Facades,
+    matches: list[Match],
+    extents: Interval,
+    arcs: list[Arc],
+    refs: np.ndarray,
+    Rs: np.ndarray,
+) -> list[HalfPlanes | None]:
+    """The stripes of every match for each of K orientation arcs at once: for arc k in coordinates
+    ``t − refs[k]`` with the lever radius ``Rs[k]``; None where no pose with θ in that arc fits."""
+    owner0, fids0 = _pairs(matches)
+    n_pair, n_arc, n_match = len(owner0), len(arcs), len(matches)
+    kk = np.repeat(np.arange(n_arc), n_pair)
+    owner, fids = np.tile(owner0, n_arc), np.tile(fids0, n_arc)
+    grp = kk * n_match + owner  # (arc, match) groups
+    n_grp = n_arc * n_match
+    rx, ry = refs[kk, 0], refs[kk, 1]
+    e = facades.pos_bound_m
+    a1w, a2w = facades.a1[fids], facades.a2[fids]
+    a1x = (Interval.point(a1w[:, 0]) - rx).inflate(e)
+    a1y = (Interval.point(a1w[:, 1]) - ry).inflate(e)
+    a2x = (Interval.point(a2w[:, 0]) - rx).inflate(e)
+    a2y = (Interval.point(a2w[:, 1]) - ry).inflate(e)
+    am = facades.alpha[fids]
+    alpha_m = Interval.around(am, facades.angle_bound_rad + 1e-15 * (1.0 + np.abs(am)))
     al = _line_intervals(matches, "alpha", owner)
     dl = _line_intervals(matches, "d", owner)
+    th_lo = np.array([a.lo for a in arcs])[kk]
+    th_w = np.array([a.width for a in arcs])[kk]
     # [α*] = [α_m] ∩ ([θ] + [α_l]), θ on the branch of each pair
-    th_mid = theta.lo + 0.5 * theta.width
-    shift = np.round(((fp.alpha.mid - al.mid) - th_mid) / (2 * np.pi)) * 2 * np.pi
-    th = Interval(np.nextafter(theta.lo + shift - 1e-13, -np.inf),
-                  np.nextafter(theta.lo + theta.width + shift + 1e-13, np.inf))
-    a_star = fp.alpha.intersect(th + al)
+    th_mid = th_lo + 0.5 * th_w
+    shift = np.round(((alpha_m.mid - al.mid) - th_mid) / (2 * np.pi)) * 2 * np.pi
+    th = Interval(np.nextafter(th_lo + shift - 1e-13, -np.inf), np.nextafter(th_lo + th_w + shift + 1e-13, np.inf))
+    a_star = alpha_m.intersect(th + al)
     emp = a_star.is_empty()
     # a pair with an empty [α*] cannot be the right facade; a match whose pairs are all empty is a contradiction
-    n_match = len(matches)
-    alive = np.zeros(n_match, dtype=bool)
-    np.logical_or.at(alive, owner, ~emp)
-    if not alive.all():
-        return HalfPlanes(np.zeros((0, 2)), np.zeros(0)), True
+    alive = np.zeros(n_grp, dtype=bool)
+    np.logical_or.at(alive, grp, ~emp)
+    dead = ~alive.reshape(n_arc, n_match).all(axis=1)
     keep = ~emp
     if not keep.all():
-        owner, fids, a_star, dl = owner[keep], fids[keep], a_star[keep], dl[keep]
-        fp = facade_params(facades, fids, ref)
-    # common direction per match: middle of the hull of its pairs' [α*]
-    g_lo = np.full(n_match, np.inf)
-    g_hi = np.full(n_match, -np.inf)
-    np.minimum.at(g_lo, owner, a_star.lo)
-    np.maximum.at(g_hi, owner, a_star.hi)
-    ac = 0.5 * (g_lo + g_hi)
-    dev = np.maximum(np.abs(a_star.hi - ac[owner]), np.abs(ac[owner] - a_star.lo))
-    lever = np.nextafter(R * dev * (1 + 1e-12) + 1e-12, np.inf)
+        sel = np.flatnonzero(keep)
+        kk, owner, grp, fids = kk[sel], owner[sel], grp[sel], fids[sel]
+        a1x, a1y, a2x, a2y = a1x[sel], a1y[sel], a2x[sel], a2y[sel]
+        a_star, dl, th_lo, th_w, th_mid = a_star[sel], dl[sel], th_lo[sel], th_w[sel], th_mid[sel]
+    # common direction per (arc, match): middle of the hull of its pairs' [α*]
+    g_lo = np.full(n_grp, np.inf)
+    g_hi = np.full(n_grp, -np.inf)
+    np.minimum.at(g_lo, grp, a_star.lo)
+    np.maximum.at(g_hi, grp, a_star.hi)
+    with np.errstate(invalid="ignore"):  # groups without a pair (dead arcs) get NaN, never used
+        ac = 0.5 * (g_lo + g_hi)
+    dev = np.maximum(np.abs(a_star.hi - ac[grp]), np.abs(ac[grp] - a_star.lo))
+    lever = np.nextafter(Rs[kk] * dev * (1 + 1e-12) + 1e-12, np.inf)
     # normal stripe: the wall point nearest to ref (the origin of this frame)
-    a1 = np.stack([fp.a1x.mid, fp.a1y.mid], axis=1)
-    a2 = np.stack([fp.a2x.mid, fp.a2y.mid], axis=1)
+    a1 = np.stack([a1x.mid, a1y.mid], axis=1)
+    a2 = np.stack([a2x.mid, a2y.mid], axis=1)
     seg = a2 - a1
-    lam = np.clip(-np.einsum("ij,ij->i", a1, seg) / np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-12), 0.0, 1.0)
+    seg2 = np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-12)
+    lam = np.clip(-np.einsum("ij,ij->i", a1, seg) / seg2, 0.0, 1.0)
     one_minus = Interval(np.nextafter(1.0 - lam, -np.inf), np.nextafter(1.0 - lam, np.inf))
     lam_iv = Interval.point(lam)
-    qx = one_minus * fp.a1x + lam_iv * fp.a2x
-    qy = one_minus * fp.a1y + lam_iv * fp.a2y
+    qx = one_minus * a1x + lam_iv * a2x
+    qy = one_minus * a1y + lam_iv * a2y
     dn = ndot_box(a_star, qx, qy) - dl
     n_lo, n_hi = dn.lo - lever, dn.hi + lever
+    # the same stripe from the line's pivot form n(α)·(m − p) ∈ [e] (hough.LocalLine): with α* = θ + α,
+    # n(α)·p = n(α*)·R(θ)p, so n(α*)·(t − ref) ∈ n(α*)·(q' − ref − R(θ)p) − [e] for the true wall point q'
+    # nearest to where the pivot lands — α* and the pivot's lever cancel, and what is left grows with the
+    # width of [θ] (narrow under hybrid.orientation_splits) instead of with |p|·width([α_l])
+    piv = np.array([m.line.pivot is not None for m in matches])
+    if piv.any():
+        has = piv[owner]
+        pivots = np.array([m.line.pivot if m.line.pivot is not None else (0.0, 0.0) for m in matches], dtype=float)
+        px0, py0 = pivots[owner, 0], pivots[owner, 1]
+        e_lo = np.array([float(m.line.e.lo) if m.line.e is not None else 0.0 for m in matches])[owner]
+        e_hi = np.array([float(m.line.e.hi) if m.line.e is not None else 0.0 for m in matches])[owner]
+        rp, psi = _polar_exact(px0, py0)
+        ang = Interval(np.nextafter(th_lo, -np.inf), np.nextafter(th_lo + th_w, np.inf)) + psi
+        rxp, ryp = rp * ang.cos(), rp * ang.sin()
+        # q' on the published segment nearest to the pivot rotated by [θ]'s middle (any λ is sound)
+        cm, sm = np.cos(th_mid), np.sin(th_mid)
+        pw = np.stack([cm * px0 - sm * py0, sm * px0 + cm * py0], axis=1)
+        lam2 = np.clip(np.einsum("ij,ij->i", pw - a1, seg) / seg2, 0.0, 1.0)
+        om2 = Interval(np.nextafter(1.0 - lam2, -np.inf), np.nextafter(1.0 - lam2, np.inf))
+        l2 = Interval.point(lam2)
+        vx = om2 * a1x + l2 * a2x - rxp
+        vy = om2 * a1y + l2 * a2y - ryp
+        dn2 = ndot_box(a_star, vx, vy) - Interval(e_lo, e_hi)
+        n_lo = np.where(has, np.maximum(n_lo, dn2.lo - lever), n_lo)
+        n_hi = np.where(has, np.minimum(n_hi, dn2.hi + lever), n_hi)
     # parallel stripe: the facade's extent minus the seen extent
     au = a_star + HALF_PI
-    e = ndot_box(au, fp.a1x, fp.a1y).hull(ndot_box(au, fp.a2x, fp.a2y))
-    dp = e - extents[owner]
+    ext = ndot_box(au, a1x, a1y).hull(ndot_box(au, a2x, a2y))
+    dp = ext - extents[owner]
     p_lo, p_hi = dp.lo - lever, dp.hi + lever
+    # a pair whose two normal-stripe forms do not meet cannot be the right facade: out of the hull
+    bad = n_lo > n_hi
+    if bad.any():
+        n_lo, n_hi = np.where(bad, np.inf, n_lo), np.where(bad, -np.inf, n_hi)
+        p_lo, p_hi = np.where(bad, np.inf, p_lo), np.where(bad, -np.inf, p_hi)
     # union over each match's pairs → hull
-    lo_n = np.full(n_match, np.inf)
-    hi_n = np.full(n_match, -np.inf)
-    lo_p = np.full(n_match, np.inf)
-    hi_p = np.full(n_match, -np.inf)
-    np.minimum.at(lo_n, owner, n_lo)
-    np.maximum.at(hi_n, owner, n_hi)
-    np.minimum.at(lo_p, owner, p_lo)
-    np.maximum.at(hi_p, owner, p_hi)
-    nrm = np.stack([np.cos(ac), np.sin(ac)], axis=1)
-    par = np.stack([-np.sin(ac), np.cos(ac)], axis=1)
-    planes = HalfPlanes.from_stripes(np.concatenate([nrm, par]), np.r_[lo_n, lo_p], np.r_[hi_n, hi_p])
-    return planes, False
+    lo_n = np.full(n_grp, np.inf)
+    hi_n = np.full(n_grp, -np.inf)
+    lo_p = np.full(n_grp, np.inf)
+    hi_p = np.full(n_grp, -np.inf)
+    np.minimum.at(lo_n, grp, n_lo)
+    np.maximum.at(hi_n, grp, n_hi)
+    np.minimum.at(lo_p, grp, p_lo)
+    np.maximum.at(hi_p, grp, p_hi)
+    # no pair of a match left: no pose with θ in that arc
+    dead |= ((lo_n > hi_n) | (lo_p > hi_p) | ~np.isfinite(ac)).reshape(n_arc, n_match).any(axis=1)
+    out: list[HalfPlanes | None] = []
+    for k in range(n_arc):
+        if dead[k]:
+            out.append(None)
+            continue
+        g = slice(k * n_match, (k + 1) * n_match)
+        nrm = np.stack([np.cos(ac[g]), np.sin(ac[g])], axis=1)
+        par = np.stack([-np.sin(ac[g]), np.cos(ac[g])], axis=1)
+        out.append(HalfPlanes.from_stripes(np.concatenate([nrm, par]), np.r_[lo_n[g], lo_p[g]],
+                                           np.r_[hi_n[g], hi_p[g]]))
+    return out
+
+
+def _polar_exact(x: np.ndarray, y: np.ndarray) -> tuple[Interval, Interval]:
+    """Range and bearing of exact points as Intervals enclosing the true values (a few ulp)."""
+    r = np.hypot(x, y)
+    psi = np.arctan2(y, x)
+    return Interval.around(r, 4e-16 * r + 1e-300), Interval.around(psi, 4e-16 * (1.0 + np.abs(psi)))
 
 
 def _stripes_paper(facades: Facades, matches: list[Match], boxes: Boxes2D, origin: np.ndarray) -> HalfPlanes:
@@ -220,26 +299,60 @@ def position_polygon(
     *,
     mode: str = "rigorous",
     refinements: int = 2,
+    start: np.ndarray | None = None,
 ) -> np.ndarray:
     """The feasible position polygon, vertices (V, 2) counter-clockwise in the local frame of ``origin``
-    (the prior centre; Φ_init = [−r, r]²); (0, 2) when empty."""
+    (the prior centre; Φ_init = [−r, r]²); (0, 2) when empty. ``start``: a convex polygon (CCW, same frame)
+    known to hold the position, used instead of Φ_init (its smaller radius shortens the lever arms)."""
     r = float(np.nextafter(prior_radius, np.inf))
-    poly = box_vertices(-r, -r, r, r)
-    if not matches:
-        return poly
     if mode == "paper":
-        return clip_halfplanes(poly, _stripes_paper(facades, matches, boxes, origin))
-    extents = support_extents(matches, boxes)
-    c = np.zeros(2)
-    for _ in range(refinements + 1):
-        ref = origin + c
-        c = ref - origin  # exact (Sterbenz): the stripes' frame is t − ref = (t − origin) − c
-        R = float(np.nextafter(np.max(np.linalg.norm(poly - c, axis=1)) * (1 + 1e-12), np.inf))
-        planes, empty = _stripes_rigorous(facades, matches, extents, theta, ref, R)
-        if empty:
-            return np.zeros((0, 2))
-        poly = clip_halfplanes(poly, _shift(planes, c))
-        if len(poly) == 0:
-            return poly
-        c = polygon_centroid(poly)
+        poly = box_vertices(-r, -r, r, r)
+        return clip_halfplanes(poly, _stripes_paper(facades, matches, boxes, origin)) if matches else poly
+    (poly,) = position_polygons(facades, matches, boxes, [theta], origin, prior_radius, refinements=refinements,
+                                start=start)
     return poly
+
+
+def position_polygons(
+    facades: Facades,
+    matches: list[Match],
+    boxes: Boxes2D,
+    arcs: list[Arc],
+    origin: np.ndarray,
+    prior_radius: float,
+    *,
+    refinements: int = 2,
+    start: np.ndarray | None = None,
+) -> list[np.ndarray]:
+    """:func:`position_polygon` (rigorous) for each of several orientation arcs, the stripes of all arcs
+    computed together; (0, 2) for an arc without a position."""
+    r = float(np.nextafter(prior_radius, np.inf))
+    first = box_vertices(-r, -r, r, r) if start is None else np.asarray(start, dtype=float)
+    if not matches:
+        return [first.copy() for _ in arcs]
+    extents = support_extents(matches, boxes)
+    polys = [first] * len(arcs)
+    c0 = np.zeros(2) if start is None else polygon_centroid(first)
+    cs = [c0] * len(arcs)
+    live = list(range(len(arcs)))
+    for _ in range(refinements + 1):
+        if not live:
+            break
+        refs, Rs = [], []
+        for k in live:
+            ref = origin + cs[k]
+            cs[k] = ref - origin  # exact (Sterbenz): the stripes' frame is t − ref = (t − origin) − c
+            refs.append(ref)
+            Rs.append(float(np.nextafter(np.max(np.linalg.norm(polys[k] - cs[k], axis=1)) * (1 + 1e-12), np.inf)))
+        planes = _stripes_batch(facades, matches, extents, [arcs[k] for k in live], np.array(refs), np.array(Rs))
+        nxt = []
+        for k, pl in zip(live, planes, strict=True):
+            if pl is None:
+                polys[k] = np.zeros((0, 2))
+                continue
+            polys[k] = clip_halfplanes(polys[k], _shift(pl, cs[k]))
+            if len(polys[k]):
+                cs[k] = polygon_centroid(polys[k])
+                nxt.append(k)
+        live = nxt
+    return polys
