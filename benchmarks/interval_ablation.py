@@ -44,8 +44,8 @@ from hybridloc_cli.evaluation.runner import config_for_run, prepare  # noqa: E40
 from hybridloc_cli.geometry.angles import Arc  # noqa: E402
 from hybridloc_cli.geometry.interval import Interval  # noqa: E402
 from hybridloc_cli.maps.loader import load_map  # noqa: E402
-from hybridloc_cli.methods.hybrid.localizer import HybridPipeline  # noqa: E402
 from hybridloc_cli.methods.hybrid.hough import LocalLine  # noqa: E402
+from hybridloc_cli.methods.hybrid.localizer import HybridPipeline  # noqa: E402
 from hybridloc_cli.methods.hybrid.position import Match  # noqa: E402
 
 
@@ -254,7 +254,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"seen facades per frame {summ['seen_per_frame']:.2f}, matches per frame {summ['matches_per_frame']:.2f}")
     print("| variant | avg small-side radius (m) | avg orientation radius (°) | containment |")
     print("| --- | ---: | ---: | ---: |")
-    names = {"a0_seen": "(a0) exact lines, every seen facade (recall 1)", "a_oracle": "(a) exact lines, correct matches (floor)", "b1_single": "(b1) our lines, correct matches, the right facade only",
+    names = {"a0_seen": "(a0) exact lines, every seen facade (recall 1)",
+             "a_oracle": "(a) exact lines, correct matches (floor)",
+             "b1_single": "(b1) our lines, correct matches, the right facade only",
              "b_correct": "(b) our lines, correct matches",
              "c_full": "(c) full pipeline"}
     for key, label in names.items():
