@@ -118,3 +118,25 @@ def test_line_thickness_helpers_match_numpy():
         _, _, vt = np.linalg.svd(p - p.mean(axis=0), full_matrices=False)
         want = (p - p.mean(axis=0)) @ vt[1]
         assert np.allclose(np.abs(_kernels._across(p[:, 0].copy(), p[:, 1].copy())), np.abs(want), atol=1e-9)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.sampled_from([1, 2]))
+def test_compiled_recentring_equals_its_numpy_reference(seed, threads):
+    """``hough.recentred_boxes`` (compiled, serial or over threads) gives exactly what its numpy reference
+    ``recentred_boxes_numpy`` gives — the enclosure argument and its property test are written for that one —
+    on boxes at 1–80 m, of any width, about reference points anywhere (some inside their box)."""
+    from hybridloc_cli.geometry.interval import Interval
+    from hybridloc_cli.methods.hybrid.hough import recentred_boxes, recentred_boxes_numpy
+
+    rng = np.random.default_rng(seed)
+    n = 6000
+    rc, pc = rng.uniform(1.0, 80.0, n), rng.uniform(-np.pi, np.pi, n)
+    dr, dp = rng.uniform(0.0, 0.3, n), rng.uniform(0.0, np.deg2rad(rng.choice([0.2, 5.0, 120.0])), n)
+    ref = rng.uniform(-60.0, 60.0, (n, 2))
+    ref[:50] = np.stack([rc[:50] * np.cos(pc[:50]), rc[:50] * np.sin(pc[:50])], axis=1)  # inside the sector
+    rho, phi = Interval(rc - dr, rc + dr), Interval(pc - dp, pc + dp)
+    got = recentred_boxes(rho, phi, ref, threads)
+    want = recentred_boxes_numpy(rho, phi, ref)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)

@@ -770,3 +770,73 @@ def extract_many_serial(rho_lo, rho_hi, phic, w, cx, cy, members, starts, a0s, n
                          fraction, significance, min_supports, second_fraction, max_lines, max_gap, max_thickness,
                          shift, group, v1, hyps, hyp_starts, n_hyp, labels)
     return v1, hyps, hyp_starts, n_hyp, labels
+
+
+@njit(cache=True, nogil=True)
+def _corner(cu, cv, base, m2, mx):
+    """Fold one corner (cu, cv) of the sector's rectangle into the largest squared distance and the largest
+    bearing offset from ``base``."""
+    q = cu * cu + cv * cv
+    if q > m2:
+        m2 = q
+    rel = abs(np.mod(np.arctan2(cv, cu) - base + np.pi, 2.0 * np.pi) - np.pi)
+    if rel > mx:
+        mx = rel
+    return m2, mx
+
+
+@njit(cache=True, nogil=True)
+def _recentred_one(rl, rh, plo, phi_, rx, ry):
+    phic = 0.5 * plo + 0.5 * phi_
+    dlt = np.nextafter(max(phi_ - phic, phic - plo), np.inf)
+    if dlt > 0.5 * np.pi:
+        dlt = 0.5 * np.pi
+    c = np.cos(phic)
+    s = np.sin(phic)
+    u_lo = max(rl * np.cos(dlt) * (1 - 1e-12) - 1e-12, 0.0)
+    u_hi = rh * (1 + 1e-12) + 1e-12
+    v_hi = rh * np.sin(dlt) * (1 + 1e-12) + 1e-12
+    pu = rx * c + ry * s
+    pv = -rx * s + ry * c
+    dx = max(max(u_lo - pu, pu - u_hi), 0.0)
+    dy = max(max(-v_hi - pv, pv - v_hi), 0.0)
+    mu = 0.5 * (u_lo + u_hi) - pu  # the rectangle's centre seen from ref (rectangle frame)
+    base = np.arctan2(-pv, mu)
+    m2, mx = _corner(u_lo - pu, -v_hi - pv, base, 0.0, 0.0)
+    m2, mx = _corner(u_lo - pu, v_hi - pv, base, m2, mx)
+    m2, mx = _corner(u_hi - pu, -v_hi - pv, base, m2, mx)
+    m2, mx = _corner(u_hi - pu, v_hi - pv, base, m2, mx)
+    r_hi = np.sqrt(m2) * (1 + 1e-12) + 1e-9
+    if dx == 0.0 and dy == 0.0:  # ref inside the rectangle: every bearing
+        return 0.0, r_hi, base + phic, np.pi
+    return max(np.hypot(dx, dy) * (1 - 1e-12) - 1e-9, 0.0), r_hi, base + phic, mx * (1 + 1e-12) + 1e-12
+
+
+@njit(cache=True, nogil=True)
+def recentred(rho_lo, rho_hi, phi_lo, phi_hi, ref_x, ref_y):
+    """Polar boxes about the points ``ref`` enclosing the annular sectors [ρ] × [φ] (about the origin): the
+    compiled body of :func:`.hough.recentred_boxes` (the same operations per box as its numpy reference, the
+    same widening for rounding). Returns (ρ_lo, ρ_hi, bearing centre, bearing half-width), each (N,)."""
+    n = rho_lo.shape[0]
+    r_lo = np.empty(n)
+    r_hi = np.empty(n)
+    bearing = np.empty(n)
+    half = np.empty(n)
+    for i in range(n):
+        r_lo[i], r_hi[i], bearing[i], half[i] = _recentred_one(rho_lo[i], rho_hi[i], phi_lo[i], phi_hi[i],
+                                                               ref_x[i], ref_y[i])
+    return r_lo, r_hi, bearing, half
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def recentred_parallel(rho_lo, rho_hi, phi_lo, phi_hi, ref_x, ref_y):
+    """:func:`recentred` over numba's threads (the result is the same)."""
+    n = rho_lo.shape[0]
+    r_lo = np.empty(n)
+    r_hi = np.empty(n)
+    bearing = np.empty(n)
+    half = np.empty(n)
+    for i in prange(n):
+        r_lo[i], r_hi[i], bearing[i], half[i] = _recentred_one(rho_lo[i], rho_hi[i], phi_lo[i], phi_hi[i],
+                                                               ref_x[i], ref_y[i])
+    return r_lo, r_hi, bearing, half

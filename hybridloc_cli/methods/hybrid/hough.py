@@ -163,13 +163,13 @@ def interval_hough_many(
     allm = np.arange(int(starts[-1]), dtype=np.int64)
     owner = np.repeat(np.arange(len(members)), sizes)
     flat = np.concatenate(members).astype(np.int64)
-    rho_lo, rho_hi, phic, dphi = recentred_boxes(boxes.rho[flat], boxes.phi[flat], refs[owner])
-    w = 0.5 * da + dphi
-    centre = boxes.centre[flat] - refs[owner]
     if threads == 0:
         from numba import get_num_threads
 
         threads = get_num_threads()
+    rho_lo, rho_hi, phic, dphi = recentred_boxes(boxes.rho[flat], boxes.phi[flat], refs[owner], threads)
+    w = 0.5 * da + dphi
+    centre = boxes.centre[flat] - refs[owner]
     n_threads = max(1, min(int(threads), len(todo)))
     min_supports = np.array([params.min_support / st for st in steps], dtype=np.float64)
     kernel = _kernels.extract_many if n_threads > 1 else _kernels.extract_many_serial
@@ -216,7 +216,22 @@ def _polar_point(p: np.ndarray) -> tuple[Interval, Interval]:
     return Interval.around(r, 4e-16 * r), Interval.around(psi, 4e-16 * (1.0 + np.abs(psi)))
 
 
-def recentred_boxes(rho: Interval, phi: Interval, ref: np.ndarray) -> tuple[np.ndarray, ...]:
+def recentred_boxes(rho: Interval, phi: Interval, ref: np.ndarray, threads: int = 1) -> tuple[np.ndarray, ...]:
+    """Polar boxes about the points ``ref`` (N, 2) enclosing the annular sectors [ρ] × [φ] (about the origin),
+    compiled (``_kernels.recentred``); :func:`recentred_boxes_numpy` is the same computation in numpy (the
+    reference the tests compare with) and holds the argument. Returns (ρ_lo, ρ_hi, bearing centre, bearing
+    half-width), each (N,), widened for rounding."""
+    ref = np.ascontiguousarray(ref, dtype=np.float64)
+    args = (np.ascontiguousarray(rho.lo, dtype=np.float64), np.ascontiguousarray(rho.hi, dtype=np.float64),
+            np.ascontiguousarray(phi.lo, dtype=np.float64), np.ascontiguousarray(phi.hi, dtype=np.float64),
+            np.ascontiguousarray(ref[:, 0]), np.ascontiguousarray(ref[:, 1]))
+    if threads > 1 and len(args[0]) > 4096:
+        with _LAUNCH:
+            return _kernels.recentred_parallel(*args)
+    return _kernels.recentred(*args)
+
+
+def recentred_boxes_numpy(rho: Interval, phi: Interval, ref: np.ndarray) -> tuple[np.ndarray, ...]:
     """Polar boxes about the points ``ref`` (N, 2) enclosing the annular sectors [ρ] × [φ] (about the origin).
 
     The sector lies in the rectangle u ∈ [ρ_lo·cos Δ, ρ_hi], v ∈ ±ρ_hi·sin Δ of the frame along its centre
@@ -282,3 +297,5 @@ def warm_up() -> None:
     for threads in (1, 2):  # the serial and the parallel kernel
         interval_hough_many(boxes, [np.arange(len(t))] * 2, win_a, win_d, params, [0, 1], [False] * 2,
                             threads=threads)
+    big = np.arange(5000) % len(t)  # the parallel re-centring runs above 4096 boxes
+    recentred_boxes(rho[big], phi[big], np.zeros((len(big), 2)) + 1.0, threads=2)
