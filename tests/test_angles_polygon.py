@@ -133,3 +133,27 @@ def test_points_of_all_stripes_lie_in_the_polygon(seed):
         return
     P = Polygon(poly)
     assert all(P.distance(Point(p)) <= 1e-9 for p in pts[inside])
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(1, 80))
+def test_compiled_clipping_equals_its_numpy_reference(seed, k):
+    """``clip_halfplanes`` (compiled) gives the vertices of its numpy reference: the same count and the same
+    coordinates to 1e-12 m (the two may round a product differently) — stripes through a random point, as
+    the position polygons have them, plus random half-planes that may empty the polygon."""
+    from hybridloc_cli.geometry.polygon import clip_halfplanes_numpy
+
+    rng = np.random.default_rng(seed)
+    centre = rng.uniform(-3.0, 3.0, 2)
+    ang = rng.uniform(-np.pi, np.pi, k)
+    nrm = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    half = rng.uniform(0.05, 4.0, k)
+    planes = HalfPlanes.from_stripes(nrm, nrm @ centre - half, nrm @ centre + half)
+    if rng.uniform() < 0.3:
+        a = rng.uniform(-np.pi, np.pi, 3)
+        extra = np.stack([np.cos(a), np.sin(a)], axis=1)
+        planes = HalfPlanes(np.concatenate([planes.normals, extra]), np.r_[planes.offsets, rng.uniform(-6, 6, 3)])
+    start = box_vertices(-5.0, -5.0, 5.0, 5.0)
+    got, want = clip_halfplanes(start, planes), clip_halfplanes_numpy(start, planes)
+    assert got.shape == want.shape
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)

@@ -71,7 +71,18 @@ def _slack(scale: float) -> float:
 
 def clip_halfplanes(vertices: np.ndarray, planes: HalfPlanes) -> np.ndarray:
     """Clip a convex polygon (vertices (V, 2), counter-clockwise) by half-planes. Returns (V', 2) CCW
-    vertices, empty (0, 2) when the intersection is empty (or degenerates below the slack)."""
+    vertices, empty (0, 2) when the intersection is empty (or degenerates below the slack). Compiled
+    (``_clip.clip``); :func:`clip_halfplanes_numpy` is the same computation in numpy."""
+    from ._clip import clip
+
+    poly = np.ascontiguousarray(vertices, dtype=np.float64).reshape(-1, 2)
+    scale = float(np.max(np.abs(poly))) if len(poly) else 1.0
+    offs = np.ascontiguousarray(planes.offsets + _slack(scale), dtype=np.float64)
+    return clip(poly, np.ascontiguousarray(planes.normals, dtype=np.float64).reshape(-1, 2), offs, 1e-12)
+
+
+def clip_halfplanes_numpy(vertices: np.ndarray, planes: HalfPlanes) -> np.ndarray:
+    """:func:`clip_halfplanes` in numpy (the reference the tests compare the compiled one with)."""
     poly = np.asarray(vertices, dtype=float)
     scale = float(np.max(np.abs(poly))) if len(poly) else 1.0
     offs = planes.offsets + _slack(scale)

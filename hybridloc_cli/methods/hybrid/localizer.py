@@ -44,7 +44,7 @@ from .bounded_lm import Problem, bounded_lm, unbounded_lm
 from .facades import facade_params
 from .hough import HoughParams, LocalLine, interval_hough_many
 from .orientation import contract_orientation
-from .position import Match, ndot_box, position_polygon, position_polygons
+from .position import Match, ndot_box, position_polygon, position_polygons, support_extents
 from .select import select_clusters
 
 STAGES = ("boxes", "select", "hough", "orientation", "polygon", "optimize")
@@ -243,7 +243,11 @@ class HybridPipeline:
         meet inside Φ_init cannot hold the true heading."""
         fac, k = self.map.facades, self.cfg.orientation_splits
         mode, ref = self.cfg.polygon_mode, self.cfg.polygon_refinements
-        whole = position_polygon(fac, matches, boxes, theta, o, r, mode=mode, refinements=ref)
+        # with sub-arcs the whole arc's polygon is only their common start: one pass (its re-centrings
+        # are done per sub-arc; measured on 40 LoD2 frames: the same sets, 26 → 23 ms per frame)
+        ext = support_extents(matches, boxes) if mode == "rigorous" and matches else None
+        whole = position_polygon(fac, matches, boxes, theta, o, r, mode=mode, refinements=ref if k <= 1 else 0,
+                                 extents=ext)
         if k <= 1 or mode != "rigorous" or theta.full or not len(whole):
             return theta, whole
         step = theta.width / k
@@ -253,7 +257,8 @@ class HybridPipeline:
             hi = theta.hi if i == k - 1 else theta.lo + (i + 1) * step
             subs.append(Arc(lo - ANGLE_SLACK, (hi - lo) + 2.0 * ANGLE_SLACK))
         # started from the whole arc's polygon (it holds the position too): short levers from the start
-        got = position_polygons(fac, matches, boxes, subs, o, r, refinements=max(0, ref - 1), start=whole)
+        got = position_polygons(fac, matches, boxes, subs, o, r, refinements=max(0, ref - 1), start=whole,
+                                extents=ext)
         polys = [p for p in got if len(p)]
         arcs = [a for a, p in zip(subs, got, strict=True) if len(p)]
         if not polys:

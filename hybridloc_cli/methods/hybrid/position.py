@@ -300,6 +300,7 @@ def position_polygon(
     mode: str = "rigorous",
     refinements: int = 2,
     start: np.ndarray | None = None,
+    extents: Interval | None = None,
 ) -> np.ndarray:
     """The feasible position polygon, vertices (V, 2) counter-clockwise in the local frame of ``origin``
     (the prior centre; Φ_init = [−r, r]²); (0, 2) when empty. ``start``: a convex polygon (CCW, same frame)
@@ -309,7 +310,7 @@ def position_polygon(
         poly = box_vertices(-r, -r, r, r)
         return clip_halfplanes(poly, _stripes_paper(facades, matches, boxes, origin)) if matches else poly
     (poly,) = position_polygons(facades, matches, boxes, [theta], origin, prior_radius, refinements=refinements,
-                                start=start)
+                                start=start, extents=extents)
     return poly
 
 
@@ -323,14 +324,17 @@ def position_polygons(
     *,
     refinements: int = 2,
     start: np.ndarray | None = None,
+    extents: Interval | None = None,
 ) -> list[np.ndarray]:
     """:func:`position_polygon` (rigorous) for each of several orientation arcs, the stripes of all arcs
-    computed together; (0, 2) for an arc without a position."""
+    computed together; (0, 2) for an arc without a position. ``extents``: :func:`support_extents` of the
+    matches when the caller has them."""
     r = float(np.nextafter(prior_radius, np.inf))
     first = box_vertices(-r, -r, r, r) if start is None else np.asarray(start, dtype=float)
     if not matches:
         return [first.copy() for _ in arcs]
-    extents = support_extents(matches, boxes)
+    if extents is None:
+        extents = support_extents(matches, boxes)
     polys = [first] * len(arcs)
     c0 = np.zeros(2) if start is None else polygon_centroid(first)
     cs = [c0] * len(arcs)
