@@ -78,7 +78,7 @@ def test_the_tracked_set_contains_the_truth_over_time(seed):
     scene, frames = _drive(seed)
     ctx = _ctx(scene)
     loc = METHODS["hybrid-track"](ctx, np.random.default_rng(0))
-    single = HybridPipeline(ctx.map, PROFILE, ctx.config.hybrid)
+    single = HybridPipeline(ctx.map, PROFILE, loc.pipeline.cfg)  # the single-frame sets with the tracker's settings
     areas_track, areas_single = [], []
     for f in frames:
         est = loc.process(f)
@@ -226,3 +226,21 @@ def test_window_cost_gradient_matches_finite_differences():
         num[i] = (_window_system(arr, x + e)[0] - _window_system(arr, x - e)[0]) / 2e-6
     np.testing.assert_allclose(g, num, rtol=1e-5, atol=1e-4)
     assert np.all(np.linalg.eigvalsh(H) > -1e-9)
+
+
+def test_the_tracker_runs_its_own_orientation_splits_and_shares_no_cached_set():
+    """``hybrid_track.orientation_splits`` (default 1) sets the tracker's interval pipeline, whatever
+    ``hybrid.orientation_splits`` says; ``hybrid`` run first in the same process caches its (4 sub-arc) sets,
+    and the tracker's first frame must still be its own one-arc set, not the cached one."""
+    scene, frames = _drive(3, n=2)
+    ctx = _ctx(scene)
+    assert ctx.config.hybrid.orientation_splits == 4 and ctx.config.hybrid_track.orientation_splits == 1
+    hyb = METHODS["hybrid"](ctx, np.random.default_rng(0))
+    trk = METHODS["hybrid-track"](ctx, np.random.default_rng(0))
+    assert hyb.pipeline.cfg.orientation_splits == 4 and trk.pipeline.cfg.orientation_splits == 1
+    e_h, e_t = hyb.process(frames[0]), trk.process(frames[0])
+    one = ctx.config.hybrid.model_copy(update={"orientation_splits": 1})
+    want = HybridPipeline(ctx.map, PROFILE, one).feasible_set(frames[0])
+    assert e_t.status == e_h.status == "ok"
+    assert abs(e_t.polygon.area - polygon_area(want.polygon)) < 1e-9
+    assert e_t.polygon.area >= e_h.polygon.area - 1e-9  # the one-arc set holds the four-sub-arc one

@@ -33,12 +33,28 @@ class TrackConfig(_Section):
         "a larger RMSE: 1.87 / 1.36 m against 1.33 m)",
     )
     max_iterations: int = Field(15, ge=1, description="iterations of the window optimisation")
+    orientation_splits: int = Field(
+        1,
+        ge=1,
+        le=64,
+        description="hybrid.orientation_splits for the tracked measurements (1: one arc; with 4 the tracked sets "
+        "were 9–11 % smaller but held the truth less often — 96.2 / 98.0 / 100 % against 98.4 / 99.8 / 100 % on the "
+        "reproduce drives with odometry noise: a wrong line that a tighter set excludes the truth by is carried "
+        "for 9–16 frames; docs/interval.md, Tracking)",
+    )
 
 
 class GlobalConfig(_Section):
     """``hybrid-global``: every pose set consistent with the measurements inside a wide prior, as disjoint
     components, pruned over time (docs/interval.md, "Global localization")."""
 
+    orientation_splits: int = Field(
+        1,
+        ge=1,
+        le=64,
+        description="hybrid.orientation_splits for every cell's run (1: one arc, as the figures of docs/interval.md "
+        "'Global localization' were measured; pieces are carried over time as in hybrid-track)",
+    )
     cell_m: float = Field(
         10.0, gt=0, description="side of the position cells the prior box is tiled with (m); each cell × yaw cell "
         "is one run of the interval pipeline, the regime its association was tuned in (a ±5 m prior)",

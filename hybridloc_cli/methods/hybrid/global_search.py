@@ -319,6 +319,10 @@ class HybridGlobalLocalizer(_IntervalMethod):
     components (``sets.csv``), pruned over time with the bounded odometry."""
 
     name = "hybrid-global"
+
+    @classmethod
+    def _hybrid_config(cls, ctx):
+        return ctx.config.hybrid.model_copy(update={"orientation_splits": ctx.config.hybrid_global.orientation_splits})
     requires = frozenset({"scan", "prior", "map"})
     stages = GLOBAL_STAGES
     stateful = True

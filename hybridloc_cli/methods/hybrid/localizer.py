@@ -525,13 +525,18 @@ class _IntervalMethod(Localizer):
 
     def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
         super().__init__(ctx, rng)
-        self.pipeline = HybridPipeline(ctx.map, ctx.sensor, ctx.config.hybrid)
+        self.pipeline = HybridPipeline(ctx.map, ctx.sensor, self._hybrid_config(ctx))
         self._reused = 0.0
+
+    @classmethod
+    def _hybrid_config(cls, ctx: MethodContext) -> HybridConfig:
+        """The interval pipeline's settings for this method (``hybrid`` and ``unbounded``: ``hybrid.*``)."""
+        return ctx.config.hybrid
 
     def _feasible(self, frame: Frame) -> FeasibleSet:
         """The feasible set of a frame, shared between ``hybrid`` and ``unbounded`` in the same process."""
         cache = _cache(self.ctx)
-        key = (frame.index, frame.timestamp_s)
+        key = (frame.index, frame.timestamp_s, self.pipeline.cfg.orientation_splits)
         self._reused = 0.0
         if key in cache:
             fs = cache[key]

@@ -227,6 +227,10 @@ class HybridTrackLocalizer(_IntervalMethod):
     stateful = True
     extra_columns = (*_IntervalMethod.extra_columns, "reinit", "propagated", "window")
 
+    @classmethod
+    def _hybrid_config(cls, ctx: MethodContext):
+        return ctx.config.hybrid.model_copy(update={"orientation_splits": ctx.config.hybrid_track.orientation_splits})
+
     def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
         super().__init__(ctx, rng)
         self.bounds = OdometryBounds.from_config(ctx.config.odometry)
