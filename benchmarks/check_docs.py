@@ -253,6 +253,24 @@ def relaxation_gain(n: int, work: Path) -> dict[str, Any]:
     return {"value": r["on"] - r["off"], **r}
 
 
+@_memoised
+def orientation_splits(n: int, work: Path) -> dict[str, Any]:
+    """Average small-side radius (m) and containment (%) of hybrid with ``hybrid.orientation_splits`` 4 (the
+    default) and 1 over the first ``n`` frames of the procedural ``osm`` drive of seed 7."""
+    d = simulated_drive(work, n, 7)
+    out = {}
+    for k in (4, 1):
+        m = hybrid_metrics(d, work / f"splits-{k}-{n}", **{"hybrid.orientation_splits": k})
+        out[k] = {"small_m": m.avg_small_side_radius_m, "orient_deg": m.avg_orientation_radius_deg,
+                  "containment_pct": m.containment_pct}
+    return out
+
+
+def orientation_splits_gain(n: int, work: Path) -> dict[str, Any]:
+    r = orientation_splits(n, work)
+    return {"value": 100.0 * (1.0 - r[4]["small_m"] / r[1]["small_m"]), "splits": r}
+
+
 # ------------------------------------------------------------------------------------------------------
 # the registry
 # ------------------------------------------------------------------------------------------------------
@@ -275,6 +293,10 @@ FIGURES: tuple[Figure, ...] = (
            "paper polygons: 238 / 300 (79.3 %) contain the truth (short: 21 / 60)", "%",
            polygon_paper, Form(300, Claim(79.3, 3.0)), Form(60, Claim(35.0, 10.0)),
            part_of="interval.polygon_rigorous"),
+    Figure("interval.orientation_splits_gain", "docs/interval.md",
+           "4 orientation sub-arcs: the seed-7 osm drive's sets 9.1 % smaller in small side than with one arc "
+           "(3.04 vs 3.35 m, 300 frames; short: 10.5 %, 2.73 vs 3.05 m over 60), containment the same", "%",
+           orientation_splits_gain, Form(300, Claim(9.1, 2.0)), Form(60, Claim(10.5, 2.0))),
     Figure("simulation.ground_band_default", "docs/simulation.md",
            "default height band: 100 % containment on each of three 60-frame osm drives with clutter (seed 7: "
            "100 %)", "%", ground_band_default, Form(3, Claim(100.0, 0.1, "at_least")),

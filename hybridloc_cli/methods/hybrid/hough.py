@@ -181,31 +181,34 @@ def interval_hough_many(
             params.peak_fraction, params.significance, min_supports, params.second_line_fraction,
             params.max_lines, params.max_gap_m, params.max_thickness_m, _COARSE_SHIFT, _COARSE_ROWS,
         )
-    for q, c in enumerate(todo):
-        if n_hyp[q] == 0:
+    # every hypothesis of every cluster at once: its [α] and [e] cells, and [d] = [e] + n([α])·p back at the
+    # sensor origin, inside the window the true line lies in
+    qs = np.flatnonzero(np.asarray(n_hyp) > 0)
+    if not len(qs):
+        return out
+    nh = np.asarray(n_hyp, dtype=np.int64)[qs]
+    row_q = np.repeat(qs, nh)
+    rows = np.concatenate([np.arange(int(hyp_starts[q]), int(hyp_starts[q]) + int(n_hyp[q])) for q in qs])
+    h = np.asarray(hyps)[rows].astype(np.float64)
+    a0v, d0v = np.asarray(a0s)[row_q], np.asarray(d0s)[row_q]
+    a_all = Interval(_down(a0v + da * h[:, 0]), _up(a0v + da * (h[:, 1] + 1)))
+    e_all = Interval(_down(d0v + dd * h[:, 2]), _up(d0v + dd * (h[:, 3] + 1)))
+    d_all = (e_all + rho_p[row_q] * (a_all - psi_p[row_q]).cos()).intersect(d_win_c[row_q])
+    live = ~d_all.is_empty()  # a hypothesis with no line in the window is not the facade's
+    bounds = np.r_[0, np.cumsum(nh)]
+    for i, q in enumerate(qs.tolist()):
+        sel = np.flatnonzero(live[bounds[i]:bounds[i + 1]]) + bounds[i]
+        if not len(sel):
             continue
+        c = todo[q]
         cluster = members[q]
         lab = labels[starts[q]:starts[q + 1]]
-        a0, d0 = a0s[q], d0s[q]
-        alphas, ds, es = [], [], []
-        for r_lo, r_hi, kmin, kmax in hyps[hyp_starts[q]:hyp_starts[q] + n_hyp[q]].tolist():
-            a = Interval(_down(a0 + da * r_lo), _up(a0 + da * (r_hi + 1)))
-            e = Interval(_down(d0 + dd * kmin), _up(d0 + dd * (kmax + 1)))
-            # back to the sensor origin, inside the window the true line lies in
-            d = (e + rho_p[q] * (a - psi_p[q]).cos()).intersect(d_win_c[q])
-            if bool(d.is_empty()):  # no line of this hypothesis is in the window: it is not the facade's
-                continue
-            alphas.append(a)
-            ds.append(d)
-            es.append(e)
-        if not alphas:
-            continue
         # the hypotheses' supports are disjoint subsets of the (sorted) cluster: their union, sorted
         union = cluster[lab >= 0]
         if len(union) > 1 and np.any(np.diff(union) <= 0):  # a caller's unsorted cluster
             union = np.unique(union)
-        out[c] = _segment(boxes, alphas, ds, cluster[lab == 0], union, int(v1s[q]) * steps[q], params, facades[c],
-                          claim_only[c], refs[q], es)
+        out[c] = _segment(boxes, a_all[sel], d_all[sel], cluster[lab == 0], union, int(v1s[q]) * steps[q], params,
+                          facades[c], claim_only[c], refs[q], e_all[sel])
     return out
 
 
@@ -264,22 +267,23 @@ def recentred_boxes_numpy(rho: Interval, phi: Interval, ref: np.ndarray) -> tupl
     return r_lo, r_hi, bearing, half
 
 
-def _segment(boxes: Boxes2D, alphas: list[Interval], ds: list[Interval], primary: np.ndarray,
-             support: np.ndarray, votes: int, params: HoughParams, facade: int, claim_only: bool,
-             pivot: np.ndarray | None = None, es: list[Interval] | None = None) -> LocalLine | None:
-    """The hull of a cluster's line hypotheses as one segment (``primary``: the first hypothesis' support;
-    ``support``: the union of all of theirs, sorted), or None when it is too short."""
-    am = float(np.mean([float(a.mid) for a in alphas]))
+def _segment(boxes: Boxes2D, alphas: Interval, ds: Interval, primary: np.ndarray, support: np.ndarray, votes: int,
+             params: HoughParams, facade: int, claim_only: bool, pivot: np.ndarray | None = None,
+             es: Interval | None = None) -> LocalLine | None:
+    """The hull of a cluster's line hypotheses (``alphas``, ``ds``, ``es``: (H,) Intervals) as one segment
+    (``primary``: the first hypothesis' support; ``support``: the union of all of theirs, sorted), or None when
+    it is too short."""
+    am = float(np.mean(alphas.mid))
     proj = boxes.centre[support] @ np.array([-np.sin(am), np.cos(am)])
     i1, i2 = support[int(np.argmin(proj))], support[int(np.argmax(proj))]
     length = float(np.linalg.norm(boxes.centre[i2] - boxes.centre[i1]))
     if length < params.min_length_m and not claim_only:
         return None
-    alpha = Interval(min(float(a.lo) for a in alphas), max(float(a.hi) for a in alphas))
-    d = Interval(min(float(x.lo) for x in ds), max(float(x.hi) for x in ds))
-    e = Interval(min(float(x.lo) for x in es), max(float(x.hi) for x in es)) if es else None
-    return LocalLine(facade, alpha, d, np.array([i1, i2]), support, votes, length, primary, len(alphas), claim_only,
-                     None if e is None else np.array(pivot, dtype=float), e)
+    alpha = Interval(float(np.min(alphas.lo)), float(np.max(alphas.hi)))
+    d = Interval(float(np.min(ds.lo)), float(np.max(ds.hi)))
+    e = None if es is None else Interval(float(np.min(es.lo)), float(np.max(es.hi)))
+    return LocalLine(facade, alpha, d, np.array([i1, i2]), support, votes, length, primary, len(alphas.lo),
+                     claim_only, None if e is None else np.array(pivot, dtype=float), e)
 
 
 def warm_up() -> None:

@@ -359,34 +359,55 @@ def behind_shares(lines: list[LocalLine], boxes: Boxes2D, margin_m: float) -> np
         return out
     ph = boxes.phi.mid
     ctr = boxes.centre
+    order = np.argsort(ph, kind="stable")  # the boxes by raw azimuth: each line's range is one or two slices
+    ph_sorted = ph[order]
     for i, ln in enumerate(lines):
         prim = np.asarray(ln.primary, dtype=np.int64)
         if len(prim) < 3:
             continue
         q = ctr[prim]
         c0 = q.mean(axis=0)
-        n = np.linalg.svd(q - c0, full_matrices=False)[2][1]
+        n = _tls_normal(q - c0)
         if n @ c0 > 0:  # the normal towards the sensor: the sensor is in front (positive side)
             n = -n
-        pc = float(np.angle(np.mean(np.exp(1j * ph[prim]))))
-        rel = wrap_pi(ph[prim] - pc)
+        p_prim = ph[prim]
+        pc = float(np.arctan2(np.mean(np.sin(p_prim)), np.mean(np.cos(p_prim))))  # circular mean
+        rel = wrap_pi(p_prim - pc)
         lo, hi = float(rel.min()), float(rel.max())
-        bins = np.unique(np.floor(rel / BEHIND_BIN_RAD).astype(np.int64))
+        k_prim = np.floor(rel / BEHIND_BIN_RAD).astype(np.int64)
+        k0 = int(k_prim.min())
+        held = np.zeros(int(k_prim.max()) - k0 + 1, dtype=bool)  # the bins holding peak support
+        held[k_prim - k0] = True
         # the boxes within the line's azimuth range: a cheap pre-filter on the raw azimuths (widened for
         # rounding), then the exact test on the few that pass — the same boxes as testing all of them
         a, b = float(wrap_pi(pc + lo - 1e-9)), float(wrap_pi(pc + hi + 1e-9))
         if hi - lo >= np.pi:
             cand = np.arange(len(ph))
+        elif a <= b:
+            cand = order[np.searchsorted(ph_sorted, a, "left"):np.searchsorted(ph_sorted, b, "right")]
         else:
-            cand = np.flatnonzero((ph >= a) & (ph <= b) if a <= b else (ph >= a) | (ph <= b))
+            cand = np.concatenate([order[np.searchsorted(ph_sorted, a, "left"):],
+                                   order[:np.searchsorted(ph_sorted, b, "right")]])
         r = wrap_pi(ph[cand] - pc)
         keep = (r >= lo) & (r <= hi)
-        in_bins = cand[keep][np.isin(np.floor(r[keep] / BEHIND_BIN_RAD).astype(np.int64), bins)]
+        # every kept box's bin lies between the first and the last held one (r within [lo, hi])
+        in_bins = cand[keep][held[np.floor(r[keep] / BEHIND_BIN_RAD).astype(np.int64) - k0]]
         if not len(in_bins):
             continue
         s = ctr[in_bins] @ n - float(n @ c0)
         out[i] = float(np.mean(s < -margin_m))
     return out
+
+
+def _tls_normal(d: np.ndarray) -> np.ndarray:
+    """Unit normal of the total-least-squares line through centred points ``d`` (N, 2): the eigenvector of the
+    smaller eigenvalue of their 2 × 2 scatter matrix, in closed form."""
+    a, b, c = float(d[:, 0] @ d[:, 0]), float(d[:, 0] @ d[:, 1]), float(d[:, 1] @ d[:, 1])
+    lam = 0.5 * (a + c) - float(np.hypot(0.5 * (a - c), b))
+    u, v = np.array([b, lam - a]), np.array([lam - c, b])
+    w = u if u @ u >= v @ v else v
+    nw = float(np.hypot(w[0], w[1]))
+    return w / nw if nw > 0.0 else np.array([1.0, 0.0])
 
 
 #: a line counts as one another candidate facade could have given when more than this share of its peak
