@@ -177,3 +177,18 @@ def test_label_map_has_the_labelled_wall_facing_the_sensor():
     assert abs(0.5 * (f.a1[k, 0] + f.a2[k, 0]) - 510.0) < 0.3
     assert f.length[k] == pytest.approx(20.0, abs=0.6)
     assert np.all(f.a1[:, 0] > 505.0)  # nothing from the unlabelled wall at x = 490
+
+
+def test_bench_set_reaches_the_outdoor_suites_and_a_bad_key_is_one_line(capsys):
+    """``bench --set KEY=VALUE`` passes the key to the outdoor suites (echoed in the JSON settings); a value
+    without ``=`` is a one-line usage error naming ``--set``."""
+    from cli_helpers import run_cli
+
+    code, out, err = run_cli(capsys, "-q", "bench", "--suites", "simulated", "--methods", "hybrid", "--frames", "1",
+                             "--format", "json", "--set", "hybrid.orientation_splits=2")
+    assert code == 0, err
+    res = json.loads(out)
+    assert res["settings"]["overrides"] == {"hybrid.orientation_splits": 2}
+    assert "hybrid" in res["suites"]["simulated"]["methods"]
+    code, out, err = run_cli(capsys, "bench", "--suites", "simulated", "--set", "hybrid.orientation_splits")
+    assert code == 2 and "--set" in err and "Traceback" not in err
