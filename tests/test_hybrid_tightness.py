@@ -45,12 +45,11 @@ def test_recentred_polar_boxes_enclose_the_sector(rho, drho, phi, dphi, rx, ry, 
     assert np.all(ang[far] <= half[0] + 1e-9)
 
 
-def _oblique_wall(rng, noise=0.8):
+def _oblique_wall(rng, noise=0.8, d=-20.0):
     """Boxes of a wall 30–50 m ahead seen at 60° (range ±5 cm, azimuth ±0.125°), and its true (α, d)."""
     alpha = np.deg2rad(-60.0)  # outward normal of the wall seen from the sensor: n·p = d < 0 on the wall
     n = np.array([np.cos(alpha), np.sin(alpha)])
     u = np.array([-n[1], n[0]])
-    d = -20.0
     s = rng.uniform(20.0, 40.0, 600)
     pts = d * n + s[:, None] * u
     rho_t, phi_t = np.hypot(pts[:, 0], pts[:, 1]), np.arctan2(pts[:, 1], pts[:, 0])
@@ -297,3 +296,29 @@ def test_more_passes_give_subsets_that_still_contain_the_truth():
         assert pb.distance(Point(t.x, t.y)) <= 1e-3 and b.theta.contains(t.yaw), f"seed {seed}: truth lost"
         shrunk += pb.area < pa.area - 1e-3 or b.theta.width < a.theta.width - 1e-9
     assert shrunk >= 3
+
+
+def test_a_merged_line_keeps_a_pivot_form_that_holds_the_true_line():
+    """Lines of several clusters merged into one match (shared boxes of parallel facades) keep the pivot form
+    about the best line's reference point: each member's [e] is moved there with n([α])·(p_g − p). When the
+    best line is another wall's, the true line of the other member must still satisfy the merged form."""
+    from hybridloc_cli.methods.hybrid.localizer import _merge
+
+    rng = np.random.default_rng(11)
+    params = HoughParams(np.deg2rad(0.5), 0.01, 0.98, 2.0, 150, 3.0)
+
+    def extract(boxes, alpha, d):
+        win_a = Interval(np.array([alpha - np.deg2rad(13.5)]), np.array([alpha + np.deg2rad(13.5)]))
+        win_d = Interval(np.array([d - 8.0]), np.array([min(d + 8.0, 0.0)]))
+        (line,) = interval_hough_many(boxes, [np.arange(len(boxes))], win_a, win_d, params, [0], [False])
+        assert line is not None and line.pivot is not None
+        return line
+
+    for _ in range(5):
+        true_line = extract(*(wall := _oblique_wall(rng)))
+        _, alpha, d = wall
+        other = extract(*_oblique_wall(rng, d=-21.5))  # a parallel wall 1.5 m further: its reference point too
+        m = _merge([other, true_line], other)
+        assert m.pivot is not None and np.array_equal(m.pivot, other.pivot)
+        e_true = d - float(np.cos(alpha) * m.pivot[0] + np.sin(alpha) * m.pivot[1])
+        assert float(m.e.lo) <= e_true <= float(m.e.hi)

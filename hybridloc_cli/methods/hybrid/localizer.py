@@ -327,8 +327,20 @@ def _merge(group: list[LocalLine], best: LocalLine) -> LocalLine:
                      max(float(g.alpha.hi) + k for g, k in zip(group, shifts, strict=True)))
     d = Interval(min(float(g.d.lo) for g in group), max(float(g.d.hi) for g in group))
     support = np.unique(np.concatenate([g.support for g in group]))
+    # the pivot form about the best line's reference point: a member's n(α)·(m − p_g) ∈ [e_g] is
+    # n(α)·(m − p) ∈ [e_g] + n([α_g])·(p_g − p) there (rounding of p_g − p covered by 1e-12 m)
+    pivot, e = None, None
+    if all(g.pivot is not None and g.e is not None for g in group):
+        pivot = best.pivot
+        lo, hi = np.inf, -np.inf
+        for g, k in zip(group, shifts, strict=True):
+            v = g.pivot - pivot
+            ag = Interval(float(g.alpha.lo) + k, float(g.alpha.hi) + k) if k else g.alpha
+            eg = g.e + ndot_box(ag, Interval.around(v[0], 1e-12), Interval.around(v[1], 1e-12))
+            lo, hi = min(lo, float(eg.lo)), max(hi, float(eg.hi))
+        e = Interval(lo, hi)
     return LocalLine(best.facade, alpha, d, best.ends, support, best.votes, best.length, best.primary,
-                     sum(g.hypotheses for g in group), False)
+                     sum(g.hypotheses for g in group), False, pivot, e)
 
 
 def _alpha_hull(fac, m: Match) -> Interval:
