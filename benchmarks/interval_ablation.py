@@ -241,12 +241,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="a dotted config override for every variant, e.g. hybrid.orientation_splits=4")
     ap.add_argument("--out", type=Path, default=None)
     a = ap.parse_args(argv)
-    overrides = {}
-    for item in a.set:
-        key, sep, value = item.partition("=")
-        if not sep:
-            ap.error(f"--set {item}: expected KEY=VALUE")
-        overrides[key] = yaml.safe_load(value)
+    from hybridloc_cli.config import parse_assignment
+    from hybridloc_cli.errors import ConfigError
+
+    try:
+        overrides = dict(parse_assignment(item) for item in a.set)
+    except ConfigError as exc:
+        ap.error(str(exc))
     results = [ablate(s, a.config, a.frames, a.passes, overrides) for s in a.scenarios]
     summ = summary(results)
     print(f"{summ['frames']} frames with a set; association precision {summ['precision_pct']:.1f} %; "

@@ -61,14 +61,20 @@ def _oblique_wall(rng, noise=0.8, d=-20.0):
     return boxes, alpha, d
 
 
+def _extract_line(boxes, alpha, d, params):
+    """The iHT's line of one wall's boxes in a window of ±13.5° and ±8 m around its true (α, d)."""
+    win_a = Interval(np.array([alpha - np.deg2rad(13.5)]), np.array([alpha + np.deg2rad(13.5)]))
+    win_d = Interval(np.array([d - 8.0]), np.array([min(d + 8.0, 0.0)]))
+    (line,) = interval_hough_many(boxes, [np.arange(len(boxes))], win_a, win_d, params, [0], [False])
+    return line
+
+
 def test_far_oblique_wall_gives_a_narrow_line_that_contains_the_truth():
     rng = np.random.default_rng(3)
     params = HoughParams(np.deg2rad(0.5), 0.01, 0.98, 2.0, 150, 3.0)
     for _ in range(5):
         boxes, alpha, d = _oblique_wall(rng)
-        win_a = Interval(np.array([alpha - np.deg2rad(13.5)]), np.array([alpha + np.deg2rad(13.5)]))
-        win_d = Interval(np.array([d - 8.0]), np.array([min(d + 8.0, 0.0)]))
-        (line,) = interval_hough_many(boxes, [np.arange(len(boxes))], win_a, win_d, params, [0], [False])
+        line = _extract_line(boxes, alpha, d, params)
         assert line is not None
         assert float(line.alpha.lo) <= alpha <= float(line.alpha.hi)
         assert float(line.d.lo) <= d <= float(line.d.hi)
@@ -86,9 +92,7 @@ def test_the_pivot_form_of_a_far_oblique_wall_contains_the_true_line_and_is_narr
     params = HoughParams(np.deg2rad(0.5), 0.01, 0.98, 2.0, 150, 3.0)
     for _ in range(5):
         boxes, alpha, d = _oblique_wall(rng)
-        win_a = Interval(np.array([alpha - np.deg2rad(13.5)]), np.array([alpha + np.deg2rad(13.5)]))
-        win_d = Interval(np.array([d - 8.0]), np.array([min(d + 8.0, 0.0)]))
-        (line,) = interval_hough_many(boxes, [np.arange(len(boxes))], win_a, win_d, params, [0], [False])
+        line = _extract_line(boxes, alpha, d, params)
         assert line is not None and line.pivot is not None and line.e is not None
         e_true = d - float(np.cos(alpha) * line.pivot[0] + np.sin(alpha) * line.pivot[1])
         assert float(line.e.lo) <= e_true <= float(line.e.hi)
@@ -307,17 +311,11 @@ def test_a_merged_line_keeps_a_pivot_form_that_holds_the_true_line():
     rng = np.random.default_rng(11)
     params = HoughParams(np.deg2rad(0.5), 0.01, 0.98, 2.0, 150, 3.0)
 
-    def extract(boxes, alpha, d):
-        win_a = Interval(np.array([alpha - np.deg2rad(13.5)]), np.array([alpha + np.deg2rad(13.5)]))
-        win_d = Interval(np.array([d - 8.0]), np.array([min(d + 8.0, 0.0)]))
-        (line,) = interval_hough_many(boxes, [np.arange(len(boxes))], win_a, win_d, params, [0], [False])
-        assert line is not None and line.pivot is not None
-        return line
-
     for _ in range(5):
-        true_line = extract(*(wall := _oblique_wall(rng)))
+        true_line = _extract_line(*(wall := _oblique_wall(rng)), params)
         _, alpha, d = wall
-        other = extract(*_oblique_wall(rng, d=-21.5))  # a parallel wall 1.5 m further: its reference point too
+        other = _extract_line(*_oblique_wall(rng, d=-21.5), params)
+        assert true_line is not None and other is not None  # a parallel wall 1.5 m further: its reference point too
         m = _merge([other, true_line], other)
         assert m.pivot is not None and np.array_equal(m.pivot, other.pivot)
         e_true = d - float(np.cos(alpha) * m.pivot[0] + np.sin(alpha) * m.pivot[1])

@@ -67,18 +67,15 @@ def _names(value: str | None, param: str) -> list[str] | None:
 def bench_cmd(ctx, fmt, frames, methods, suites, repeat, data_dir, seed, threads, settings):
     """Time every method and its stages on real KITTI scans, simulated HDL-64 frames and the indoor
     scenario; print the medians next to the targets and the papers' values."""
+    from ..config import parse_assignment
     from ..errors import ConfigError
     from ..evaluation.bench import BenchFailed, bench
 
     quiet = (ctx.find_root().obj or {}).get("quiet", False)
-    overrides = {}
-    for item in settings:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise click.BadParameter(f"{item!r}: expected KEY=VALUE", param_hint="--set")
-        import yaml
-
-        overrides[key.strip()] = yaml.safe_load(value)
+    try:
+        overrides = dict(parse_assignment(item) for item in settings)
+    except ConfigError as exc:
+        raise click.BadParameter(str(exc).removeprefix("--set "), param_hint="--set") from None
     try:
         res = bench(
             frames=frames,

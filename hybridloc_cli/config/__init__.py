@@ -85,6 +85,16 @@ def read_yaml(path: Path) -> dict[str, Any]:
     return data
 
 
+def parse_assignment(item: str, option: str = "--set") -> tuple[str, Any]:
+    """``KEY=VALUE`` of a command-line override → (dotted key, YAML value); ConfigError naming the option."""
+    import yaml
+
+    key, sep, value = item.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError(f"{option} {item!r}: expected KEY=VALUE")
+    return key.strip(), yaml.safe_load(value)
+
+
 def set_dotted(data: dict, dotted: str, value: Any) -> None:
     keys = dotted.split(".")
     cur = data

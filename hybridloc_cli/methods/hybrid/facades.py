@@ -48,20 +48,27 @@ class FacadeParams:
         return len(self.ids)
 
 
-def facade_params(facades: Facades, ids: np.ndarray, origin: np.ndarray) -> FacadeParams:
-    """Interval parameters of ``facades[ids]`` relative to ``origin`` (2,) in the map frame."""
-    ids = np.asarray(ids, dtype=np.int64)
+def facade_endpoints(facades: Facades, ids: np.ndarray, ox, oy) -> tuple[Interval, ...]:
+    """The endpoint boxes ``[a₁] − o``, ``[a₂] − o`` (x, y each) and ``[α_m]`` of ``facades[ids]``; ``ox``,
+    ``oy``: the origin, a scalar or one per facade."""
     e = facades.pos_bound_m
-    delta = facades.angle_bound_rad
-    ox, oy = float(origin[0]), float(origin[1])
     a1, a2 = facades.a1[ids], facades.a2[ids]
     # a − o, outward rounded, then ± e
     a1x = (Interval.point(a1[:, 0]) - ox).inflate(e)
     a1y = (Interval.point(a1[:, 1]) - oy).inflate(e)
     a2x = (Interval.point(a2[:, 0]) - ox).inflate(e)
     a2y = (Interval.point(a2[:, 1]) - oy).inflate(e)
+    am = facades.alpha[ids]
+    return a1x, a1y, a2x, a2y, Interval.around(am, facades.angle_bound_rad + 1e-15 * (1.0 + np.abs(am)))
+
+
+def facade_params(facades: Facades, ids: np.ndarray, origin: np.ndarray) -> FacadeParams:
+    """Interval parameters of ``facades[ids]`` relative to ``origin`` (2,) in the map frame."""
+    ids = np.asarray(ids, dtype=np.int64)
+    ox, oy = float(origin[0]), float(origin[1])
+    a1 = facades.a1[ids]
+    a1x, a1y, a2x, a2y, alpha = facade_endpoints(facades, ids, ox, oy)
     alpha_mid = facades.alpha[ids]
-    alpha = Interval.around(alpha_mid, delta + 1e-15 * (1.0 + np.abs(alpha_mid)))
     c, s = alpha.cos(), alpha.sin()
     d1 = c * a1x + s * a1y
     d2 = c * a2x + s * a2y

@@ -46,8 +46,8 @@ from ...geometry.angles import Arc
 from ...geometry.interval import Interval
 from ...geometry.polygon import HalfPlanes, box_vertices, clip_halfplanes, polygon_centroid
 from ...types import Facades
-from .facades import facade_params
-from .hough import LocalLine
+from .facades import facade_endpoints, facade_params
+from .hough import LocalLine, _polar_point
 
 HALF_PI = Interval(np.nextafter(0.5 * np.pi, -np.inf), np.nextafter(0.5 * np.pi, np.inf))
 
@@ -148,15 +148,7 @@ def _stripes_batch(
     owner, fids = np.tile(owner0, n_arc), np.tile(fids0, n_arc)
     grp = kk * n_match + owner  # (arc, match) groups
     n_grp = n_arc * n_match
-    rx, ry = refs[kk, 0], refs[kk, 1]
-    e = facades.pos_bound_m
-    a1w, a2w = facades.a1[fids], facades.a2[fids]
-    a1x = (Interval.point(a1w[:, 0]) - rx).inflate(e)
-    a1y = (Interval.point(a1w[:, 1]) - ry).inflate(e)
-    a2x = (Interval.point(a2w[:, 0]) - rx).inflate(e)
-    a2y = (Interval.point(a2w[:, 1]) - ry).inflate(e)
-    am = facades.alpha[fids]
-    alpha_m = Interval.around(am, facades.angle_bound_rad + 1e-15 * (1.0 + np.abs(am)))
+    a1x, a1y, a2x, a2y, alpha_m = facade_endpoints(facades, fids, refs[kk, 0], refs[kk, 1])
     al = _line_intervals(matches, "alpha", owner)
     dl = _line_intervals(matches, "d", owner)
     th_lo = np.array([a.lo for a in arcs])[kk]
@@ -209,7 +201,7 @@ def _stripes_batch(
         px0, py0 = pivots[owner, 0], pivots[owner, 1]
         e_lo = np.array([float(m.line.e.lo) if m.line.e is not None else 0.0 for m in matches])[owner]
         e_hi = np.array([float(m.line.e.hi) if m.line.e is not None else 0.0 for m in matches])[owner]
-        rp, psi = _polar_exact(px0, py0)
+        rp, psi = _polar_point(np.stack([px0, py0], axis=1))
         ang = Interval(np.nextafter(th_lo, -np.inf), np.nextafter(th_lo + th_w, np.inf)) + psi
         rxp, ryp = rp * ang.cos(), rp * ang.sin()
         # q' on the published segment nearest to the pivot rotated by [θ]'s middle (any λ is sound)
@@ -255,13 +247,6 @@ def _stripes_batch(
         out.append(HalfPlanes.from_stripes(np.concatenate([nrm, par]), np.r_[lo_n[g], lo_p[g]],
                                            np.r_[hi_n[g], hi_p[g]]))
     return out
-
-
-def _polar_exact(x: np.ndarray, y: np.ndarray) -> tuple[Interval, Interval]:
-    """Range and bearing of exact points as Intervals enclosing the true values (a few ulp)."""
-    r = np.hypot(x, y)
-    psi = np.arctan2(y, x)
-    return Interval.around(r, 4e-16 * r + 1e-300), Interval.around(psi, 4e-16 * (1.0 + np.abs(psi)))
 
 
 def _stripes_paper(facades: Facades, matches: list[Match], boxes: Boxes2D, origin: np.ndarray) -> HalfPlanes:
