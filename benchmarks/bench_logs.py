@@ -51,8 +51,8 @@ def find_logs(data: Path, names: list[str] | None) -> dict[str, Path]:
     return found
 
 
-def run_one(log: str, path: str, seed: int, method: str, work: str) -> dict:
-    """One ``hybridloc run`` + ``eval``; returns its row."""
+def run_one(log: str, path: str, seed: int, method: str, work: str, overrides: dict | None = None) -> dict:
+    """One ``hybridloc run`` + ``eval`` (``overrides``: dotted config keys, as ``--set``); returns its row."""
     from hybridloc_cli.config import load_config
     from hybridloc_cli.evaluation.metrics import evaluate
     from hybridloc_cli.evaluation.runner import run
@@ -60,7 +60,7 @@ def run_one(log: str, path: str, seed: int, method: str, work: str) -> dict:
     out = Path(work) / f"{log}_s{seed}_{method}"
     shutil.rmtree(out, ignore_errors=True)
     t = time.perf_counter()
-    run(Path(path), load_config(None, {"seed": seed}), out, methods=[method])
+    run(Path(path), load_config(None, {**(overrides or {}), "seed": seed}), out, methods=[method])
     wall = time.perf_counter() - t
     m = evaluate(out)
     mm = m.methods[method]
@@ -173,8 +173,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "indoor_logs")
     ap.add_argument("--docs", type=Path, default=None, help="write the table into this markdown file")
     ap.add_argument("--resume", action="store_true", help="keep the finished runs of the results file")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a config override for every run (dotted key, as `hybridloc run --set`); repeatable")
     ap.add_argument("--render-only", action="store_true", help="only render the table of the results file")
     a = ap.parse_args(argv)
+    from hybridloc_cli.config import parse_assignment
+
+    overrides = dict(parse_assignment(item) for item in a.set)
     if a.data is None:
         from hybridloc_cli.paths import data_root
 
@@ -220,12 +225,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if a.jobs > 1:
             with ProcessPoolExecutor(a.jobs) as ex:
-                futs = [ex.submit(run_one, *j, work) for j in jobs]
+                futs = [ex.submit(run_one, *j, work, overrides) for j in jobs]
                 for f in futs:
                     save(f.result())
         else:
             for j in jobs:
-                save(run_one(*j, work))
+                save(run_one(*j, work, overrides))
     finally:
         shutil.rmtree(work, ignore_errors=True)
     save(None)

@@ -53,14 +53,22 @@ def test_alignment_finds_the_pose_inside_a_5m_prior(pose):
 
 
 def test_log_defaults_of_the_ekf():
-    """The logs declare the odometry's own noise, 2D-laser corner thresholds, corner σ without the map bound
-    and the aligned start; the rest of the section keeps its defaults (the GNSS-like prior stays a source)."""
+    """The logs declare the odometry's own noise (α1 as AMCL's), 2D-laser corner thresholds, corner σ without
+    the map bound and the aligned start; the rest of the section keeps its defaults (the GNSS-like prior stays
+    a source)."""
     ekf = REFERENCE_RUN_DEFAULTS["ekf"]
     motion = tuple(ekf["motion"][k] for k in ("alpha1", "alpha2", "alpha3", "alpha4"))
-    assert motion == tuple(DatasetConfig().odometry_noise)
+    assert motion[1:] == tuple(DatasetConfig().odometry_noise)[1:]
+    assert motion[0] == REFERENCE_RUN_DEFAULTS["amcl"]["motion"]["alpha1"]
     assert ekf["init_align"] is True and ekf["map_bounds_in_corner_sigma"] is False
     cfg = build_config({"ekf": ekf})
     assert cfg.ekf.use_gnss and cfg.ekf.gate_chi2 == build_config({}).ekf.gate_chi2
+    # beyond the paper, the logs' LiDAR corrections: wall lines, association at the scan-matched pose, that pose
+    # as a measurement, the full-circle recovery; the outdoor / indoor defaults keep the paper's corner EKF
+    assert cfg.ekf.use_lines and cfg.ekf.association_align and cfg.ekf.scan_match == "always"
+    assert cfg.ekf.association_recovery_ll > 0
+    paper = build_config({}).ekf
+    assert not (paper.use_lines or paper.association_align) and paper.scan_match == "off"
 
 
 def _filters_world():
@@ -88,19 +96,23 @@ def test_corner_sigma_without_the_map_bound_and_the_lidar_only_switch():
     assert len(gnss) == 1 and isinstance(gnss[0], GnssPoseSource)
 
 
-def _fr101(real_data, overrides=None):
+def _log_errors(real_data, log, overrides=None, seed=0, stop=None):
+    """Per-frame translation errors (m) of the ekf on a corrected log with its defaults (+ ``overrides``)."""
     from hybridloc_cli.evaluation.runner import method_seed, prepare
 
-    cfg = load_config(None, {"seed": 0, **(overrides or {})})
-    inp = prepare(real_data / "radish_carmen_corrected_logs" / "freiburg-101-corrected.log.gz", cfg,
-                  methods=["ekf"])
-    loc = EKFLocalizer(inp.context, method_seed(0, "ekf"))
+    cfg = load_config(None, {"seed": seed, **(overrides or {})})
+    inp = prepare(real_data / "radish_carmen_corrected_logs" / f"{log}-corrected.log.gz", cfg, methods=["ekf"])
+    loc = EKFLocalizer(inp.context, method_seed(seed, "ekf"))
     err = []
-    for i in inp.frames:
+    for i in inp.frames[:stop]:
         f = inp.dataset[i]
         e = loc.process(f)
         err.append(np.hypot(e.x - f.truth.x, e.y - f.truth.y))
     return np.asarray(err)
+
+
+def _fr101(real_data, overrides=None):
+    return _log_errors(real_data, "freiburg-101", overrides)
 
 
 @pytest.mark.slow
@@ -111,3 +123,31 @@ def test_ekf_on_freiburg_101_with_the_log_defaults(real_data):
     assert np.sqrt(np.mean(err**2)) < 0.5 and err[0] < 0.3
     unaligned = _fr101(real_data, {"ekf.init_align": False})
     assert unaligned[0] > 1.0
+
+
+#: the LiDAR configuration on the logs: odometry + the LiDAR's corrections, no prior as a pose source
+LIDAR_ONLY = {"ekf.use_gnss": False}
+
+
+@pytest.mark.slow
+def test_the_scan_matched_pose_measurement_holds_the_corridors_of_orebro(real_data):
+    """Orebro, seed 0, LiDAR only: scans up to 3.3 m apart along corridors, where lines and corners fix only the
+    lateral position. With the aligned pose as a measurement in every frame (``scan_match: always``) RMSE 0.07 m
+    (measured); only where no feature matched (``fallback``) 2.09 m; associating at the prediction with no
+    scan matching at all, lost (38.8 m)."""
+    err = _log_errors(real_data, "orebro", LIDAR_ONLY)
+    assert np.sqrt(np.mean(err**2)) < 0.15
+    fallback = _log_errors(real_data, "orebro", {**LIDAR_ONLY, "ekf.scan_match": "fallback"})
+    assert np.sqrt(np.mean(fallback**2)) > 0.5
+
+
+@pytest.mark.slow
+def test_the_full_circle_recovery_after_an_in_place_turn_on_intel(real_data):
+    """Intel, seed 1, LiDAR only: at scan 194 an in-place turn leaves the prediction's heading 60° off (2σ of
+    the odometry model) — outside the ±45° association search. The full-circle search taken when the fit is
+    much worse than the recent ones brings the filter back within two scans (measured: 1.05 m at scan 196,
+    < 0.3 m from scan 198); without it the filter is lost (8.2 m by scan 229)."""
+    err = _log_errors(real_data, "intel", LIDAR_ONLY, seed=1, stop=230)
+    assert err[200:230].max() < 0.3
+    lost = _log_errors(real_data, "intel", {**LIDAR_ONLY, "ekf.association_recovery_ll": 0.0}, seed=1, stop=230)
+    assert lost[200:230].max() > 1.0

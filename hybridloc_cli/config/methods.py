@@ -233,6 +233,52 @@ class EKFConfig(_Section):
         description="start from the pose in the first prior where the first scan fits the map best (exhaustive "
         "likelihood-field search, methods/align.py) instead of the prior's centre",
     )
+    use_lines: bool = Field(
+        False,
+        description="beyond the paper: also correct with the scan's wall lines matched to the map's wall segments "
+        "(methods/ekf_lines.py; on by default on the laser logs, whose scans see a corner in a fraction of frames)",
+    )
+    line_split_tolerance_m: float = Field(0.05, gt=0, description="split tolerance of the wall-line pieces (m)")
+    line_min_points: int = Field(8, ge=3, description="points of an accepted wall line")
+    line_min_length_m: float = Field(0.5, gt=0, description="length of an accepted wall line (m)")
+    line_max_rms_m: float = Field(0.03, gt=0, description="RMS distance of a wall line's points from it (m)")
+    line_sigma_m: float = Field(0.02, gt=0, description="σ of a point normal to its wall line, beside the fit RMS")
+    line_max_points: int = Field(
+        20, ge=2, description="a line counts at most this many points (neighbouring returns are correlated)"
+    )
+    line_map_sigma_m: float = Field(0.05, ge=0, description="σ of a map wall's distance (m)")
+    line_map_sigma_deg: float = Field(1.0, ge=0, description="σ of a map wall's direction (deg)")
+    line_overlap_tolerance_m: float = Field(
+        0.5, ge=0, description="a scan line may miss its map segment's extent by this much (m)"
+    )
+    association_align: bool = Field(
+        False,
+        description="associate the features at the pose where the scan fits the map best near the prediction "
+        "(methods/align.py) instead of at the prediction; the update still starts from the prediction",
+    )
+    association_map: bool = Field(
+        False,
+        description="that search maximises the scan's likelihood (with scan_match_exponent) times the prediction's "
+        "Gaussian (the MAP pose) instead of the likelihood alone",
+    )
+    association_recovery_ll: float = Field(
+        0.0,
+        ge=0,
+        description="when that search's best fit is worse per beam than the median of the last 30 by this much, "
+        "search the heading over the full circle and take that when it fits better by as much (0 = off)",
+    )
+    association_align_sigmas: float = Field(3.0, gt=0, description="search half-width in σ of the prediction")
+    association_align_max_m: float = Field(1.0, gt=0, description="largest position half-width of that search (m)")
+    association_align_max_deg: float = Field(45.0, gt=0, le=180, description="largest yaw half-width (deg)")
+    scan_match: Literal["off", "fallback", "always"] = Field(
+        "off",
+        description="the aligned pose (needs association_align) as a pose measurement, with the sampled covariance "
+        "of the likelihood around it (methods/align.py): only in frames whose features match nothing "
+        "(fallback), or stacked with the features in every frame (always)",
+    )
+    scan_match_exponent: float = Field(
+        0.25, gt=0, le=1, description="likelihood exponent of that covariance (the beams are correlated)"
+    )
     init_align_sigma_m: float = Field(0.1, gt=0, description="position σ of the aligned start (m)")
     init_align_sigma_deg: float = Field(1.0, gt=0, description="yaw σ of the aligned start (deg)")
     init_likelihood: LikelihoodConfig = Field(

@@ -104,8 +104,9 @@ _REFERENCE_AMCL = {
 }
 _REFERENCE_EKF = {
     # the odometry's own noise (the car defaults are 10× too confident in heading: the gate then rejects the
-    # right corners; freiburg-101 seed 0 RMSE 1.02 → 0.82 m with this alone)
-    "motion": dict(zip(("alpha1", "alpha2", "alpha3", "alpha4"), _LOG_ODOMETRY_NOISE, strict=True)),
+    # right corners; freiburg-101 seed 0 RMSE 1.02 → 0.82 m with this alone), α1 as AMCL's (the in-place turns,
+    # see _REFERENCE_AMCL): with α1 = 0.05 the LiDAR-only filter is lost on Intel at scan 249 (30° off, 4σ)
+    "motion": {**_REFERENCE_AMCL["motion"]},
     # a SICK-class 2D laser indoors (180–361 beams, ~1 cm noise): short walls and door jambs, not facades
     "min_range_m": 0.1,
     "max_range_m": 20.0,
@@ -121,6 +122,17 @@ _REFERENCE_EKF = {
     # the 5 m prior admits wrong corners through the gate at the start (edmonton: 9.6 m at scan 0): start
     # where the first scan fits the grid best inside the prior
     "init_align": True,
+    # beyond the paper (docs/indoor.md "The EKF on the corrected logs"): ~1 corner per scan, matched in 17–24 %
+    # of the frames, left the odometry's drift unchecked between matches. Wall lines (methods/ekf_lines.py; a
+    # scan sees 3–5); every feature associated at the pose where the scan fits the grid best near the prediction
+    # (a heading tens of degrees off after an in-place turn paired walls with the wrong walls); that pose also
+    # a measurement, with the sampled covariance of its fit (the position along a corridor, which lines and
+    # corners do not fix: Orebro LiDAR-only 2.09 → 0.07 m); a full-circle heading search when the fit is much
+    # worse than the recent ones (Intel seed 1, scan 194: 60° off)
+    "use_lines": True,
+    "association_align": True,
+    "scan_match": "always",
+    "association_recovery_ll": 0.3,
 }
 #: Configuration defaults of the logs with SLAM-reference poses (the corrected CARMEN logs, csail.log, killian).
 REFERENCE_RUN_DEFAULTS: dict = {"amcl": _REFERENCE_AMCL, "iamcl": {"base": _REFERENCE_AMCL}, "ekf": _REFERENCE_EKF}

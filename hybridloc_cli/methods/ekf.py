@@ -45,11 +45,13 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+from scipy.linalg import block_diag
 from scipy.optimize import linear_sum_assignment
 from scipy.stats import chi2
 
 from ..config.methods import EKFConfig
 from ..features.corners import CornerParams, Corners, extract_corners, map_corners
+from ..features.lines2d import LineParams, ScanLines, extract_lines
 from ..features.scan2d import project_scan
 from ..types import Estimate, Frame, wrap_angle
 from .base import Localizer, MethodContext
@@ -540,6 +542,23 @@ def corner_observer_from_map(bmap, origin: np.ndarray, cfg: EKFConfig) -> Corner
     )
 
 
+def _stacked(parts):
+    """One ``linearise`` of several measurements (corners, lines): innovations and Jacobians stacked, the noise
+    block-diagonal (the features' errors are independent)."""
+    if len(parts) == 1:
+        return parts[0]
+
+    def linearise(x):
+        out = [f(x) for f in parts]
+        return (
+            np.concatenate([o[0] for o in out]),
+            np.vstack([o[1] for o in out]),
+            block_diag(*[o[2] for o in out]),
+        )
+
+    return linearise
+
+
 # ---- the localizer -----------------------------------------------------------------------------------
 class EKFLocalizer(Localizer):
     """Feature EKF (fusion paper) with GNSS as the second pose source; see the module docstring.
@@ -551,13 +570,22 @@ class EKFLocalizer(Localizer):
     requires = frozenset({"scan", "prior", "odometry", "map"})
     stages = ("scan", "features", "predict", "camera", "correct")
     # alpha_camera: weight of the second pose source (the camera's QR codes indoors, GNSS outdoors)
-    extra_columns = ("corners", "matched", "alpha_lidar", "switched", "alpha_camera", "location")
+    extra_columns = (
+        "corners", "matched", "alpha_lidar", "switched", "alpha_camera", "location", "lines", "lines_matched",
+    )
     stateful = True
 
     def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
         super().__init__(ctx, rng)
         self.cfg: EKFConfig = ctx.config.ekf
         self.corner_params = CornerParams.from_config(self.cfg)
+        self.line_params = LineParams.from_config(self.cfg)
+        self.line_observer = None
+        self._lf = None
+        self._aligned = None
+        self._beams_xy = np.zeros((0, 2))
+        self._ll_history: list[float] = []
+        self._recoveries = 0
         self.origin: np.ndarray | None = None
         self.x: np.ndarray | None = None
         self.P: np.ndarray | None = None
@@ -596,14 +624,17 @@ class EKFLocalizer(Localizer):
         if self.cfg.init_align:
             self._align_start(frame)
         self.observer = self.make_corner_observer(self.origin)
+        if self.cfg.use_lines:
+            from .ekf_lines import line_observer_from_map
+
+            self.line_observer = line_observer_from_map(self.ctx.map, self.origin, self.cfg)
         self.sources = self.make_pose_sources(self.origin)
 
-    def _align_start(self, frame: Frame) -> None:
-        """``ekf.init_align``: the start is the pose in the first prior (box × yaw interval) where the first
-        scan fits the map's likelihood field best (:func:`~.align.align_scan`), with σ ``init_align_sigma_*``."""
-        from .align import align_scan
+    def _field(self):
+        """The map's likelihood field in the filter's local frame (built once; the alignments use it)."""
+        if self._lf is not None:
+            return self._lf
         from .likelihood import LikelihoodField, LikelihoodParams
-        from .mcl import scan_beams
 
         lc = self.cfg.init_likelihood
         grid = self.ctx.occupancy
@@ -613,23 +644,110 @@ class EKFLocalizer(Localizer):
                 max_distance_m=lc.max_distance_m, z_max_m=lc.max_range_m,
             )
             corner = (grid.origin[0] - self.origin[0], grid.origin[1] - self.origin[1])
-            field = LikelihoodField.from_occupancy(grid.walls, corner, params)
+            self._lf = LikelihoodField.from_occupancy(grid.walls, corner, params)
         else:
-            field = LikelihoodField.from_map(
+            self._lf = LikelihoodField.from_map(
                 self.ctx.map, LikelihoodParams.from_config(lc), self.origin, tile_cells=lc.tile_cells,
                 max_tiles=lc.max_tiles,
             )
-        xy = scan_beams(frame, self.ctx, lc).xy()
+        return self._lf
+
+    def _align_start(self, frame: Frame) -> None:
+        """``ekf.init_align``: the start is the pose in the first prior (box × yaw interval) where the first
+        scan fits the map's likelihood field best (:func:`~.align.align_scan`), with σ ``init_align_sigma_*``."""
+        from .align import align_scan
+        from .mcl import scan_beams
+
+        xy = scan_beams(frame, self.ctx, self.cfg.init_likelihood).xy()
         if len(xy) == 0:
             log.warning("ekf: frame %d has no beams to align; starting from the prior's centre", frame.index)
             return
         p = frame.prior
         xmin, ymin, xmax, ymax = p.box()
         box = (xmin - self.origin[0], ymin - self.origin[1], xmax - self.origin[0], ymax - self.origin[1])
-        a = align_scan(field, xy, box, p.yaw, p.yaw_radius_rad)
+        a = align_scan(self._field(), xy, box, p.yaw, p.yaw_radius_rad)
         self.x = a.pose
+        self.P = self._aligned_cov()
+
+    def _aligned_cov(self) -> np.ndarray:
         sm, sa = self.cfg.init_align_sigma_m, np.deg2rad(self.cfg.init_align_sigma_deg)
-        self.P = np.diag([sm**2, sm**2, sa**2])
+        return np.diag([sm**2, sm**2, sa**2])
+
+    def _association_pose(self, frame: Frame, x: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``ekf.association_align``: the pose (and its σ) at which the features are associated — where the scan
+        fits the likelihood field best within ``association_align_sigmas`` σ of the prediction (clipped to
+        ``association_align_max_m`` / ``_max_deg``). The update itself still starts from the prediction; only
+        *which* map feature a scan feature is, is decided at the aligned pose, so that a heading error of tens of
+        degrees after an in-place turn does not pair walls with the wrong walls."""
+        from .align import align_scan
+        from .mcl import scan_beams
+
+        cfg = self.cfg
+        xy = scan_beams(frame, self.ctx, cfg.init_likelihood).xy()
+        self._beams_xy = xy
+        if len(xy) == 0:
+            return x, P
+        k = cfg.association_align_sigmas
+        step = 0.2
+        hx = float(np.clip(k * np.sqrt(max(P[0, 0], 0.0)), step, cfg.association_align_max_m))
+        hy = float(np.clip(k * np.sqrt(max(P[1, 1], 0.0)), step, cfg.association_align_max_m))
+        hth = float(np.clip(k * np.sqrt(max(P[2, 2], 0.0)), np.deg2rad(2.0), np.deg2rad(cfg.association_align_max_deg)))
+        prior = (np.asarray(x, dtype=float), np.linalg.inv(P)) if cfg.association_map else None
+        a = align_scan(
+            self._field(), xy, (x[0] - hx, x[1] - hy, x[0] + hx, x[1] + hy), float(x[2]), hth, step_m=step,
+            prior=prior, exponent=cfg.scan_match_exponent,
+        )
+        if cfg.association_recovery_ll > 0:
+            a = self._recover(xy, x, hx, hy, a)
+        self._aligned = a
+        return a.pose, self._aligned_cov()
+
+    def _recover(self, xy: np.ndarray, x: np.ndarray, hx: float, hy: float, a):
+        """``ekf.association_recovery_ll``: when the alignment near the prediction fits much worse (per beam)
+        than the recent ones did, the heading is searched over the full circle (likelihood alone); the wider
+        result is taken when it fits better by that margin and within half of it of the recent median. An in-place turn of these logs can leave the
+        prediction's heading 60° off at 2σ — outside any ±3σ search clipped for speed."""
+        from .align import align_scan
+
+        cfg = self.cfg
+        hist = self._ll_history
+        ref = float(np.median(hist)) if len(hist) >= 5 else None
+        if ref is not None and a.mean_log_likelihood < ref - cfg.association_recovery_ll:
+            wide = align_scan(
+                self._field(), xy, (x[0] - hx, x[1] - hy, x[0] + hx, x[1] + hy), float(x[2]), np.pi, step_m=0.2,
+            )
+            # taken only when it fits about as well as the recent frames did: in a crowd (fhw) no pose fits,
+            # and a far heading that fits a little better is no evidence
+            if (wide.mean_log_likelihood > a.mean_log_likelihood + cfg.association_recovery_ll
+                    and wide.mean_log_likelihood >= ref - 0.5 * cfg.association_recovery_ll):
+                a = wide
+                self._recoveries += 1
+        hist.append(a.mean_log_likelihood)
+        del hist[:-30]
+        return a
+
+    def _scan_match(self, x: np.ndarray, P: np.ndarray):
+        """``ekf.scan_match``: the aligned pose as a pose measurement with the sampled covariance of the
+        likelihood around it (:func:`~.align.pose_distribution`), as a ``linearise`` callable; None when there is
+        no alignment or it fails the 3-dof gate (99.9 %) against the prediction."""
+        from .align import pose_distribution
+
+        a = self._aligned
+        if a is None or len(self._beams_xy) == 0:
+            return None
+        z, R = pose_distribution(self._field(), self._beams_xy, a.pose, exponent=self.cfg.scan_match_exponent)
+        nu = z - x
+        nu[2] = _wrap(nu[2])
+        if float(nu @ np.linalg.solve(P + R, nu)) > chi2.ppf(0.999, 3):
+            return None
+        eye = np.eye(3)
+
+        def linearise(xi):
+            r = z - xi
+            r[2] = _wrap(r[2])
+            return r, eye, R
+
+        return linearise
 
     def _predict(self, frame: Frame) -> None:
         """Odometry prediction; a yaw rate (IMU) conditions the odometry's yaw increment first."""
@@ -662,6 +780,7 @@ class EKFLocalizer(Localizer):
         t1 = time.perf_counter()
         times["scan"] = t1 - t0
         scan_corners = extract_corners(beams, self.corner_params)
+        scan_lines = extract_lines(beams, self.line_params) if self.line_observer is not None else ScanLines.empty()
         t2 = time.perf_counter()
         times["features"] = t2 - t1
         if not first:
@@ -675,9 +794,21 @@ class EKFLocalizer(Localizer):
         times["camera"] = t4 - t3
         # X_Lidar: correction with the matched corners (Eq. 10)
         lidar = None
-        meas = self.observer.measure(x_pred, P_pred, scan_corners)
-        if meas is not None:
-            lidar = iterated_update(x_pred, P_pred, meas.linearise, cfg.iterations)
+        x_as, P_as = x_pred, P_pred
+        self._aligned = None
+        if cfg.association_align and not first:
+            x_as, P_as = self._association_pose(frame, x_pred, P_pred)
+        meas = self.observer.measure(x_as, P_as, scan_corners)
+        lines = None
+        if self.line_observer is not None:
+            lines = self.line_observer.measure(x_as, P_as, scan_lines)
+        parts = [m.linearise for m in (meas, lines) if m is not None]
+        if not first and (cfg.scan_match == "always" or (cfg.scan_match == "fallback" and not parts)):
+            sm = self._scan_match(x_pred, P_pred)
+            if sm is not None:
+                parts.append(sm)
+        if parts:
+            lidar = iterated_update(x_pred, P_pred, _stacked(parts), cfg.iterations)
         # X_2: correction with the second pose source (the first frame's prior initialised the filter)
         second = None
         z_second = None
@@ -694,7 +825,7 @@ class EKFLocalizer(Localizer):
             A1, A2 = lidar.error_map(), second.error_map()
             cross = A1 @ P_pred @ A2.T
             positions = None
-            if self.ctx.landmarks is not None and cfg.indoor.switch_on_measurements:
+            if self.ctx.landmarks is not None and cfg.indoor.switch_on_measurements and meas is not None:
                 positions = (meas.implied_position(x_pred), z_second[:2])
             fus = fuse_states(
                 (lidar.x, second.x),
@@ -727,5 +858,7 @@ class EKFLocalizer(Localizer):
                 "switched": switched,
                 "alpha_camera": 1.0 - alpha_lidar if np.isfinite(alpha_lidar) else float("nan"),
                 "location": frame.extras.get("location", ""),
+                "lines": len(scan_lines),
+                "lines_matched": 0 if lines is None else len(lines),
             },
         )
