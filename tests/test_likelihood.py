@@ -182,3 +182,19 @@ def test_subsample_beams_is_even_and_bounded():
     gaps = np.diff(b.angles)
     assert gaps.max() < 3 * gaps.min()
     assert len(subsample_beams(Beams(ang, r), 10_000)) == 480
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_compiled_fixed_grid_likelihood_equals_the_vectorised_gather(seed):
+    """A fixed grid's log_likelihood runs a compiled per-pose loop; it must give the vectorised
+    ``log_prob(beam_points(...)).sum`` of the tiled path — for poses inside, across and outside the grid."""
+    rng = np.random.default_rng(seed)
+    occ = rng.random((120, 90)) > 0.97
+    f = LikelihoodField.from_occupancy(occ, (-2.0, 1.5), LikelihoodParams(0.05, 0.2, 0.5, 0.5, 1.0, 16.0))
+    poses = np.c_[rng.uniform(-4, 7, 500), rng.uniform(-1, 9, 500), rng.uniform(-np.pi, np.pi, 500)]
+    b = rng.uniform(-6, 6, (37, 2))
+    ref = f.log_prob(f.beam_points(poses, b)).sum(axis=1, dtype=float)
+    got = f.log_likelihood(poses, b)
+    assert np.allclose(got, ref, rtol=0, atol=1e-9)
+    outside = f.log_likelihood(np.array([[500.0, 500.0, 0.3]]), b)[0]
+    assert outside == pytest.approx(len(b) * f.log_prob(np.array([[500.0, 500.0]]))[0])

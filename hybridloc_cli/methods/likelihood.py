@@ -34,6 +34,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy import ndimage
 
 from ..config.methods import LikelihoodConfig
@@ -404,4 +405,40 @@ class LikelihoodField:
         b = np.asarray(beams_xy, dtype=float)
         if len(b) == 0:
             return np.zeros(len(poses))
+        if self._source is None and self._logp.size:
+            # a fixed grid (occupancy maps, precomputed fields): transform, cell and gather fused per pose in a
+            # compiled loop, with the arithmetic of beam_points / _cells / log_prob — no (P, B, 2) temporaries
+            return _log_likelihood_fixed(
+                np.ascontiguousarray(poses.reshape(-1, 3)), np.ascontiguousarray(b.reshape(-1, 2)), self._logp,
+                float(self._corner[0]), float(self._corner[1]), float(self.params.resolution_m),
+                # the gather path's np.where(float32 grid, far) gives far in float32 (NEP 50)
+                float(np.float32(self._logp_far)) if self._logp.dtype == np.float32 else float(self._logp_far),
+            )
         return self.log_prob(self.beam_points(poses, b)).sum(axis=1, dtype=float)
+
+
+@njit(cache=True, nogil=True)
+def _log_likelihood_fixed(poses, b, logp, cx, cy, h, far):  # pragma: no cover - compiled
+    """Σ over beams of the fixed grid's log p at each pose's beam end points (see
+    :meth:`LikelihoodField.log_likelihood`; the same floor / bounds as ``_cells``, pairwise-free summation in
+    beam order)."""
+    n = poses.shape[0]
+    ny, nx = logp.shape
+    out = np.empty(n)
+    for k in range(n):
+        c = np.cos(poses[k, 2])
+        s = np.sin(poses[k, 2])
+        x0 = poses[k, 0]
+        y0 = poses[k, 1]
+        acc = 0.0
+        for i in range(b.shape[0]):
+            px = x0 + c * b[i, 0] - s * b[i, 1]
+            py = y0 + s * b[i, 0] + c * b[i, 1]
+            col = int(np.floor((px - cx) / h))
+            row = int(np.floor((py - cy) / h))
+            if col >= 0 and col < nx and row >= 0 and row < ny:
+                acc += logp[row, col]
+            else:
+                acc += far
+        out[k] = acc
+    return out
