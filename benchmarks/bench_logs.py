@@ -32,7 +32,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-START, END = "<!-- bench-logs:start -->", "<!-- bench-logs:end -->"
 #: the logs' targets (issue 13): AMCL RMSE < 0.3 m for every seed, the EKF (LiDAR) < 0.5 m
 TARGETS = {"amcl": 0.3, "iamcl": 0.3, "ekf": 0.5, "mcl": 0.3}
 
@@ -112,7 +111,8 @@ def markdown(rows: list[dict], summary: list[dict], command: str) -> str:
     seeds = sorted({r["seed"] for r in rows})
     lines = [
         f"Translation RMSE (m) against the logs' SLAM reference, `{command}`",
-        "(each run is `hybridloc run LOG --methods M --seed S` + `hybridloc eval`, the logs' default settings).",
+        "(each run is `hybridloc run LOG --methods M --seed S` + `hybridloc eval`, the logs' default settings"
+        + (", with the `--set` overrides of the command)." if " --set " in f" {command} " else ")."),
         "",
         "| log | frames | "
         + " | ".join(f"{m} mean ± std | {m} per seed ({', '.join(map(str, seeds))})" for m in methods)
@@ -154,13 +154,15 @@ def markdown(rows: list[dict], summary: list[dict], command: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_docs(doc: Path, table: str) -> None:
+def write_docs(doc: Path, table: str, marker: str = "bench-logs") -> None:
+    """Write ``table`` between ``<!-- MARKER:start -->`` and ``<!-- MARKER:end -->`` of ``doc``."""
+    start, end = f"<!-- {marker}:start -->", f"<!-- {marker}:end -->"
     text = doc.read_text()
-    if START not in text or END not in text:
-        raise SystemExit(f"Error: {doc}: markers {START} / {END} not found")
-    head, rest = text.split(START, 1)
-    _, tail = rest.split(END, 1)
-    doc.write_text(head + START + "\n" + table + END + tail)
+    if start not in text or end not in text:
+        raise SystemExit(f"Error: {doc}: markers {start} / {end} not found")
+    head, rest = text.split(start, 1)
+    _, tail = rest.split(end, 1)
+    doc.write_text(head + start + "\n" + table + end + tail)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -172,6 +174,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=1, help="runs in parallel (processes)")
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "indoor_logs")
     ap.add_argument("--docs", type=Path, default=None, help="write the table into this markdown file")
+    ap.add_argument("--docs-marker", default="bench-logs",
+                    help="the markers <!-- NAME:start --> / <!-- NAME:end --> that --docs writes between")
     ap.add_argument("--resume", action="store_true", help="keep the finished runs of the results file")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a config override for every run (dotted key, as `hybridloc run --set`); repeatable")
@@ -203,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
         rows, earlier = old["runs"], old.get("command", "")
     done = {(r["log"], r["seed"], r["method"]) for r in rows}
     jobs = [] if a.render_only else [j for j in jobs if (j[0], j[2], j[3]) not in done]
-    command = "make bench-logs" if a.seeds == "0,1,2" and not a.logs else (
+    command = "make bench-logs" if a.seeds == "0,1,2" and not a.logs and not a.set else (
         "python benchmarks/bench_logs.py " + " ".join(argv if argv is not None else sys.argv[1:])
     )
     if a.render_only and earlier:
@@ -239,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
     a.out.with_suffix(".md").write_text(table)
     print(table)
     if a.docs is not None:
-        write_docs(a.docs, table)
+        write_docs(a.docs, table, a.docs_marker)
     return 0
 
 

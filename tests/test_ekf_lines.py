@@ -127,7 +127,7 @@ def test_line_model_jacobian_matches_finite_differences():
         hp, _ = line_model(x + dx, normal, point, 0.25)
         hm, _ = line_model(x - dx, normal, point, 0.25)
         num = (hp - hm) / 2e-6
-        num[:, 1] = wrap_angle((hp[:, 1] - hm[:, 1])) / 2e-6
+        num[:, 1] = wrap_angle(hp[:, 1] - hm[:, 1]) / 2e-6
         assert np.allclose(J[:, :, k], num, atol=1e-6)
 
 

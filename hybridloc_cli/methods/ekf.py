@@ -705,8 +705,9 @@ class EKFLocalizer(Localizer):
     def _recover(self, xy: np.ndarray, x: np.ndarray, hx: float, hy: float, a):
         """``ekf.association_recovery_ll``: when the alignment near the prediction fits much worse (per beam)
         than the recent ones did, the heading is searched over the full circle (likelihood alone); the wider
-        result is taken when it fits better by that margin and within half of it of the recent median. An in-place turn of these logs can leave the
-        prediction's heading 60° off at 2σ — outside any ±3σ search clipped for speed."""
+        result is taken when it fits better by that margin and within half of it of the recent median. An
+        in-place turn of these logs can leave the prediction's heading 60° off at 2σ — outside any ±3σ search
+        clipped for speed."""
         from .align import align_scan
 
         cfg = self.cfg
