@@ -276,6 +276,10 @@ class EKFConfig(_Section):
         "of the likelihood around it (methods/align.py): only in frames whose features match nothing "
         "(fallback), or stacked with the features in every frame (always)",
     )
+    scan_match_window_sigmas: float = Field(
+        0.0, ge=0, description="half-width of the scan-matched pose's covariance window in σ of the prediction "
+        "(clipped to 0.3–1.5 m, 3–10°); 0 = a fixed ±0.3 m × ±3°",
+    )
     scan_match_exponent: float = Field(
         0.25, gt=0, le=1, description="likelihood exponent of that covariance (the beams are correlated)"
     )

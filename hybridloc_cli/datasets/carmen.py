@@ -127,11 +127,14 @@ _REFERENCE_EKF = {
     # scan sees 3–5); every feature associated at the pose where the scan fits the grid best near the prediction
     # (a heading tens of degrees off after an in-place turn paired walls with the wrong walls); that pose also
     # a measurement, with the sampled covariance of its fit (the position along a corridor, which lines and
-    # corners do not fix: Orebro LiDAR-only 2.09 → 0.07 m); a full-circle heading search when the fit is much
-    # worse than the recent ones (Intel seed 1, scan 194: 60° off)
+    # corners do not fix: Orebro LiDAR-only 0.52 m with it only where nothing matched, 0.084 m); a full-circle
+    # heading search when the fit is much worse than the recent ones (Intel seed 1, scan 194: 60° off)
     "use_lines": True,
     "association_align": True,
     "scan_match": "always",
+    # the covariance window as wide as 3σ of the prediction (a fixed ±0.3 m window bounded the along-corridor
+    # direction at its own variance: infinite-corridor seed 1 53.2 → 0.23 m, Orebro 0.069 → 0.084 m)
+    "scan_match_window_sigmas": 3.0,
     "association_recovery_ll": 0.3,
 }
 #: Configuration defaults of the logs with SLAM-reference poses (the corrected CARMEN logs, csail.log, killian).

@@ -736,7 +736,18 @@ class EKFLocalizer(Localizer):
         a = self._aligned
         if a is None or len(self._beams_xy) == 0:
             return None
-        z, R = pose_distribution(self._field(), self._beams_xy, a.pose, exponent=self.cfg.scan_match_exponent)
+        # the window of the covariance: fixed, or as wide as the prediction is uncertain (a window narrower than
+        # the uncertainty bounds an unconstrained direction — along a corridor — at the window's own variance,
+        # which the filter then takes for a measurement: infinite-corridor seed 1 drifted 0.5 m per 1 m step)
+        half, step = (0.3, np.deg2rad(3.0)), (0.05, np.deg2rad(0.5))
+        if self.cfg.scan_match_window_sigmas > 0:
+            k = self.cfg.scan_match_window_sigmas
+            hp = float(np.clip(k * np.sqrt(max(P[0, 0], P[1, 1])), 0.3, 1.5))
+            ht = float(np.clip(k * np.sqrt(P[2, 2]), np.deg2rad(3.0), np.deg2rad(10.0)))
+            half, step = (hp, ht), (hp / 6.0, ht / 6.0)
+        z, R = pose_distribution(
+            self._field(), self._beams_xy, a.pose, half=half, step=step, exponent=self.cfg.scan_match_exponent,
+        )
         nu = z - x
         nu[2] = _wrap(nu[2])
         if float(nu @ np.linalg.solve(P + R, nu)) > chi2.ppf(0.999, 3):
