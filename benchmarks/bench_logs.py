@@ -207,7 +207,9 @@ def main(argv: list[str] | None = None) -> int:
         rows, earlier = old["runs"], old.get("command", "")
     done = {(r["log"], r["seed"], r["method"]) for r in rows}
     jobs = [] if a.render_only else [j for j in jobs if (j[0], j[2], j[3]) not in done]
-    command = "make bench-logs" if a.seeds == "0,1,2" and not a.logs and not a.set else (
+    default_out = a.out.resolve() == (ROOT / "results" / "indoor_logs").resolve()
+    make = "make bench-logs" + (f" METHODS={a.methods}" if a.methods != "amcl" else "")
+    command = make if a.seeds == "0,1,2" and not a.logs and not a.set and default_out else (
         "python benchmarks/bench_logs.py " + " ".join(argv if argv is not None else sys.argv[1:])
     )
     if a.render_only and earlier:

@@ -158,3 +158,29 @@ def test_mcl_particles_start_in_the_first_prior(drive):
     assert ys.min() >= p.y - p.pos_radius_m and ys.max() <= p.y + p.pos_radius_m
     dyaw = np.angle(np.exp(1j * (loc.particles[:, 2] - p.yaw)))
     assert np.abs(dyaw).max() <= p.yaw_radius_rad + 1e-12
+
+
+def _mcl_on_orebro(real_data, overrides=None):
+    from hybridloc_cli.config import load_config
+    from hybridloc_cli.evaluation.runner import method_seed, prepare
+
+    cfg = load_config(None, {"seed": 0, **(overrides or {})})
+    inp = prepare(real_data / "radish_carmen_corrected_logs" / "orebro-corrected.log.gz", cfg, methods=["mcl"])
+    loc = MCLLocalizer(inp.context, method_seed(0, "mcl"))
+    err = []
+    for i in inp.frames:
+        f = inp.dataset[i]
+        e = loc.process(f)
+        err.append(math.hypot(e.x - f.truth.x, e.y - f.truth.y))
+    return np.sqrt(np.mean(np.square(err)))
+
+
+@pytest.mark.slow
+def test_mcl_on_a_laser_log_uses_a_2d_lasers_likelihood_field(real_data):
+    """The logs declare mcl defaults: their motion noise and nav2's 2D-laser likelihood field. Orebro seed 0:
+    RMSE 0.17 m with them (measured), 3.05 m with the car's field (σ_hit 0.5 m at 20 cm, returns from 1 m) and
+    the logs' motion noise, 32 m with the car's field and motion noise."""
+    assert _mcl_on_orebro(real_data) < 0.3
+    car = RunConfig().mcl.likelihood.model_dump()
+    car.pop("height_band_m")
+    assert _mcl_on_orebro(real_data, {f"mcl.likelihood.{k}": v for k, v in car.items()}) > 2.0

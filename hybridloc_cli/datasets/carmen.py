@@ -137,8 +137,21 @@ _REFERENCE_EKF = {
     "scan_match_window_sigmas": 3.0,
     "association_recovery_ll": 0.3,
 }
+_REFERENCE_MCL = {
+    # the interval paper's MCL (400 particles from the prior box, full-product likelihood) with the logs' motion
+    # noise (as AMCL's) and a 2D laser's likelihood field (nav2's σ_hit 0.2 m at 5 cm, 60 beams, 0.15–16 m)
+    # instead of the car's (σ_hit 0.5 m at 20 cm, returns from 1 m): Orebro / freiburg-101 seed 0 31.97 / 9.39 m
+    # with the car's, 0.17 / 0.11 m with these (Orebro with only the field the car's: 3.05 m)
+    "motion": {**_REFERENCE_AMCL["motion"]},
+    "likelihood": {
+        "resolution_m": 0.05, "sigma_hit_m": 0.2, "z_hit": 0.5, "z_rand": 0.5, "max_distance_m": 2.0,
+        "beams": 60, "min_range_m": 0.15, "max_range_m": 16.0,
+    },
+}
 #: Configuration defaults of the logs with SLAM-reference poses (the corrected CARMEN logs, csail.log, killian).
-REFERENCE_RUN_DEFAULTS: dict = {"amcl": _REFERENCE_AMCL, "iamcl": {"base": _REFERENCE_AMCL}, "ekf": _REFERENCE_EKF}
+REFERENCE_RUN_DEFAULTS: dict = {
+    "amcl": _REFERENCE_AMCL, "iamcl": {"base": _REFERENCE_AMCL}, "ekf": _REFERENCE_EKF, "mcl": _REFERENCE_MCL,
+}
 
 
 @dataclass(frozen=True)
