@@ -637,6 +637,16 @@ class Corners:
         return Corners(self.xy[idx], self.bisector[idx], self.opening[idx], self.convex[idx])
 
 
+def filtered_clusters(beams: Beams, median_window: int, lambda_rad: float, sigma_r: float) -> Clusters:
+    """Stages 1–2 shared by the corner and the wall-line extraction: the median filter over consecutive
+    *returns* (empty azimuth bins would otherwise dominate the windows), then the ABP clusters."""
+    v = beams.valid
+    filt = Beams(
+        beams.angles[v], median_filter_ranges(beams.ranges[v], median_window, beams.full_circle), beams.full_circle
+    )
+    return adaptive_breakpoints(filt, lambda_rad, sigma_r)
+
+
 def extract_corners(beams: Beams, params: CornerParams) -> Corners:
     """Corners of a planar scan: median filter → ABP clusters → L-shapes → accepted corners.
 
@@ -652,14 +662,7 @@ def extract_corners(beams: Beams, params: CornerParams) -> Corners:
     Corners
         Accepted corners in the sensor frame (possibly none).
     """
-    # the median runs over consecutive *returns*: empty azimuth bins would otherwise dominate the windows
-    v = beams.valid
-    filt = Beams(
-        beams.angles[v],
-        median_filter_ranges(beams.ranges[v], params.median_window, beams.full_circle),
-        beams.full_circle,
-    )
-    cl = adaptive_breakpoints(filt, params.abp_lambda_rad, params.abp_sigma_r_m)
+    cl = filtered_clusters(beams, params.median_window, params.abp_lambda_rad, params.abp_sigma_r_m)
     cl = cl.select(cl.counts >= max(params.min_cluster_points, 2 * params.min_leg_points))
     cl = lshape_candidates(cl, params.split_tolerance_m, params.min_corner_angle_rad)
     cl = cl.select(cl.counts >= 2 * params.min_leg_points)

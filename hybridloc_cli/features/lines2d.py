@@ -8,7 +8,7 @@ Nguyen et al. ("A comparison of line extraction algorithms using 2D range data",
 the corner extractor already has:
 
 1. the median filter over consecutive returns and the Adaptive Breakpoint clusters
-   (:func:`~.corners.median_filter_ranges`, :func:`~.corners.adaptive_breakpoints`);
+   (:func:`~.corners.filtered_clusters`, the corner pipeline's own first stages);
 2. each cluster cut at its polyline vertices (iterative end-point fit, :func:`~.corners.polyline_vertices`);
    the vertex points themselves (a corner's mixed returns) belong to neither side;
 3. a total-least-squares line per piece, from per-piece sums (``np.bincount``: no loop over pieces or
@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .corners import adaptive_breakpoints, median_filter_ranges, polyline_vertices
+from .corners import filtered_clusters, polyline_vertices
 from .scan2d import Beams
 
 
@@ -124,13 +124,7 @@ def extract_lines(beams: Beams, params: LineParams) -> ScanLines:
     ScanLines
         Accepted lines in the sensor frame (possibly none).
     """
-    v = beams.valid
-    filt = Beams(
-        beams.angles[v],
-        median_filter_ranges(beams.ranges[v], params.median_window, beams.full_circle),
-        beams.full_circle,
-    )
-    cl = adaptive_breakpoints(filt, params.abp_lambda_rad, params.abp_sigma_r_m)
+    cl = filtered_clusters(beams, params.median_window, params.abp_lambda_rad, params.abp_sigma_r_m)
     cl = cl.select(cl.counts >= params.min_points)
     if len(cl) == 0:
         return ScanLines.empty()

@@ -149,7 +149,6 @@ def pose_distribution(
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     pose = np.asarray(pose, dtype=float)
     local = _grid(np.zeros(3), np.array([half[0], half[0], half[1]]), np.array([step[0], step[0], step[1]]))
-    local[:, 2] = local[:, 2]  # offsets stay unwrapped (small)
     cand = pose[None, :] + local
     s = _scores(field, cand, xy)
     w = np.exp(float(exponent) * (s - s.max()))

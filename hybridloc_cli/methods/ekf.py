@@ -445,13 +445,7 @@ class CornerObserver:
         if len(cand) == 0 or len(self.a1) == 0:
             return cand
         # line of sight p → corner (shortened by 5 cm at the corner end) against the facades within range
-        reach = self.cfg.max_range_m
-        near = np.flatnonzero(
-            (self._hi[:, 0] >= p[0] - reach)
-            & (self._lo[:, 0] <= p[0] + reach)
-            & (self._hi[:, 1] >= p[1] - reach)
-            & (self._lo[:, 1] <= p[1] + reach)
-        )
+        near = segments_near(self._lo, self._hi, p, self.cfg.max_range_m)
         q = c[cand] + 0.05 * (p - c[cand]) / rng_[cand, None]
         blocked = _segments_cross(np.broadcast_to(p, q.shape), q, self.a1[near], self.a2[near])
         return cand[~blocked]
@@ -506,6 +500,17 @@ class CornerObserver:
         if d == 3:
             R[:, 2, 2] = self.sigma_beta**2
         return R
+
+
+def segments_near(lo: np.ndarray, hi: np.ndarray, p: np.ndarray, reach: float) -> np.ndarray:
+    """Indices of the segments whose bounding boxes ((N, 2) ``lo``, ``hi``) come within ``reach`` of ``p``
+    (per axis): the cheap pre-test before any per-segment geometry."""
+    return np.flatnonzero(
+        (hi[:, 0] >= p[0] - reach)
+        & (lo[:, 0] <= p[0] + reach)
+        & (hi[:, 1] >= p[1] - reach)
+        & (lo[:, 1] <= p[1] + reach)
+    )
 
 
 def _segments_cross(p: np.ndarray, q: np.ndarray, a1: np.ndarray, a2: np.ndarray) -> np.ndarray:

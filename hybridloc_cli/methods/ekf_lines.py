@@ -27,6 +27,7 @@ from scipy.stats import chi2
 from ..config.methods import EKFConfig
 from ..features.lines2d import ScanLines, line_covariance
 from ..types import wrap_angle
+from .ekf import segments_near
 
 
 def line_model(
@@ -118,13 +119,7 @@ class LineObserver:
         """Indices of the segments whose front faces the sensor position ``p`` and that lie within range."""
         if len(self.a1) == 0:
             return np.zeros(0, dtype=np.int64)
-        reach = self.cfg.max_range_m
-        near = np.flatnonzero(
-            (self._hi[:, 0] >= p[0] - reach)
-            & (self._lo[:, 0] <= p[0] + reach)
-            & (self._hi[:, 1] >= p[1] - reach)
-            & (self._lo[:, 1] <= p[1] + reach)
-        )
+        near = segments_near(self._lo, self._hi, p, self.cfg.max_range_m)
         front = np.einsum("kd,kd->k", self.normal[near], self.a1[near] - p) > 0.0
         return near[front]
 
