@@ -290,13 +290,13 @@ FIGURES: tuple[Figure, ...] = (
            "rigorous polygons: 299 / 300 (99.7 %) of the seed-7 osm drive's sets contain the truth (short: 60 / 60)",
            "%", polygon_rigorous, Form(300, Claim(99.7, 0.4, "at_least")), Form(60, Claim(100.0, 0.1, "at_least"))),
     Figure("interval.polygon_paper", "docs/interval.md",
-           "paper polygons: 238 / 300 (79.3 %) contain the truth (short: 21 / 60)", "%",
-           polygon_paper, Form(300, Claim(79.3, 3.0)), Form(60, Claim(35.0, 10.0)),
+           "paper polygons: 240 / 300 (80.0 %) contain the truth (short: 21 / 60)", "%",
+           polygon_paper, Form(300, Claim(80.0, 3.0)), Form(60, Claim(35.0, 10.0)),
            part_of="interval.polygon_rigorous"),
     Figure("interval.orientation_splits_gain", "docs/interval.md",
-           "4 orientation sub-arcs: the seed-7 osm drive's sets 10.0 % smaller in small side than with one arc "
-           "(2.99 vs 3.33 m, 300 frames; short: 13.3 %, 2.64 vs 3.04 m over 60), containment the same", "%",
-           orientation_splits_gain, Form(300, Claim(10.0, 2.0)), Form(60, Claim(13.3, 2.0))),
+           "4 orientation sub-arcs: the seed-7 osm drive's sets 11.1 % smaller in small side than with one arc "
+           "(2.84 vs 3.20 m, 300 frames; short: 15.2 %, 2.48 vs 2.93 m over 60), containment the same", "%",
+           orientation_splits_gain, Form(300, Claim(11.1, 2.0)), Form(60, Claim(15.2, 2.0))),
     Figure("simulation.ground_band_default", "docs/simulation.md",
            "default height band: 100 % containment on each of three 60-frame osm drives with clutter (seed 7: "
            "100 %)", "%", ground_band_default, Form(3, Claim(100.0, 0.1, "at_least")),

@@ -73,11 +73,14 @@ def make_scene(
     n_buildings: int = 6,
     azimuth_step_deg: float = 0.3,
     elevations_deg: tuple[float, ...] = tuple(np.linspace(-8.0, 2.0, 12)),
+    buildings: list[Polygon] | None = None,
 ) -> Scene:
+    """A random scene; ``buildings``: the true footprints (local frame, sensor near the origin) instead of
+    ``n_buildings`` random ones."""
     # buildings around the sensor, none within 6 m of it, no overlaps
-    polys: list[Polygon] = []
+    polys: list[Polygon] = [] if buildings is None else list(buildings)
     tries = 0
-    while len(polys) < n_buildings and tries < 400:
+    while buildings is None and len(polys) < n_buildings and tries < 400:
         tries += 1
         ang = rng.uniform(-np.pi, np.pi)
         dist = rng.uniform(12.0, 40.0)
@@ -121,6 +124,28 @@ def make_scene(
     prior = Prior(0, 0.0, ORIGIN[0] + px, ORIGIN[1] + py, pyaw, prior_radius, np.deg2rad(prior_yaw_deg))
     frame = Frame(0, 0.0, Scan(meas, 0.0), prior=prior, truth=truth)
     return Scene(truth, polys, published, frame, heights)
+
+
+def row_houses(rng, street_width=(14.0, 22.0), width=(6.0, 14.0), gap=(0.3, 1.5), depth=(8.0, 14.0),
+               per_side=5) -> list[Polygon]:
+    """Terraced houses on both sides of a straight street through the origin (random direction), each row's
+    fronts on one line with short gaps, and a building across the street's end: a street canyon whose
+    facades are collinear neighbours (a line on one of them is named for several)."""
+    half = 0.5 * rng.uniform(*street_width)
+    polys = []
+    for side in (-1.0, 1.0):
+        x = rng.uniform(-35.0, -25.0)
+        for _ in range(per_side):
+            w = rng.uniform(*width)
+            dpt = rng.uniform(*depth)
+            y0, y1 = (half, half + dpt) if side > 0 else (-half - dpt, -half)
+            polys.append(box(x, y0, x + w, y1))
+            x += w + rng.uniform(*gap)
+    end = rng.uniform(28.0, 40.0)
+    polys.append(box(max(end, max(p.bounds[2] for p in polys) + 2.0), -half - 6.0,
+                     max(end, max(p.bounds[2] for p in polys) + 2.0) + 10.0, half + 6.0))
+    turn = rng.uniform(0, 360)
+    return [affinity.rotate(p, turn, origin=(0, 0)) for p in polys]
 
 
 def cast_scan(

@@ -84,6 +84,29 @@ def test_far_oblique_wall_gives_a_narrow_line_that_contains_the_truth():
         assert float(line.d.hi - line.d.lo) / 2 <= 0.36
 
 
+def test_the_fine_refinement_keeps_the_true_line_and_narrows_it():
+    """``hybrid.hough.refine_angle_cell_deg``: each hypothesis extracted again with 0.1° cells over its own
+    boxes, in the window of its 0.5° cells. Over random far oblique walls (LiDAR noise near its bounds) the
+    refined [α_l] and [e] contain the true line and [α_l] is narrower (measured: 1.0° → 0.63° wide on
+    average; with 0.5° cells the kept region is the boxes' set of lines widened by up to a cell each side)."""
+    rng = np.random.default_rng(11)
+    coarse = HoughParams(np.deg2rad(0.5), 0.01, 0.98, 2.0, 150, 3.0)
+    fine = HoughParams(np.deg2rad(0.5), 0.01, 0.98, 2.0, 150, 3.0, refine_angle_cell_rad=np.deg2rad(0.1))
+    wc, wf = [], []
+    for _ in range(20):
+        boxes, alpha, d = _oblique_wall(rng, noise=0.9, d=float(rng.uniform(-30.0, -10.0)))
+        a, b = _extract_line(boxes, alpha, d, coarse), _extract_line(boxes, alpha, d, fine)
+        assert a is not None and b is not None
+        assert float(b.alpha.lo) <= alpha <= float(b.alpha.hi)
+        e_true = d - float(np.cos(alpha) * b.pivot[0] + np.sin(alpha) * b.pivot[1])
+        assert float(b.e.lo) <= e_true <= float(b.e.hi)
+        assert float(b.d.lo) <= d <= float(b.d.hi)
+        assert float(b.alpha.lo) >= float(a.alpha.lo) and float(b.alpha.hi) <= float(a.alpha.hi)
+        wc.append(float(a.alpha.width))
+        wf.append(float(b.alpha.width))
+    assert np.mean(wf) < 0.75 * np.mean(wc), (np.rad2deg(np.mean(wc)), np.rad2deg(np.mean(wf)))
+
+
 def test_the_pivot_form_of_a_far_oblique_wall_contains_the_true_line_and_is_narrow():
     """The iHT keeps each line's own form about its cluster's reference point p: n(α)·(m − p) ∈ [e] for
     α ∈ [α_l]. For the true line (α, d) that means d − n(α)·p ∈ [e]; and [e] is far narrower than [d_l]
@@ -320,3 +343,92 @@ def test_a_merged_line_keeps_a_pivot_form_that_holds_the_true_line():
         assert m.pivot is not None and np.array_equal(m.pivot, other.pivot)
         e_true = d - float(np.cos(alpha) * m.pivot[0] + np.sin(alpha) * m.pivot[1])
         assert float(m.e.lo) <= e_true <= float(m.e.hi)
+
+
+def test_pruning_a_lines_facades_keeps_the_truth_and_shrinks_the_sets():
+    """``hybrid.prune_alternatives``: in a street of terraced houses a line on one house front is named for its
+    collinear neighbours too (the match holds several facades). A facade whose own stripes do not meet the
+    polygon and the other matches' stripes cannot be the right one and leaves the hull, and the set is
+    computed again without it (narrower [α_m] hull, shorter levers). Over random streets with map errors and
+    LiDAR noise near their bounds every pruned set contains the truth, and on average it is smaller."""
+    import sys
+    from pathlib import Path
+
+    from shapely.geometry import Point, Polygon
+
+    from hybridloc_cli.config import RunConfig
+    from hybridloc_cli.evaluation.metrics import rectangle_radii
+    from hybridloc_cli.methods.hybrid.localizer import HybridPipeline
+    from hybridloc_cli.sensors import get_profile
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from boxworld import make_scene, row_houses
+
+    profile = get_profile("hdl64")
+    on, off = RunConfig().hybrid, RunConfig().hybrid
+    off.prune_alternatives = False
+    small_on, small_off, shared = [], [], 0
+    for seed in range(40):
+        rng = np.random.default_rng(2000 + seed)
+        scene = make_scene(rng, profile, buildings=row_houses(rng))
+        a = HybridPipeline(scene.published, profile, off).feasible_set(scene.frame)
+        b = HybridPipeline(scene.published, profile, on).feasible_set(scene.frame)
+        assert b.status == a.status, f"seed {seed}: {a.status} {b.status}"
+        if b.status != "ok":
+            continue
+        shared += any(len(m.facades) > 1 for m in b.matches)
+        t = scene.truth
+        pa, pb = Polygon(a.polygon + a.origin), Polygon(b.polygon + b.origin)
+        assert pb.distance(Point(t.x, t.y)) <= 1e-6 and b.theta.contains(t.yaw), f"seed {seed}: truth outside"
+        assert b.theta.width <= a.theta.width + 1e-9
+        small_off.append(rectangle_radii(np.array([pa], dtype=object))[0][0])
+        small_on.append(rectangle_radii(np.array([pb], dtype=object))[0][0])
+    assert len(small_on) >= 35 and shared >= 30, (len(small_on), shared)
+    # measured: 2.56 → 2.51 m (40 streets); without the pruning the ratio is 1
+    assert np.mean(small_on) < 0.99 * np.mean(small_off), (np.mean(small_off), np.mean(small_on))
+
+
+def test_corner_exclusion_keeps_the_truth():
+    """``hybrid.corner_exclusion``: a line extracted again without the boxes it shares at one end with the
+    line of a crossing facade. Over random box worlds (L-shaped buildings: corners in every scan, map and
+    LiDAR errors near their bounds) every set contains the truth, with the option on as off, and some lines
+    are re-extracted."""
+    import sys
+    from pathlib import Path
+
+    from shapely.geometry import Point, Polygon
+
+    from hybridloc_cli.config import RunConfig
+    from hybridloc_cli.methods.hybrid import localizer as loc
+    from hybridloc_cli.sensors import get_profile
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from boxworld import make_scene
+
+    profile = get_profile("hdl64")
+    cfg = RunConfig().hybrid
+    cfg.corner_exclusion = True
+    again = []
+    orig = loc.interval_hough_many
+
+    def counting(boxes, clusters, *a, **kw):
+        again.append(len(clusters))
+        return orig(boxes, clusters, *a, **kw)
+
+    ok = 0
+    for seed in range(30):
+        scene = make_scene(np.random.default_rng(3000 + seed), profile, n_buildings=6)
+        pipe = loc.HybridPipeline(scene.published, profile, cfg)
+        loc.interval_hough_many = counting
+        try:
+            fs = pipe.feasible_set(scene.frame)
+        finally:
+            loc.interval_hough_many = orig
+        assert fs.status in ("ok", "no_facades"), f"seed {seed}: {fs.status}"
+        if fs.status != "ok":
+            continue
+        ok += 1
+        t = scene.truth
+        assert Polygon(fs.polygon + fs.origin).distance(Point(t.x, t.y)) <= 1e-6 and fs.theta.contains(t.yaw), seed
+    assert ok >= 25
+    assert len(again) >= 35, len(again)  # one first pass per frame, and re-extractions in some frames

@@ -25,6 +25,11 @@ class HoughConfig(_Section):
     significance: float | None = Field(None, gt=0, description="kept level must exceed this × mean cell value")
     min_support: int | None = Field(None, ge=1, description="minimum number of boxes supporting the line")
     min_facade_length_m: float | None = Field(None, ge=0)
+    refine_angle_cell_deg: float | None = Field(
+        None, ge=0,
+        description="each line's [α_l] × [e] again with angle cells this fine, over its own boxes in the window of "
+        "its coarse cells (sound under the coarse pass's assumption; narrower lines); 0 turns it off",
+    )
 
     def resolved(self, sensor_kind: str = "3d") -> dict:
         """The values in force: those given explicitly, the rest from the preset (``auto``: by sensor kind)."""
@@ -42,8 +47,10 @@ HOUGH_PRESETS: dict[str, dict] = {
         significance=5.0,
         min_support=30,
         min_facade_length_m=1.0,
+        refine_angle_cell_deg=0.0,
     ),
-    # the values of the authors' later code: 0.5° × 1 cm cells, 0.98·v, 2×, ≥ 150 boxes, facades ≥ 3 m
+    # the values of the authors' later code: 0.5° × 1 cm cells, 0.98·v, 2×, ≥ 150 boxes, facades ≥ 3 m; beyond
+    # it, each line refined with 0.1° cells (docs/interval.md "Tightness")
     "authors-code": dict(
         angle_cell_deg=0.5,
         distance_cell_m=0.01,
@@ -51,6 +58,7 @@ HOUGH_PRESETS: dict[str, dict] = {
         significance=2.0,
         min_support=150,
         min_facade_length_m=3.0,
+        refine_angle_cell_deg=0.1,
     ),
     # 2D scanners (laser logs, RPLIDAR): one return per beam, so a wall gives tens of boxes, not hundreds, and
     # indoor walls are short: the paper's peak rule with walls of 12+ returns, 0.5 m facades (the values
@@ -62,6 +70,7 @@ HOUGH_PRESETS: dict[str, dict] = {
         significance=5.0,
         min_support=12,
         min_facade_length_m=0.5,
+        refine_angle_cell_deg=0.1,
     ),
 }
 
@@ -88,6 +97,18 @@ class HybridConfig(_Section):
         "rigorous", description="paper: stripes at α_mid; rigorous: widened for the lever arm of [θ]"
     )
     polygon_refinements: int = Field(2, ge=0, description="re-centre and recompute the rigorous polygon")
+    corner_exclusion: bool = Field(
+        False,
+        description="a line that shares a few boxes at one of its ends with the line of a facade not nearly parallel "
+        "to its own (returns of the perpendicular wall at a corner) is extracted again without them (sound; fewer "
+        "tilted lines, but about 1.5x the Hough time on real KITTI scans)",
+    )
+    prune_alternatives: bool = Field(
+        True,
+        description="a line matched to several facades keeps, per orientation sub-arc and refinement, only the "
+        "facades whose stripes meet the polygon and the other matches' stripes before they are hulled (sound; "
+        "smaller sets on dense maps)",
+    )
     orientation_splits: int = Field(
         4,
         ge=1,

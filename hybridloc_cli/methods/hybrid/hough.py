@@ -44,6 +44,7 @@ class HoughParams:
     max_thickness_m: float = 0.3
     second_line_fraction: float = 0.3
     max_lines: int = 3
+    refine_angle_cell_rad: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -193,6 +194,9 @@ def interval_hough_many(
     a0v, d0v = np.asarray(a0s)[row_q], np.asarray(d0s)[row_q]
     a_all = Interval(_down(a0v + da * h[:, 0]), _up(a0v + da * (h[:, 1] + 1)))
     e_all = Interval(_down(d0v + dd * h[:, 2]), _up(d0v + dd * (h[:, 3] + 1)))
+    if 0.0 < params.refine_angle_cell_rad < da:
+        a_all, e_all = _refine(a_all, e_all, rows, np.asarray(hyp_starts), np.asarray(labels), owner, rho_lo, rho_hi,
+                               phic, dphi, centre, params, n_threads)
     d_all = (e_all + rho_p[row_q] * (a_all - psi_p[row_q]).cos()).intersect(d_win_c[row_q])
     live = ~d_all.is_empty()  # a hypothesis with no line in the window is not the facade's
     bounds = np.r_[0, np.cumsum(nh)]
@@ -210,6 +214,53 @@ def interval_hough_many(
         out[c] = _segment(boxes, a_all[sel], d_all[sel], cluster[lab == 0], union, int(v1s[q]) * steps[q], params,
                           facades[c], claim_only[c], refs[q], e_all[sel])
     return out
+
+
+def _refine(a_all: Interval, e_all: Interval, rows: np.ndarray, hyp_starts: np.ndarray, labels: np.ndarray,
+            owner: np.ndarray, rho_lo, rho_hi, phic, dphi, centre, params: HoughParams,
+            n_threads: int) -> tuple[Interval, Interval]:
+    """Each hypothesis' [α] × [e] again with angle cells of ``params.refine_angle_cell_rad``: an iHT over the
+    hypothesis' own supporting boxes in the window of its coarse cells, its kept cells (≥ peak_fraction of
+    the fine peak) hulled. A coarse cell's kept region is the true set of lines widened by up to a whole
+    cell on each side (a box votes in a cell if it meets *some* line of the cell); the fine cells shrink that
+    margin, and the measured [α_l] of a 0.5° cell shrinks from a median of 2.0° to about 1° on the LoD2 drives.
+
+    The same guarantee as the coarse pass: a fine cell lies inside a coarse one, so its votes are a subset of
+    that cell's and the fine peak is at most the coarse one; the cell of the true line has a vote from every
+    box of the true wall, so when those are ≥ peak_fraction × the coarse peak (the coarse pass's assumption)
+    the true line's fine cell is kept. Rows are ``rows`` (global hypothesis ids, as ``hyps``' rows)."""
+    daf, dd = params.refine_angle_cell_rad, params.distance_cell_m
+    pos = np.flatnonzero(labels >= 0)  # flat box positions supporting some hypothesis
+    gid = hyp_starts[owner[pos]] + labels[pos]
+    row = np.searchsorted(rows, gid)
+    ok = (row < len(rows)) & (rows[np.minimum(row, len(rows) - 1)] == gid)
+    pos, row = pos[ok], row[ok]
+    order = np.argsort(row, kind="stable")
+    members = pos[order].astype(np.int64)
+    sizes = np.bincount(row, minlength=len(rows)).astype(np.int64)
+    starts = np.r_[0, np.cumsum(sizes)].astype(np.int64)
+    a0s = np.asarray(a_all.lo, dtype=np.float64)
+    n_as = np.maximum(1, np.ceil((a_all.hi - a_all.lo) / daf)).astype(np.int64)
+    d0s = np.asarray(e_all.lo, dtype=np.float64)
+    n_ds = np.maximum(1, np.ceil((e_all.hi - e_all.lo) / dd)).astype(np.int64)
+    w = 0.5 * daf + dphi
+    kernel = _kernels.extract_many if n_threads > 1 else _kernels.extract_many_serial
+    with _LAUNCH:
+        _, hyps, hs, n_hyp, _ = kernel(
+            rho_lo, rho_hi, phic, w, np.ascontiguousarray(centre[:, 0]), np.ascontiguousarray(centre[:, 1]), members,
+            starts, a0s, n_as, d0s, n_ds, daf, dd, np.argsort(-sizes, kind="stable"), n_threads,
+            params.peak_fraction, 0.0, np.ones(len(rows)), 1.0, 1, np.inf, np.inf, _COARSE_SHIFT, _COARSE_ROWS)
+    got = (np.asarray(n_hyp) > 0) & (sizes > 0)
+    if not got.any():
+        return a_all, e_all
+    h = np.asarray(hyps)[np.asarray(hs)[:-1]].astype(np.float64)  # each row's first (only) hypothesis
+    a_f = Interval(_down(a0s + daf * h[:, 0]), _up(a0s + daf * (h[:, 1] + 1)))
+    e_f = Interval(_down(d0s + dd * h[:, 2]), _up(d0s + dd * (h[:, 3] + 1)))
+    lo_a = np.where(got, np.maximum(a_all.lo, a_f.lo), a_all.lo)
+    hi_a = np.where(got, np.minimum(a_all.hi, a_f.hi), a_all.hi)
+    lo_e = np.where(got, np.maximum(e_all.lo, e_f.lo), e_all.lo)
+    hi_e = np.where(got, np.minimum(e_all.hi, e_f.hi), e_all.hi)
+    return Interval(lo_a, hi_a), Interval(lo_e, hi_e)
 
 
 def _polar_point(p: np.ndarray) -> tuple[Interval, Interval]:

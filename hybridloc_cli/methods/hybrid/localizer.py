@@ -79,7 +79,12 @@ def hough_params(cfg: HybridConfig, sensor_kind: str = "3d") -> HoughParams:
         min_support=int(h["min_support"]),
         min_length_m=float(h["min_facade_length_m"]),
         max_boxes=int(cfg.max_boxes_per_facade),
+        refine_angle_cell_rad=float(np.deg2rad(h["refine_angle_cell_deg"])),
     )
+
+
+#: share of a line's boxes (by position along it) at each end where returns of a crossing wall count as a corner
+CORNER_END = 0.15
 
 
 class HybridPipeline:
@@ -189,6 +194,8 @@ class HybridPipeline:
             share = behind_shares([results[k] for k in found], boxes, cfg.behind_margin_m)
             fs.see_through = int(np.sum(share > cfg.max_behind_share))
             found = [k for k, s in zip(found, share, strict=True) if s <= cfg.max_behind_share]
+        if found and cfg.corner_exclusion:
+            found, results = self._without_corners(results, found, clusters, boxes, fp, alpha_wins, d_wins, short)
         lines: list[LocalLine] = [results[k] for k in found]
         fits = _window_fits(lines, found, fp, alpha_wins, d_wins, clusters, len(boxes))
         matches, dropped = _resolve_shared(lines, fac, len(boxes), fits)
@@ -200,7 +207,10 @@ class HybridPipeline:
             return fs
 
         # Orientation contraction (Eq. 5) and position polygon (Eq. 6–9)
-        theta, poly = self._sets(matches, theta_init, boxes, o, r, st, clip)
+        reduced: list[Match] = []
+        theta, poly = self._sets(matches, theta_init, boxes, o, r, st, clip, reduced)
+        if theta is not None and len(poly):
+            fs.matches = reduced  # a facade that fits no pose of the set is none of the least squares' choices
         if theta is None or len(poly) == 0:
             # the measurements contradict the map: some association is wrong. With relaxation on, tolerate one
             # wrong match: the set is the hull of the sets without each match (sound if at most one is wrong)
@@ -214,19 +224,94 @@ class HybridPipeline:
         fs.status = "ok" if theta is not None and len(fs.polygon) else "empty_set"
         return fs
 
-    def _sets(self, matches, theta_init, boxes, o, r, st, clip=None) -> tuple[Arc | None, np.ndarray]:
-        """[θ] (Eq. 5) and Φ (Eq. 6–9) of a list of matches; (None, empty) when [θ] is empty. ``clip``: an
-        initial polygon inside the box of half-size ``r`` (the set is intersected with it)."""
+    def _without_corners(self, results, found, clusters, boxes, fp, alpha_wins, d_wins, short):
+        """Lines extracted again without the boxes they share with the line of a facade that is not nearly
+        parallel to their own (``hybrid.corner_exclusion``). Near a building's corner a facade's box cluster
+        holds returns of the perpendicular wall; a few of them tilt the peak line (measured on the seed-2 LoD2
+        drive, frame 22: 13 boxes of facade 212 and 10 of clutter among 236 of facade 211 tilt its line by
+        0.54°, outside the true wall's direction). Boxes that lie on another wall's line are removed from the
+        cluster and the line is extracted again. A line sharing more than a tenth of its support is left to
+        ``_resolve_shared`` (ambiguous), and fewer shared boxes than the peak rule tolerates are left in.
+        Removing boxes never makes the true line inconsistent with the rest,
+        so the iHT's assumption (the wall's boxes are at least peak_fraction of the peak) only gets easier to
+        meet. Returns (found, results), the re-extracted lines in place (a cluster that gives no line any more
+        keeps its first one)."""
         fac = self.map.facades
-        t3 = time.perf_counter()
-        theta = contract_orientation(theta_init, [_alpha_hull(fac, m) for m in matches],
-                                     [m.line.alpha for m in matches])
+        lines = [results[k] for k in found]
+        rows = np.concatenate([np.full(len(ln.support), i) for i, ln in enumerate(lines)])
+        cols = np.concatenate([ln.support for ln in lines])
+        M = sparse.csr_matrix((np.ones(len(rows), dtype=np.int32), (rows, cols)), shape=(len(lines), len(boxes)))
+        overlap = (M @ M.T).toarray()
+        size = np.diag(overlap).astype(float)
+        np.fill_diagonal(overlap, 0)
+        a = fac.alpha[fp.ids[found]]
+        tol_a = 2.0 * fac.angle_bound_rad + np.deg2rad(1.0)
+        crossing = np.abs(wrap_pi(a[:, None] - a[None, :])) > tol_a
+        small = overlap <= 0.1 * np.minimum(size[:, None], size[None, :])
+        pair = (overlap > 0) & crossing & small
+        # fewer shared boxes than the peak rule tolerates (1 − peak_fraction of the support) cannot move it much
+        tolerated = (1.0 - self.hough.peak_fraction) * size
+        todo = np.flatnonzero(pair.any(axis=1) & ((overlap * pair).sum(axis=1) > tolerated))
+        if not len(todo):
+            return found, results
+        cl, ks = [], []
+        for i in todo:
+            theirs = np.concatenate([lines[j].support for j in np.flatnonzero(pair[i])])
+            shared = np.intersect1d(lines[i].support, theirs)
+            # a corner: the shared boxes lie at an end of the line (most of them beyond CORNER_END of its
+            # extent from the nearer end), not spread along it like returns of a row of trees
+            am = float(lines[i].alpha.mid)
+            u = np.array([-np.sin(am), np.cos(am)])
+            s_all = boxes.centre[lines[i].support] @ u
+            lo, hi = np.quantile(s_all, [CORNER_END, 1.0 - CORNER_END])
+            s_sh = boxes.centre[shared] @ u
+            if np.mean((s_sh <= lo) | (s_sh >= hi)) < 0.5:
+                continue
+            k = found[i]
+            cl.append(np.setdiff1d(clusters[k], theirs, assume_unique=False))
+            ks.append(k)
+        if not ks:
+            return found, results
+        ks_arr = np.array(ks)
+        again = interval_hough_many(boxes, cl, alpha_wins[ks_arr], d_wins[ks_arr], self.hough, fp.ids[ks_arr].tolist(),
+                                    [short[k] for k in ks], threads=self.cfg.threads)
+        results = list(results)
+        for k, line in zip(ks, again, strict=True):
+            if line is not None:
+                results[k] = line
+        return found, results
+
+    def _sets(self, matches, theta_init, boxes, o, r, st, clip=None,
+              reduced: list | None = None) -> tuple[Arc | None, np.ndarray]:
+        """[θ] (Eq. 5) and Φ (Eq. 6–9) of a list of matches; (None, empty) when [θ] is empty. ``clip``: an
+        initial polygon inside the box of half-size ``r`` (the set is intersected with it). ``reduced``: a
+        list that receives the matches without the facades pruned on the way (same order and length)."""
+        fac = self.map.facades
         t4 = time.perf_counter()
-        st["orientation"] = st.get("orientation", 0.0) + (t4 - t3)
-        if theta is None:
-            st.setdefault("polygon", 0.0)
-            return None, np.zeros((0, 2))
-        theta, poly = self._split_polygon(matches, boxes, theta, o, r)
+        # a match's facades that fit no pose of the set leave it (position._prune_pairs), and the set is
+        # computed once more without them: a narrower [α_m] hull for Eq. 5, shorter levers for the stripes
+        first = None
+        for attempt in range(2):
+            t3 = time.perf_counter()
+            theta = contract_orientation(theta_init, [_alpha_hull(fac, m) for m in matches],
+                                         [m.line.alpha for m in matches])
+            t4 = time.perf_counter()
+            st["orientation"] = st.get("orientation", 0.0) + (t4 - t3)
+            if theta is None:
+                st.setdefault("polygon", 0.0)
+                return None, np.zeros((0, 2))
+            theta, poly, gone = self._split_polygon(matches, boxes, theta, o, r, prune=attempt == 0, start=first)
+            if first is not None and theta is not None and len(poly):  # both sets hold the pose
+                poly = clip_halfplanes(poly, halfplanes_of_polygon(first))
+            if theta is None or attempt == 1 or gone is None or not gone.any():
+                break
+            fewer = _without_pairs(matches, gone)
+            if fewer is None:  # every facade of some match is out: no pose (cannot happen with a polygon)
+                break
+            st["polygon"] = st.get("polygon", 0.0) + (time.perf_counter() - t4)
+            matches, theta_init, first = fewer, theta, poly
+        if reduced is not None:
+            reduced[:] = matches
         if theta is None:
             st["polygon"] = st.get("polygon", 0.0) + (time.perf_counter() - t4)
             return None, np.zeros((0, 2))
@@ -235,21 +320,32 @@ class HybridPipeline:
         st["polygon"] = st.get("polygon", 0.0) + (time.perf_counter() - t4)
         return theta, poly
 
-    def _split_polygon(self, matches, boxes, theta: Arc, o, r) -> tuple[Arc | None, np.ndarray]:
+    def _split_polygon(self, matches, boxes, theta: Arc, o, r, prune: bool = True,
+                       start: np.ndarray | None = None) -> tuple[Arc | None, np.ndarray, np.ndarray | None]:
         """Φ for [θ] as the hull of the polygons of ``hybrid.orientation_splits`` sub-arcs of [θ] (the true θ
         is in one of them, so the hull encloses Φ), and [θ] contracted to the hull of the sub-arcs whose
         polygon is not empty. Per sub-arc the facade directions [α*] = [α_m] ∩ ([θ_k] + [α_l]) are narrower,
         so the lever term R·|α_c − [α*]| of each stripe shrinks, and a sub-arc for which the stripes do not
-        meet inside Φ_init cannot hold the true heading."""
+        meet inside Φ_init cannot hold the true heading. The third value: (P,) bool over the matches'
+        (match, facade) pairs (``position._pairs`` order), True for a pair that is the right one for no θ in
+        [θ] (None when pruning is off). ``start``: a polygon known to hold the position for θ in [θ] (the
+        set of a first computation); the sub-arcs start from it instead of the whole arc's polygon."""
         fac, k = self.map.facades, self.cfg.orientation_splits
         mode, ref = self.cfg.polygon_mode, self.cfg.polygon_refinements
         # with sub-arcs the whole arc's polygon is only their common start: one pass (its re-centrings
         # are done per sub-arc; measured on 40 LoD2 frames: the same sets, 26 → 23 ms per frame)
         ext = support_extents(matches, boxes) if mode == "rigorous" and matches else None
-        whole = position_polygon(fac, matches, boxes, theta, o, r, mode=mode, refinements=ref if k <= 1 else 0,
-                                 extents=ext)
+        prune = prune and self.cfg.prune_alternatives and mode == "rigorous"
+        n_pairs = sum(len(m.facades) for m in matches)
+        out1 = np.zeros((1, n_pairs), dtype=bool) if prune and n_pairs > len(matches) else None
+        split = k > 1 and mode == "rigorous" and not theta.full
+        if start is not None and split:
+            whole = start
+        else:
+            whole = position_polygon(fac, matches, boxes, theta, o, r, mode=mode, refinements=ref if k <= 1 else 0,
+                                     extents=ext, prune=prune, pair_out=out1, start=start)
         if k <= 1 or mode != "rigorous" or theta.full or not len(whole):
-            return theta, whole
+            return theta, whole, None if out1 is None else out1[0]
         step = theta.width / k
         subs = []
         for i in range(k):  # consecutive sub-arcs share their ends exactly: their union covers [θ]
@@ -257,17 +353,21 @@ class HybridPipeline:
             hi = theta.hi if i == k - 1 else theta.lo + (i + 1) * step
             subs.append(Arc(lo - ANGLE_SLACK, (hi - lo) + 2.0 * ANGLE_SLACK))
         # started from the whole arc's polygon (it holds the position too): short levers from the start
-        got = position_polygons(fac, matches, boxes, subs, o, r, refinements=max(0, ref - 1), start=whole,
-                                extents=ext)
+        outk = np.zeros((k, n_pairs), dtype=bool) if out1 is not None else None
+        got = position_polygons(fac, matches, boxes, subs, o, r, refinements=0 if start is not None else max(0, ref - 1),
+                                start=whole,
+                                extents=ext, prune=prune, pair_out=outk)
         polys = [p for p in got if len(p)]
         arcs = [a for a, p in zip(subs, got, strict=True) if len(p)]
         if not polys:
-            return None, np.zeros((0, 2))
+            return None, np.zeros((0, 2)), None
+        # a pair out for the whole arc, or out for every sub-arc, is the right one for no θ in [θ]
+        gone = None if outk is None else (out1[0] | outk.all(axis=0))
         hull = polys[0] if len(polys) == 1 else convex_hull(np.concatenate(polys))
         # the contracted arc never exceeds [θ] (the sub-arcs' slack beyond its ends is cut off again)
         lo = max(arcs[0].lo, theta.lo)
         hi = min(arcs[-1].hi, theta.hi)
-        return Arc(lo, hi - lo), hull
+        return Arc(lo, hi - lo), hull, gone
 
     def _relaxed(self, matches, theta_init, boxes, o, r, st, clip=None) -> tuple[Arc | None, np.ndarray, list[int]]:
         """The q = 1 relaxed sets: the hull of the non-empty sets of every leave-one-out subset, the arc hull
@@ -314,6 +414,19 @@ class HybridPipeline:
             nrm.append(np.broadcast_to(n, (len(sup), 2)))
             off.append(np.full(len(sup), float(n @ (fac.a1[best] - fs.origin))))
         return Problem(np.concatenate(pts), np.concatenate(nrm), np.concatenate(off))
+
+
+def _without_pairs(matches: list[Match], gone: np.ndarray) -> list[Match] | None:
+    """The matches without the (match, facade) pairs flagged in ``gone`` (``position._pairs`` order); None
+    when a match would keep no facade."""
+    out, i = [], 0
+    for m in matches:
+        keep = tuple(f for j, f in enumerate(m.facades) if not gone[i + j])
+        i += len(m.facades)
+        if not keep:
+            return None
+        out.append(m if len(keep) == len(m.facades) else Match(keep, m.line))
+    return out
 
 
 def _merge(group: list[LocalLine], best: LocalLine) -> LocalLine:

@@ -139,9 +139,17 @@ def _stripes_batch(
     arcs: list[Arc],
     refs: np.ndarray,
     Rs: np.ndarray,
+    polys: list[np.ndarray] | None = None,
+    out: np.ndarray | None = None,
 ) -> list[HalfPlanes | None]:
     """The stripes of every match for each of K orientation arcs at once: for arc k in coordinates
-    ``t − refs[k]`` with the lever radius ``Rs[k]``; None where no pose with θ in that arc fits."""
+    ``t − refs[k]`` with the lever radius ``Rs[k]``; None where no pose with θ in that arc fits.
+
+    ``polys``: per arc a convex polygon (same coordinates) known to hold the position; a match naming several
+    facades then keeps only the facades whose own stripes meet that polygon and the other matches' stripes
+    (:func:`_prune_pairs`) before its pairs are hulled. ``out``: (K, P) bool, set where a (match, facade) pair
+    (:func:`_pairs` order) cannot be the right one for θ in arc k (no [α*], its two normal-stripe forms
+    disjoint, pruned, or the arc holds no pose)."""
     owner0, fids0 = _pairs(matches)
     n_pair, n_arc, n_match = len(owner0), len(arcs), len(matches)
     kk = np.repeat(np.arange(n_arc), n_pair)
@@ -164,8 +172,10 @@ def _stripes_batch(
     np.logical_or.at(alive, grp, ~emp)
     dead = ~alive.reshape(n_arc, n_match).all(axis=1)
     keep = ~emp
+    pid = np.arange(n_arc * n_pair)
     if not keep.all():
         sel = np.flatnonzero(keep)
+        pid = pid[sel]
         kk, owner, grp, fids = kk[sel], owner[sel], grp[sel], fids[sel]
         a1x, a1y, a2x, a2y = a1x[sel], a1y[sel], a2x[sel], a2y[sel]
         a_star, dl, th_lo, th_w, th_mid = a_star[sel], dl[sel], th_lo[sel], th_w[sel], th_mid[sel]
@@ -226,16 +236,21 @@ def _stripes_batch(
         n_lo, n_hi = np.where(bad, np.inf, n_lo), np.where(bad, -np.inf, n_hi)
         p_lo, p_hi = np.where(bad, np.inf, p_lo), np.where(bad, -np.inf, p_hi)
     # union over each match's pairs → hull
-    lo_n = np.full(n_grp, np.inf)
-    hi_n = np.full(n_grp, -np.inf)
-    lo_p = np.full(n_grp, np.inf)
-    hi_p = np.full(n_grp, -np.inf)
-    np.minimum.at(lo_n, grp, n_lo)
-    np.maximum.at(hi_n, grp, n_hi)
-    np.minimum.at(lo_p, grp, p_lo)
-    np.maximum.at(hi_p, grp, p_hi)
+    lo_n, hi_n, lo_p, hi_p = _group_hulls(grp, n_grp, n_lo, n_hi, p_lo, p_hi)
+    if polys is not None and len(grp) > n_arc * n_match:  # some match names several facades
+        drop = _prune_pairs(kk, grp, ac, n_match, n_lo, n_hi, p_lo, p_hi, (lo_n, hi_n, lo_p, hi_p), polys)
+        if drop.any():
+            n_lo, n_hi = np.where(drop, np.inf, n_lo), np.where(drop, -np.inf, n_hi)
+            p_lo, p_hi = np.where(drop, np.inf, p_lo), np.where(drop, -np.inf, p_hi)
+            lo_n, hi_n, lo_p, hi_p = _group_hulls(grp, n_grp, n_lo, n_hi, p_lo, p_hi)
     # no pair of a match left: no pose with θ in that arc
     dead |= ((lo_n > hi_n) | (lo_p > hi_p) | ~np.isfinite(ac)).reshape(n_arc, n_match).any(axis=1)
+    if out is not None:
+        flat = np.ones(n_arc * n_pair, dtype=bool)
+        flat[pid] = ~np.isfinite(n_lo) | (n_lo > n_hi)
+        flat = flat.reshape(n_arc, n_pair)
+        flat[dead] = True
+        out |= flat
     out: list[HalfPlanes | None] = []
     for k in range(n_arc):
         if dead[k]:
@@ -247,6 +262,98 @@ def _stripes_batch(
         out.append(HalfPlanes.from_stripes(np.concatenate([nrm, par]), np.r_[lo_n[g], lo_p[g]],
                                            np.r_[hi_n[g], hi_p[g]]))
     return out
+
+
+def _group_hulls(grp, n_grp, n_lo, n_hi, p_lo, p_hi) -> tuple[np.ndarray, ...]:
+    """Per (arc, match) group the hull of its pairs' normal and parallel stripes (lo > hi: no pair)."""
+    lo_n = np.full(n_grp, np.inf)
+    hi_n = np.full(n_grp, -np.inf)
+    lo_p = np.full(n_grp, np.inf)
+    hi_p = np.full(n_grp, -np.inf)
+    np.minimum.at(lo_n, grp, n_lo)
+    np.maximum.at(hi_n, grp, n_hi)
+    np.minimum.at(lo_p, grp, p_lo)
+    np.maximum.at(hi_p, grp, p_hi)
+    return lo_n, hi_n, lo_p, hi_p
+
+
+#: rounds of :func:`_prune_pairs` (a pruned pair narrows its match's hull, which may prune others)
+PRUNE_ROUNDS = 2
+
+
+def _prune_pairs(kk, grp, ac, n_match, n_lo, n_hi, p_lo, p_hi, hulls, polys) -> np.ndarray:
+    """(P,) the (match, facade) pairs that cannot be the right facade: for arc k, a pair of a match naming
+    several facades whose own two stripes do not meet ``polys[k]`` ∩ the other matches' (hulled) stripes.
+
+    Sound: every match has its right facade among its own (the association assumption), and under the
+    stated bounds that pair's stripes and every other match's hull contain the true position, which lies in
+    ``polys[k]`` when θ is in arc k — so the right pair always meets the rest and is never dropped. A dropped
+    pair only leaves its match's hull, which may shrink it (and then prune pairs of other matches: a second
+    round). A pair's stripes lie inside its own match's hull, so "meets polys[k] ∩ the others" is "meets
+    polys[k] ∩ every match's hull": one clip per arc, then a separating-axis test of each pair's rectangle
+    (its two stripes are perpendicular) against that polygon, vectorised over the pairs."""
+    lo_n, hi_n, lo_p, hi_p = (h.copy() for h in hulls)
+    gone0 = ~np.isfinite(n_lo) | (n_lo > n_hi)  # pairs already out (the 'bad' ones)
+    drop = gone0.copy()
+    counts = np.bincount(grp[~gone0], minlength=len(lo_n))
+    cos_a, sin_a = np.cos(ac), np.sin(ac)
+    for _ in range(PRUNE_ROUNDS):
+        changed = False
+        for k, poly in enumerate(polys):
+            g = np.arange(k * n_match, (k + 1) * n_match)
+            cand = np.flatnonzero((kk == k) & ~drop & (counts[grp] > 1))
+            if poly is None or not len(poly) or not len(cand):
+                continue
+            if np.any(lo_n[g] > hi_n[g]) or np.any(~np.isfinite(ac[g])):
+                continue  # a dead arc: no pose in it anyway
+            nrm = np.stack([cos_a[g], sin_a[g]], axis=1)
+            par = np.stack([-sin_a[g], cos_a[g]], axis=1)
+            inner = clip_halfplanes(poly, HalfPlanes.from_stripes(np.concatenate([nrm, par]), np.r_[lo_n[g], lo_p[g]],
+                                                                   np.r_[hi_n[g], hi_p[g]]))
+            if not len(inner):
+                continue  # the caller's clip finds the arc empty
+            out = ~_meets_rectangles(inner, cos_a[grp[cand]], sin_a[grp[cand]], n_lo[cand], n_hi[cand], p_lo[cand],
+                                     p_hi[cand])
+            if not out.any():
+                continue
+            gone = cand[out]
+            drop[gone] = True
+            counts = np.bincount(grp[~drop], minlength=len(lo_n))
+            changed = True
+            for gj in np.unique(grp[gone]):
+                live = np.flatnonzero((grp == gj) & ~drop)
+                if not len(live):  # no facade of this match fits: no pose with θ in arc k
+                    lo_n[gj], hi_n[gj] = np.inf, -np.inf
+                    break
+                lo_n[gj], hi_n[gj] = n_lo[live].min(), n_hi[live].max()
+                lo_p[gj], hi_p[gj] = p_lo[live].min(), p_hi[live].max()
+        if not changed:
+            break
+    return drop & ~gone0
+
+
+def _meets_rectangles(poly: np.ndarray, c, s, u_lo, u_hi, v_lo, v_hi) -> np.ndarray:
+    """(P,) whether the convex polygon (V, 2) meets each rectangle u ∈ [u_lo, u_hi], v ∈ [v_lo, v_hi] in the
+    frame u = (c, s)·x, v = (−s, c)·x (separating axes: the rectangle's two and the polygon's edge normals);
+    touching within a small slack counts as meeting (never a pair pruned by rounding)."""
+    tol = 1e-9 * (1.0 + float(np.max(np.abs(poly))))
+    u = c[:, None] * poly[None, :, 0] + s[:, None] * poly[None, :, 1]  # (P, V)
+    v = -s[:, None] * poly[None, :, 0] + c[:, None] * poly[None, :, 1]
+    sep = (u.max(axis=1) < u_lo - tol) | (u.min(axis=1) > u_hi + tol)
+    sep |= (v.max(axis=1) < v_lo - tol) | (v.min(axis=1) > v_hi + tol)
+    e = np.roll(poly, -1, axis=0) - poly  # CCW: outward normals (e_y, −e_x)
+    nl = np.hypot(e[:, 0], e[:, 1])
+    keep = nl > 0
+    nx, ny = e[keep, 1] / nl[keep], -e[keep, 0] / nl[keep]
+    off = nx * poly[keep, 0] + ny * poly[keep, 1]
+    # the rectangle's corners in the map frame: u·(c, s) + v·(−s, c)
+    cu = np.stack([u_lo, u_lo, u_hi, u_hi], axis=1)
+    cv = np.stack([v_lo, v_hi, v_lo, v_hi], axis=1)
+    cx = cu * c[:, None] - cv * s[:, None]
+    cy = cu * s[:, None] + cv * c[:, None]
+    proj = cx[:, :, None] * nx[None, None, :] + cy[:, :, None] * ny[None, None, :]  # (P, 4, E)
+    sep |= np.any(proj.min(axis=1) > off[None, :] + tol, axis=1)
+    return ~sep
 
 
 def _stripes_paper(facades: Facades, matches: list[Match], boxes: Boxes2D, origin: np.ndarray) -> HalfPlanes:
@@ -286,6 +393,8 @@ def position_polygon(
     refinements: int = 2,
     start: np.ndarray | None = None,
     extents: Interval | None = None,
+    prune: bool = True,
+    pair_out: np.ndarray | None = None,
 ) -> np.ndarray:
     """The feasible position polygon, vertices (V, 2) counter-clockwise in the local frame of ``origin``
     (the prior centre; Φ_init = [−r, r]²); (0, 2) when empty. ``start``: a convex polygon (CCW, same frame)
@@ -295,7 +404,8 @@ def position_polygon(
         poly = box_vertices(-r, -r, r, r)
         return clip_halfplanes(poly, _stripes_paper(facades, matches, boxes, origin)) if matches else poly
     (poly,) = position_polygons(facades, matches, boxes, [theta], origin, prior_radius, refinements=refinements,
-                                start=start, extents=extents)
+                                start=start, extents=extents, prune=prune,
+                                pair_out=pair_out)
     return poly
 
 
@@ -310,10 +420,16 @@ def position_polygons(
     refinements: int = 2,
     start: np.ndarray | None = None,
     extents: Interval | None = None,
+    prune: bool = True,
+    pair_out: np.ndarray | None = None,
 ) -> list[np.ndarray]:
     """:func:`position_polygon` (rigorous) for each of several orientation arcs, the stripes of all arcs
     computed together; (0, 2) for an arc without a position. ``extents``: :func:`support_extents` of the
-    matches when the caller has them."""
+    matches when the caller has them. ``prune``: a match naming several facades keeps, per arc and
+    refinement, only those whose stripes meet the current polygon and the other matches' stripes
+    (:func:`_prune_pairs`; sound, and the hull of the rest is narrower). ``pair_out``: (K, P) bool, set where
+    a (match, facade) pair (:func:`_pairs` order) cannot be the right one for θ in arc k (see
+    :func:`_stripes_batch`; an arc without a position sets its whole row)."""
     r = float(np.nextafter(prior_radius, np.inf))
     first = box_vertices(-r, -r, r, r) if start is None else np.asarray(start, dtype=float)
     if not matches:
@@ -324,7 +440,7 @@ def position_polygons(
     c0 = np.zeros(2) if start is None else polygon_centroid(first)
     cs = [c0] * len(arcs)
     live = list(range(len(arcs)))
-    for _ in range(refinements + 1):
+    for it in range(refinements + 1):
         if not live:
             break
         refs, Rs = [], []
@@ -333,7 +449,11 @@ def position_polygons(
             cs[k] = ref - origin  # exact (Sterbenz): the stripes' frame is t − ref = (t − origin) − c
             refs.append(ref)
             Rs.append(float(np.nextafter(np.max(np.linalg.norm(polys[k] - cs[k], axis=1)) * (1 + 1e-12), np.inf)))
-        planes = _stripes_batch(facades, matches, extents, [arcs[k] for k in live], np.array(refs), np.array(Rs))
+        gone = None if pair_out is None else np.zeros((len(live), pair_out.shape[1]), dtype=bool)
+        planes = _stripes_batch(facades, matches, extents, [arcs[k] for k in live], np.array(refs), np.array(Rs),
+                                [polys[k] - cs[k] for k in live] if prune and it == refinements else None, gone)
+        if pair_out is not None:
+            pair_out[live] |= gone
         nxt = []
         for k, pl in zip(live, planes, strict=True):
             if pl is None:
@@ -343,5 +463,7 @@ def position_polygons(
             if len(polys[k]):
                 cs[k] = polygon_centroid(polys[k])
                 nxt.append(k)
+            elif pair_out is not None:
+                pair_out[k] = True
         live = nxt
     return polys
