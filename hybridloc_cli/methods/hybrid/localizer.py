@@ -354,9 +354,10 @@ class HybridPipeline:
             subs.append(Arc(lo - ANGLE_SLACK, (hi - lo) + 2.0 * ANGLE_SLACK))
         # started from the whole arc's polygon (it holds the position too): short levers from the start
         outk = np.zeros((k, n_pairs), dtype=bool) if out1 is not None else None
-        got = position_polygons(fac, matches, boxes, subs, o, r, refinements=0 if start is not None else max(0, ref - 1),
-                                start=whole,
-                                extents=ext, prune=prune, pair_out=outk)
+        # (a second computation from a first one's set: one pass suffices)
+        n_ref = 0 if start is not None else max(0, ref - 1)
+        got = position_polygons(fac, matches, boxes, subs, o, r, refinements=n_ref, start=whole, extents=ext,
+                                prune=prune, pair_out=outk)
         polys = [p for p in got if len(p)]
         arcs = [a for a, p in zip(subs, got, strict=True) if len(p)]
         if not polys:
