@@ -109,6 +109,20 @@ def test_frames_and_resume_give_what_a_full_run_gives(scenario, tmp_path):
         assert a[cols].equals(b[cols]), m
 
 
+def test_a_new_run_into_an_earlier_runs_out_replaces_its_frames(scenario, tmp_path):
+    """Without --resume a run is new: the frames an earlier run left in --out belong to another configuration
+    (before, they were kept and skipped under the new config.yaml, so a changed setting showed no effect)."""
+    out = tmp_path / "r"
+    cfg = RunConfig()
+    run(scenario, cfg, out, methods=["hybrid"])
+    p = out / "hybrid" / "estimates.csv"
+    lines = p.read_text().splitlines(keepends=True)
+    p.write_text("".join(lines[:1] + [ln.replace(",ok,", ",failed,", 1) for ln in lines[1:]]))  # mark them
+    run(scenario, cfg, out, methods=["hybrid"])
+    df = read_estimates(p)
+    assert list(df.frame) == [0, 1, 2, 3] and (df.status != "failed").all()
+
+
 def test_frame_range(scenario, tmp_path):
     run(scenario, RunConfig(), tmp_path / "r", methods=["prior"], frames=(1, 3))
     assert list(read_estimates(tmp_path / "r" / "prior" / "estimates.csv").frame) == [1, 2]

@@ -295,6 +295,14 @@ def run(
         run_meta["started"] = old.get("started", run_meta["started"])
     else:
         (out_dir / "config.yaml").write_text(dump_config(inputs.config))
+        # a new run: an earlier run's frames in the same --out are not this configuration's (only --resume
+        # continues them) — before, they were kept and skipped, under the new config.yaml
+        for name in inputs.methods:
+            for fname in ("estimates.csv", "sets.csv"):
+                stale = out_dir / name / fname
+                if stale.exists():
+                    log.warning("%s: replacing the earlier run's %s (use --resume to continue it)", out_dir, stale.name)
+                    stale.unlink()
     write_json(out_dir / "run.json", run_meta)
     jobs = max(1, min(int(inputs.config.jobs), len(inputs.methods)))
     if jobs == 1:
