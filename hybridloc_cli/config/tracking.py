@@ -42,6 +42,13 @@ class TrackConfig(_Section):
         "reproduce drives with odometry noise: a wrong line that a tighter set excludes the truth by is carried "
         "for 9–16 frames; docs/interval.md, Tracking)",
     )
+    refine_angle_cell_deg: float = Field(
+        0.0,
+        ge=0,
+        description="hybrid.hough.refine_angle_cell_deg for the tracked measurements (0: the preset's coarse cells "
+        "only; with 0.1° the tracked LoD2 seed-1 sets held the truth in 74.7 % of the frames instead of 96.0 %: "
+        "a narrower wrong line is carried on; docs/interval.md, Tracking)",
+    )
 
 
 class GlobalConfig(_Section):
@@ -54,6 +61,19 @@ class GlobalConfig(_Section):
         le=64,
         description="hybrid.orientation_splits for every cell's run (1: one arc, as the figures of docs/interval.md "
         "'Global localization' were measured; pieces are carried over time as in hybrid-track)",
+    )
+    refine_angle_cell_deg: float = Field(
+        0.0,
+        ge=0,
+        description="hybrid.hough.refine_angle_cell_deg for every cell's run (0: the preset's coarse cells only; "
+        "with 0.1° the Kaiserslautern seed-0 drive held the truth in a set in 93.3 % of the frames instead of "
+        "100 %: pieces are carried on, as in hybrid-track)",
+    )
+    prune_alternatives: bool = Field(
+        False,
+        description="hybrid.prune_alternatives for every cell's run (off: with it the Kaiserslautern seed-2 drive "
+        "held the truth in a set in 96.7 % of the frames instead of 99.2 % — a wrong association the hull of a "
+        "line's facades had tolerated; docs/interval.md, Global localization)",
     )
     cell_m: float = Field(
         10.0, gt=0, description="side of the position cells the prior box is tiled with (m); each cell × yaw cell "

@@ -322,7 +322,10 @@ class HybridGlobalLocalizer(_IntervalMethod):
 
     @classmethod
     def _hybrid_config(cls, ctx):
-        return ctx.config.hybrid.model_copy(update={"orientation_splits": ctx.config.hybrid_global.orientation_splits})
+        h, g = ctx.config.hybrid, ctx.config.hybrid_global
+        hough = h.hough.model_copy(update={"refine_angle_cell_deg": g.refine_angle_cell_deg})
+        return h.model_copy(update={"orientation_splits": g.orientation_splits, "hough": hough,
+                                    "prune_alternatives": g.prune_alternatives})
     requires = frozenset({"scan", "prior", "map"})
     stages = GLOBAL_STAGES
     stateful = True

@@ -674,6 +674,8 @@ class _IntervalMethod(Localizer):
         super().__init__(ctx, rng)
         self.pipeline = HybridPipeline(ctx.map, ctx.sensor, self._hybrid_config(ctx))
         self._reused = 0.0
+        # methods share a frame's set only when their pipelines are configured alike
+        self._settings = self.pipeline.cfg.model_dump_json()
 
     @classmethod
     def _hybrid_config(cls, ctx: MethodContext) -> HybridConfig:
@@ -683,7 +685,7 @@ class _IntervalMethod(Localizer):
     def _feasible(self, frame: Frame) -> FeasibleSet:
         """The feasible set of a frame, shared between ``hybrid`` and ``unbounded`` in the same process."""
         cache = _cache(self.ctx)
-        key = (frame.index, frame.timestamp_s, self.pipeline.cfg.orientation_splits)
+        key = (frame.index, frame.timestamp_s, self._settings)
         self._reused = 0.0
         if key in cache:
             fs = cache[key]

@@ -229,7 +229,9 @@ class HybridTrackLocalizer(_IntervalMethod):
 
     @classmethod
     def _hybrid_config(cls, ctx: MethodContext):
-        return ctx.config.hybrid.model_copy(update={"orientation_splits": ctx.config.hybrid_track.orientation_splits})
+        h, t = ctx.config.hybrid, ctx.config.hybrid_track
+        hough = h.hough.model_copy(update={"refine_angle_cell_deg": t.refine_angle_cell_deg})
+        return h.model_copy(update={"orientation_splits": t.orientation_splits, "hough": hough})
 
     def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
         super().__init__(ctx, rng)
