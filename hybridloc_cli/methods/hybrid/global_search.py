@@ -68,7 +68,7 @@ from ..prior import prior_estimate
 from .bounded_lm import bounded_lm
 from .completeness import strong_lines, unexplained
 from .free_space import RaySamples, SolidRaster, prune_boxes, ray_samples
-from .localizer import STAGES, FeasibleSet, _IntervalMethod, _lm_options
+from .localizer import STAGES, FeasibleSet, _IntervalMethod, _lm_options, pipeline_variant
 
 GLOBAL_STAGES = ("propagate", "boxes", "free_space", *STAGES[1:-1], "components", "optimize")
 #: positions closer than this (m) count as touching when pieces are connected into components
@@ -322,10 +322,9 @@ class HybridGlobalLocalizer(_IntervalMethod):
 
     @classmethod
     def _hybrid_config(cls, ctx):
-        h, g = ctx.config.hybrid, ctx.config.hybrid_global
-        hough = h.hough.model_copy(update={"refine_angle_cell_deg": g.refine_angle_cell_deg})
-        return h.model_copy(update={"orientation_splits": g.orientation_splits, "hough": hough,
-                                    "prune_alternatives": g.prune_alternatives})
+        g = ctx.config.hybrid_global
+        return pipeline_variant(ctx.config.hybrid, g.orientation_splits, g.refine_angle_cell_deg,
+                                prune_alternatives=g.prune_alternatives)
     requires = frozenset({"scan", "prior", "map"})
     stages = GLOBAL_STAGES
     stateful = True

@@ -236,18 +236,11 @@ class HybridPipeline:
         so the iHT's assumption (the wall's boxes are at least peak_fraction of the peak) only gets easier to
         meet. Returns (found, results), the re-extracted lines in place (a cluster that gives no line any more
         keeps its first one)."""
-        fac = self.map.facades
         lines = [results[k] for k in found]
-        rows = np.concatenate([np.full(len(ln.support), i) for i, ln in enumerate(lines)])
-        cols = np.concatenate([ln.support for ln in lines])
-        M = sparse.csr_matrix((np.ones(len(rows), dtype=np.int32), (rows, cols)), shape=(len(lines), len(boxes)))
-        overlap = (M @ M.T).toarray()
-        size = np.diag(overlap).astype(float)
+        overlap, size = _support_overlap(lines, len(boxes))
         np.fill_diagonal(overlap, 0)
-        a = fac.alpha[fp.ids[found]]
-        tol_a = 2.0 * fac.angle_bound_rad + np.deg2rad(1.0)
-        crossing = np.abs(wrap_pi(a[:, None] - a[None, :])) > tol_a
-        small = overlap <= 0.1 * np.minimum(size[:, None], size[None, :])
+        crossing = ~_nearly_parallel(self.map.facades, fp.ids[found])
+        small = overlap <= SHARED_FRACTION * np.minimum(size[:, None], size[None, :])
         pair = (overlap > 0) & crossing & small
         # fewer shared boxes than the peak rule tolerates (1 − peak_fraction of the support) cannot move it much
         tolerated = (1.0 - self.hough.peak_fraction) * size
@@ -344,7 +337,7 @@ class HybridPipeline:
         else:
             whole = position_polygon(fac, matches, boxes, theta, o, r, mode=mode, refinements=ref if k <= 1 else 0,
                                      extents=ext, prune=prune, pair_out=out1, start=start)
-        if k <= 1 or mode != "rigorous" or theta.full or not len(whole):
+        if not split or not len(whole):
             return theta, whole, None if out1 is None else out1[0]
         step = theta.width / k
         subs = []
@@ -568,6 +561,32 @@ def _window_fits(lines: list[LocalLine], own: list[int], fp, alpha_wins: Interva
     return [fp.ids[np.flatnonzero(row)] for row in fit]
 
 
+#: lines sharing more than this fraction of the smaller support were extracted from the same boxes
+SHARED_FRACTION = 0.1
+
+
+def _support_overlap(lines: list[LocalLine], n_boxes: int) -> tuple[np.ndarray, np.ndarray]:
+    """(L, L) boxes shared by each pair of lines' supports (the diagonal: each support's size) and (L,) the
+    sizes as floats."""
+    rows = np.concatenate([np.full(len(ln.support), i) for i, ln in enumerate(lines)])
+    cols = np.concatenate([ln.support for ln in lines])
+    M = sparse.csr_matrix((np.ones(len(rows), dtype=np.int32), (rows, cols)), shape=(len(lines), n_boxes))
+    overlap = (M @ M.T).toarray()
+    return overlap, np.diag(overlap).astype(float)
+
+
+def _parallel_tolerance(fac) -> float:
+    """How far two facades' directions may differ and still count as nearly parallel: twice the map's angle
+    bound and a degree."""
+    return 2.0 * fac.angle_bound_rad + np.deg2rad(1.0)
+
+
+def _nearly_parallel(fac, fids: np.ndarray) -> np.ndarray:
+    """(F, F) whether each pair of ``fac[fids]`` is nearly parallel (:func:`_parallel_tolerance`)."""
+    a = fac.alpha[np.asarray(fids)]
+    return np.abs(wrap_pi(a[:, None] - a[None, :])) <= _parallel_tolerance(fac)
+
+
 def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int,
                     fits: list[np.ndarray] | None = None) -> tuple[list[Match], int]:
     """Resolve lines extracted from the same boxes (more than a tenth of the smaller support shared) for
@@ -583,16 +602,12 @@ def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int,
     of lines dropped)."""
     if not lines:
         return [], 0
-    rows = np.concatenate([np.full(len(ln.support), i) for i, ln in enumerate(lines)])
-    cols = np.concatenate([ln.support for ln in lines])
-    M = sparse.csr_matrix((np.ones(len(rows), dtype=np.int32), (rows, cols)), shape=(len(lines), n_boxes))
-    overlap = (M @ M.T).toarray()
-    size = np.diag(overlap).astype(float)
-    share = overlap > 0.1 * np.minimum(size[:, None], size[None, :])
-    tol_a = 2.0 * fac.angle_bound_rad + np.deg2rad(1.0)
+    overlap, size = _support_overlap(lines, n_boxes)
+    share = overlap > SHARED_FRACTION * np.minimum(size[:, None], size[None, :])
+    tol_a = _parallel_tolerance(fac)
     fid = np.array([ln.facade for ln in lines])
     a = fac.alpha[fid]
-    parallel = np.abs(wrap_pi(a[:, None] - a[None, :])) <= tol_a
+    parallel = _nearly_parallel(fac, fid)
     ambiguous = np.any(share & ~parallel, axis=1)
     if fits is None:
         fits = [np.zeros(0, dtype=np.int64) for _ in lines]
@@ -658,6 +673,14 @@ def match_columns(fs: FeasibleSet, fac) -> dict[str, str]:
 
 def _lm_options(h: HybridConfig) -> dict[str, float]:
     return {"damping": h.lm_initial_damping, "increase": h.lm_damping_increase, "max_damping": h.lm_max_damping}
+
+
+def pipeline_variant(h: HybridConfig, orientation_splits: int, refine_angle_cell_deg: float,
+                     **more: Any) -> HybridConfig:
+    """``hybrid.*`` with a method's own orientation sub-arcs and line refinement (and any other ``hybrid``
+    keys): how ``hybrid-track`` and ``hybrid-global`` configure their interval pipeline."""
+    hough = h.hough.model_copy(update={"refine_angle_cell_deg": refine_angle_cell_deg})
+    return h.model_copy(update={"orientation_splits": orientation_splits, "hough": hough, **more})
 
 
 def _cache(ctx: MethodContext) -> OrderedDict:

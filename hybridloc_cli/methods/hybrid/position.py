@@ -341,6 +341,9 @@ def _meets_rectangles(poly: np.ndarray, c, s, u_lo, u_hi, v_lo, v_hi) -> np.ndar
     v = -s[:, None] * poly[None, :, 0] + c[:, None] * poly[None, :, 1]
     sep = (u.max(axis=1) < u_lo - tol) | (u.min(axis=1) > u_hi + tol)
     sep |= (v.max(axis=1) < v_lo - tol) | (v.min(axis=1) > v_hi + tol)
+    # the polygon's edge half-planes as geometry.polygon.halfplanes_of_polygon gives them, inline: the polygon
+    # comes from clip_halfplanes, so it is counter-clockwise, and skipping the orientation test and the
+    # HalfPlanes object saves 1–2 ms per real KITTI frame (this runs per sub-arc and round)
     e = np.roll(poly, -1, axis=0) - poly  # CCW: outward normals (e_y, −e_x)
     nl = np.hypot(e[:, 0], e[:, 1])
     keep = nl > 0

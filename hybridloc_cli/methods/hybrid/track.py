@@ -38,7 +38,7 @@ from ...types import Estimate, Frame
 from ..base import MethodContext
 from ..prior import prior_estimate
 from .bounded_lm import Problem, bounded_lm
-from .localizer import STAGES, FeasibleSet, _IntervalMethod, _lm_options
+from .localizer import STAGES, FeasibleSet, _IntervalMethod, _lm_options, pipeline_variant
 
 TRACK_STAGES = ("propagate", *STAGES)
 
@@ -229,9 +229,8 @@ class HybridTrackLocalizer(_IntervalMethod):
 
     @classmethod
     def _hybrid_config(cls, ctx: MethodContext):
-        h, t = ctx.config.hybrid, ctx.config.hybrid_track
-        hough = h.hough.model_copy(update={"refine_angle_cell_deg": t.refine_angle_cell_deg})
-        return h.model_copy(update={"orientation_splits": t.orientation_splits, "hough": hough})
+        t = ctx.config.hybrid_track
+        return pipeline_variant(ctx.config.hybrid, t.orientation_splits, t.refine_angle_cell_deg)
 
     def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
         super().__init__(ctx, rng)
