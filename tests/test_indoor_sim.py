@@ -16,7 +16,7 @@ from hybridloc_cli.datasets import detect, open_dataset
 from hybridloc_cli.features.qr import observe_qr
 from hybridloc_cli.maps.landmarks import read_landmarks
 from hybridloc_cli.maps.occupancy import read_occupancy
-from hybridloc_cli.simulation.indoor import IndoorSimConfig, simulate_indoor
+from hybridloc_cli.simulation.indoor import IndoorSimConfig, mounted, simulate_indoor
 from hybridloc_cli.simulation.indoor_world import cast_rays, ubot_lab
 
 SMALL = dict(locations=("C",), repeats=1, trip_plus_m=0.4, trip_minus_m=0.4, rate_hz=2.0)
@@ -94,12 +94,14 @@ def test_lidar_ranges_match_the_floor_plan(scen):
     i = int(frames.index[frames.phase.isin(["pause", "at_mark"]) & (frames.spurious_corner == 0)][0])
     f = ds[i]
     t = f.truth
-    a = t.yaw + f.scan.angles
-    ref, _ = cast_rays((t.x, t.y), np.c_[np.cos(a), np.sin(a)], world.a1, world.a2, max_range=16.0)
+    # the laser sits at the simulator's (miscalibrated) mount on the base, not where the scan declares it
+    lx, ly, lyaw = mounted(np.array([[t.x, t.y, t.yaw]]), IndoorSimConfig().lidar_mount_error)[0]
+    a = lyaw + f.scan.angles
+    ref, _ = cast_rays((lx, ly), np.c_[np.cos(a), np.sin(a)], world.a1, world.a2, max_range=16.0)
     ok = np.isfinite(ref) & np.isfinite(f.scan.ranges)
     err = np.abs(f.scan.ranges[ok] - ref[ok])
     # noise 1 cm clipped to the 5 cm bound; azimuth jitter within ±0.25° (large range changes at grazing walls
-    # and edges only), 1 % outliers, 0.5 % dropouts
+    # and edges only), 1 % outliers, 0.5 % dropouts, two people walking, the window seen through
     assert np.median(err) < 0.015 and np.mean(err < 0.06) > 0.9 and ok.mean() > 0.9
 
 

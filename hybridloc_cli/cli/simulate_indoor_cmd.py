@@ -53,9 +53,14 @@ from .options import progress_enabled
     show_default=True,
     help="Published map: the floor plan (the paper's hand-refined map) or built by SLAM from a mapping run.",
 )
+@click.option(
+    "--clean",
+    is_flag=True,
+    help="Without the real-robot error sources (sensor time offsets, laser mount error, people, glass).",
+)
 @click.pass_context
 def simulate_indoor_cmd(
-    ctx, out_dir, scenario, seed, locations, repeats, rate_hz, camera_every, malfunction, map_source
+    ctx, out_dir, scenario, seed, locations, repeats, rate_hz, camera_every, malfunction, map_source, clean
 ):
     """Simulate the fusion paper's protocol: rotate at each test location until its QR code is found, then
     round trips along ±Y (+1 m and back, −2 m and back)."""
@@ -74,5 +79,7 @@ def simulate_indoor_cmd(
         malfunction_location=None if malfunction.lower() == "none" else malfunction,
         map_source=map_source,
     )
+    if clean:
+        cfg = cfg.clean()
     res = simulate_indoor(out_dir, cfg, progress=progress_enabled(ctx))
     click.echo(f"wrote {res.frames} frames ({res.duration_s:.0f} s) to {res.out}")

@@ -418,6 +418,15 @@ class AMCLConfig(_Section):
         "(1 = the independent-beam product of nav2's likelihood_field_prob; < 1 for beams whose errors are "
         "correlated: people, clutter, map errors; docs/indoor.md)",
     )
+    laser_model_type: Literal["likelihood_field", "beam"] = Field(
+        "likelihood_field",
+        description="nav2 laser_model_type: likelihood_field (end points against the distance field) or beam "
+        "(each beam's range against the range ray-cast from the particle in the occupancy grid: z_hit, z_short, "
+        "z_max, z_rand; occupancy maps only)",
+    )
+    z_short: float = Field(0.05, ge=0, le=1, description="beam model: weight of unexpectedly short readings")
+    z_max: float = Field(0.05, ge=0, le=1, description="beam model: weight of max-range readings")
+    lambda_short: float = Field(0.1, gt=0, description="beam model: rate of the short readings' exponential (1/m)")
     do_beamskip: bool = Field(False, description="nav2 do_beamskip: leave out beams most particles cannot explain")
     beam_skip_distance: float = Field(0.5, gt=0, description="nav2 beam_skip_distance (m)")
     beam_skip_threshold: float = Field(0.3, gt=0, lt=1, description="nav2 beam_skip_threshold")

@@ -61,7 +61,7 @@ from scipy.stats import norm
 from ..config.methods import AMCLConfig
 from ..types import Estimate, Frame, wrap_angle
 from .base import Localizer, MethodContext
-from .likelihood import LikelihoodField, LikelihoodParams
+from .likelihood import BeamModel, LikelihoodField, LikelihoodParams
 from .mcl import scan_beams
 from .motion import compose, sample_odometry
 from .particles import effective_sample_size, normalize_log_weights, uniform_poses, weighted_mean_pose
@@ -269,6 +269,7 @@ class AMCLLocalizer(Localizer):
         self.converged = False  # the particles' spread has fallen below converged_spread_m
         self.beta = 1.0  # likelihood exponent of the last update (< 1: tempered, global localization)
         self.beams_skipped = 0  # beams left out by beam skipping in the last update
+        self.beam_model: BeamModel | None = None  # laser_model_type: beam
         self._free_xy: np.ndarray | None = None
 
     @classmethod
@@ -293,7 +294,18 @@ class AMCLLocalizer(Localizer):
                 z_max_m=lc.max_range_m,
             )
             corner = (grid.origin[0] - self.origin[0], grid.origin[1] - self.origin[1])
+            if self.cfg.laser_model_type == "beam":
+                self.beam_model = BeamModel(
+                    grid.walls, corner, grid.resolution_m, sigma_hit_m=lc.sigma_hit_m, z_hit=lc.z_hit,
+                    z_short=self.cfg.z_short, z_max=self.cfg.z_max, z_rand=lc.z_rand,
+                    lambda_short=self.cfg.lambda_short, max_range_m=lc.max_range_m,
+                )
             return LikelihoodField.from_occupancy(grid.walls, corner, params)
+        if self.cfg.laser_model_type == "beam":
+            raise ValueError(
+                f"{self.name}.laser_model_type: beam needs an unrotated occupancy grid to ray-cast in (--map a ROS "
+                "map_server YAML or a beesoft .dat, or a laser log's map); use likelihood_field with building maps"
+            )
         params = LikelihoodParams.from_config(lc)
         return LikelihoodField.from_map(
             self.ctx.map, params, self.origin, tile_cells=lc.tile_cells, max_tiles=lc.max_tiles
@@ -366,6 +378,9 @@ class AMCLLocalizer(Localizer):
         map for more than ``beam_skip_threshold`` of the particles — unless fewer than
         ``1 − beam_skip_error_threshold`` of the beams pass (then the set is likely wrong: all are used)."""
         cfg = self.cfg
+        if self.beam_model is not None:
+            self.beams_skipped = 0
+            return self.beam_model.log_likelihood(self.particles, xy)
         if not (cfg.do_beamskip and self.converged):
             self.beams_skipped = 0
             return self.field.log_likelihood(self.particles, xy)

@@ -34,7 +34,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 from scipy import ndimage
 
 from ..config.methods import LikelihoodConfig
@@ -440,5 +440,108 @@ def _log_likelihood_fixed(poses, b, logp, cx, cy, h, far):  # pragma: no cover -
                 acc += logp[row, col]
             else:
                 acc += far
+        out[k] = acc
+    return out
+
+
+class BeamModel:
+    """The beam range-finder model of a 2D occupancy grid (Thrun, Burgard & Fox 2005, §6.3, Table 6.1; nav2's
+    ``beam`` laser model): each beam's measured range ``z`` against the range ``z*`` ray-cast from the pose
+    through the grid's wall cells,
+    ``p = z_hit·N(z; z*, σ_hit²) + z_short·η·λ·e^(−λz)·[z < z*] + z_max·[z ≥ z_max_m] + z_rand/z_max_m``
+    (η = 1 / (1 − e^(−λz*))). Unlike the likelihood field it knows what a particle can *see*: a beam that would
+    pass through a wall is unlikely, one that ends short of it (a person, clutter) is explained by ``z_short``.
+    Ray casting: an exact grid traversal (Amanatides & Woo 1987) to the first wall cell, compiled, in parallel
+    over the particles.
+
+    ``walls``: (H, W) bool, row = y; ``corner``: (x, y) of cell (0, 0)'s lower-left corner in the filter's frame.
+    """
+
+    def __init__(self, walls: np.ndarray, corner, resolution_m: float, *, sigma_hit_m: float, z_hit: float,
+                 z_short: float, z_max: float, z_rand: float, lambda_short: float, max_range_m: float) -> None:
+        self.walls = np.ascontiguousarray(walls, dtype=np.bool_)
+        self.corner = (float(corner[0]), float(corner[1]))
+        self.resolution_m = float(resolution_m)
+        self.params = (float(sigma_hit_m), float(z_hit), float(z_short), float(z_max), float(z_rand),
+                       float(lambda_short), float(max_range_m))
+
+    def expected_ranges(self, poses: np.ndarray, bearings: np.ndarray) -> np.ndarray:
+        """(P, B) ranges ray-cast from ``poses`` (P, 3) along ``bearings`` (B,) (sensor frame), capped at
+        ``max_range_m``."""
+        return _cast(np.ascontiguousarray(poses, dtype=float), np.ascontiguousarray(bearings, dtype=float),
+                     self.walls, self.corner[0], self.corner[1], self.resolution_m, self.params[-1])
+
+    def log_likelihood(self, poses: np.ndarray, beams_xy: np.ndarray) -> np.ndarray:
+        """(P,) Σ over beams of log p (beam end points ``beams_xy`` (B, 2) in the sensor frame)."""
+        b = np.asarray(beams_xy, dtype=float).reshape(-1, 2)
+        if len(b) == 0:
+            return np.zeros(len(poses))
+        z = np.hypot(b[:, 0], b[:, 1])
+        return _beam_log_likelihood(np.ascontiguousarray(poses, dtype=float).reshape(-1, 3), z,
+                                    np.arctan2(b[:, 1], b[:, 0]), self.walls, self.corner[0], self.corner[1],
+                                    self.resolution_m, *self.params)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _cast_one(x, y, a, walls, cx, cy, h, rmax):  # pragma: no cover - compiled
+    """Distance from (x, y) along angle ``a`` to the first wall cell (its entry), ``rmax`` if none within."""
+    ny, nx = walls.shape
+    dx, dy = math.cos(a), math.sin(a)
+    fx, fy = (x - cx) / h, (y - cy) / h
+    col, row = int(math.floor(fx)), int(math.floor(fy))
+    if col < 0 or col >= nx or row < 0 or row >= ny:
+        return rmax
+    if walls[row, col]:
+        return 0.0
+    step_c = 1 if dx > 0 else -1
+    step_r = 1 if dy > 0 else -1
+    inf = 1e300
+    t_dc = abs(h / dx) if dx != 0.0 else inf
+    t_dr = abs(h / dy) if dy != 0.0 else inf
+    t_c = ((col + 1 - fx) if dx > 0 else (fx - col)) * h / abs(dx) if dx != 0.0 else inf
+    t_r = ((row + 1 - fy) if dy > 0 else (fy - row)) * h / abs(dy) if dy != 0.0 else inf
+    while True:
+        if t_c < t_r:
+            t = t_c
+            col += step_c
+            t_c += t_dc
+        else:
+            t = t_r
+            row += step_r
+            t_r += t_dr
+        if t >= rmax or col < 0 or col >= nx or row < 0 or row >= ny:
+            return rmax
+        if walls[row, col]:
+            return t
+
+
+@njit(cache=True, parallel=True)
+def _cast(poses, bearings, walls, cx, cy, h, rmax):  # pragma: no cover - compiled
+    out = np.empty((poses.shape[0], bearings.shape[0]))
+    for k in prange(poses.shape[0]):
+        for i in range(bearings.shape[0]):
+            out[k, i] = _cast_one(poses[k, 0], poses[k, 1], poses[k, 2] + bearings[i], walls, cx, cy, h, rmax)
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _beam_log_likelihood(poses, z, bearings, walls, cx, cy, h, sigma, z_hit, z_short, z_max, z_rand, lam,
+                         rmax):  # pragma: no cover - compiled
+    n = poses.shape[0]
+    out = np.empty(n)
+    norm = z_hit / (sigma * math.sqrt(2.0 * math.pi))
+    for k in prange(n):
+        acc = 0.0
+        for i in range(z.shape[0]):
+            zs = _cast_one(poses[k, 0], poses[k, 1], poses[k, 2] + bearings[i], walls, cx, cy, h, rmax)
+            e = (z[i] - zs) / sigma
+            p = norm * math.exp(-0.5 * e * e)
+            if z[i] < zs and zs > 1e-9:
+                p += z_short * lam * math.exp(-lam * z[i]) / (1.0 - math.exp(-lam * zs))
+            if z[i] >= rmax:
+                p += z_max
+            else:
+                p += z_rand / rmax
+            acc += math.log(p)
         out[k] = acc
     return out

@@ -55,7 +55,7 @@ from ..maps.occupancy import rasterize_segments, write_ros_map
 from ..sensors import get_profile
 from ..types import wrap_angle
 from .indoor_camera import RGBDRenderer
-from .indoor_world import IndoorWorld, cast_rays, get_world
+from .indoor_world import IndoorWorld, cast_rays, get_world, on_glass
 
 log = logging.getLogger(__name__)
 
@@ -112,8 +112,26 @@ class IndoorSimConfig:
     malfunction_location: str | None = "C"
     depth_error_max_m: float = 0.04
     spurious_burst_prob: float = 0.5
+    # error sources of real robots (docs/indoor.md "Realism"); ``clean()`` turns them all off
+    lidar_time_offset_s: float = 0.02
+    camera_time_offset_s: float = 0.03
+    lidar_mount_error: tuple[float, float, float] = (0.01, -0.005, 0.5)
+    people: int = 2
+    people_speed_m_s: float = 0.8
+    people_leg_radius_m: float = 0.06
+    people_leg_spacing_m: float = 0.25
+    glass_return_deg: float = 20.0
     robot: RobotParams = field(default_factory=RobotParams)
     imu: ImuParams = field(default_factory=ImuParams)
+
+
+    def clean(self) -> IndoorSimConfig:
+        """This configuration without the real-robot error sources: no time offsets, an exact laser mount, no
+        people, and glass that reflects like a wall (the simulator before they were added)."""
+        from dataclasses import replace
+
+        return replace(self, lidar_time_offset_s=0.0, camera_time_offset_s=0.0, lidar_mount_error=(0.0, 0.0, 0.0),
+                       people=0, glass_return_deg=90.0)
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -300,6 +318,9 @@ def simulate_scan(
         a1 = np.concatenate([a1, extra_segments[0]])
         a2 = np.concatenate([a2, extra_segments[1]])
     r, _ = cast_rays(origin, dirs, a1, a2, max_range=profile.max_range_m)
+    if world.glass and cfg.glass_return_deg < 90.0:
+        r = _through_glass(world, np.broadcast_to(np.asarray(origin, dtype=float), dirs.shape), dirs, r, a1, a2,
+                           profile.max_range_m, np.deg2rad(cfg.glass_return_deg))
     noise = np.clip(
         rng.normal(0, cfg.lidar_range_sigma_m, len(r)),
         -profile.range_bound_m * 0.99,
@@ -315,6 +336,97 @@ def simulate_scan(
     drop = rng.uniform(size=len(r)) < cfg.lidar_dropout_prob
     r = np.where(drop | (r < profile.min_range_m), np.inf, r)
     return r
+
+
+def _through_glass(world: IndoorWorld, origin: np.ndarray, dirs: np.ndarray, r: np.ndarray, a1, a2,
+                   max_range: float, return_rad: float) -> np.ndarray:
+    """Ranges ``r`` (R,) with the beams that hit a glass pane of ``world`` farther than ``return_rad`` from its
+    normal passed through it: cast on from just behind the pane (what lies beyond, or no return)."""
+    hit = np.isfinite(r)
+    if not hit.any():
+        return r
+    idx = np.flatnonzero(hit)
+    p = origin[idx] + r[idx, None] * dirs[idx]
+    pane = on_glass(world, p)
+    if not np.any(pane >= 0):
+        return r
+    g = np.asarray(world.glass, dtype=float)[np.maximum(pane, 0)]
+    e = g[:, 2:] - g[:, :2]
+    normal = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.linalg.norm(e, axis=1)[:, None]
+    incidence = np.arccos(np.clip(np.abs(np.sum(normal * dirs[idx], axis=1)), 0.0, 1.0))
+    through = (pane >= 0) & (incidence > return_rad)
+    if not through.any():
+        return r
+    k = idx[through]
+    start = p[through] + 1e-6 * dirs[k]
+    more, _ = cast_rays(start, dirs[k], a1, a2, max_range=max_range - float(np.min(r[k])))
+    out = r.copy()
+    out[k] = np.where(np.isfinite(more) & (r[k] + more <= max_range), r[k] + more, np.inf)
+    return out
+
+
+def walking_people(world: IndoorWorld, cfg: IndoorSimConfig, duration_s: float,
+                   rng: np.random.Generator) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per person, (waypoint times (W,), waypoints (W, 2)): walks at ``people_speed_m_s`` (±20 % per leg)
+    between points drawn in the free space (at least 0.4 m from walls), pausing 0–3 s at each."""
+    from shapely import contains_xy
+
+    inner = world.free.buffer(-0.4)
+    b = inner.bounds
+    out = []
+    for _ in range(cfg.people):  # a few people
+        pts = []
+        while len(pts) < 2 + int(duration_s * cfg.people_speed_m_s / 2.0):
+            c = rng.uniform(b[:2], b[2:], size=(64, 2))
+            pts.extend(c[contains_xy(inner, c[:, 0], c[:, 1])].tolist())
+        pts = np.asarray(pts)
+        times, way, t = [0.0], [pts[0]], 0.0
+        for q in pts[1:]:  # straight legs (the free space is nearly convex), a pause at each point
+            if t > duration_s:
+                break
+            t += float(np.linalg.norm(q - way[-1])) / (cfg.people_speed_m_s * rng.uniform(0.8, 1.2))
+            times.append(t)
+            way.append(q)
+            t += rng.uniform(0.0, 3.0)
+            times.append(t)
+            way.append(q)
+        out.append((np.asarray(times), np.asarray(way)))
+    return out
+
+
+def people_segments(paths, t: float, robot_xy, cfg: IndoorSimConfig, sides: int = 8):
+    """Wall-like segments (a1, a2) of the people's legs at time ``t`` (two ``sides``-gons each, side by side
+    across the walking direction); a person never comes closer than 0.6 m to the robot (steps aside)."""
+    if not paths:
+        return None
+    a1s, a2s = [], []
+    ang = np.linspace(0.0, 2 * np.pi, sides, endpoint=False)
+    ring = cfg.people_leg_radius_m * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    for times, way in paths:  # a few people
+        c = np.array([np.interp(t, times, way[:, 0]), np.interp(t, times, way[:, 1])])
+        j = min(int(np.searchsorted(times, t)), len(times) - 1)
+        heading = way[j] - way[max(j - 1, 0)]
+        if np.linalg.norm(heading) < 1e-9:
+            heading = np.array([1.0, 0.0])
+        side = np.array([-heading[1], heading[0]]) / np.linalg.norm(heading)
+        away = c - np.asarray(robot_xy, dtype=float)
+        dist = float(np.linalg.norm(away))
+        if dist < 0.6:
+            c = np.asarray(robot_xy) + (away / dist if dist > 1e-9 else side) * 0.6
+        for leg in (c + 0.5 * cfg.people_leg_spacing_m * side, c - 0.5 * cfg.people_leg_spacing_m * side):
+            v = leg + ring
+            a1s.append(v)
+            a2s.append(np.roll(v, -1, axis=0))
+    return np.concatenate(a1s), np.concatenate(a2s)
+
+
+def mounted(poses: np.ndarray, mount: tuple[float, float, float]) -> np.ndarray:
+    """(N, 3) LiDAR poses of base poses ``poses`` (N, 3) with the laser at ``mount`` = (dx m, dy m, dyaw deg)
+    in the base frame."""
+    dx, dy, dyaw = mount
+    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    return np.column_stack([poses[:, 0] + c * dx - s * dy, poses[:, 1] + s * dx + c * dy,
+                            poses[:, 2] + np.deg2rad(dyaw)])
 
 
 def slam_map(world: IndoorWorld, cfg: IndoorSimConfig, profile, rng: np.random.Generator, source: str = ""):
@@ -386,6 +498,7 @@ def simulate_indoor(
     rng_traj, rng_enc, rng_imu, rng_lidar, rng_cam, rng_prior, rng_fault = (
         np.random.default_rng([cfg.seed, k]) for k in range(7)
     )
+    rng_people = np.random.default_rng([cfg.seed, 8])
     K = CameraIntrinsics()
     ext = CameraExtrinsics()
     profile = get_profile("rplidar")
@@ -407,6 +520,10 @@ def simulate_indoor(
     (out / "camera" / "rgb").mkdir(parents=True)
     (out / "camera" / "depth").mkdir(parents=True)
     ranges = np.empty((n, len(angles)), dtype=np.float32)
+    lidar_lag = int(round(cfg.lidar_time_offset_s / cfg.sim_dt_s))
+    camera_lag = int(round(cfg.camera_time_offset_s / cfg.sim_dt_s))
+    paths = walking_people(world, cfg, float(t[-1]), rng_people)
+    tx, ty, tyaw = np.asarray(trace.x), np.asarray(trace.y), np.asarray(trace.yaw)
 
     # malfunction bursts at the chosen location: the box appears / disappears every ~2 s
     box_segments = None
@@ -433,14 +550,18 @@ def simulate_indoor(
             extra = box_segments
         else:
             box_on, box_segments = False, None
-        # the sweep takes 1 / lidar_rate_hz: beam i is fired i/M of the way through it (motion skew)
+        # the sweep starts lidar_time_offset_s after the frame's time and takes 1 / lidar_rate_hz: beam i is fired
+        # i/M of the way through it (motion skew), from the laser's true mount on the base
+        k_l = min(max(k + lidar_lag, 0), len(t) - 1)
         ks = np.minimum(
-            k + np.round(np.arange(len(angles)) / len(angles) * sweep_steps).astype(int), len(t) - 1
+            k_l + np.round(np.arange(len(angles)) / len(angles) * sweep_steps).astype(int), len(t) - 1
         )
-        beam_poses = np.column_stack(
-            [np.asarray(trace.x)[ks], np.asarray(trace.y)[ks], np.asarray(trace.yaw)[ks]]
-        )
-        ranges[f] = simulate_scan(pose, world, angles, profile, cfg, rng_lidar, extra, beam_poses)
+        beam_poses = mounted(np.column_stack([tx[ks], ty[ks], tyaw[ks]]), cfg.lidar_mount_error)
+        seen = extra
+        legs = people_segments(paths, float(t[k_l]), (tx[k_l], ty[k_l]), cfg)
+        if legs is not None:
+            seen = legs if extra is None else (np.concatenate([extra[0], legs[0]]), np.concatenate([extra[1], legs[1]]))
+        ranges[f] = simulate_scan(pose, world, angles, profile, cfg, rng_lidar, seen, beam_poses)
         rgb_name = depth_name = ""
         if f % cfg.camera_every == 0:
             bias = 0.0
@@ -448,7 +569,8 @@ def simulate_indoor(
                 q = world.landmarks.qr_by_id[world.location_qr[loc]]
                 view = abs(float(wrap_angle(pose[2] - (q.normal + np.pi))))
                 bias = cfg.depth_error_max_m * min(1.0, view / np.deg2rad(30.0)) * rng_fault.uniform(0.5, 1.0)
-            view = renderer.render(pose, rng_cam, qr_depth_bias_m=bias)
+            k_c = min(max(k + camera_lag, 0), len(t) - 1)
+            view = renderer.render((tx[k_c], ty[k_c], tyaw[k_c]), rng_cam, qr_depth_bias_m=bias)
             rgb_name = f"camera/rgb/{f:06d}.png"
             depth_name = f"camera/depth/{f:06d}.png"
             # zlib level 1: lossless like any level (the same pixels), 2.7× faster to write than level 6 (26 vs 70

@@ -56,6 +56,9 @@ class IndoorWorld:
     waypoints: dict[str, tuple[tuple[float, float], ...]] = field(default_factory=dict)
     fault_boxes: dict[str, tuple[float, float, float, float]] = field(default_factory=dict)
     mapping_clutter: tuple[tuple[float, float, float, float], ...] = ()
+    #: glass panes in the walls, (x1, y1, x2, y2) each (m): part of the floor plan (and the published map), but
+    #: a laser beam returns from them only near normal incidence (``IndoorSimConfig.glass_return_deg``)
+    glass: tuple[tuple[float, float, float, float], ...] = ()
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
@@ -154,6 +157,8 @@ def ubot_lab() -> IndoorWorld:
             (0.8, 0.9, 1.25, 1.35),
             (8.2, 0.4, 9.0, 0.8),
         ),
+        # a window in the south wall: the laser sees it only when facing it
+        glass=((6.8, 0.0, 9.6, 0.0),),
     )
 
 
@@ -200,4 +205,18 @@ def cast_rays(origin, directions: np.ndarray, a1: np.ndarray, a2: np.ndarray, ma
     return dist, idx
 
 
-__all__ = ["IndoorWorld", "SCENARIOS", "get_world", "ubot_lab", "wall_segments", "corners_of", "cast_rays"]
+def on_glass(world: IndoorWorld, points: np.ndarray, tol_m: float = 1e-6) -> np.ndarray:
+    """(R,) index of the glass pane of ``world`` each of ``points`` (R, 2) lies on (within ``tol_m``), −1 for
+    none."""
+    out = np.full(len(points), -1, dtype=np.int64)
+    for k, (x1, y1, x2, y2) in enumerate(world.glass):  # panes: a handful
+        a, e = np.array([x1, y1]), np.array([x2 - x1, y2 - y1])
+        L = float(np.hypot(*e))
+        u = e / L
+        q = points - a
+        along, off = q @ u, q[:, 0] * u[1] - q[:, 1] * u[0]
+        out[(np.abs(off) <= tol_m) & (along >= -tol_m) & (along <= L + tol_m) & (out < 0)] = k
+    return out
+
+
+__all__ = ["on_glass", "IndoorWorld", "SCENARIOS", "get_world", "ubot_lab", "wall_segments", "corners_of", "cast_rays"]
