@@ -230,8 +230,10 @@ def _intel_run(real_data, frames: int, overrides: dict | None = None, seed: int 
     return _log_run(real_data, "intel", frames, overrides, seed)
 
 
+#: the likelihood field with the product raised to 0.25, the logs' laser model before the beam model
+FIELD = {"amcl.laser_model_type": "likelihood_field", "amcl.likelihood_exponent": 0.25}
 #: nav2's motion noise (alpha1..alpha4 = 0.2), the former default on the logs
-NAV2_MOTION = {"amcl.motion": {"alpha1": 0.2, "alpha2": 0.2, "alpha3": 0.2, "alpha4": 0.2}}
+NAV2_MOTION = {"amcl.motion": {"alpha1": 0.2, "alpha2": 0.2, "alpha3": 0.2, "alpha4": 0.2}, **FIELD}
 
 
 def test_log_defaults_take_the_odometry_noise_of_the_data():
@@ -248,7 +250,10 @@ def test_log_defaults_take_the_odometry_noise_of_the_data():
         assert (m["alpha2"], m["alpha3"], m["alpha4"]) == tuple(noise[1:]) and m["alpha1"] == 0.2
     info = DatasetInfo(kind="carmen", path=Path("x.log"), extra={"config_defaults": REFERENCE_RUN_DEFAULTS})
     cfg = apply_dataset_defaults(load_config(None, {}), info)
-    assert cfg.amcl.motion.alphas == (0.2, *noise[1:]) and cfg.amcl.likelihood_exponent == 0.25
+    assert cfg.amcl.motion.alphas == (0.2, *noise[1:]) and cfg.amcl.likelihood_exponent == 0.1
+    assert cfg.amcl.laser_model_type == "beam"
+    # IAMCL's base keeps the likelihood field (with the beam model its repeated updates cost 0.5 s per frame)
+    assert cfg.iamcl.base.laser_model_type == "likelihood_field" and cfg.iamcl.base.likelihood_exponent == 0.25
     assert cfg.amcl.max_particles == 10000  # the rest of the section keeps nav2's values
     cfg = apply_dataset_defaults(load_config(None, NAV2_MOTION), info)
     assert cfg.amcl.motion.alphas == (0.2, 0.2, 0.2, 0.2)
@@ -258,7 +263,8 @@ def test_log_defaults_take_the_odometry_noise_of_the_data():
 def test_amcl_holds_orebro_with_the_motion_noise_of_the_data(real_data):
     """Örebro's scans are up to 3.3 m apart: nav2's α = 0.2 spreads the few hundred particles KLD keeps over
     ±0.9 m × ±50° per 2 m step and the likelihood picks a wrong one (seed 0 lost at scan 13, RMSE 3.5 m);
-    with the data's α2..α4 every seed tracks (measured 0.12 / 0.21 / 0.10 m)."""
+    with the data's α2..α4 every seed tracks (measured with the logs' beam model 0.15 / 0.21 / 0.12 m; with the
+    likelihood field 0.12 / 0.21 / 0.10 m, and lost with nav2's α as the test checks)."""
     for seed in (0, 1, 2):
         err = _log_run(real_data, "orebro", None, seed=seed)
         assert np.sqrt(np.mean(err**2)) < 0.3, seed
@@ -271,10 +277,11 @@ def test_amcl_covers_the_heading_errors_of_in_place_turns(real_data):
     """In the in-place turns the laser pose moves a few cm sideways (rot1 ≈ ±90°) and the synthetic odometry's
     heading error, drawn with the true rot1, can be several σ of a model that takes its variance from the
     measured rot1 (Intel scan 397: 62° off). nav2's α1 = 0.2 covers it (measured max 0.2 m over scans
-    390–420, seed 0); the data's α1 = 0.05 loses the track there (> 1 m from scan 398 on)."""
-    err = _intel_run(real_data, 421)
+    390–420, seed 0); the data's α1 = 0.05 loses the track there (> 1 m from scan 398 on). Measured with the
+    likelihood field (``FIELD``)."""
+    err = _intel_run(real_data, 421, FIELD)
     assert err[390:].max() < 0.5
-    matched = {"amcl.motion": {"alpha1": 0.05, "alpha2": 0.01, "alpha3": 0.05, "alpha4": 0.01}}
+    matched = {"amcl.motion": {"alpha1": 0.05, "alpha2": 0.01, "alpha3": 0.05, "alpha4": 0.01}, **FIELD}
     lost = _intel_run(real_data, 421, matched)
     assert lost[399:].min() > 1.0
 
@@ -283,15 +290,17 @@ def test_amcl_covers_the_heading_errors_of_in_place_turns(real_data):
 def test_the_full_product_likelihood_loses_intel(real_data):
     """The 60 beams' errors are correlated (people, clutter, map errors): with the motion noise of the data the
     independent-beam product (exponent 1) makes the filter follow a handful of particles and seed 0 loses the
-    Intel log (measured RMSE 5.6 m; 5.60 / 0.11 / 1.50 m seeds 0–2), the log's exponent 0.25 holds it
-    (:func:`test_amcl_tracks_the_whole_intel_log`)."""
-    lost = _intel_run(real_data, 910, {"amcl.likelihood_exponent": 1.0})
+    Intel log (measured RMSE 5.6 m; 5.60 / 0.11 / 1.50 m seeds 0–2) with the likelihood field, whose exponent
+    0.25 held it (0.13 m)."""
+    lost = _intel_run(real_data, 910, {**FIELD, "amcl.likelihood_exponent": 1.0})
     assert np.sqrt(np.mean(lost**2)) > 1.0
 
 
 @pytest.mark.slow
 def test_amcl_tracks_the_whole_intel_log(real_data):
-    """AMCL over all 910 Intel scans, seed 0, the log's default settings: RMSE 0.13 m against the reference
-    (docs/indoor.md's table, ``make bench-logs``)."""
+    """AMCL over all 910 Intel scans, seed 0, the log's default settings (the beam model, exponent 0.1): RMSE
+    0.30 m against the reference, median 0.06 m, short excursions (18 scans beyond 0.5 m: 251–253, 779–786,
+    …; up to 4.7 m) it recovers from (docs/indoor.md's table, ``make bench-logs``; the likelihood field: 0.13 m
+    on this seed)."""
     err = _intel_run(real_data, 910)
-    assert np.sqrt(np.mean(err**2)) < 0.3 and np.median(err) < 0.1 and (err < 0.3).mean() > 0.95
+    assert np.sqrt(np.mean(err**2)) < 0.35 and np.median(err) < 0.1 and (err < 0.3).mean() > 0.95

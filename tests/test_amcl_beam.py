@@ -90,10 +90,10 @@ def test_amcl_with_the_beam_model_tracks_the_log_with_the_crowd(real_data):
     """FHW seed 1: at scans 48–65 the robot stands in a crowd (50–90 % of the beams end > 0.5 m from the map
     at the reference pose); after the in-place turn at scan 56 the likelihood field follows a cloud turned by
     116° (measured RMSE 17.5 m over the log); the beam model, which knows a beam can end short of the wall but
-    not pass through it, holds it (measured 0.16 m)."""
-    from test_amcl import _log_run
+    not pass through it, holds it (measured 0.15 m)."""
+    from test_amcl import FIELD, _log_run
 
-    beam = _log_run(real_data, "fhw", None, {"amcl.laser_model_type": "beam"}, seed=1)
+    beam = _log_run(real_data, "fhw", None, seed=1)  # the logs' default: the beam model, exponent 0.1
     assert np.sqrt(np.mean(beam**2)) < 0.3
-    field = _log_run(real_data, "fhw", 120, seed=1)
+    field = _log_run(real_data, "fhw", 120, FIELD, seed=1)
     assert field[60:120].max() > 1.0

@@ -79,7 +79,8 @@ WEAN_RUN_DEFAULTS: dict = {"amcl": _WEAN_AMCL, "iamcl": {"base": _WEAN_AMCL}}
 #: the default synthetic odometry noise of these logs (``DatasetConfig.odometry_noise``), which AMCL's motion
 #: model takes for α2..α4 below
 _LOG_ODOMETRY_NOISE = (0.05, 0.01, 0.05, 0.01)
-_REFERENCE_AMCL = {
+#: AMCL's settings on these logs with the likelihood field (IAMCL's base, below)
+_REFERENCE_AMCL_FIELD = {
     # the motion model of the data's odometry (nav2: "alpha1..alpha5 should be set to the robot's odometry"):
     # nav2's α2..α4 = 0.2 turn a 1 m step into a translation σ of 0.45 m and a heading σ of 25°, so the few
     # hundred particles KLD keeps sample a cloud far wider than the odometry's error and the likelihood picks
@@ -101,6 +102,17 @@ _REFERENCE_AMCL = {
     # (≈ 15 independent beams), with the motion noise above: Intel RMSE 0.13 / 0.10 / 0.12 m, seeds 0–2; the
     # full product 5.60 / 0.11 / 1.50 m (docs/indoor.md "AMCL on the corrected logs")
     "likelihood_exponent": 0.25,
+}
+#: AMCL on these logs: the settings above with nav2's beam laser model
+_REFERENCE_AMCL = {
+    **_REFERENCE_AMCL_FIELD,
+    # nav2's beam model instead of the likelihood field: it knows a beam can end short of a wall (people) but
+    # not pass through one, which holds FHW's crowd (0.14 / 0.15 / 0.11 m, seeds 0–2; the field 1.9 / 17.5 /
+    # 20.9 m) and infinite-corridor (0.35 / 0.33 / 0.31 m; the field lost seed 2, 75 m). Its likelihood is the
+    # sharper in pose, so the exponent is 0.1 (0.25: Intel seed 0 lost, 11.1 m; 0.15: 9.8 m; 0.05: 1.15 m).
+    # Over the 11 logs × seeds 0–2: 24 runs below 0.3 m (the field 23) and 29 below 0.5 m (the field 24)
+    "laser_model_type": "beam",
+    "likelihood_exponent": 0.1,
 }
 _REFERENCE_EKF = {
     # the odometry's own noise (the car defaults are 10× too confident in heading: the gate then rejects the
@@ -150,7 +162,7 @@ _REFERENCE_MCL = {
 }
 #: Configuration defaults of the logs with SLAM-reference poses (the corrected CARMEN logs, csail.log, killian).
 REFERENCE_RUN_DEFAULTS: dict = {
-    "amcl": _REFERENCE_AMCL, "iamcl": {"base": _REFERENCE_AMCL}, "ekf": _REFERENCE_EKF, "mcl": _REFERENCE_MCL,
+    "amcl": _REFERENCE_AMCL, "iamcl": {"base": _REFERENCE_AMCL_FIELD}, "ekf": _REFERENCE_EKF, "mcl": _REFERENCE_MCL,
 }
 
 
