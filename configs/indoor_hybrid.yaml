@@ -1,7 +1,8 @@
 # The interval method indoors (no paper compares it there): walls of the occupancy grid as facades, 2D scan
 # points as boxes. Map bounds of two 5 cm cells and 2°; the iHT tuned for 360-beam scans (walls of 12+ returns).
-# On simulate-indoor ubot-lab (seed 0, frames 0-300): 266 frames ok, 97.7 % of frames contain the truth,
-# average set radii 0.23 / 0.37 m, orientation 4.2°; RMSE bounded 0.20 m, unbounded 5.9 m.
+# On simulate-indoor ubot-lab (seed 0, frames 0-300; docs/interval.md "Indoors"): 300 frames ok, 98.3 % of
+# frames contain the truth, average set radii 0.25 / 0.36 m, orientation 3.5°; RMSE bounded 0.18 m.
+# map.occupancy_walls: lines fits straight walls to dashed grids (laser logs).
 map:
   pos_bound_m: 0.10
   angle_bound_deg: 2.0

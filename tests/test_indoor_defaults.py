@@ -100,11 +100,13 @@ def test_wean_logs_declare_their_amcl_defaults(real_data, tmp_path):
     conf.write_text("amcl:\n  max_particles: 5000\n")
     cfg = prepare(d / "robotdata1.log.gz", load_config(conf), methods=["amcl"]).config
     assert cfg.amcl.max_particles == 5000 and cfg.amcl.motion.alpha1 == 0.05
-    # the logs with reference poses declare the AMCL likelihood exponent (docs/indoor.md), the user's wins
+    # the logs with reference poses declare the AMCL laser model and exponent (docs/indoor.md), the user's wins
     intel = real_data / "radish_carmen_corrected_logs" / "intel-corrected.log.gz"
     assert detect(intel).extra["config_defaults"] == REFERENCE_RUN_DEFAULTS
     cfg = prepare(intel, RunConfig(), methods=["amcl"]).config
-    assert cfg.amcl.likelihood_exponent == 0.25 and cfg.iamcl.base.likelihood_exponent == 0.25
+    # AMCL: nav2's beam model, exponent 0.1; IAMCL's base: the likelihood field, 0.25
+    assert cfg.amcl.laser_model_type == "beam" and cfg.amcl.likelihood_exponent == 0.1
+    assert cfg.iamcl.base.laser_model_type == "likelihood_field" and cfg.iamcl.base.likelihood_exponent == 0.25
     assert cfg.amcl.motion.alpha1 == 0.2 and cfg.dataset.odometry_noise == (0.05, 0.01, 0.05, 0.01)
     conf.write_text("amcl:\n  likelihood_exponent: 1.0\n")
     assert prepare(intel, load_config(conf), methods=["amcl"]).config.amcl.likelihood_exponent == 1.0

@@ -266,3 +266,36 @@ def test_wean_orientation_against_the_laser_data(real_data):
             c = next(i for i, e in enumerate(est) if e.extra["converged"])
             score[name] = float(np.mean([e.extra["beam_ll"] for e in est[c:]]))
         assert score["as-read"] > score["mirrored"] + 0.2, (log, score)
+
+
+def test_wall_lines_are_the_straight_walls_of_a_dashed_grid():
+    """A grid built from a few sparse scans (3° beams up to 7 m away: dashed walls) gives, with
+    ``map.occupancy_walls: lines``, the room's walls as long facades on their inner faces (within a cell),
+    facing the room — the traced contours give twice as many pieces."""
+    from shapely.geometry import box
+
+    from hybridloc_cli.config import MapConfig
+    from hybridloc_cli.simulation.indoor_world import cast_rays, wall_segments
+
+    free = box(0, 0, 8, 5)
+    a1, a2 = wall_segments(free)
+    ang = np.deg2rad(np.arange(-180, 180, 3.0))
+    poses = np.column_stack([np.linspace(1.5, 6.5, 8), 2.5 + 0.6 * np.sin(np.arange(8)), 0.4 * np.arange(8)])
+    ranges = np.array(
+        [cast_rays(p[:2], np.c_[np.cos(p[2] + ang), np.sin(p[2] + ang)], a1, a2)[0] for p in poses]
+    )
+    g = build_from_scans(poses, ranges, ang, resolution_m=0.05)
+    lines = occupancy_to_building_map(g, MapConfig(occupancy_walls="lines")).facades
+    contours = occupancy_to_building_map(g, MapConfig()).facades
+    assert len(lines) <= 6 and len(contours) >= 2 * len(lines)
+    for p, q in zip(a1, a2, strict=True):  # each of the 4 walls: covered by facades on its line, facing inwards
+        u = (q - p) / np.linalg.norm(q - p)
+        n_in = np.array([-u[1], u[0]]) if free.contains(Point(*(0.5 * (p + q) + 0.1 * np.array([-u[1], u[0]])))) \
+            else np.array([u[1], -u[0]])
+        on = [k for k in range(len(lines)) if abs(float(lines.normal[k] @ n_in)) > np.cos(np.deg2rad(1.0))
+              and abs(float((0.5 * (lines.a1[k] + lines.a2[k]) - p) @ n_in)) < 0.06]
+        assert on, (p, q)
+        assert all(lines.normal[k] @ n_in > 0 for k in on)  # the outward normal points into the room
+        # the walls' ends near the corners may be cut by the crossing wall's cells: most of each wall is covered
+        covered = sum(float(lines.length[k]) for k in on)
+        assert covered > 0.8 * np.linalg.norm(q - p), (p, q, covered)

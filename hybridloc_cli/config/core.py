@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field
 
 
@@ -51,6 +53,11 @@ class MapConfig(_Section):
     min_facade_length_m: float = Field(1.0, ge=0, description="shorter wall segments are dropped")
     shared_wall_tolerance_m: float = Field(
         0.05, ge=0, description="walls of touching buildings closer than this are removed"
+    )
+    occupancy_walls: Literal["contours", "lines"] = Field(
+        "contours",
+        description="occupancy grids: walls as the traced contours of the wall cells, or as straight lines fitted "
+        "to them (long walls from dashed grids; docs/indoor.md)",
     )
     default_height_m: float = Field(10.0, gt=0, description="OSM buildings without height or levels")
     level_height_m: float = 3.0

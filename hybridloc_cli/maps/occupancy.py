@@ -771,6 +771,115 @@ def walls_to_building_map(
     )
 
 
+def wall_lines_to_building_map(
+    grid: OccupancyGrid,
+    min_length_m: float = 0.5,
+    max_gap_m: float = 0.3,
+    tolerance_cells: float = 1.5,
+    min_cells: int = 6,
+    min_free_share: float = 0.15,
+) -> BuildingMap:
+    """Straight walls fitted to the wall cells, each face that looks into free space a facade.
+
+    A grid built from a laser log has dashed walls (1° beams a few metres away leave gaps between 5 cm cells);
+    traced as contours (:func:`walls_to_building_map`) a wall becomes many short pieces at slightly different
+    angles, both faces of every dash. Here OpenCV's probabilistic Hough transform (``HoughLinesP``, 0.25°,
+    gaps up to ``max_gap_m`` bridged) proposes segments, longest first; each takes the unassigned wall cells
+    within ``tolerance_cells`` of its line, is refitted to them by total least squares (three rounds), and is
+    split where the cells along it leave a gap wider than ``max_gap_m``; pieces of ``min_cells`` cells and
+    ``min_length_m`` become walls and their cells are assigned. Each wall gives one facade per face whose
+    strip 1.5–6.5 cells beyond the outermost cells holds free cells (at least 2, and ``min_free_share`` of the
+    other face's count: a wall between two rooms has two facades, the outer wall of a building one), on the
+    cells' outer edge (outward normal towards the free side). One building per wall (its cells' rectangle).
+    A loop over proposed segments (hundreds), each vectorised over the cells."""
+    import cv2
+    from shapely.geometry import Polygon
+
+    res = grid.resolution_m
+    rows, cols = np.nonzero(grid.walls)
+    pts = grid.cell_to_world(rows, cols)
+    mask = cv2.morphologyEx(grid.walls.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    segs = cv2.HoughLinesP(mask * 255, 1, np.pi / 720, max(4, int(round(0.2 / res))),
+                           minLineLength=max(2, int(round(min_length_m / res))),
+                           maxLineGap=max(1, int(round(max_gap_m / res))))
+    walls: list[tuple] = []
+    if segs is not None and len(pts):
+        segs = segs.reshape(-1, 4).astype(float)  # (col, row) endpoints
+        a = grid.cell_to_world(segs[:, 1], segs[:, 0])
+        b = grid.cell_to_world(segs[:, 3], segs[:, 2])
+        free = np.ones(len(pts), dtype=bool)
+        tol = tolerance_cells * res
+        for k in np.argsort(-np.linalg.norm(b - a, axis=1)):
+            p0, u = a[k], b[k] - a[k]
+            length = float(np.linalg.norm(u))
+            if length <= 0.0:
+                continue
+            u = u / length
+            for _ in range(3):  # take the cells near the line, refit the line to them
+                q = pts - p0
+                e, s_ = q @ np.array([-u[1], u[0]]), q @ u
+                sel = free & (np.abs(e) <= tol) & (s_ >= -max_gap_m) & (s_ <= length + max_gap_m)
+                if sel.sum() < min_cells:
+                    break
+                c = pts[sel].mean(axis=0)
+                vt = np.linalg.svd(pts[sel] - c, full_matrices=False)[2][0]
+                u = vt if vt @ u >= 0 else -vt
+                along = (pts[sel] - c) @ u
+                p0, length = c + along.min() * u, float(along.max() - along.min())
+            n = np.array([-u[1], u[0]])
+            q = pts - p0
+            e, s_ = q @ n, q @ u
+            sel = np.flatnonzero(free & (np.abs(e) <= tol) & (s_ >= -max_gap_m) & (s_ <= length + max_gap_m))
+            if len(sel) < min_cells:
+                continue
+            sel = sel[np.argsort(s_[sel])]
+            for part in np.split(sel, np.flatnonzero(np.diff(s_[sel]) > max_gap_m) + 1):
+                if len(part) < min_cells:
+                    continue
+                s0, s1 = s_[part].min() - 0.5 * res, s_[part].max() + 0.5 * res
+                if s1 - s0 < min_length_m:
+                    continue
+                free[part] = False
+                # each face on the outer edge of the wall's cells — of nine in ten of them: a crossing wall's
+                # corner cells inside the tolerance band must not push it out
+                lo, hi = np.quantile(e[part], [0.1, 0.9])
+                walls.append((p0, u, n, s0, s1, lo - 0.5 * res, hi + 0.5 * res))
+    buildings: list[Building] = []
+    a1s, a2s, bidx = [], [], []
+    offsets = np.arange(1.5, 7.0, 1.0) * res
+    for p0, u, n, s0, s1, e_lo, e_hi in walls:
+        corners = [p0 + s0 * u + e_lo * n, p0 + s1 * u + e_lo * n, p0 + s1 * u + e_hi * n, p0 + s0 * u + e_hi * n]
+        b = len(buildings)
+        buildings.append(Building(id=f"wall{b}", footprint=Polygon(corners)))
+        along = np.arange(s0 + 0.5 * res, s1, res)
+        counts = []
+        for side, edge in ((1.0, e_hi), (-1.0, e_lo)):
+            probe = p0 + along[None, :, None] * u + (edge + side * offsets)[:, None, None] * n
+            r, c = grid.world_to_cell(probe.reshape(-1, 2))
+            inside = grid.inside(r, c)
+            counts.append(int(np.count_nonzero(grid.free[r[inside], c[inside]])))
+        for (side, edge), seen in zip(((1.0, e_hi), (-1.0, e_lo)), counts, strict=True):
+            # a face looks into free space: free cells in the strip beyond it, not few against the other face's
+            if seen < 2 or seen < min_free_share * max(counts):
+                continue
+            m1, m2 = p0 + s0 * u + edge * n, p0 + s1 * u + edge * n
+            out = side * n  # the facade's outward normal is (a2 − a1) turned by −90°
+            if (m2 - m1) @ np.array([-out[1], out[0]]) < 0:
+                m1, m2 = m2, m1
+            a1s.append(m1)
+            a2s.append(m2)
+            bidx.append(b)
+    return BuildingMap(
+        crs=LOCAL_CRS,
+        source=grid.source,
+        format="occupancy-walls",
+        buildings=tuple(buildings),
+        facades=Facades(np.array(a1s).reshape(-1, 2), np.array(a2s).reshape(-1, 2), np.array(bidx, dtype=np.int64)),
+        source_crs=LOCAL_CRS,
+        warnings=grid.warnings,
+    )
+
+
 #: shortest wall segment kept for occupancy maps (m); MapConfig.min_facade_length_m is meant for buildings
 INDOOR_MIN_SEGMENT_M = 0.25
 
@@ -781,10 +890,14 @@ def load_occupancy(path: str | Path) -> OccupancyGrid:
 
 
 def occupancy_to_building_map(grid: OccupancyGrid, map_cfg=None) -> BuildingMap:
-    """Wall segments of ``grid`` (:func:`walls_to_building_map`, segments ≥ ``INDOOR_MIN_SEGMENT_M``) with the
+    """Wall segments of ``grid`` (:func:`walls_to_building_map`, segments ≥ ``INDOOR_MIN_SEGMENT_M``; with
+    ``map_cfg.occupancy_walls = "lines"`` :func:`wall_lines_to_building_map`) with the
     map bounds of ``map_cfg`` (a :class:`~hybridloc_cli.config.MapConfig`: ``pos_bound_m``,
     ``angle_bound_deg``) set on the facades."""
-    bmap = walls_to_building_map(grid, min_segment_length_m=INDOOR_MIN_SEGMENT_M)
+    if map_cfg is not None and getattr(map_cfg, "occupancy_walls", "contours") == "lines":
+        bmap = wall_lines_to_building_map(grid)
+    else:
+        bmap = walls_to_building_map(grid, min_segment_length_m=INDOOR_MIN_SEGMENT_M)
     if map_cfg is None:
         return bmap
     from dataclasses import replace
@@ -807,4 +920,5 @@ __all__ = [
     "build_from_scans",
     "rasterize_segments",
     "walls_to_building_map",
+    "wall_lines_to_building_map",
 ]
