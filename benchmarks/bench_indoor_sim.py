@@ -11,6 +11,7 @@ iamcl) and ``hybridloc eval``. Output: ``OUT/indoor_sim.json`` (every run's per-
 Usage::
 
     .venv/bin/python benchmarks/bench_indoor_sim.py --seeds 0,1,2 --jobs 2 --docs docs/indoor.md
+    .venv/bin/python benchmarks/bench_indoor_sim.py --sources 1 --jobs 2   # which source loses the LiDAR EKF
 """
 
 from __future__ import annotations
@@ -77,6 +78,35 @@ def run_one(variant: str, seed: int, out: str, resume: bool, ablations: bool) ->
     return row
 
 
+#: one real-robot error source off at a time (``--sources SEED``): the IndoorSimConfig fields it resets
+SOURCES = {
+    "no time offsets": {"lidar_time_offset_s": 0.0, "camera_time_offset_s": 0.0},
+    "no mount error": {"lidar_mount_error": (0.0, 0.0, 0.0)},
+    "no window": {"glass_return_deg": 90.0},
+    "no people": {"people": 0},
+}
+
+
+def run_source(label: str, seed: int, out: str) -> tuple[str, float, float]:
+    """The LiDAR-only EKF (``configs/indoor_lidar.yaml``) on the realistic run of ``seed`` with one error source
+    off; returns (label, MAE x, MAE y)."""
+    from dataclasses import replace
+
+    from hybridloc_cli.config import load_config
+    from hybridloc_cli.evaluation.metrics import evaluate
+    from hybridloc_cli.evaluation.runner import run
+    from hybridloc_cli.simulation.indoor import IndoorSimConfig, simulate_indoor
+
+    base = Path(out) / f"sources_s{seed}" / label.replace(" ", "_")
+    shutil.rmtree(base, ignore_errors=True)
+    simulate_indoor(base / "scenario", replace(IndoorSimConfig(seed=seed), **SOURCES[label]))
+    run(base / "scenario", load_config(ROOT / "configs" / "indoor_lidar.yaml", {"seed": seed}), base / "run",
+        methods=["ekf"])
+    mm = evaluate(base / "run").methods["ekf"]
+    shutil.rmtree(base / "scenario" / "camera", ignore_errors=True)
+    return label, mm.mae_x_m, mm.mae_y_m
+
+
 def table(rows: list[dict], variant: str) -> list[str]:
     """Markdown rows: per location, each method's MAE x / y (mm, mean ± std over seeds)."""
     mine = [r for r in rows if r["variant"] == variant]
@@ -110,7 +140,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=str(ROOT / "results" / "indoor_sim"))
     ap.add_argument("--docs", default=None, help="write the tables into this file between the markers")
     ap.add_argument("--resume", action="store_true", help="keep finished (variant, seed) runs")
+    ap.add_argument("--sources", type=int, default=None, metavar="SEED",
+                    help="instead: the LiDAR-only EKF on seed SEED with each error source off in turn (a table)")
     a = ap.parse_args(argv)
+    if a.sources is not None:
+        with ProcessPoolExecutor(max_workers=max(1, a.jobs)) as ex:
+            res = list(ex.map(run_source, list(SOURCES), [a.sources] * len(SOURCES), [a.out] * len(SOURCES)))
+        print(f"LiDAR-only EKF (configs/indoor_lidar.yaml), seed {a.sources}, one error source off:")
+        print("| run | MAE x / y (mm) |\n| --- | --- |")
+        for label, x, y in res:
+            print(f"| {label} | {1e3 * x:.1f} / {1e3 * y:.1f} |")
+        return 0
     seeds = [int(s) for s in a.seeds.split(",") if s.strip()]
     variants = [v.strip() for v in a.variants.split(",") if v.strip()]
     bad = [v for v in variants if v not in ("realistic", "clean")]
