@@ -894,7 +894,7 @@ def occupancy_to_building_map(grid: OccupancyGrid, map_cfg=None) -> BuildingMap:
     ``map_cfg.occupancy_walls = "lines"`` :func:`wall_lines_to_building_map`) with the
     map bounds of ``map_cfg`` (a :class:`~hybridloc_cli.config.MapConfig`: ``pos_bound_m``,
     ``angle_bound_deg``) set on the facades."""
-    if map_cfg is not None and getattr(map_cfg, "occupancy_walls", "contours") == "lines":
+    if map_cfg is not None and map_cfg.occupancy_walls == "lines":
         bmap = wall_lines_to_building_map(grid)
     else:
         bmap = walls_to_building_map(grid, min_segment_length_m=INDOOR_MIN_SEGMENT_M)

@@ -50,6 +50,7 @@ import yaml
 
 from ..errors import ConfigError
 from ..features.qr import CameraExtrinsics, CameraIntrinsics
+from ..geometry.se2 import compose
 from ..maps.landmarks import write_landmarks
 from ..maps.occupancy import rasterize_segments, write_ros_map
 from ..sensors import get_profile
@@ -123,7 +124,6 @@ class IndoorSimConfig:
     glass_return_deg: float = 20.0
     robot: RobotParams = field(default_factory=RobotParams)
     imu: ImuParams = field(default_factory=ImuParams)
-
 
     def clean(self) -> IndoorSimConfig:
         """This configuration without the real-robot error sources: no time offsets, an exact laser mount, no
@@ -424,9 +424,7 @@ def mounted(poses: np.ndarray, mount: tuple[float, float, float]) -> np.ndarray:
     """(N, 3) LiDAR poses of base poses ``poses`` (N, 3) with the laser at ``mount`` = (dx m, dy m, dyaw deg)
     in the base frame."""
     dx, dy, dyaw = mount
-    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
-    return np.column_stack([poses[:, 0] + c * dx - s * dy, poses[:, 1] + s * dx + c * dy,
-                            poses[:, 2] + np.deg2rad(dyaw)])
+    return compose(poses, np.array([dx, dy, np.deg2rad(dyaw)]))
 
 
 def slam_map(world: IndoorWorld, cfg: IndoorSimConfig, profile, rng: np.random.Generator, source: str = ""):
