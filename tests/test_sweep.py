@@ -362,3 +362,37 @@ seeds: [0, 1]
     assert twins["stand-in"] == twins["twin.a"] == twins["twin.b"] != twins["here"]
     assert twins["twin.b"].name.startswith("stand-in-seed0-")
     assert len(dirs) == 2 * 2  # (the procedural drive, the city) × 2 seeds
+
+
+def _faults_of_large_temporaries(tune: bool) -> int:
+    """Minor page faults of 40 passes through a 2 MiB NumPy temporary, in this (worker) process."""
+    import resource
+
+    import numpy as np
+
+    from hybridloc_cli.evaluation.sweep import _limit_threads
+
+    if tune:
+        _limit_threads()
+    a = np.ones(1 << 18)
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(40):
+        b = a * 2.0
+        del b
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
+def test_a_sweep_worker_keeps_large_blocks_instead_of_faulting_them_in_again():
+    """The Dask nanny starts workers with MALLOC_TRIM_THRESHOLD_ set, which switches off glibc's dynamic mmap
+    threshold: each large temporary is mapped and page-faulted in anew (a third of a sweep's CPU was system
+    time). A run's worker set-up must undo that."""
+    from hybridloc_cli.evaluation.sweep import connect
+
+    with connect("local", 1) as client:
+        env = client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_"))
+        assert list(env.values()) != [None], "the nanny no longer sets MALLOC_TRIM_THRESHOLD_: re-check the test"
+        untuned = client.submit(_faults_of_large_temporaries, False, pure=False).result()
+        tuned = client.submit(_faults_of_large_temporaries, True, pure=False).result()
+    assert untuned > 40 * 256, untuned  # ≥ half of each temporary's 512 pages faulted in, every pass
+    assert tuned < 1000, tuned  # at most the first pass's pages

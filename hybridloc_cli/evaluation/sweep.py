@@ -77,11 +77,40 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(text.split())
 
 
+#: glibc ``mallopt`` parameters and the values a worker gets: the Dask nanny starts every worker with
+#: ``MALLOC_TRIM_THRESHOLD_=65536``, and setting any such variable switches off glibc's *dynamic* mmap
+#: threshold — so every NumPy temporary above 128 KiB (a Hough accumulator, a particle array) was mapped and
+#: unmapped again, page-faulted in zeroed pages on each use: a third of a sweep's CPU time was system time
+#: (a Kaiserslautern run: 115 000 minor faults per second, 35 % system time). Large blocks are kept on the
+#: heap instead (up to glibc's 32 MiB maximum for the mmap threshold) and freed memory is kept for reuse.
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+MALLOC_SETTINGS = {_M_MMAP_THRESHOLD: 32 * 1024 * 1024, _M_TRIM_THRESHOLD: 512 * 1024 * 1024}
+
+
+def _tune_malloc() -> bool:
+    """Apply :data:`MALLOC_SETTINGS` to this process (glibc only; elsewhere nothing is done). True if applied."""
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("c")
+    if name is None:
+        return False
+    try:
+        libc = ctypes.CDLL(name)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):  # not glibc (musl, macOS)
+        return False
+    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    return all(mallopt(param, value) == 1 for param, value in MALLOC_SETTINGS.items())
+
+
 def _limit_threads() -> None:
-    """One task, one core: numba's threads of this thread set to 1 (the Dask nanny sets OMP/BLAS to 1)."""
+    """One task, one core: numba's threads of this thread set to 1 (the Dask nanny sets OMP/BLAS to 1); and
+    the worker's allocator keeps large blocks (:func:`_tune_malloc`)."""
     import numba
 
     numba.set_num_threads(1)
+    _tune_malloc()
 
 
 @contextlib.contextmanager

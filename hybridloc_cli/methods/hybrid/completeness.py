@@ -52,22 +52,25 @@ def strong_lines(boxes: Boxes2D, min_support: int, min_span_m: float, max_gap_m:
     n = np.stack([np.cos(ang_cells), np.sin(ang_cells)], axis=1)
     alive = np.ones(len(pts), dtype=bool)
     out_a, out_m, out_s, out_n = [], [], [], []
+    if len(pts) < min_support:
+        return StrongLines(np.array(out_a), np.array(out_m).reshape(-1, 2), np.array(out_s), np.array(out_n))
+    # The cells are [j·w, (j+1)·w) on each direction's offset axis, whichever points are left: the votes are
+    # counted once and a used-up peak's points take theirs back (the same histogram as a recount).
+    d = pts @ n.T  # (N, 180)
+    lo = np.floor(d.min() / width_m)
+    k = np.floor(d / width_m) - lo
+    nb = int(k.max()) + 1
+    flat = (k + nb * np.arange(len(ang_cells))[None, :]).astype(np.int64)
+    hist = np.bincount(flat.ravel(), minlength=nb * len(ang_cells))
     for _ in range(max_lines):
-        p = pts[alive]
-        if len(p) < min_support:
+        if int(alive.sum()) < min_support:
             break
-        d = p @ n.T  # (N, 180)
-        lo = np.floor(d.min() / width_m)
-        k = np.floor(d / width_m) - lo
-        nb = int(k.max()) + 1
-        flat = (k + nb * np.arange(len(ang_cells))[None, :]).astype(np.int64).ravel()
-        hist = np.bincount(flat, minlength=nb * len(ang_cells))
         best = int(np.argmax(hist))
         if hist[best] < 0.5 * min_support:
             break
         ai, di = divmod(best, nb)
-        near = np.abs(d[:, ai] - (lo + di + 0.5) * width_m) <= width_m
-        idx = np.flatnonzero(alive)[near]
+        near = alive & (np.abs(d[:, ai] - (lo + di + 0.5) * width_m) <= width_m)
+        idx = np.flatnonzero(near)
         q = pts[idx]
         c = q.mean(axis=0)
         _, _, vt = np.linalg.svd(q - c, full_matrices=False)
@@ -83,6 +86,7 @@ def strong_lines(boxes: Boxes2D, min_support: int, min_span_m: float, max_gap_m:
         ends = np.r_[breaks, len(ts) - 1]
         runs = ends - starts + 1
         alive[idx] = False  # the whole peak is used up, whether a run qualifies or not
+        hist -= np.bincount(flat[idx].ravel(), minlength=len(hist))
         j = int(np.argmax(ts[ends] - ts[starts]))
         span = float(ts[ends[j]] - ts[starts[j]])
         if runs[j] >= min_support and span >= min_span_m:
