@@ -256,10 +256,12 @@ def _ctx(bmap, cfg):
                          map=bmap)
 
 
+@pytest.mark.parametrize("lm_cost", ["paper", "map-error"])
 @pytest.mark.parametrize("seed", [5, 17, 23])
-def test_bounded_estimate_stays_in_its_set_and_unbounded_solves_the_same_problem(seed):
+def test_bounded_estimate_stays_in_its_set_and_unbounded_solves_the_same_problem(seed, lm_cost):
     scene = make_scene(np.random.default_rng(seed), PROFILE)
     cfg = _cfg()
+    cfg.hybrid.lm_cost = lm_cost
     ctx = _ctx(scene.published, cfg)
     hyb = METHODS["hybrid"](ctx, np.random.default_rng(0)).process(scene.frame)
     unb = METHODS["unbounded"](ctx, np.random.default_rng(0)).process(scene.frame)
@@ -267,14 +269,34 @@ def test_bounded_estimate_stays_in_its_set_and_unbounded_solves_the_same_problem
     assert hyb.polygon.distance(Point(hyb.x, hyb.y)) <= 1e-9
     width = hyb.theta_hi - hyb.theta_lo
     assert np.mod(hyb.yaw - hyb.theta_lo, 2 * np.pi) <= width + 1e-12
-    # both minimise the same Eq. 11 cost: the unbounded minimum is never worse than the bounded one
-    assert unb.extra["lm_cost"] <= hyb.extra["lm_cost"] * (1 + 1e-6) + 1e-9
+    # with the paper's cost both minimise Eq. 11: the unbounded minimum is never worse than the bounded one
+    if lm_cost == "paper":
+        assert unb.extra["lm_cost"] <= hyb.extra["lm_cost"] * (1 + 1e-6) + 1e-9
     # the estimate and the truth share the set, so the error is at most the set's diameter
     err = np.hypot(hyb.x - scene.truth.x, hyb.y - scene.truth.y)
     xs, ys = np.asarray(hyb.polygon.exterior.coords).T
     diameter = np.max(np.hypot(xs[:, None] - xs[None, :], ys[:, None] - ys[None, :]))
     assert err <= diameter + 1e-3
     assert unb.polygon is None and np.isnan(unb.theta_lo)
+
+
+def test_the_map_error_problem_groups_each_matchs_points_on_its_facade():
+    """``problem(map_error=True)``: one group per match, each point's lever is its place along its facade (within
+    the facade's half length, plus the map bound, at the true pose), the set's centre as the prior mean; and at
+    the truth its cost is below Eq. 11's, which charges every point the facade's whole map error."""
+    scene = make_scene(np.random.default_rng(5), PROFILE)
+    pipe = HybridPipeline(scene.published, PROFILE, _cfg().hybrid)
+    fs = pipe.feasible_set(scene.frame)
+    assert fs.status == "ok" and len(fs.matches) >= 2
+    truth = np.array([scene.truth.x, scene.truth.y]) - fs.origin
+    p = np.array([truth[0], truth[1], scene.truth.yaw])
+    pb, paper = pipe.problem(fs, p, map_error=True), pipe.problem(fs, p)
+    assert int(pb.group.max()) + 1 == len(fs.matches) and np.array_equal(pb.points, paper.points)
+    fac = scene.published.facades
+    half = 0.5 * fac.length[[m.facades[0] for m in fs.matches]].max()
+    assert np.all(np.abs(pb.lever) <= half + 2 * fac.pos_bound_m + 0.5)
+    assert np.allclose(pb.prior_mean, p)
+    assert float(np.sum(pb.residuals(p) ** 2)) < float(np.sum(paper.residuals(p) ** 2))
 
 
 def test_no_facades_returns_the_prior():

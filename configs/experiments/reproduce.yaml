@@ -5,7 +5,9 @@
 # Dataset names are `<scenario>` or `<scenario>.<run>`: the runs of one scenario share its simulated drive (the
 # four indoor runs are one simulation each seed, evaluated with four configurations). A dataset whose map is
 # missing from the data root is replaced by its `fallback:` (the procedural city), and the summary says so.
-# The indoor runs come first: they are the longest, so that the last wave of runs is short.
+# The longest runs come first, so that the last wave of runs is short: Kaiserslautern (HDL-64 scans, ≈ 130–155 s of
+# CPU each), then the indoor full system (≈ 65 s), the Karlsruhe drives (≈ 50–75 s), the indoor ablations (7–35 s);
+# Dask starts ready tasks in the file's order (the simulations first). The summary's order is the papers'.
 name: reproduce
 methods: [all]
 seeds: [0, 1, 2]
@@ -26,6 +28,21 @@ x-karlsruhe: &karlsruhe
 x-procedural-vista: &procedural-vista {<<: *drive, procedural: true, sensor: cepton-vista}
 
 datasets:
+  # Table III: an HDL-64 over Kaiserslautern city-centre OSM, map error kitti-osm (± 2.5 m, ± 6°)
+  - name: kaiserslautern_kitti_osm
+    simulate:
+      <<: *drive
+      map: "${HYBRIDLOC_DATA}/osm_kaiserslautern/kaiserslautern_cc.osm.gz"
+      sensor: hdl64
+      map_error: kitti-osm
+      map_error.pos_bound_m: 2.5
+      map_error.angle_bound_deg: 6.0
+    config: ../paper_kitti_osm.yaml
+    fallback:
+      name: procedural_kitti_osm
+      simulate: {<<: *drive, procedural: true, sensor: hdl64, map_error: kitti-osm, map_error.pos_bound_m: 2.5,
+                 map_error.angle_bound_deg: 6.0}
+      config: ../paper_kitti_osm.yaml
   # fusion paper Fig. 10, Table 2 (full system) and Fig. 13 (the EKF's sensor ablations)
   - name: indoor_ubot_lab
     simulate_indoor: *indoor
@@ -59,18 +76,3 @@ datasets:
       name: procedural_osm
       simulate: {<<: *procedural-vista, map_error: osm, map_error.pos_bound_m: 1.8, map_error.angle_bound_deg: 4.5}
       config: ../paper_osm.yaml
-  # Table III: an HDL-64 over Kaiserslautern city-centre OSM, map error kitti-osm (± 2.5 m, ± 6°)
-  - name: kaiserslautern_kitti_osm
-    simulate:
-      <<: *drive
-      map: "${HYBRIDLOC_DATA}/osm_kaiserslautern/kaiserslautern_cc.osm.gz"
-      sensor: hdl64
-      map_error: kitti-osm
-      map_error.pos_bound_m: 2.5
-      map_error.angle_bound_deg: 6.0
-    config: ../paper_kitti_osm.yaml
-    fallback:
-      name: procedural_kitti_osm
-      simulate: {<<: *drive, procedural: true, sensor: hdl64, map_error: kitti-osm, map_error.pos_bound_m: 2.5,
-                 map_error.angle_bound_deg: 6.0}
-      config: ../paper_kitti_osm.yaml

@@ -137,6 +137,17 @@ class HybridConfig(_Section):
     behind_margin_m: float = Field(2.5, gt=0, description="how far behind a line a box counts as seen through it (m)")
     hough: HoughConfig = Field(default_factory=HoughConfig)
     lm_max_iterations: int = Field(50, ge=1)
+    lm_cost: Literal["paper", "map-error"] = Field(
+        "map-error",
+        description="the bounded LM's cost: 'paper' Eq. 11 (every point independent); 'map-error' each matched "
+        "facade's offset and direction as unknowns within the map bounds, marginalised, and the set as a "
+        "moment-matched prior (docs/interval.md 'The estimate'). `unbounded` keeps Eq. 11 (the paper's comparison)",
+    )
+    lm_map_sigma: float = Field(
+        0.333, gt=0, le=1,
+        description="lm_cost 'map-error': σ of a facade's offset and direction error as a fraction of the map "
+        "bounds (1/3: the bound read as 3σ; 0.577 = 1/√3 would be uniform within the bound)",
+    )
     lm_initial_damping: float = Field(1e-3, gt=0)
     lm_damping_increase: float = Field(10.0, gt=1)
     lm_max_damping: float = Field(1e12, gt=0)

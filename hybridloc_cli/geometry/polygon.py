@@ -176,6 +176,22 @@ def polygon_centroid(v: np.ndarray) -> np.ndarray:
     return np.array([cx, cy])
 
 
+def polygon_covariance(v: np.ndarray) -> np.ndarray:
+    """(2, 2) covariance of the uniform distribution over the simple polygon ``v`` (its second area moments
+    about the centroid over the area); a degenerate polygon gives its vertices' covariance."""
+    x, y = v[:, 0], v[:, 1]
+    x1, y1 = np.roll(x, -1), np.roll(y, -1)
+    cross = x * y1 - x1 * y
+    a = cross.sum() / 2.0
+    if abs(a) < 1e-12:
+        return np.cov(v.T, bias=True) if len(v) > 1 else np.zeros((2, 2))
+    c = polygon_centroid(v)
+    sxx = (cross * (x * x + x * x1 + x1 * x1)).sum() / (12 * a) - c[0] ** 2
+    syy = (cross * (y * y + y * y1 + y1 * y1)).sum() / (12 * a) - c[1] ** 2
+    sxy = (cross * (x * y1 + 2 * x * y + 2 * x1 * y1 + x1 * y)).sum() / (24 * a) - c[0] * c[1]
+    return np.array([[sxx, sxy], [sxy, syy]])
+
+
 def convex_hull(points: np.ndarray) -> np.ndarray:
     """Counter-clockwise vertices (V, 2) of the convex hull of ``points`` (N, 2); for collinear or coincident
     points (no 2D hull) the bounding box widened by the plane slack, which still contains them."""

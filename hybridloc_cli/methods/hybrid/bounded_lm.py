@@ -5,7 +5,19 @@ the local frame)::
 
     f(p) = (cos α_m, sin α_m)·(R(θ)·m_l + t) − d_m,     p = (t_x, t_y, θ)           (Eq. 10)
 
-``F(p) = f(p)ᵀ f(p)``, all points weighted equally (Eq. 11).
+``F(p) = f(p)ᵀ f(p)``, all points weighted equally (Eq. 11) — ``hybrid.lm_cost: paper``.
+
+``hybrid.lm_cost: map-error`` (beyond the paper, the default): the published facade is not the true wall — its
+offset and direction are off by up to the map bounds, by the same amount for every point on it. Eq. 11 treats
+each of a facade's hundreds of points as independent evidence, so two nearly parallel facades whose published
+directions differ by the map's angle error "intersect" tens of metres along the street, and the optimum slides
+there (to the set's boundary: 4–7 m from the truth on a Karlsruhe LoD2 drive while the set's centroid was
+0.1–0.3 m off). With the map error as per-facade unknowns — an offset δd and a rotation δα about the facade's
+middle, zero-mean with σ = bound/√3 (uniform within the bound) — the residual of point j on facade i is
+``f_j − δd_i − δα_i s_j`` (``s_j`` its position along the facade) plus the prior terms ``σ_p δd_i / σ_d`` and
+``σ_p δα_i / σ_α``; minimised over the unknowns in closed form (a 2 × 2 solve per facade), the residual vector
+is a fixed linear map of f, so LM runs on it unchanged. A direction the facades fix only through their
+published angles is then (nearly) flat, and the isotropic damping does not move along it.
 
 * :func:`bounded_lm` — Levenberg–Marquardt whose every iterate stays in the feasible set Φ × [θ]: a step
   that would leave it is recomputed with a higher damping factor (the paper's modification), until it fits or
@@ -39,19 +51,60 @@ class Problem:
     points: np.ndarray
     normals: np.ndarray
     offsets: np.ndarray
+    #: the map-error cost (module docstring): (M,) facade of each point (0 … G−1), (M,) its position along
+    #: the facade from the facade's middle (m), and (σ_p, σ_d, σ_α) — point, offset (m) and direction (rad)
+    group: np.ndarray | None = None
+    lever: np.ndarray | None = None
+    sigmas: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    #: a Gaussian pseudo-measurement of the pose, residual ``prior_sqrt_info @ (p − prior_mean)`` (appended)
+    prior_mean: np.ndarray | None = None
+    prior_sqrt_info: np.ndarray | None = None
 
-    def residuals(self, p: np.ndarray) -> np.ndarray:
+    def _raw(self, p: np.ndarray) -> np.ndarray:
         c, s = np.cos(p[2]), np.sin(p[2])
         x = c * self.points[:, 0] - s * self.points[:, 1] + p[0]
         y = s * self.points[:, 0] + c * self.points[:, 1] + p[1]
         return self.normals[:, 0] * x + self.normals[:, 1] * y - self.offsets
 
-    def jacobian(self, p: np.ndarray) -> np.ndarray:
+    def _raw_jacobian(self, p: np.ndarray) -> np.ndarray:
         c, s = np.cos(p[2]), np.sin(p[2])
         dx = -s * self.points[:, 0] - c * self.points[:, 1]
         dy = c * self.points[:, 0] - s * self.points[:, 1]
         nx, ny = self.normals[:, 0], self.normals[:, 1]
         return np.stack([nx, ny, nx * dx + ny * dy], axis=1)
+
+    def _marginal(self, f: np.ndarray) -> np.ndarray:
+        """[f − δd − δα·s ; σ_p δd / σ_d ; σ_p δα / σ_α] with (δd, δα) per facade minimising its squared norm;
+        ``f`` (M,) or (M, k) — linear in f, so a Jacobian maps the same way."""
+        g, s = self.group, self.lever
+        sp, sd, sa = self.sigmas
+        n = int(g.max()) + 1
+        cols = f.reshape(len(g), -1)
+        w0 = np.bincount(g, minlength=n).astype(float) + (sp / sd) ** 2
+        w1 = np.bincount(g, weights=s, minlength=n)
+        w2 = np.bincount(g, weights=s * s, minlength=n) + (sp / sa) ** 2
+        det = w0 * w2 - w1 * w1
+        out = []
+        for k in range(cols.shape[1]):
+            r0 = np.bincount(g, weights=cols[:, k], minlength=n)
+            r1 = np.bincount(g, weights=s * cols[:, k], minlength=n)
+            dd = (w2 * r0 - w1 * r1) / det
+            da = (w0 * r1 - w1 * r0) / det
+            out.append(np.concatenate([cols[:, k] - dd[g] - da[g] * s, (sp / sd) * dd, (sp / sa) * da]))
+        res = np.stack(out, axis=1)
+        return res[:, 0] if f.ndim == 1 else res
+
+    def residuals(self, p: np.ndarray) -> np.ndarray:
+        f = self._raw(p)
+        f = f if self.group is None else self._marginal(f)
+        if self.prior_mean is None:
+            return f
+        return np.concatenate([f, self.prior_sqrt_info @ (np.asarray(p, float) - self.prior_mean)])
+
+    def jacobian(self, p: np.ndarray) -> np.ndarray:
+        J = self._raw_jacobian(p)
+        J = J if self.group is None else self._marginal(J)
+        return J if self.prior_mean is None else np.concatenate([J, self.prior_sqrt_info], axis=0)
 
 
 @dataclass(frozen=True)

@@ -35,6 +35,7 @@ from ...geometry.polygon import (
     convex_hull,
     halfplanes_of_polygon,
     polygon_centroid,
+    polygon_covariance,
 )
 from ...sensors import LidarProfile
 from ...types import BuildingMap, Estimate, Frame, Prior
@@ -379,11 +380,15 @@ class HybridPipeline:
         theta = arc_hull(arcs) if len(arcs) > 1 else arcs[0]
         return theta, verts, dropped
 
-    def problem(self, fs: FeasibleSet, p0: np.ndarray) -> Problem:
+    def problem(self, fs: FeasibleSet, p0: np.ndarray, map_error: bool = False) -> Problem:
         """Stack Eq. 10 over the supporting points of every match (at most ``max_points_per_facade`` each).
-        A match with several candidate facades uses the one that fits its points best at ``p0``."""
+        A match with several candidate facades uses the one that fits its points best at ``p0``.
+        ``map_error``: the cost with each facade's map error as unknowns (``hybrid.lm_cost: map-error``,
+        :mod:`.bounded_lm`), σ = ``hybrid.lm_map_sigma`` × the map bounds and the points' σ = their boxes'
+        mean range radius / √3, and the set (polygon × [θ]) as a moment-matched Gaussian prior centred on
+        ``p0``."""
         fac = self.map.facades
-        pts, nrm, off = [], [], []
+        pts, nrm, off, grp, lev, rad = [], [], [], [], [], []
         cap = self.cfg.max_points_per_facade
         c, s = np.cos(p0[2]), np.sin(p0[2])
         # after a relaxation that found exactly one inconsistent match, that match is left out
@@ -407,7 +412,27 @@ class HybridPipeline:
             pts.append(q)
             nrm.append(np.broadcast_to(n, (len(sup), 2)))
             off.append(np.full(len(sup), float(n @ (fac.a1[best] - fs.origin))))
-        return Problem(np.concatenate(pts), np.concatenate(nrm), np.concatenate(off))
+            if map_error:
+                mid = 0.5 * (fac.a1[best] + fac.a2[best]) - fs.origin
+                grp.append(np.full(len(sup), len(grp), dtype=np.int64))
+                lev.append((world - mid) @ np.array([-n[1], n[0]]))
+                rad.append(fs.boxes.rho.rad[sup])
+        pb = Problem(np.concatenate(pts), np.concatenate(nrm), np.concatenate(off))
+        if not map_error:
+            return pb
+        k = self.cfg.lm_map_sigma
+        sigmas = (max(float(np.mean(np.concatenate(rad))), 1e-3) / np.sqrt(3.0),
+                  max(fac.pos_bound_m, 1e-3) * k, max(fac.angle_bound_rad, 1e-5) * k)
+        # the set itself as the prior: the uniform distribution over polygon × [θ], moment-matched (a direction
+        # the facades leave flat then stays at the set's centre instead of drifting along the valley)
+        th = fs.theta.to_interval_near(float(p0[2]))
+        cov = np.zeros((3, 3))
+        cov[:2, :2] = polygon_covariance(fs.polygon)
+        cov[2, 2] = float(th.hi - th.lo) ** 2 / 12.0
+        cov += np.diag([1e-6, 1e-6, 1e-10])
+        sqrt_info = sigmas[0] * np.linalg.cholesky(np.linalg.inv(cov)).T
+        return Problem(pb.points, pb.normals, pb.offsets, np.concatenate(grp), np.concatenate(lev), sigmas,
+                       np.asarray(p0, float).copy(), sqrt_info)
 
 
 def _without_pairs(matches: list[Match], gone: np.ndarray) -> list[Match] | None:
@@ -757,7 +782,8 @@ class HybridLocalizer(_IntervalMethod):
         c = polygon_centroid(fs.polygon)
         p0 = np.array([c[0], c[1], float(theta_iv.mid)])
         res = bounded_lm(
-            self.pipeline.problem(fs, p0), p0, HalfPlanes(region.normals, region.offsets),
+            self.pipeline.problem(fs, p0, self.ctx.config.hybrid.lm_cost == "map-error"), p0,
+            HalfPlanes(region.normals, region.offsets),
             float(theta_iv.lo), float(theta_iv.hi),
             max_iterations=self.ctx.config.hybrid.lm_max_iterations, **_lm_options(self.ctx.config.hybrid),
         )
@@ -773,7 +799,8 @@ class HybridLocalizer(_IntervalMethod):
 
 
 class UnboundedLocalizer(_IntervalMethod):
-    """The same association and least squares, solved by plain LM without the bounds (paper's comparison)."""
+    """The same association, the paper's least squares (Eq. 11, whatever ``hybrid.lm_cost``), solved by plain LM
+    without the bounds: the paper's comparison (Tables I–III)."""
 
     name = "unbounded"
 
