@@ -321,6 +321,17 @@ grid: {map.angle_bound_deg: [1.0, 3.0]}
     again = plan_runs(load_experiment(tmp_path / "copy" / "e.yaml"))
     same = {r.run_id for r in runs} & {r.run_id for r in again}
     assert same == {r.run_id for r in runs if r.grid["map.angle_bound_deg"] == 1.0}
+    # the ids cover the resolved configuration: a default written out is the same run, another value is not
+    # (so a changed default — a new release — recomputes the runs it touches instead of reusing them)
+    from hybridloc_cli.config import RunConfig
+
+    default = RunConfig().hybrid.lm_map_sigma
+    for value, same_ids in ((default, True), (0.5, False)):
+        (tmp_path / "base.yaml").write_text(
+            "map: {pos_bound_m: 0.5, angle_bound_deg: 2.0}\nmcl: {particles: 10}\n"
+            f"hybrid: {{lm_map_sigma: {value}}}\n")
+        ids = {r.run_id for r in plan_runs(load_experiment(tmp_path / "e.yaml"))}
+        assert (ids == {r.run_id for r in runs}) is same_ids
 
 
 def test_fallbacks_per_dataset_methods_anchor_blocks_and_shared_simulations(tmp_path):

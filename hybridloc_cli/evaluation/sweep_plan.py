@@ -9,6 +9,7 @@ grid point, with deterministic ids. The engine that executes them is :mod:`.swee
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import hashlib
 import itertools
@@ -478,6 +479,12 @@ def _config_for(
     return data
 
 
+def _resolved(cfg: dict[str, Any], where: str) -> dict[str, Any]:
+    from ..config import build_config
+
+    return build_config(copy.deepcopy(cfg), where).model_dump(mode="json")
+
+
 def run_id(dataset: str, seed: int, grid_index: int | None, identity: Any) -> str:
     """``<dataset>-seed<S>[-g<K>]-<digest>``: readable, and the digest of everything that makes the run
     (dataset spec, seed, grid point, methods, configuration) so that a changed experiment never reuses a run."""
@@ -496,7 +503,8 @@ def plan_runs(experiment: Experiment) -> list[RunSpec]:
                 where = f"{experiment.path}: datasets[{k}] ({entry.name}), seed {seed}, grid point {point}"
                 cfg = _config_for(experiment, entry, spec, seed, point, where=where)
                 methods = tuple(entry.methods) if entry.methods is not None else experiment.methods
-                identity = [spec.digest, seed, point, list(methods), cfg]
+                # the resolved configuration (every default written out): a changed default is a changed run
+                identity = [spec.digest, seed, point, list(methods), _resolved(cfg, where)]
                 rid = run_id(entry.name, seed, g if experiment.grid else None, identity)
                 runs.append(RunSpec(rid, spec, seed, point, methods, cfg, experiment.plots))
     return runs
