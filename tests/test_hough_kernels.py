@@ -123,9 +123,12 @@ def test_line_thickness_helpers_match_numpy():
 @settings(max_examples=25, deadline=None)
 @given(st.integers(0, 2**31 - 1), st.sampled_from([1, 2]))
 def test_compiled_recentring_equals_its_numpy_reference(seed, threads):
-    """``hough.recentred_boxes`` (compiled, serial or over threads) gives exactly what its numpy reference
+    """``hough.recentred_boxes`` (compiled, serial or over threads) gives what its numpy reference
     ``recentred_boxes_numpy`` gives — the enclosure argument and its property test are written for that one —
-    on boxes at 1–80 m, of any width, about reference points anywhere (some inside their box)."""
+    on boxes at 1–80 m, of any width, about reference points anywhere (some inside their box): to a few ulps,
+    since numpy's cos / sin / arctan2 are CPU-dispatched SIMD code and the kernel's are LLVM's libm calls (they
+    differ by an ulp on some CPUs: 197 of 6000 values by ≤ 8.9e-16 on an AMD EPYC), while both widen every
+    bound by ≥ 1e-12 relative — a thousand times more."""
     from hybridloc_cli.geometry.interval import Interval
     from hybridloc_cli.methods.hybrid.hough import recentred_boxes, recentred_boxes_numpy
 
@@ -139,4 +142,4 @@ def test_compiled_recentring_equals_its_numpy_reference(seed, threads):
     got = recentred_boxes(rho, phi, ref, threads)
     want = recentred_boxes_numpy(rho, phi, ref)
     for g, w in zip(got, want, strict=True):
-        np.testing.assert_array_equal(g, w)
+        np.testing.assert_allclose(g, w, rtol=1e-14, atol=1e-14)
