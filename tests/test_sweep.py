@@ -375,6 +375,27 @@ seeds: [0, 1]
     assert len(dirs) == 2 * 2  # (the procedural drive, the city) × 2 seeds
 
 
+def test_a_simulation_with_its_own_seed_is_shared_by_every_run_seed(tmp_path):
+    """A ``simulate:`` block with a fixed seed is one drive whatever the run seed (MCL's draws): it is simulated
+    once, not once per run seed (docs/baselines.md's 10-seed MCL table would simulate its drive 10 times)."""
+    from hybridloc_cli.evaluation.sweep import dataset_dirs
+    from hybridloc_cli.evaluation.sweep_plan import load_experiment, plan_runs
+
+    (tmp_path / "e.yaml").write_text("""\
+name: fixed
+datasets:
+  - {name: one, simulate: {procedural: true, frames: 2, seed: 1}}
+  - {name: per_seed, simulate: {procedural: true, frames: 2, seed: "{seed}"}}
+methods: [prior]
+seeds: [0, 1, 2]
+""")
+    runs = plan_runs(load_experiment(tmp_path / "e.yaml"))
+    dirs = dataset_dirs(runs, tmp_path / "out")
+    one = {dirs[(r.dataset.kind, r.dataset.digest, r.seed)] for r in runs if r.dataset.name == "one"}
+    per_seed = {dirs[(r.dataset.kind, r.dataset.digest, r.seed)] for r in runs if r.dataset.name == "per_seed"}
+    assert len(one) == 1 and len(per_seed) == 3
+
+
 def _faults_of_large_temporaries(tune: bool) -> int:
     """Minor page faults of 40 passes through a 2 MiB NumPy temporary, in this (worker) process."""
     import resource

@@ -309,15 +309,18 @@ def _check_shared(client: Any, out_dir: Path) -> None:
 
 
 def dataset_dirs(runs: list[RunSpec], out_dir: Path) -> dict[tuple[str, str, int], Path]:
-    """The directory of every simulated dataset × seed, keyed by (kind, digest, seed): datasets of the same
-    simulation (the same parameters under other names, e.g. one drive run with several configurations) share
-    one directory, named after the first of them in plan order."""
+    """The directory of every simulated dataset × seed, keyed by (kind, digest, seed): the same simulation (the
+    same resolved parameters — the digest — under other names, e.g. one drive run with several configurations,
+    or under other run seeds when the simulation's own seed is fixed) shares one directory, named after the
+    first of them in plan order."""
     dirs: dict[tuple[str, str, int], Path] = {}
+    shared: dict[tuple[str, str], Path] = {}
     for r in runs:
         if r.dataset.simulated:
-            key = (r.dataset.kind, r.dataset.digest, r.seed)
-            if key not in dirs:
-                dirs[key] = out_dir / "datasets" / f"{r.dataset.name}-seed{r.seed}-{r.dataset.digest}"
+            sim = (r.dataset.kind, r.dataset.digest)
+            if sim not in shared:
+                shared[sim] = out_dir / "datasets" / f"{r.dataset.name}-seed{r.seed}-{r.dataset.digest}"
+            dirs[(*sim, r.seed)] = shared[sim]
     return dirs
 
 
