@@ -289,6 +289,24 @@ def test_indoor_logs_experiment_validates(real_data):
     assert len({r.run_id for r in runs}) == len(runs)
 
 
+def test_the_documented_experiment_files_plan_what_their_docs_say(real_data, monkeypatch):
+    """configs/experiments/lm_cost.yaml (docs/interval.md "The estimate") simulates exactly the three outdoor
+    drives of reproduce.yaml (the same digests) × the two costs × two σ; baselines_accuracy.yaml
+    (docs/baselines.md) one drive per map error, simulated once for its 10 run seeds."""
+    from hybridloc_cli.evaluation.reproduce_plan import plan
+    from hybridloc_cli.evaluation.sweep import dataset_dirs
+    from hybridloc_cli.evaluation.sweep_plan import load_experiment, plan_runs
+
+    monkeypatch.setenv("HYBRIDLOC_DATA", str(real_data))
+    lm = plan_runs(load_experiment(REPO / "configs" / "experiments" / "lm_cost.yaml"))
+    assert len(lm) == 3 * 3 * 4 and {r.grid["hybrid.lm_cost"] for r in lm} == {"paper", "map-error"}
+    repro = plan_runs(plan(real_data).experiment)
+    outdoor = {(r.dataset.kind, r.dataset.digest) for r in repro if r.dataset.kind == "simulate"}
+    assert {(r.dataset.kind, r.dataset.digest) for r in lm} == outdoor and len(outdoor) == 9
+    ba = plan_runs(load_experiment(REPO / "configs" / "experiments" / "baselines_accuracy.yaml"))
+    assert len(ba) == 2 * 10 and len(set(dataset_dirs(ba, Path("out")).values())) == 2
+
+
 def test_plan_ids_seeds_and_precedence(tmp_path):
     """Run ids are deterministic and change exactly with what makes a run; "{seed}" reaches the simulator (also
     written unquoted); a run's configuration is base config ← dataset options ← grid point ← seed."""
