@@ -14,6 +14,11 @@ lines replaced:
 * **(b) extracted lines, correct matches only** — the pipeline's own lines of the correct matches;
 * **(c) the full pipeline** — every match, as ``hybrid`` computes it.
 
+For each variant the script also takes the bounded estimate inside that variant's set, with the paper's cost
+(Eq. 11) and with the map-error cost (``hybrid.lm_cost: map-error``), and the set's centroid, and reports their
+translation RMSE over the frames: (a0)'s is the floor of a single-frame estimate under the map's errors (every
+seen facade, rightly associated, its own returns).
+
 Usage::
 
     .venv/bin/python benchmarks/interval_ablation.py SCENARIO_DIR [SCENARIO_DIR ...] --config configs/paper_lod2.yaml
@@ -43,9 +48,11 @@ from hybridloc_cli.evaluation.metrics import rectangle_radii  # noqa: E402
 from hybridloc_cli.evaluation.runner import config_for_run, prepare  # noqa: E402
 from hybridloc_cli.geometry.angles import Arc  # noqa: E402
 from hybridloc_cli.geometry.interval import Interval  # noqa: E402
+from hybridloc_cli.geometry.polygon import halfplanes_of_polygon, polygon_centroid  # noqa: E402
 from hybridloc_cli.maps.loader import load_map  # noqa: E402
+from hybridloc_cli.methods.hybrid.bounded_lm import bounded_lm  # noqa: E402
 from hybridloc_cli.methods.hybrid.hough import LocalLine  # noqa: E402
-from hybridloc_cli.methods.hybrid.localizer import HybridPipeline  # noqa: E402
+from hybridloc_cli.methods.hybrid.localizer import HybridPipeline, _lm_options  # noqa: E402
 from hybridloc_cli.methods.hybrid.position import Match  # noqa: E402
 
 
@@ -126,6 +133,27 @@ def _radii(poly: np.ndarray, theta) -> tuple[float, float]:
         return float("nan"), float("nan")
     small, _ = rectangle_radii(np.array([Polygon(poly)], dtype=object))
     return float(small[0]), float(np.rad2deg(theta.width) / 2)
+
+
+def _estimate_errors(pipe: HybridPipeline, fs, matches, poly: np.ndarray, th, here: np.ndarray) -> dict:
+    """Translation errors (m) of the set's centroid and of the bounded estimate inside (poly, th) from these
+    matches, with Eq. 11 and with the map-error cost (``here``: the truth in the local frame)."""
+    nan = float("nan")
+    if th is None or len(poly) < 3:
+        return {"err_centroid": nan, "err_paper": nan, "err_map": nan}
+    c = polygon_centroid(poly)
+    out = {"err_centroid": float(np.hypot(*(c - here)))}
+    if not matches:
+        return {**out, "err_paper": out["err_centroid"], "err_map": out["err_centroid"]}
+    sub = replace(fs, matches=list(matches), polygon=poly, theta=th, excluded=[])
+    iv = th.to_interval_near(fs.prior.yaw)
+    p0 = np.array([c[0], c[1], float(iv.mid)])
+    h = pipe.cfg
+    for key, me in (("err_paper", False), ("err_map", True)):
+        res = bounded_lm(pipe.problem(sub, p0, me), p0, halfplanes_of_polygon(poly), float(iv.lo), float(iv.hi),
+                         max_iterations=h.lm_max_iterations, **_lm_options(h))
+        out[key] = float(np.hypot(*(res.p[:2] - here)))
+    return out
 
 
 def ablate(scenario: Path, config: Path | None, frames: int | None, passes: int = 1,
@@ -211,7 +239,9 @@ def ablate(scenario: Path, config: Path | None, frames: int | None, passes: int 
             here = loc if key != "c_full" else np.array([tr.x, tr.y]) - full.origin
             inside = (th is not None and len(poly) > 0 and th.contains(tr.yaw)
                       and Polygon(poly).distance(Point(*here)) <= 1e-3)
-            row[key] = {"small": small, "orient": orient, "inside": bool(inside)}
+            base = full if key == "c_full" else fs
+            row[key] = {"small": small, "orient": orient, "inside": bool(inside),
+                        **_estimate_errors(pipe, base, ms, poly, th, here)}
         rows.append(row)
     return {"scenario": str(scenario), "rows": rows}
 
@@ -228,6 +258,9 @@ def summary(results: list[dict]) -> dict:
         out[key] = {"avg_small_side_radius_m": float(np.nanmean(small)),
                     "avg_orientation_radius_deg": float(np.nanmean(orient)),
                     "containment_pct": 100.0 * float(np.mean([r[key]["inside"] for r in rows]))}
+        for e in ("err_centroid", "err_paper", "err_map"):
+            v = np.array([r[key].get(e, np.nan) for r in rows], dtype=float)
+            out[key][f"rmse_{e[4:]}_m"] = float(np.sqrt(np.nanmean(v ** 2))) if np.isfinite(v).any() else None
     return out
 
 
@@ -253,8 +286,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{summ['frames']} frames with a set; association precision {summ['precision_pct']:.1f} %; "
           f"(c) median {summ['median_time_full_ms']:.0f} ms per frame (interval part, passes {a.passes})")
     print(f"seen facades per frame {summ['seen_per_frame']:.2f}, matches per frame {summ['matches_per_frame']:.2f}")
-    print("| variant | avg small-side radius (m) | avg orientation radius (°) | containment |")
-    print("| --- | ---: | ---: | ---: |")
+    print("| variant | avg small-side radius (m) | avg orientation radius (°) | containment | RMSE centroid / "
+          "Eq. 11 / map-error (m) |")
+    print("| --- | ---: | ---: | ---: | ---: |")
     names = {"a0_seen": "(a0) exact lines, every seen facade (recall 1)",
              "a_oracle": "(a) exact lines, correct matches (floor)",
              "b1_single": "(b1) our lines, correct matches, the right facade only",
@@ -262,8 +296,10 @@ def main(argv: list[str] | None = None) -> int:
              "c_full": "(c) full pipeline"}
     for key, label in names.items():
         s = summ[key]
+        rm = " / ".join("–" if s[f"rmse_{e}_m"] is None else f"{s[f'rmse_{e}_m']:.2f}"
+                        for e in ("centroid", "paper", "map"))
         print(f"| {label} | {s['avg_small_side_radius_m']:.2f} | {s['avg_orientation_radius_deg']:.2f} | "
-              f"{s['containment_pct']:.1f} % |")
+              f"{s['containment_pct']:.1f} % | {rm} |")
     if a.out:
         a.out.parent.mkdir(parents=True, exist_ok=True)
         a.out.write_text(json.dumps({"summary": summ, "results": results}, indent=1))
