@@ -84,14 +84,13 @@ class Problem:
         w1 = np.bincount(g, weights=s, minlength=n)
         w2 = np.bincount(g, weights=s * s, minlength=n) + (sp / sa) ** 2
         det = w0 * w2 - w1 * w1
-        out = []
-        for k in range(cols.shape[1]):
-            r0 = np.bincount(g, weights=cols[:, k], minlength=n)
-            r1 = np.bincount(g, weights=s * cols[:, k], minlength=n)
-            dd = (w2 * r0 - w1 * r1) / det
-            da = (w0 * r1 - w1 * r0) / det
-            out.append(np.concatenate([cols[:, k] - dd[g] - da[g] * s, (sp / sd) * dd, (sp / sa) * da]))
-        res = np.stack(out, axis=1)
+        k = cols.shape[1]
+        gk = (g[None, :] + n * np.arange(k)[:, None]).ravel()  # facade × column, column-major
+        r0 = np.bincount(gk, weights=cols.T.ravel(), minlength=n * k).reshape(k, n).T
+        r1 = np.bincount(gk, weights=(cols * s[:, None]).T.ravel(), minlength=n * k).reshape(k, n).T
+        dd = (w2[:, None] * r0 - w1[:, None] * r1) / det[:, None]  # (G, k)
+        da = (w0[:, None] * r1 - w1[:, None] * r0) / det[:, None]
+        res = np.concatenate([cols - dd[g] - da[g] * s[:, None], (sp / sd) * dd, (sp / sa) * da], axis=0)
         return res[:, 0] if f.ndim == 1 else res
 
     def residuals(self, p: np.ndarray) -> np.ndarray:

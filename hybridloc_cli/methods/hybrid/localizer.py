@@ -416,12 +416,12 @@ class HybridPipeline:
                 mid = 0.5 * (fac.a1[best] + fac.a2[best]) - fs.origin
                 grp.append(np.full(len(sup), len(grp), dtype=np.int64))
                 lev.append((world - mid) @ np.array([-n[1], n[0]]))
-                rad.append(fs.boxes.rho.rad[sup])
+                rad.append(fs.boxes.rho.hi[sup] - fs.boxes.rho.lo[sup])
         pb = Problem(np.concatenate(pts), np.concatenate(nrm), np.concatenate(off))
         if not map_error:
             return pb
         k = self.cfg.lm_map_sigma
-        sigmas = (max(float(np.mean(np.concatenate(rad))), 1e-3) / np.sqrt(3.0),
+        sigmas = (max(0.5 * float(np.mean(np.concatenate(rad))), 1e-3) / np.sqrt(3.0),
                   max(fac.pos_bound_m, 1e-3) * k, max(fac.angle_bound_rad, 1e-5) * k)
         # the set itself as the prior: the uniform distribution over polygon × [θ], moment-matched (a direction
         # the facades leave flat then stays at the set's centre instead of drifting along the valley)
