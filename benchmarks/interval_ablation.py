@@ -48,11 +48,10 @@ from hybridloc_cli.evaluation.metrics import rectangle_radii  # noqa: E402
 from hybridloc_cli.evaluation.runner import config_for_run, prepare  # noqa: E402
 from hybridloc_cli.geometry.angles import Arc  # noqa: E402
 from hybridloc_cli.geometry.interval import Interval  # noqa: E402
-from hybridloc_cli.geometry.polygon import halfplanes_of_polygon, polygon_centroid  # noqa: E402
+from hybridloc_cli.geometry.polygon import polygon_centroid  # noqa: E402
 from hybridloc_cli.maps.loader import load_map  # noqa: E402
-from hybridloc_cli.methods.hybrid.bounded_lm import bounded_lm  # noqa: E402
 from hybridloc_cli.methods.hybrid.hough import LocalLine  # noqa: E402
-from hybridloc_cli.methods.hybrid.localizer import HybridPipeline, _lm_options  # noqa: E402
+from hybridloc_cli.methods.hybrid.localizer import HybridPipeline  # noqa: E402
 from hybridloc_cli.methods.hybrid.position import Match  # noqa: E402
 
 
@@ -146,13 +145,8 @@ def _estimate_errors(pipe: HybridPipeline, fs, matches, poly: np.ndarray, th, he
     if not matches:
         return {**out, "err_paper": out["err_centroid"], "err_map": out["err_centroid"]}
     sub = replace(fs, matches=list(matches), polygon=poly, theta=th, excluded=[])
-    iv = th.to_interval_near(fs.prior.yaw)
-    p0 = np.array([c[0], c[1], float(iv.mid)])
-    h = pipe.cfg
     for key, me in (("err_paper", False), ("err_map", True)):
-        res = bounded_lm(pipe.problem(sub, p0, me), p0, halfplanes_of_polygon(poly), float(iv.lo), float(iv.hi),
-                         max_iterations=h.lm_max_iterations, **_lm_options(h))
-        out[key] = float(np.hypot(*(res.p[:2] - here)))
+        out[key] = float(np.hypot(*(pipe.bounded_estimate(sub, me).p[:2] - here)))
     return out
 
 

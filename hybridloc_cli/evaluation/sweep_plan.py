@@ -433,11 +433,10 @@ def dataset_spec(experiment: Experiment, index: int, seed: int) -> DatasetSpec:
 
 def _config_for(
     experiment: Experiment, entry: DatasetEntry, spec: DatasetSpec, seed: int, point: Mapping[str, Any], *, where: str
-) -> dict[str, Any]:
+) -> tuple[dict[str, Any], dict[str, Any]]:
     """The run's configuration mapping: base config ← the dataset's options ← the grid point ← the seed;
-    validated against the configuration models (the error names ``where``)."""
-    import copy
-
+    validated against the configuration models (the error names ``where``), and its resolved form (every
+    default written out: what the run id digests)."""
     from ..config import _deep_merge, build_config, read_yaml, set_dotted
 
     data = copy.deepcopy(dict(experiment.base_config))
@@ -475,14 +474,8 @@ def _config_for(
         set_dotted(data, k, v)
     data["seed"] = int(seed)
     data.pop("methods", None)
-    build_config(data, where)
-    return data
-
-
-def _resolved(cfg: dict[str, Any], where: str) -> dict[str, Any]:
-    from ..config import build_config
-
-    return build_config(copy.deepcopy(cfg), where).model_dump(mode="json")
+    resolved = build_config(copy.deepcopy(data), where).model_dump(mode="json")
+    return data, resolved
 
 
 def run_id(dataset: str, seed: int, grid_index: int | None, identity: Any) -> str:
@@ -501,10 +494,10 @@ def plan_runs(experiment: Experiment) -> list[RunSpec]:
             spec = dataset_spec(experiment, k, seed)
             for g, point in enumerate(points):
                 where = f"{experiment.path}: datasets[{k}] ({entry.name}), seed {seed}, grid point {point}"
-                cfg = _config_for(experiment, entry, spec, seed, point, where=where)
+                cfg, resolved = _config_for(experiment, entry, spec, seed, point, where=where)
                 methods = tuple(entry.methods) if entry.methods is not None else experiment.methods
                 # the resolved configuration (every default written out): a changed default is a changed run
-                identity = [spec.digest, seed, point, list(methods), _resolved(cfg, where)]
+                identity = [spec.digest, seed, point, list(methods), resolved]
                 rid = run_id(entry.name, seed, g if experiment.grid else None, identity)
                 runs.append(RunSpec(rid, spec, seed, point, methods, cfg, experiment.plots))
     return runs

@@ -185,10 +185,11 @@ def polygon_covariance(v: np.ndarray) -> np.ndarray:
     a = cross.sum() / 2.0
     if abs(a) < 1e-12:
         return np.cov(v.T, bias=True) if len(v) > 1 else np.zeros((2, 2))
-    c = polygon_centroid(v)
-    sxx = (cross * (x * x + x * x1 + x1 * x1)).sum() / (12 * a) - c[0] ** 2
-    syy = (cross * (y * y + y * y1 + y1 * y1)).sum() / (12 * a) - c[1] ** 2
-    sxy = (cross * (x * y1 + 2 * x * y + 2 * x1 * y1 + x1 * y)).sum() / (24 * a) - c[0] * c[1]
+    cx = ((x + x1) * cross).sum() / (6 * a)
+    cy = ((y + y1) * cross).sum() / (6 * a)
+    sxx = (cross * (x * x + x * x1 + x1 * x1)).sum() / (12 * a) - cx ** 2
+    syy = (cross * (y * y + y * y1 + y1 * y1)).sum() / (12 * a) - cy ** 2
+    sxy = (cross * (x * y1 + 2 * x * y + 2 * x1 * y1 + x1 * y)).sum() / (24 * a) - cx * cy
     return np.array([[sxx, sxy], [sxy, syy]])
 
 

@@ -36,6 +36,7 @@ published angles is then (nearly) flat, and the isotropic damping does not move 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -73,17 +74,25 @@ class Problem:
         nx, ny = self.normals[:, 0], self.normals[:, 1]
         return np.stack([nx, ny, nx * dx + ny * dy], axis=1)
 
+    @cached_property
+    def _facade_normal_equations(self) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per facade the 2 × 2 normal equations of (δd, δα) — they depend on the levers only: (G, w0, w1,
+        w2, det)."""
+        g, s = self.group, self.lever
+        sp, sd, sa = self.sigmas
+        n = int(g.max()) + 1
+        w0 = np.bincount(g, minlength=n).astype(float) + (sp / sd) ** 2
+        w1 = np.bincount(g, weights=s, minlength=n)
+        w2 = np.bincount(g, weights=s * s, minlength=n) + (sp / sa) ** 2
+        return n, w0, w1, w2, w0 * w2 - w1 * w1
+
     def _marginal(self, f: np.ndarray) -> np.ndarray:
         """[f − δd − δα·s ; σ_p δd / σ_d ; σ_p δα / σ_α] with (δd, δα) per facade minimising its squared norm;
         ``f`` (M,) or (M, k) — linear in f, so a Jacobian maps the same way."""
         g, s = self.group, self.lever
         sp, sd, sa = self.sigmas
-        n = int(g.max()) + 1
+        n, w0, w1, w2, det = self._facade_normal_equations
         cols = f.reshape(len(g), -1)
-        w0 = np.bincount(g, minlength=n).astype(float) + (sp / sd) ** 2
-        w1 = np.bincount(g, weights=s, minlength=n)
-        w2 = np.bincount(g, weights=s * s, minlength=n) + (sp / sa) ** 2
-        det = w0 * w2 - w1 * w1
         k = cols.shape[1]
         gk = (g[None, :] + n * np.arange(k)[:, None]).ravel()  # facade × column, column-major
         r0 = np.bincount(gk, weights=cols.T.ravel(), minlength=n * k).reshape(k, n).T

@@ -30,7 +30,6 @@ from ...features.boxes import Boxes2D, lidar_boxes
 from ...geometry.angles import ANGLE_SLACK, Arc, arc_hull, wrap_pi
 from ...geometry.interval import Interval
 from ...geometry.polygon import (
-    HalfPlanes,
     clip_halfplanes,
     convex_hull,
     halfplanes_of_polygon,
@@ -41,7 +40,7 @@ from ...sensors import LidarProfile
 from ...types import BuildingMap, Estimate, Frame, Prior
 from ..base import REUSED_KEY, Localizer, MethodContext
 from ..prior import prior_estimate
-from .bounded_lm import Problem, bounded_lm, unbounded_lm
+from .bounded_lm import LMResult, Problem, bounded_lm, unbounded_lm
 from .facades import facade_params
 from .hough import HoughParams, LocalLine, interval_hough_many
 from .orientation import contract_orientation
@@ -435,6 +434,17 @@ class HybridPipeline:
                        np.asarray(p0, float).copy(), sqrt_info)
 
 
+    def bounded_estimate(self, fs: FeasibleSet, map_error: bool) -> LMResult:
+        """``hybrid``'s estimate in an ``ok`` set: the bounded LM inside polygon × [θ] (the branch near the
+        prior's yaw), started at the polygon's centroid and the arc's middle."""
+        th = fs.theta.to_interval_near(fs.prior.yaw)
+        c = polygon_centroid(fs.polygon)
+        p0 = np.array([c[0], c[1], float(th.mid)])
+        h = self.cfg
+        return bounded_lm(self.problem(fs, p0, map_error), p0, halfplanes_of_polygon(fs.polygon), float(th.lo),
+                          float(th.hi), max_iterations=h.lm_max_iterations, **_lm_options(h))
+
+
 def _without_pairs(matches: list[Match], gone: np.ndarray) -> list[Match] | None:
     """The matches without the (match, facade) pairs flagged in ``gone`` (``position._pairs`` order); None
     when a match would keep no facade."""
@@ -777,16 +787,7 @@ class HybridLocalizer(_IntervalMethod):
             return Estimate(frame.index, frame.timestamp_s, "empty_set", stages=stages, extra=self._extra(fs),
                             message="measurements inconsistent with the map under the stated bounds")
         t0 = time.perf_counter()
-        theta_iv = fs.theta.to_interval_near(fs.prior.yaw)
-        region = halfplanes_of_polygon(fs.polygon)
-        c = polygon_centroid(fs.polygon)
-        p0 = np.array([c[0], c[1], float(theta_iv.mid)])
-        res = bounded_lm(
-            self.pipeline.problem(fs, p0, self.ctx.config.hybrid.lm_cost == "map-error"), p0,
-            HalfPlanes(region.normals, region.offsets),
-            float(theta_iv.lo), float(theta_iv.hi),
-            max_iterations=self.ctx.config.hybrid.lm_max_iterations, **_lm_options(self.ctx.config.hybrid),
-        )
+        res = self.pipeline.bounded_estimate(fs, self.ctx.config.hybrid.lm_cost == "map-error")
         stages["optimize"] = time.perf_counter() - t0
         lo = fs.theta.normalized()
         return Estimate(
