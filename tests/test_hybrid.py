@@ -12,10 +12,13 @@ from shapely import affinity
 from shapely.geometry import Point, Polygon
 
 from hybridloc_cli.config import RunConfig
+from hybridloc_cli.geometry.angles import Arc, arc_hull
+from hybridloc_cli.geometry.interval import Interval
 from hybridloc_cli.geometry.polygon import HalfPlanes, corner_deletion
 from hybridloc_cli.methods import METHODS
 from hybridloc_cli.methods.base import MethodContext
 from hybridloc_cli.methods.hybrid.localizer import HybridPipeline
+from hybridloc_cli.methods.hybrid.orientation import binding_matches
 from hybridloc_cli.methods.hybrid.position import _stripes_rigorous, support_extents
 from hybridloc_cli.sensors import get_profile
 from hybridloc_cli.types import Frame, Pose2, Prior, Scan
@@ -184,6 +187,67 @@ def test_one_contradicting_facade_empties_the_strict_set_and_the_relaxation_keep
         assert (strict.theta is None) is theta_empty  # which stage found the contradiction
         assert relaxed.status == "ok" and relaxed.relaxed == 1 and len(relaxed.matches) == 3
         assert _contains(relaxed, truth)
+
+
+# four buildings, one wall facing the sensor on each side
+_FOUR_SIDES = _THREE_SIDES + [Polygon([(-15, -20), (15, -20), (15, -12), (-15, -12)])]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_suspect_match_that_cuts_the_arc_is_left_out_and_the_set_keeps_the_truth(seed):
+    """One of four walls published turned by 3.2° about the sensor (beyond its ±2° bound: like a line tilted by
+    clutter, its arc alone ends 1.2° short of the true yaw while the other three agree on it): the set cuts
+    the truth out of [θ]. With ``hybrid.suspect_arc_ratio`` the match that narrows [θ] to a fraction of the
+    other three's intersection is a suspect, and the set (the hull with and without it) holds the truth; the
+    consistent map gives the same set either way (no suspect)."""
+    rng = np.random.default_rng(seed)
+    _, frame, truth = _scene_from_walls(_FOUR_SIDES, (0.3, -0.4, 0.1), (1.0, -1.5), 0.0, rng)
+    moved = [affinity.rotate(p, 3.2 if k == 1 else 0.0, origin=(0.3, -0.4)) for k, p in enumerate(_FOUR_SIDES)]
+    for polys, wrong in ((moved, True), (_FOUR_SIDES, False)):
+        bmap = building_map([Polygon(np.asarray(p.exterior.coords) + ORIGIN) for p in polys], 0.5, np.deg2rad(2.0))
+        sets = []
+        for ratio in (0.0, 2.5):
+            cfg = _cfg()
+            cfg.hybrid.suspect_arc_ratio = ratio
+            sets.append(HybridPipeline(bmap, PROFILE, cfg.hybrid).feasible_set(frame))
+        plain, robust = sets
+        assert plain.status == robust.status == "ok" and len(plain.matches) == 4
+        assert robust.suspects == int(wrong) and plain.suspects == 0
+        assert _contains(plain, truth) is not wrong  # the wrong wall cuts the true yaw out
+        assert _contains(robust, truth)
+        if not wrong:
+            assert np.allclose(robust.polygon, plain.polygon) and robust.theta == plain.theta
+        else:
+            assert Polygon(robust.polygon).buffer(1e-9).contains(Polygon(plain.polygon))
+
+
+def test_binding_matches_give_the_q1_relaxed_arc():
+    """The hull of [θ] and its leave-one-out arcs for the binding matches is the hull of every θ of [θ_init]
+    that lies in all arcs but at most one (checked on a dense grid), on random arc sets, across the ±π seam."""
+    rng = np.random.default_rng(5)
+    grid = np.deg2rad(np.linspace(-12, 12, 4801))  # offsets from the scene's centre angle
+    step = grid[1] - grid[0]
+    relaxed_wider = 0
+    for _ in range(300):
+        n = int(rng.integers(2, 9))
+        centre = rng.choice([rng.uniform(-np.pi, np.pi), np.pi - 0.01])
+        init = Arc.around(centre + rng.uniform(-0.05, 0.05), np.deg2rad(10.0))
+        mid, half = np.deg2rad(rng.uniform(-4, 4, n)), np.deg2rad(rng.uniform(2.0, 8.0, n))
+        am = [Interval(float(centre + m - h), float(centre + m + h)) for m, h in zip(mid, half, strict=True)]
+        al = [Interval(0.0, 0.0)] * n
+        whole, without = binding_matches(init, am, al)
+        inside = np.abs(grid[None, :] - mid[:, None]) <= half[:, None]
+        in_init = init.contains(centre + grid)
+        q1 = grid[in_init & (inside.sum(axis=0) >= n - 1)]
+        if whole is None:
+            assert not (in_init & inside.all(axis=0)).any()
+            continue
+        hull = arc_hull([whole, *without.values()])
+        assert hull.contains(centre + q1).all()
+        inside_hull = grid[hull.contains(centre + grid)]
+        assert inside_hull.min() >= q1.min() - 2 * step and inside_hull.max() <= q1.max() + 2 * step
+        relaxed_wider += hull.width > whole.width + 1e-6
+    assert relaxed_wider > 100  # most draws have a binding match whose removal widens [θ]
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])

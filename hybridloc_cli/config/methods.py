@@ -128,6 +128,15 @@ class HybridConfig(_Section):
         description="when the set is empty, tolerate one wrong association: the hull of the leave-one-out sets "
         "(column 'relaxed' = 1)",
     )
+    suspect_arc_ratio: float = Field(
+        2.5, ge=0,
+        description="a match whose arc alone cuts [θ] to less than 1/ratio of the other matches' intersection is "
+        "a suspected wrong association: the set becomes the hull of the set with and without it (column "
+        "'suspects'; only widens the set; 0: off)",
+    )
+    suspect_min_matches: int = Field(
+        4, ge=2, description="matches a frame needs before suspect_arc_ratio applies (the rest's consensus)",
+    )
     max_behind_share: float = Field(
         0.15, ge=0, le=1,
         description="a wall is opaque in the height band: a line is not used when more than this share of the band "

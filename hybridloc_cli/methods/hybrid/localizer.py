@@ -43,7 +43,7 @@ from ..prior import prior_estimate
 from .bounded_lm import LMResult, Problem, bounded_lm, unbounded_lm
 from .facades import facade_params
 from .hough import HoughParams, LocalLine, interval_hough_many
-from .orientation import contract_orientation
+from .orientation import binding_matches, contract_orientation
 from .position import Match, ndot_box, position_polygon, position_polygons, support_extents
 from .select import select_clusters
 
@@ -66,6 +66,7 @@ class FeasibleSet:
     see_through: int = 0
     relaxed: int = 0
     excluded: list[int] = field(default_factory=list)
+    suspects: int = 0
     stages: dict[str, float] = field(default_factory=dict)
 
 
@@ -211,6 +212,11 @@ class HybridPipeline:
         theta, poly = self._sets(matches, theta_init, boxes, o, r, st, clip, reduced)
         if theta is not None and len(poly):
             fs.matches = reduced  # a facade that fits no pose of the set is none of the least squares' choices
+            if cfg.suspect_arc_ratio > 0 and len(matches) >= cfg.suspect_min_matches:
+                theta, poly, suspects = self._with_suspects(matches, theta, poly, theta_init, boxes, o, r, st, clip)
+                fs.suspects = len(suspects)
+                if len(suspects) == 1:  # the estimate's least squares leave it out (it stays in the set)
+                    fs.excluded = suspects
         if theta is None or len(poly) == 0:
             # the measurements contradict the map: some association is wrong. With relaxation on, tolerate one
             # wrong match: the set is the hull of the sets without each match (sound if at most one is wrong)
@@ -362,6 +368,32 @@ class HybridPipeline:
         lo = max(arcs[0].lo, theta.lo)
         hi = min(arcs[-1].hi, theta.hi)
         return Arc(lo, hi - lo), hull, gone
+
+    def _with_suspects(self, matches, theta, poly, theta_init, boxes, o, r, st, clip=None):
+        """The set widened against one wrong association that cuts [θ] (``hybrid.suspect_arc_ratio``).
+
+        A match whose arc alone makes Eq. 5's [θ] ``suspect_arc_ratio`` times narrower than the other matches'
+        intersection (one match against the consensus of the rest: measured on the Kaiserslautern drive, a line
+        tilted by clutter whose arc excludes the true yaw by 2°) is a suspect; the set becomes the hull of the
+        set and the set computed without the suspect (at most the two matches that bind [θ]'s ends). This only
+        widens the set, so the guarantee is unchanged; with a wrong suspect it holds the truth as long as the
+        other matches are right. Returns (θ, polygon, the suspects' indices in ``matches``)."""
+        fac = self.map.facades
+        t0 = time.perf_counter()
+        whole, without = binding_matches(theta_init, [_alpha_hull(fac, m) for m in matches],
+                                         [m.line.alpha for m in matches])
+        ratio = self.cfg.suspect_arc_ratio
+        suspects = [k for k, a in without.items() if whole is not None and a.width > ratio * max(whole.width, 1e-12)]
+        st["orientation"] = st.get("orientation", 0.0) + (time.perf_counter() - t0)
+        arcs, polys = [theta], [poly]
+        for k in suspects:
+            th, p = self._sets(matches[:k] + matches[k + 1:], theta_init, boxes, o, r, st, clip)
+            if th is not None and len(p):
+                arcs.append(th)
+                polys.append(p)
+        if len(polys) == 1:
+            return theta, poly, suspects
+        return arc_hull(arcs), convex_hull(np.concatenate(polys)), suspects
 
     def _relaxed(self, matches, theta_init, boxes, o, r, st, clip=None) -> tuple[Arc | None, np.ndarray, list[int]]:
         """The q = 1 relaxed sets: the hull of the non-empty sets of every leave-one-out subset, the arc hull
@@ -725,7 +757,8 @@ def _cache(ctx: MethodContext) -> OrderedDict:
 class _IntervalMethod(Localizer):
     requires = frozenset({"scan", "prior", "map"})
     stages = STAGES
-    extra_columns = ("matches", "candidates", "boxes", "ambiguous", "see_through", "relaxed", "lm_iterations",
+    extra_columns = ("matches", "candidates", "boxes", "ambiguous", "see_through", "relaxed", "suspects",
+                     "lm_iterations",
                      "lm_cost", "match_facades", "match_support", "match_sample")
 
     def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
@@ -764,6 +797,7 @@ class _IntervalMethod(Localizer):
             "ambiguous": fs.dropped_ambiguous,
             "see_through": fs.see_through,
             "relaxed": fs.relaxed,
+            "suspects": fs.suspects,
             "lm_iterations": iters,
             "lm_cost": cost,
             **match_columns(fs, self.pipeline.map.facades),
