@@ -22,7 +22,14 @@ from hybridloc_cli.config import build_config
 from hybridloc_cli.config.simulation import SimulationConfig
 from hybridloc_cli.datasets import detect, open_dataset
 from hybridloc_cli.datasets.priors import read_priors
-from hybridloc_cli.datasets.rosbag import match_priors, parse_topics, pointcloud2_arrays
+from hybridloc_cli.datasets.rosbag import (
+    _FEW_RUNS,
+    _drop_points,
+    match_priors,
+    parse_topics,
+    pointcloud2_arrays,
+    raw_header_stamp_ns,
+)
 from hybridloc_cli.errors import ConfigError, DatasetError
 from hybridloc_cli.evaluation.runner import run
 from hybridloc_cli.simulation import simulate
@@ -149,6 +156,135 @@ def test_pointcloud2_any_offsets_and_datatypes_against_a_per_point_reference():
     msg.fields = [_field("a", 0, 7), _field("b", 4, 7), _field("c", 8, 7)]
     with pytest.raises(DatasetError, match="PointCloud2 has fields a, b, c; expected x, y, z"):
         pointcloud2_arrays(msg, "bag: topic /p")
+
+
+_STRUCT = {1: "b", 2: "B", 3: "h", 4: "H", 5: "i", 6: "I", 7: "f", 8: "d"}
+_SIZE = {1: 1, 2: 1, 3: 2, 4: 2, 5: 4, 6: 4, 7: 4, 8: 8}
+_RANGE = {1: (-(2**7), 2**7), 2: (0, 2**8), 3: (-(2**15), 2**15), 4: (0, 2**16), 5: (-(2**31), 2**31), 6: (0, 2**32)}
+
+
+def _random_cloud(rng, nan_mode: str):
+    """A random PointCloud2 layout (x, y, z, intensity at random non-overlapping offsets, random datatypes,
+    byte order, height, padded rows) filled with random values, and its per-point reference (struct)."""
+    names = ["x", "y", "z", "intensity"]
+    types = {k: int(rng.choice([7, 8])) if rng.random() < 0.7 else int(rng.integers(1, 9)) for k in names}
+    offsets, off = {}, int(rng.integers(0, 4))
+    for k in rng.permutation(names):
+        offsets[str(k)] = off
+        off += _SIZE[types[str(k)]] + int(rng.integers(0, 3))
+    step = off + int(rng.integers(0, 5))
+    h, w = int(rng.integers(1, 5)), int(rng.integers(1, 120))
+    row_step = w * step + int(rng.integers(0, 9))
+    order = ">" if rng.random() < 0.5 else "<"
+    buf = bytearray(rng.integers(0, 256, size=h * row_step, dtype=np.uint8).tobytes())
+    n = h * w
+    bad = np.zeros(n, dtype=bool)
+    if nan_mode == "scattered":
+        bad = rng.random(n) < 0.3
+    elif nan_mode == "runs":
+        for _ in range(int(rng.integers(1, 4))):
+            a = int(rng.integers(0, n))
+            bad[a : a + int(rng.integers(1, 30))] = True
+    ref = []
+    for r in range(h):
+        for c in range(w):
+            p, o = r * w + c, r * row_step + c * step
+            vals = {}
+            for k in names:
+                t = types[k]
+                if t in (7, 8):
+                    v = float(rng.normal(0, 50))
+                    if t == 7:
+                        v = float(np.float32(v))
+                else:
+                    lo, hi = _RANGE[t]
+                    v = int(rng.integers(lo, hi))
+                vals[k] = v
+            if bad[p]:
+                floats = [k for k in "xyz" if types[k] in (7, 8)]
+                if floats:
+                    vals[str(rng.choice(floats))] = float(rng.choice([np.nan, np.inf, -np.inf]))
+            for k in names:
+                struct.pack_into(order + _STRUCT[types[k]], buf, o + offsets[k], vals[k])
+            if all(np.isfinite(vals[k]) for k in "xyz"):
+                ref.append([vals[k] for k in names])
+    fields = [_field(k, offsets[k], types[k]) for k in names]
+    msg = SimpleNamespace(
+        fields=fields, height=h, width=w, point_step=step, row_step=row_step, is_bigendian=order == ">",
+        data=np.frombuffer(bytes(buf), dtype=np.uint8),
+    )  # fmt: skip
+    return msg, np.array(ref, dtype=np.float64).reshape(-1, 4)
+
+
+@pytest.mark.parametrize("nan_mode", ["none", "runs", "scattered"])
+def test_pointcloud2_random_layouts_against_a_per_point_reference(nan_mode):
+    """Random layouts, both byte orders, organised or not, invalid points none / in a few runs (copied run by
+    run) / scattered (boolean index): the points and intensities equal a per-point struct decoding."""
+    rng = np.random.default_rng({"none": 11, "runs": 12, "scattered": 13}[nan_mode])
+    for _ in range(60):
+        msg, ref = _random_cloud(rng, nan_mode)
+        pts, inten = pointcloud2_arrays(msg, "test")
+        assert pts.dtype == np.float64 and pts.flags.c_contiguous and pts.shape == (len(ref), 3)
+        np.testing.assert_array_equal(pts, ref[:, :3])
+        np.testing.assert_array_equal(inten, ref[:, 3])
+
+
+def test_drop_points_few_and_many_runs_equal_a_boolean_index():
+    rng = np.random.default_rng(5)
+    for n_runs in (1, 2, _FEW_RUNS, _FEW_RUNS + 1, 500):
+        n = 4000
+        xyz, inten = rng.normal(size=(n, 3)), rng.normal(size=n)
+        starts = np.sort(rng.choice(n // 4, size=n_runs, replace=False)) * 4
+        bad = np.concatenate([np.arange(a, a + int(rng.integers(1, 4))) for a in starts])
+        bad = np.sort(np.concatenate([bad, bad[: len(bad) // 2]]))  # repeats, as one per bad coordinate
+        keep = np.ones(n, dtype=bool)
+        keep[bad] = False
+        out, out_i = _drop_points(xyz, inten, bad)
+        np.testing.assert_array_equal(out, xyz[keep])
+        np.testing.assert_array_equal(out_i, inten[keep])
+        out, out_i = _drop_points(xyz, None, bad)
+        np.testing.assert_array_equal(out, xyz[keep])
+        assert out_i is None
+
+
+@pytest.mark.parametrize("ros1", [False, True])
+def test_pointcloud2_from_a_memoryview_equals_the_bytes_deserialisation(ros1):
+    """The reader hands rosbags a memoryview of the message (no copy of its data); the cloud equals the one
+    deserialised from ``bytes``, for CDR little- and big-endian and ROS 1."""
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    T = ts.types
+    rng = np.random.default_rng(6)
+    for little in (True, False) if not ros1 else (True,):
+        for nan_mode in ("none", "runs", "scattered"):
+            cloud, ref = _random_cloud(rng, nan_mode)
+            PF = T["sensor_msgs/msg/PointField"]
+            hdr = {"seq": 0} if ros1 else {}
+            msg = T["sensor_msgs/msg/PointCloud2"](
+                header=T["std_msgs/msg/Header"](
+                    stamp=T["builtin_interfaces/msg/Time"](sec=5, nanosec=7), frame_id="velo", **hdr
+                ),
+                height=cloud.height, width=cloud.width,
+                fields=[PF(name=f.name, offset=f.offset, datatype=f.datatype, count=1) for f in cloud.fields],
+                is_bigendian=cloud.is_bigendian, point_step=cloud.point_step, row_step=cloud.row_step,
+                data=np.array(cloud.data), is_dense=False,
+            )  # fmt: skip
+            typ = "sensor_msgs/msg/PointCloud2"
+            if ros1:
+                raw = bytes(ts.serialize_ros1(msg, typ))
+                des = ts.deserialize_ros1
+            else:
+                raw = bytes(ts.serialize_cdr(msg, typ, little_endian=little))
+                des = ts.deserialize_cdr
+            a, b = des(raw, typ), des(memoryview(raw), typ)
+            assert raw_header_stamp_ns(raw, ros1) == 5_000_000_007
+            pa, ia = pointcloud2_arrays(a, "test")
+            pb, ib = pointcloud2_arrays(b, "test")
+            np.testing.assert_array_equal(pb, pa)
+            np.testing.assert_array_equal(ib, ia)
+            np.testing.assert_array_equal(pb, ref[:, :3])
+            np.testing.assert_array_equal(ib, ref[:, 3])
 
 
 def test_laserscan_bag(tmp_path):

@@ -170,14 +170,24 @@ def bag_source(path: Path) -> Path | None:
     return None
 
 
-def _open_reader(source: Path, bag: Path):
+def _open_reader(source: Path, bag: Path, *, index_only: bool = False):
     """An opened ``AnyReader`` (standard ROS 2 types as fallback for bags without definitions); a bag that
-    cannot be opened raises :class:`DatasetError` naming it and the reason."""
+    cannot be opened raises :class:`DatasetError` naming it and the reason.
+
+    ``index_only``: the storage's own reader (``rosbags.rosbag2.Reader`` / ``rosbags.rosbag1.Reader``, the ones
+    ``AnyReader`` wraps), for its ``connections``: it does not parse the bag's message definitions into a
+    typestore, a third of the cost of opening."""
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
     try:
-        reader = AnyReader([source], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+        if index_only:
+            from rosbags.rosbag1 import Reader as Reader1
+            from rosbags.rosbag2 import Reader as Reader2
+
+            reader = (Reader1 if source.suffix == ".bag" else Reader2)(source)  # AnyReader's choice
+        else:
+            reader = AnyReader([source], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader.open()
     except _read_errors() as exc:
         raise DatasetError(
@@ -243,14 +253,14 @@ def detect(path: Path) -> DatasetInfo | None:
     if source is None:
         return None
     try:
-        reader = _open_reader(source, Path(path))
+        reader = _open_reader(source, Path(path), index_only=True)
     except DatasetError:
         storage = _mcap_storage(source)
         recovered = recover_mcap(storage) if storage is not None else None
         if recovered is None:
             raise
         source, dropped = recovered
-        reader = _open_reader(source, Path(path))
+        reader = _open_reader(source, Path(path), index_only=True)
         log.warning(
             "%s: the MCAP file ends part way through a record (a recording cut off: no summary, no footer); "
             "reading the %d bytes before the cut (%d dropped), the frames before are kept",
@@ -356,9 +366,9 @@ def pointcloud2_arrays(msg, where: str) -> tuple[np.ndarray, np.ndarray | None]:
     """x, y, z (and intensity) of a ``sensor_msgs/PointCloud2``, vectorised.
 
     Each field is a strided numpy view of the buffer with the field's offset, datatype and byte order
-    (rows of ``row_step`` bytes, ``width`` points of ``point_step`` bytes each, ``height`` rows) — x, y, z
-    as one (N, 3) view where they are adjacent and of one type, the usual layout —, copied out, compacted
-    where a coordinate is not finite (those points are dropped) and cast to float64.
+    (rows of ``row_step`` bytes, ``width`` points of ``point_step`` bytes each, ``height`` rows), cast to
+    float64 in one copy into its column of the result; the points are compacted (those with a non-finite
+    coordinate dropped) only when one is not finite.
 
     Returns
     -------
@@ -400,29 +410,67 @@ def pointcloud2_arrays(msg, where: str) -> tuple[np.ndarray, np.ndarray | None]:
             f"{height * row_step} bytes, has {data.size}"
         )
 
-    def view(dt, off, shape=(), strides=()):
-        """A strided view of the buffer: rows of row_step bytes, points of point_step bytes."""
-        return np.ndarray(
-            (height, width, *shape), dtype=dt, buffer=data, offset=off, strides=(row_step, step, *strides)
-        )
+    def view(dt, off):
+        """A field as a strided (height, width) view of the buffer: rows of row_step bytes, points of
+        point_step bytes."""
+        return np.ndarray((height, width), dtype=dt, buffer=data, offset=off, strides=(row_step, step))
 
-    (dx, dy, dz), (ox, oy, oz) = formats[:3], offsets[:3]
-    s = dx.itemsize
-    adjacent = dx == dy == dz and oy == ox + s and oz == ox + 2 * s  # the usual layout
-    if adjacent:
-        # one pass: the (N, 3) view cast to float64 (like reading a KITTI .bin)
-        xyz = view(dx, ox, (3,), (s,)).astype(np.float64).reshape(-1, 3)
-    else:
-        xyz = np.column_stack([view(dt, off).ravel() for dt, off in zip(formats[:3], offsets[:3], strict=True)])
-        xyz = xyz.astype(np.float64)
-    intensity = view(formats[3], offsets[3]).astype(np.float64).ravel() if len(use) == 4 else None
-    keep = np.isfinite(xyz[:, 0]) & np.isfinite(xyz[:, 1]) & np.isfinite(xyz[:, 2])
-    if not keep.all():
-        # rows compacted as single 24-byte items (a void view): far faster than a 2D boolean index
-        row = np.dtype((np.void, 24))
-        xyz = xyz.view(row).ravel()[keep].view(np.float64).reshape(-1, 3)
-        intensity = None if intensity is None else intensity[keep]
+    # one field at a time into the (N, 3) float64 result, cast (and byte-swapped) in the copy: each copy's
+    # inner loop runs along a row of points; numpy's cast of an (N, 3) view of the buffer runs an inner loop
+    # of 3 and is ~2.5× slower
+    n = height * width
+    xyz = np.empty((n, 3), dtype=np.float64)
+    for j in range(3):
+        xyz[:, j].reshape(height, width)[...] = view(formats[j], offsets[j])
+    intensity = None
+    if len(use) == 4:
+        intensity = np.empty(n, dtype=np.float64)
+        intensity.reshape(height, width)[...] = view(formats[3], offsets[3])
+    finite = np.isfinite(xyz)
+    if not finite.all():
+        xyz, intensity = _drop_points(xyz, intensity, np.flatnonzero(~finite) // 3)
     return xyz, intensity
+
+
+#: clouds with at most this many runs of invalid points are compacted by copying the runs of valid points
+#: between them (else by one boolean index)
+_FEW_RUNS = 64
+
+
+def _drop_points(
+    xyz: np.ndarray, intensity: np.ndarray | None, bad: np.ndarray
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """``xyz`` (N, 3) and ``intensity`` (N,) without the points ``bad`` (indices, ascending, repeats allowed).
+
+    Invalid points in a few runs (an organised cloud padded at the end of its rows, a row of no-returns) are
+    removed by copying the runs of points between them; in many runs (no-returns scattered over the cloud)
+    by a boolean index of the rows as single 24-byte items (a void view), far faster than a 2D boolean
+    index."""
+    n = len(xyz)
+    if not len(bad):
+        return xyz, intensity
+    bad = bad[np.concatenate(([True], bad[1:] != bad[:-1]))]
+    first = np.concatenate(([0], np.flatnonzero(np.diff(bad) != 1) + 1))  # where each run of bad starts
+    if len(first) <= _FEW_RUNS:
+        run_start = bad[first]
+        run_stop = bad[np.concatenate((first[1:] - 1, [len(bad) - 1]))] + 1
+        keep_start = np.concatenate(([0], run_stop)).tolist()
+        keep_stop = np.concatenate((run_start, [n])).tolist()
+        m = n - len(bad)
+        out = np.empty((m, 3), dtype=np.float64)
+        out_i = None if intensity is None else np.empty(m, dtype=np.float64)
+        o = 0
+        for a, b in zip(keep_start, keep_stop, strict=True):
+            out[o : o + b - a] = xyz[a:b]
+            if out_i is not None:
+                out_i[o : o + b - a] = intensity[a:b]
+            o += b - a
+        return out, out_i
+    keep = np.ones(n, dtype=bool)
+    keep[bad] = False
+    row = np.dtype((np.void, 24))
+    out = xyz.view(row).ravel()[keep].view(np.float64).reshape(-1, 3)
+    return out, None if intensity is None else intensity[keep]
 
 
 def laserscan_arrays(msg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -549,7 +597,9 @@ class RosbagDataset(Dataset):
         return [c for c in reader.connections if topic is not None and c.topic == topic]
 
     def _index_pass(self) -> _Index:
-        reader = _open_reader(self.source, self.bag)
+        # the reader the frames are then read with (one open of the bag, not one for the index and one for
+        # the frames); closed when reading fails part way, so that the frames reopen it
+        reader = self._open()
         lidar_c = self._connections(reader, self.lidar_topic)
         odom_c = self._connections(reader, self.topics.get("odom"))
         gnss_c = self._connections(reader, self.topics.get("gnss"))
@@ -569,6 +619,8 @@ class RosbagDataset(Dataset):
             for conn, t_ns, raw in reader.messages(connections=[*lidar_c, *odom_c, *gnss_c, *tf_c]):
                 topic = conn.topic
                 if id(conn) in lidar_ids:
+                    if not log_ns:  # the LiDAR's frame id, from the first message's header
+                        frame_id = _frame_id(reader.deserialize(memoryview(raw), conn.msgtype).header.frame_id)
                     s = raw_header_stamp_ns(raw, self.ros1)
                     log_ns.append(int(t_ns))
                     stamp_ns.append(s if s > 0 else int(t_ns))
@@ -604,9 +656,8 @@ class RosbagDataset(Dataset):
                 len(log_ns),
                 _reason(exc),
             )
-        finally:
             try:
-                reader.close()
+                self.close()
             except _read_errors():
                 pass
         if not log_ns:
@@ -633,16 +684,7 @@ class RosbagDataset(Dataset):
                 "lat": np.asarray([r[1] for r in g], dtype=np.float64),
                 "lon": np.asarray([r[2] for r in g], dtype=np.float64),
             }
-        # the LiDAR's frame id, from the first message (its header)
-        frame_id = self._lidar_frame_id(log_ns[0])
         return _Index(np.asarray(log_ns, dtype=np.int64), stamps, frame_id, odom, odom_child, gnss, tf)
-
-    def _lidar_frame_id(self, log_ns: int) -> str:
-        reader = self._open()
-        conns = self._connections(reader, self.lidar_topic)
-        for conn, _, raw in reader.messages(connections=conns, start=log_ns, stop=log_ns + 1):
-            return _frame_id(reader.deserialize(raw, conn.msgtype).header.frame_id)
-        return ""
 
     # ---- per-frame reads
 
@@ -653,9 +695,9 @@ class RosbagDataset(Dataset):
 
     def close(self) -> None:
         """Close the bag (reopened on the next read)."""
-        if self._reader is not None:
-            self._reader.close()
-        self._reader, self._iter, self._next = None, None, -1
+        reader, self._reader, self._iter, self._next = self._reader, None, None, -1
+        if reader is not None:
+            reader.close()
 
     def _raw(self, i: int):
         """(connection, raw bytes) of LiDAR message ``i``: the open stream when frames are read in order,
@@ -677,7 +719,10 @@ class RosbagDataset(Dataset):
         where = f"{self.bag}: topic {self.lidar_topic}, frame {i}"
         try:
             conn, raw = self._raw(i)
-            msg = self._reader.deserialize(raw, conn.msgtype)
+            # a memoryview: rosbags' CDR deserialiser slices off the 4-byte encapsulation header, which on
+            # ``bytes`` copies the whole message; on a memoryview it does not (``msg.data`` is then a view of
+            # the storage's buffer either way)
+            msg = self._reader.deserialize(memoryview(raw), conn.msgtype)
         except (StopIteration, *_read_errors()) as exc:
             self._iter = None
             raise DatasetError(f"{where}: cannot read the message ({_reason(exc)})") from None
