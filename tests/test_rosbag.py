@@ -239,11 +239,13 @@ def test_drop_points_few_and_many_runs_equal_a_boolean_index():
         bad = np.sort(np.concatenate([bad, bad[: len(bad) // 2]]))  # repeats, as one per bad coordinate
         keep = np.ones(n, dtype=bool)
         keep[bad] = False
-        out, out_i = _drop_points(xyz, inten, bad)
-        np.testing.assert_array_equal(out, xyz[keep])
-        np.testing.assert_array_equal(out_i, inten[keep])
-        out, out_i = _drop_points(xyz, None, bad)
-        np.testing.assert_array_equal(out, xyz[keep])
+        want, want_i = xyz[keep], inten[keep]
+        out, out_i = _drop_points(xyz.copy(), inten.copy(), bad)  # may compact in place
+        np.testing.assert_array_equal(out, want)
+        np.testing.assert_array_equal(out_i, want_i)
+        assert out.flags.c_contiguous and out_i.flags.c_contiguous
+        out, out_i = _drop_points(xyz.copy(), None, bad)
+        np.testing.assert_array_equal(out, want)
         assert out_i is None
 
 

@@ -432,40 +432,46 @@ def pointcloud2_arrays(msg, where: str) -> tuple[np.ndarray, np.ndarray | None]:
     return xyz, intensity
 
 
-#: clouds with at most this many runs of invalid points are compacted by copying the runs of valid points
-#: between them (else by one boolean index)
+#: clouds with at most this many runs of invalid points are compacted in place, run by run (else by one
+#: boolean index)
 _FEW_RUNS = 64
 
 
 def _drop_points(
     xyz: np.ndarray, intensity: np.ndarray | None, bad: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray | None]:
-    """``xyz`` (N, 3) and ``intensity`` (N,) without the points ``bad`` (indices, ascending, repeats allowed).
+    """``xyz`` (N, 3) and ``intensity`` (N,) — C-contiguous float64 arrays of the caller's own, which this
+    may overwrite — without the points ``bad`` (indices, ascending, repeats allowed).
 
-    Invalid points in a few runs (an organised cloud padded at the end of its rows, a row of no-returns) are
-    removed by copying the runs of points between them; in many runs (no-returns scattered over the cloud)
-    by a boolean index of the rows as single 24-byte items (a void view), far faster than a 2D boolean
-    index."""
+    Invalid points in a few runs (an organised cloud padded at the end of its rows, a row of no-returns): the
+    runs of valid points between them are moved down in place (``memmove``, which allows the overlap) and
+    the first N − dropped rows returned, no second array of the cloud's size allocated; in many runs
+    (no-returns scattered over the cloud): a boolean index of the rows as single 24-byte items (a void view),
+    far faster than a 2D boolean index."""
+    import ctypes
+
     n = len(xyz)
     if not len(bad):
         return xyz, intensity
     bad = bad[np.concatenate(([True], bad[1:] != bad[:-1]))]
     first = np.concatenate(([0], np.flatnonzero(np.diff(bad) != 1) + 1))  # where each run of bad starts
     if len(first) <= _FEW_RUNS:
+        arrays = [(xyz, 24)] if intensity is None else [(xyz, 24), (intensity, 8)]
+        for arr, _size in arrays:
+            if not (arr.dtype == np.float64 and arr.flags.c_contiguous and arr.flags.writeable):
+                raise ValueError("_drop_points needs writeable C-contiguous float64 arrays")
         run_start = bad[first]
         run_stop = bad[np.concatenate((first[1:] - 1, [len(bad) - 1]))] + 1
         keep_start = np.concatenate(([0], run_stop)).tolist()
         keep_stop = np.concatenate((run_start, [n])).tolist()
-        m = n - len(bad)
-        out = np.empty((m, 3), dtype=np.float64)
-        out_i = None if intensity is None else np.empty(m, dtype=np.float64)
         o = 0
         for a, b in zip(keep_start, keep_stop, strict=True):
-            out[o : o + b - a] = xyz[a:b]
-            if out_i is not None:
-                out_i[o : o + b - a] = intensity[a:b]
-            o += b - a
-        return out, out_i
+            if b > a and a != o:
+                for arr, size in arrays:
+                    base = arr.ctypes.data
+                    ctypes.memmove(base + o * size, base + a * size, (b - a) * size)
+            o += max(b - a, 0)
+        return xyz[:o], None if intensity is None else intensity[:o]
     keep = np.ones(n, dtype=bool)
     keep[bad] = False
     row = np.dtype((np.void, 24))
