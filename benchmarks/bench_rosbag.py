@@ -1,10 +1,10 @@
 """Reading a drive from a ROS bag against reading its KITTI-raw copy, per frame (issue 15).
 
-A simulated drive (HDL-64 sweeps of ~110 000 points, 1.8 MB each) is written as rosbag2 sqlite3, rosbag2 mcap
-and ROS 1 with the writer of tests/rosbag_fixtures.py; in each of ``--repeat`` passes every dataset is opened
-and its frames are read in order (``dataset[i]``: scan decoded, prior, odometry), as ``hybridloc run`` does,
-frame i of every dataset in turn. Prints the mean ± std over the passes of the median time per frame, and of
-the time to open.
+A simulated drive (HDL-64 sweeps of ~117 000 points: 1.9 MB .bin files, 2.8 MB PointCloud2 messages) is
+written as rosbag2 sqlite3, rosbag2 mcap and ROS 1 with the writer of tests/rosbag_fixtures.py; in each of
+``--repeat`` passes every dataset is opened and its frames are read in order (``dataset[i]``: scan decoded,
+prior, odometry), as ``hybridloc run`` does, frame i of every dataset in turn. Prints the mean ± std over the
+passes of the median time per frame, and of the time to open.
 
     PYTHONPATH=$PWD .venv/bin/python benchmarks/bench_rosbag.py --frames 30 --repeat 5 [--organised]
 

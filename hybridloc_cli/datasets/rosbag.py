@@ -12,7 +12,7 @@ where several fit:
   record time where a driver leaves the stamp at zero). PointCloud2 fields are found by name — ``x``, ``y``,
   ``z`` and optionally ``intensity`` — at any offsets and of any numeric datatype, organised (height > 1) or
   not, either byte order, rows padded (``row_step`` > ``width · point_step``) or not; points with a
-  non-finite coordinate are dropped. The decoding is one structured-dtype view of the buffer
+  non-finite coordinate are dropped. The decoding is one strided numpy view of the buffer per field
   (:func:`pointcloud2_arrays`), no loop over points. LaserScan beams become points in the scan plane
   (z = 0); beams outside [range_min, range_max] are no-returns (``inf`` in ``Scan.ranges``).
 - ``odom``: ``nav_msgs/Odometry``. The pose of ``child_frame_id`` in the odometry frame is interpolated at
