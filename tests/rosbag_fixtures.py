@@ -91,9 +91,12 @@ def write_bag(
     fields: str = "xyz",
     bigendian: bool = False,
     rows: int = 4,
+    compression: str | None = None,
 ) -> Path:
     """Write the drive as a bag (``storage``: sqlite3, mcap or ros1; ``out`` is the rosbag2 directory or the
-    .bag file). ``fields="abc"`` writes clouds without x / y / z."""
+    .bag file). ``fields="abc"`` writes clouds without x / y / z. ``compression`` (rosbag2 only): ``"message"``
+    (each message zstd-compressed), ``"file"`` (the storage file compressed whole) or ``"storage"`` (mcap:
+    zstd-compressed chunks), rosbags' ``CompressionMode``s."""
     from rosbags.typesys import Stores, get_typestore
 
     ros1 = storage == "ros1"
@@ -123,6 +126,10 @@ def write_bag(
 
         plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
         writer = Writer(out, version=9, storage_plugin=plugin)
+        if compression:
+            from rosbags.rosbag2 import CompressionFormat, CompressionMode
+
+            writer.set_compression(CompressionMode[compression.upper()], CompressionFormat.ZSTD)
     order = ">" if bigendian else "<"
     ftype, fsize = ("f8", 8) if bigendian else ("f4", 4)
     names = ("x", "y", "z") if fields == "xyz" else tuple(fields)

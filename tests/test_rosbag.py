@@ -92,6 +92,78 @@ def test_bag_frames_are_the_kitti_frames(drive, storage):
             assert abs(wrap_angle(a.odometry.delta[2] - b.odometry.delta[2])) < 2e-4
 
 
+def _rosbags_lidar_messages(bag) -> list[tuple[int, bytes]]:
+    """(record time, bytes) of the LiDAR messages as a plain rosbags ``AnyReader`` yields them (no memory map,
+    whole chunks)."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    with AnyReader([detect(bag).extra["source"]], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as r:
+        conns = [c for c in r.connections if c.topic == "/velodyne_points"]
+        return [(int(t), bytes(raw)) for _, t, raw in r.messages(connections=conns)]
+
+
+# frames in order, then out of order (a fresh rosbags stream each time), the same frame twice
+_READ_ORDER = [*range(FRAMES), 3, 1, 5, 0, 4, 4, 2]
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+@pytest.mark.parametrize("layout", ["directory", "file"])
+def test_frame_reads_are_byte_identical_to_rosbags(drive, storage, layout):
+    """The reader's own reading of frames — MCAP payloads straight from their place in the file, sqlite3 through
+    a memory map — yields exactly the messages (bytes, connection, order) a plain rosbags reader does."""
+    from hybridloc_cli.datasets.rosbag import SQLITE_MMAP_BYTES, _sqlite_storages
+
+    bag = drive.bags[storage]
+    if layout == "file":
+        (bag,) = bag.glob("*.mcap" if storage == "mcap" else "*.db3")
+    ref = _rosbags_lidar_messages(bag)
+    assert len(ref) == FRAMES
+    ds = open_dataset(detect(bag), _cfg(drive), CRS, np.random.default_rng(0))
+    if storage == "mcap":
+        assert ds._fast is not None
+    else:
+        assert ds._fast is None
+        storages = _sqlite_storages(ds._reader)
+        assert len(storages) == 1
+        assert list(storages[0].dbconn.execute("PRAGMA mmap_size")) == [(SQLITE_MMAP_BYTES,)]
+    for i in _READ_ORDER:
+        conn, raw = ds._raw(i)
+        assert conn.topic == "/velodyne_points" and bytes(raw) == ref[i][1], i
+    assert (ds._fast is not None) == (storage == "mcap")  # no read fell back
+
+
+def test_mcap_read_that_finds_another_record_falls_back_to_rosbags(drive):
+    """A frame whose record is not where the index said (here: the index entry pointed at another frame's
+    record) is read through rosbags, and so are all later frames."""
+    ref = _rosbags_lidar_messages(drive.bags["mcap"])
+    ds = open_dataset(detect(drive.bags["mcap"]), _cfg(drive), CRS, np.random.default_rng(0))
+    assert ds._fast is not None
+    ds._fast.records[3] = ds._fast.records[2]
+    for i in range(FRAMES):
+        assert bytes(ds._raw(i)[1]) == ref[i][1], i
+    assert ds._fast is None
+
+
+@pytest.mark.parametrize(
+    "storage,compression",
+    [("mcap", "message"), ("mcap", "file"), ("mcap", "storage"), ("sqlite3", "message"), ("sqlite3", "file")],
+)
+def test_compressed_bags_are_read_through_rosbags(drive, tmp_path, storage, compression):
+    """rosbag2 compression (per message, per file, mcap's compressed chunks): the frames are read through
+    rosbags, and equal the uncompressed bag's messages and the KITTI-raw copy's points."""
+    bag = write_bag(drive.raw, tmp_path / f"drive_{storage}_{compression}", CRS, storage, compression=compression)
+    if compression == "file":
+        assert next(bag.glob("*.zstd"))
+    ref = _rosbags_lidar_messages(drive.bags[storage])
+    ds = open_dataset(detect(bag), _cfg(drive), CRS, np.random.default_rng(0))
+    kitti = open_dataset(detect(drive.raw), _cfg(drive), CRS, np.random.default_rng(0))
+    assert ds._fast is None and len(ds) == FRAMES
+    for i in _READ_ORDER:
+        np.testing.assert_array_equal(ds[i].scan.points, kitti[i].scan.points)
+        assert bytes(ds._raw(i)[1]) == ref[i][1], i
+
+
 def test_navsat_priors_have_the_declared_radii(drive):
     cfg = build_config({"sensor": {"profile": "hdl64"}, "prior": {"pos_radius_m": 4.0, "yaw_radius_deg": 10.0}})
     bag = open_dataset(detect(drive.bags["sqlite3"]), cfg, CRS, np.random.default_rng(0))

@@ -189,6 +189,7 @@ def _open_reader(source: Path, bag: Path, *, index_only: bool = False):
         else:
             reader = AnyReader([source], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader.open()
+        _map_sqlite_storages(reader)
     except _read_errors() as exc:
         raise DatasetError(
             f"{bag}: cannot open the ROS bag ({_reason(exc)}); expected a readable rosbag2 (sqlite3 / mcap) or "
@@ -196,6 +197,37 @@ def _open_reader(source: Path, bag: Path, *, index_only: bool = False):
             "`mcap recover` / `rosbag reindex`"
         ) from None
     return reader
+
+
+#: bytes of a rosbag2 sqlite3 file SQLite maps into memory (``PRAGMA mmap_size``; SQLite caps it at its
+#: compile-time ``SQLITE_MAX_MMAP_SIZE`` — 2^48 in apsw 3.55's bundled SQLite — and at the file's size)
+SQLITE_MMAP_BYTES = 1 << 40
+
+
+def _sqlite_storages(reader) -> list:
+    """rosbags' ``Sqlite3Reader`` objects behind an opened ``AnyReader`` or ``rosbags.rosbag2.Reader``."""
+    out = []
+    for r in getattr(reader, "readers", [reader]):
+        storage = getattr(r, "storage", None)
+        for s in getattr(storage, "storages", [storage]):
+            if type(s).__name__ == "Sqlite3Reader" and getattr(s, "dbconn", None) is not None:
+                out.append(s)
+    return out
+
+
+def _map_sqlite_storages(reader) -> None:
+    """Let SQLite read rosbag2 sqlite3 files through a memory map (``PRAGMA mmap_size``) instead of one
+    ``pread`` per 4 KiB page: a 2.8 MB PointCloud2 blob spans ~690 overflow pages, whose system calls were
+    two thirds of the 0.7 ms rosbags took to read it (0.25–0.3 ms mapped, same query, same rows). rosbags
+    opens the database read-only and ``immutable=1``; SQLite maps at most the file's size at open and reads
+    past it as before, so a truncated file still fails with SQLite's error, not a signal."""
+    import apsw
+
+    for s in _sqlite_storages(reader):
+        try:
+            s.dbconn.execute(f"PRAGMA mmap_size={SQLITE_MMAP_BYTES}")
+        except apsw.Error:  # a build without mmap: SQLite reads as before
+            pass
 
 
 def _topics(reader) -> dict[str, str]:
@@ -532,6 +564,117 @@ def static_transform(edges: dict[tuple[str, str], np.ndarray], parent: str, chil
 
 
 # ----------------------------------------------------------------------------------------------------
+# MCAP: frames read straight from the file
+
+
+_MCAP_MESSAGE = 0x05
+_MCAP_MESSAGE_INDEX = 0x07
+#: opcode (1) + record length (8) + channel id (2), sequence (4), log time (8), publish time (8)
+_MCAP_MESSAGE_HEAD = 31
+
+
+class _McapFrames:
+    """The LiDAR messages of a rosbag2 MCAP file read with one ``readinto`` each from their place in the file,
+    found through the chunk index rosbags parsed at open and the chunks' message index records.
+
+    rosbags reads a message by reading its whole chunk into ``bytes``, copying the message record out of it
+    and the payload out of that (three copies of a 2.8 MB cloud, 0.35–0.45 ms); here the payload is read
+    once, into a buffer the dataset keeps (0.13 ms). Only for what rosbags yields unchanged from the chunk:
+    a single storage file without per-message compression, uncompressed chunks, one channel for the topic
+    and message index records for every chunk holding it (:meth:`build` returns None otherwise, and the
+    frames are read through rosbags). The messages are those rosbags yields, in its order (log time, then
+    chunk, then place in the chunk): :meth:`build` requires their log times to be exactly the index pass's;
+    each read checks the record's opcode, channel, log time and extent, and returns None on any mismatch or
+    short read (the caller then reads through rosbags, whose errors a damaged file gets)."""
+
+    def __init__(self, path: Path, conn, channel: int, records: list[tuple[int, int]], log_ns: np.ndarray) -> None:
+        self.path = path
+        self.conn = conn  # the reader's connection of the topic (what rosbags yields with the message)
+        self.channel = channel
+        self.records = records  # per frame: (file offset of the message record, end of its chunk's records)
+        self.log_ns = log_ns
+        self._fh = open(path, "rb", buffering=0)  # kept open for the reads; closed by close()
+        self._buf = bytearray()
+
+    @classmethod
+    def build(cls, reader, topic: str, log_ns: np.ndarray) -> _McapFrames | None:
+        import struct
+
+        readers = getattr(reader, "readers", [])
+        conns = [c for c in reader.connections if c.topic == topic]
+        if len(readers) != 1 or len(conns) != 1:
+            return None
+        storage = getattr(readers[0], "storage", None)
+        if type(storage).__name__ == "DirectoryReader":
+            if getattr(storage.metadata, "compression_mode", None) or len(storage.storages) != 1:
+                return None
+            storage = storage.storages[0]
+        if type(storage).__name__ != "McapReader" or not getattr(storage, "chunks", None):
+            return None
+        channels = [c.id for c in storage.connections if c.topic == topic]
+        if len(channels) != 1:
+            return None
+        (channel,) = channels
+        entries: list[tuple[int, int, int, int]] = []  # log time, chunk offset, record offset, chunk end
+        with open(storage.path, "rb") as fh:
+            for chunk in storage.chunks:
+                if not chunk.channel_count.get(channel, 0):
+                    continue
+                where = chunk.message_index_offsets.get(channel)
+                if chunk.compression != "" or where is None:
+                    return None
+                fh.seek(where)
+                head = fh.read(9)
+                if len(head) != 9 or head[0] != _MCAP_MESSAGE_INDEX:
+                    return None
+                (size,) = struct.unpack_from("<Q", head, 1)
+                body = fh.read(size)
+                if len(body) != size or size < 6:
+                    return None
+                cid, n = struct.unpack_from("<HI", body)
+                if cid != channel or n % 16 or 6 + n > size:
+                    return None
+                # the chunk's records: after opcode, length, start / end time, uncompressed size, crc,
+                # compression string and compressed size (rosbags' msgsrc reads them from there)
+                base = chunk.chunk_start_offset + 9 + 40 + len(chunk.compression)
+                end = base + chunk.uncompressed_size
+                for t, off in struct.iter_unpack("<QQ", body[6 : 6 + n]):
+                    entries.append((t, chunk.chunk_start_offset, base + off, end))
+        entries.sort()
+        times = np.fromiter((e[0] for e in entries), dtype=np.int64, count=len(entries))
+        if not np.array_equal(times, log_ns):
+            return None
+        return cls(Path(storage.path), conns[0], channel, [(e[2], e[3]) for e in entries], log_ns)
+
+    def read(self, i: int) -> memoryview | None:
+        """The payload of frame ``i`` (a view of the dataset's buffer, valid until the next read), or None."""
+        import struct
+
+        pos, end = self.records[i]
+        fh = self._fh
+        try:
+            fh.seek(pos)
+            head = fh.read(_MCAP_MESSAGE_HEAD)
+            if len(head) != _MCAP_MESSAGE_HEAD or head[0] != _MCAP_MESSAGE:
+                return None
+            size, cid, _, t = struct.unpack_from("<QHIQ", head, 1)
+            n = size - 22
+            if cid != self.channel or t != int(self.log_ns[i]) or n < 0 or pos + 9 + size > end:
+                return None
+            if len(self._buf) < n:
+                self._buf = bytearray(n)
+            view = memoryview(self._buf)[:n]
+            if fh.readinto(view) != n:
+                return None
+        except OSError:
+            return None
+        return view
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+# ----------------------------------------------------------------------------------------------------
 # the dataset
 
 
@@ -571,6 +714,8 @@ class RosbagDataset(Dataset):
         self._reader = None
         self._iter = None
         self._next = -1
+        self._fast: _McapFrames | None = None
+        self._fast_tried = False
         idx = self._index_pass()
         self._log_ns = idx.lidar_log_ns
         self._t = idx.lidar_stamp_ns.astype(np.float64) * 1e-9
@@ -702,13 +847,30 @@ class RosbagDataset(Dataset):
     def close(self) -> None:
         """Close the bag (reopened on the next read)."""
         reader, self._reader, self._iter, self._next = self._reader, None, None, -1
+        fast, self._fast, self._fast_tried = self._fast, None, False
+        if fast is not None:
+            fast.close()
         if reader is not None:
             reader.close()
 
     def _raw(self, i: int):
         """(connection, raw bytes) of LiDAR message ``i``: the open stream when frames are read in order,
-        else a fresh one from the message's record time."""
+        else a fresh one from the message's record time. MCAP files rosbags would read unchanged from their
+        chunks are read straight from the file (:class:`_McapFrames`), in any order; any other bag, or a read
+        there that finds something unexpected, goes through rosbags."""
         reader = self._open()
+        if not self._fast_tried:
+            self._fast_tried = True
+            try:
+                self._fast = _McapFrames.build(reader, self.lidar_topic, self._log_ns)
+            except (OSError, ValueError, AttributeError, TypeError):
+                self._fast = None
+        if self._fast is not None:
+            raw = self._fast.read(i)
+            if raw is not None:
+                return self._fast.conn, raw
+            self._fast.close()
+            self._fast, self._iter = None, None
         if self._iter is None or i != self._next:
             first = int(np.searchsorted(self._log_ns, self._log_ns[i], side="left"))
             conns = self._connections(reader, self.lidar_topic)
