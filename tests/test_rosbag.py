@@ -110,9 +110,10 @@ _READ_ORDER = [*range(FRAMES), 3, 1, 5, 0, 4, 4, 2]
 @pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
 @pytest.mark.parametrize("layout", ["directory", "file"])
 def test_frame_reads_are_byte_identical_to_rosbags(drive, storage, layout):
-    """The reader's own reading of frames — MCAP payloads straight from their place in the file, sqlite3 through
-    a memory map — yields exactly the messages (bytes, connection, order) a plain rosbags reader does."""
-    from hybridloc_cli.datasets.rosbag import SQLITE_MMAP_BYTES, _sqlite_storages
+    """The reader's own reading of frames — MCAP payloads straight from their place in the file, sqlite3 blobs
+    through a memory map into its buffer — yields exactly the messages (bytes, connection, order) a plain
+    rosbags reader does."""
+    from hybridloc_cli.datasets.rosbag import SQLITE_MMAP_BYTES, _McapFrames, _sqlite_storages, _SqliteFrames
 
     bag = drive.bags[storage]
     if layout == "file":
@@ -120,26 +121,28 @@ def test_frame_reads_are_byte_identical_to_rosbags(drive, storage, layout):
     ref = _rosbags_lidar_messages(bag)
     assert len(ref) == FRAMES
     ds = open_dataset(detect(bag), _cfg(drive), CRS, np.random.default_rng(0))
-    if storage == "mcap":
-        assert ds._fast is not None
-    else:
-        assert ds._fast is None
+    assert isinstance(ds._fast, _McapFrames if storage == "mcap" else _SqliteFrames)
+    if storage == "sqlite3":
         storages = _sqlite_storages(ds._reader)
         assert len(storages) == 1
         assert list(storages[0].dbconn.execute("PRAGMA mmap_size")) == [(SQLITE_MMAP_BYTES,)]
     for i in _READ_ORDER:
         conn, raw = ds._raw(i)
         assert conn.topic == "/velodyne_points" and bytes(raw) == ref[i][1], i
-    assert (ds._fast is not None) == (storage == "mcap")  # no read fell back
+    assert ds._fast is not None  # no read fell back
 
 
-def test_mcap_read_that_finds_another_record_falls_back_to_rosbags(drive):
-    """A frame whose record is not where the index said (here: the index entry pointed at another frame's
-    record) is read through rosbags, and so are all later frames."""
-    ref = _rosbags_lidar_messages(drive.bags["mcap"])
-    ds = open_dataset(detect(drive.bags["mcap"]), _cfg(drive), CRS, np.random.default_rng(0))
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_a_read_that_finds_something_unexpected_falls_back_to_rosbags(drive, storage):
+    """A frame whose record is not where the index said (mcap: the entry points at another frame's record;
+    sqlite3: at a row that does not exist) is read through rosbags, and so are all later frames."""
+    ref = _rosbags_lidar_messages(drive.bags[storage])
+    ds = open_dataset(detect(drive.bags[storage]), _cfg(drive), CRS, np.random.default_rng(0))
     assert ds._fast is not None
-    ds._fast.records[3] = ds._fast.records[2]
+    if storage == "mcap":
+        ds._fast.records[3] = ds._fast.records[2]
+    else:
+        ds._fast.rowids[3] = 10**9
     for i in range(FRAMES):
         assert bytes(ds._raw(i)[1]) == ref[i][1], i
     assert ds._fast is None

@@ -674,6 +674,75 @@ class _McapFrames:
         self._fh.close()
 
 
+class _SqliteFrames:
+    """The LiDAR messages of a rosbag2 sqlite3 file read with SQLite's incremental blob I/O
+    (``sqlite3_blob_read``, through apsw on rosbags' own connection) into a buffer the dataset keeps: the
+    blob goes from the memory-mapped file (:func:`_map_sqlite_storages`) into the buffer in one copy, where
+    a query row copies it into SQLite's memory and again into ``bytes`` (0.13 ms against 0.30 ms for a 2.8 MB
+    cloud). Only for a single storage file without compression; the row ids come from rosbags' own query
+    (its SQL, with ``messages.id`` in place of ``messages.data``: the same plan, the same order), and
+    :meth:`build` requires their timestamps to be exactly the index pass's record times. A read that fails
+    (an ``apsw.Error``) returns None: the caller then reads through rosbags."""
+
+    def __init__(self, storage, conn, rowids: list[int]) -> None:
+        self.conn = conn
+        self.rowids = rowids
+        self._db = storage.dbconn
+        self._blob = None
+        self._buf = bytearray()
+
+    @classmethod
+    def build(cls, reader, topic: str, log_ns: np.ndarray) -> _SqliteFrames | None:
+        readers = getattr(reader, "readers", [])
+        conns = [c for c in reader.connections if c.topic == topic]
+        if len(readers) != 1 or len(conns) != 1:
+            return None
+        storage = getattr(readers[0], "storage", None)
+        if type(storage).__name__ == "DirectoryReader":
+            if getattr(storage.metadata, "compression_mode", None) or len(storage.storages) != 1:
+                return None
+            storage = storage.storages[0]
+        if type(storage).__name__ != "Sqlite3Reader" or getattr(storage, "dbconn", None) is None:
+            return None
+        ids = [c.id for c in storage.connections if c.topic == topic]
+        if len(ids) != 1:
+            return None
+        rows = list(
+            storage.dbconn.execute(
+                "SELECT topics.id,messages.timestamp,messages.id FROM messages JOIN topics ON "
+                "messages.topic_id=topics.id WHERE topics.id IN (?) ORDER BY timestamp",
+                (ids[0],),
+            )
+        )
+        times = np.fromiter((r[1] for r in rows), dtype=np.int64, count=len(rows))
+        if not np.array_equal(times, log_ns):
+            return None
+        return cls(storage, conns[0], [int(r[2]) for r in rows])
+
+    def read(self, i: int) -> memoryview | None:
+        """The message of frame ``i`` (a view of the dataset's buffer, valid until the next read), or None."""
+        import apsw
+
+        try:
+            if self._blob is None:
+                self._blob = self._db.blob_open("main", "messages", "data", self.rowids[i], False)
+            else:
+                self._blob.reopen(self.rowids[i])
+            n = self._blob.length()
+            if len(self._buf) < n:
+                self._buf = bytearray(n)
+            view = memoryview(self._buf)[:n]
+            self._blob.read_into(view)
+        except apsw.Error:
+            return None
+        return view
+
+    def close(self) -> None:
+        blob, self._blob = self._blob, None
+        if blob is not None:
+            blob.close()
+
+
 # ----------------------------------------------------------------------------------------------------
 # the dataset
 
@@ -714,7 +783,7 @@ class RosbagDataset(Dataset):
         self._reader = None
         self._iter = None
         self._next = -1
-        self._fast: _McapFrames | None = None
+        self._fast: _McapFrames | _SqliteFrames | None = None
         self._fast_tried = False
         idx = self._index_pass()
         self._log_ns = idx.lidar_log_ns
@@ -855,15 +924,17 @@ class RosbagDataset(Dataset):
 
     def _raw(self, i: int):
         """(connection, raw bytes) of LiDAR message ``i``: the open stream when frames are read in order,
-        else a fresh one from the message's record time. MCAP files rosbags would read unchanged from their
-        chunks are read straight from the file (:class:`_McapFrames`), in any order; any other bag, or a read
-        there that finds something unexpected, goes through rosbags."""
+        else a fresh one from the message's record time. Uncompressed single-file rosbag2 bags are read
+        without rosbags' copies, in any order (:class:`_McapFrames`, :class:`_SqliteFrames`); any other bag,
+        or a read there that finds something unexpected, goes through rosbags."""
         reader = self._open()
         if not self._fast_tried:
             self._fast_tried = True
             try:
-                self._fast = _McapFrames.build(reader, self.lidar_topic, self._log_ns)
-            except (OSError, ValueError, AttributeError, TypeError):
+                self._fast = _McapFrames.build(reader, self.lidar_topic, self._log_ns) or _SqliteFrames.build(
+                    reader, self.lidar_topic, self._log_ns
+                )
+            except (OSError, ValueError, AttributeError, TypeError, *_read_errors()):
                 self._fast = None
         if self._fast is not None:
             raw = self._fast.read(i)
