@@ -228,6 +228,69 @@ def test_window_cost_gradient_matches_finite_differences():
     assert np.all(np.linalg.eigvalsh(H) > -1e-9)
 
 
+def test_the_map_error_window_marginalises_each_facade_once_over_the_window():
+    """``hybrid_track.lm_cost: map-error``: the window's line cost at any poses equals the explicit least-squares
+    minimum over every facade's (δd, δα) — one pair per facade, shared by all frames that see it, with its
+    prior — and its gradient equals finite differences (with the odometry and the sets' priors)."""
+    from hybridloc_cli.geometry.polygon import HalfPlanes
+    from hybridloc_cli.methods.hybrid.bounded_lm import Problem
+    from hybridloc_cli.methods.hybrid.track import _window_system, _WindowArrays, _WindowFrame, facade_terms
+
+    rng = np.random.default_rng(3)
+    sig = (0.05, 0.6, 0.03)
+    frames, problems = [], []
+    for j, fids in enumerate(([5, 7, 9], [7, 11, 5], [9, 9, 12])):  # facade 9 twice in frame 2: one unknown
+        m = 50
+        g = np.r_[0, 1, 2, rng.integers(0, 3, m - 3)]
+        ang = rng.uniform(-np.pi, np.pi, 3)
+        pb = Problem(rng.normal(0, 10, (m, 2)), np.c_[np.cos(ang), np.sin(ang)][g], rng.normal(0, 5, m), g,
+                     rng.normal(0, 6, m), sig, None, None, np.array(fids))
+        mom, terms = facade_terms(pb)
+        info = np.diag(rng.uniform(0.5, 2.0, 3))
+        frames.append(_WindowFrame(np.zeros((0, 2)), HalfPlanes(np.zeros((0, 2)), np.zeros(0)), -4.0, 4.0, mom,
+                                   rng.normal(0, 1, 3) if j else None, np.array([0.05, 0.05, 0.01]) if j else None,
+                                   np.zeros(3), terms, (rng.normal(0, 1, 3), info)))
+        problems.append(pb)
+    x = rng.normal(0, 1, 9)
+    P = x.reshape(3, 3)
+    line_only = _WindowArrays.of([_WindowFrame(f.polygon, f.planes, f.theta_lo, f.theta_hi, f.moments, None, None,
+                                               f.pose, f.facade_terms, None) for f in frames[:1]] +
+                                 [_WindowFrame(f.polygon, f.planes, f.theta_lo, f.theta_hi, f.moments,
+                                               np.zeros(3), np.full(3, 1e9), f.pose, f.facade_terms, None)
+                                  for f in frames[1:]])
+    # the explicit minimum: unknowns (δd, δα) per distinct facade, points weighted by 1/σ_p
+    ids = sorted({int(f) for pb in problems for f in pb.facades})
+    rows, rhs = [], []
+    for pb, p in zip(problems, P, strict=True):
+        A = np.zeros((len(pb.points), 2 * len(ids)))
+        col = np.array([ids.index(int(pb.facades[k])) for k in pb.group])
+        A[np.arange(len(col)), 2 * col] = 1.0
+        A[np.arange(len(col)), 2 * col + 1] = pb.lever
+        rows.append(A / sig[0])
+        rhs.append(pb._raw(p) / sig[0])
+    A = np.vstack([*rows, np.diag(np.tile([1 / sig[1], 1 / sig[2]], len(ids)))])
+    b = np.concatenate([*rhs, np.zeros(2 * len(ids))])
+    delta = np.linalg.lstsq(A, b, rcond=None)[0]
+    cost_line = _window_system(line_only, x)[0]
+    odo_part = 0.0
+    for j in (1, 2):  # the near-zero weight odometry terms left in line_only
+        a, bq = P[j - 1], P[j]
+        c, s_ = np.cos(a[2]), np.sin(a[2])
+        d = np.array([c * (bq[0] - a[0]) + s_ * (bq[1] - a[1]), -s_ * (bq[0] - a[0]) + c * (bq[1] - a[1]),
+                      np.arctan2(np.sin(bq[2] - a[2]), np.cos(bq[2] - a[2]))])
+        odo_part += 0.5 * float(np.sum((d / 1e9) ** 2))
+    np.testing.assert_allclose(cost_line - odo_part, 0.5 * float(np.sum((A @ delta - b) ** 2)), rtol=1e-9)
+    arr = _WindowArrays.of(frames)
+    cost, g, H = _window_system(arr, x)
+    num = np.zeros_like(x)
+    for i in range(len(x)):
+        e = np.zeros_like(x)
+        e[i] = 1e-6
+        num[i] = (_window_system(arr, x + e)[0] - _window_system(arr, x - e)[0]) / 2e-6
+    np.testing.assert_allclose(g, num, rtol=1e-5, atol=1e-3)
+    assert np.all(np.linalg.eigvalsh(H) > -1e-6 * np.abs(H).max())
+
+
 def test_the_tracker_runs_its_own_orientation_splits_and_shares_no_cached_set():
     """``hybrid_track.orientation_splits`` (default 1) sets the tracker's interval pipeline, whatever
     ``hybrid.orientation_splits`` says; ``hybrid`` run first in the same process caches its (4 sub-arc) sets,

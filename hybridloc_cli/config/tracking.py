@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field
 
 
@@ -33,6 +35,18 @@ class TrackConfig(_Section):
         "a larger RMSE: 1.87 / 1.36 m against 1.33 m)",
     )
     max_iterations: int = Field(15, ge=1, description="iterations of the window optimisation")
+    lm_cost: Literal["weighted", "map-error"] = Field(
+        "map-error",
+        description="the window's line residuals: 'map-error' — each facade's offset and rotation errors are unknowns "
+        "shared by every window frame that sees it (σ = hybrid.lm_map_sigma × the map bounds), marginalised in closed "
+        "form, the points' σ their boxes' (as hybrid's default cost); 'weighted' — every frame's points weighted alone "
+        "(line_sigma_m, points_per_match)",
+    )
+    set_prior: bool = Field(
+        True, description="with 'map-error': each window frame's set (polygon × arc, moment-matched) as a Gaussian "
+        "pseudo-measurement of its pose, as hybrid's map-error cost has it (without it, or with its information "
+        "divided by the window length, the window drifted along the facades: docs/interval.md, Tracking)",
+    )
     orientation_splits: int = Field(
         1,
         ge=1,

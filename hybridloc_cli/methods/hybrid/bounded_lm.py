@@ -60,6 +60,8 @@ class Problem:
     #: a Gaussian pseudo-measurement of the pose, residual ``prior_sqrt_info @ (p − prior_mean)`` (appended)
     prior_mean: np.ndarray | None = None
     prior_sqrt_info: np.ndarray | None = None
+    #: (G,) the map's facade index of each group (which facade's map error the group's unknowns are)
+    facades: np.ndarray | None = None
 
     def _raw(self, p: np.ndarray) -> np.ndarray:
         c, s = np.cos(p[2]), np.sin(p[2])

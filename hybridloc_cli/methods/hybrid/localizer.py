@@ -419,7 +419,7 @@ class HybridPipeline:
         mean range radius / √3, and the set (polygon × [θ]) as a moment-matched Gaussian prior centred on
         ``p0``."""
         fac = self.map.facades
-        pts, nrm, off, grp, lev, rad = [], [], [], [], [], []
+        pts, nrm, off, grp, lev, rad, fid = [], [], [], [], [], [], []
         cap = self.cfg.max_points_per_facade
         c, s = np.cos(p0[2]), np.sin(p0[2])
         # after a relaxation that found exactly one inconsistent match, that match is left out
@@ -446,6 +446,7 @@ class HybridPipeline:
             if map_error:
                 mid = 0.5 * (fac.a1[best] + fac.a2[best]) - fs.origin
                 grp.append(np.full(len(sup), len(grp), dtype=np.int64))
+                fid.append(best)
                 lev.append((world - mid) @ np.array([-n[1], n[0]]))
                 rad.append(fs.boxes.rho.hi[sup] - fs.boxes.rho.lo[sup])
         pb = Problem(np.concatenate(pts), np.concatenate(nrm), np.concatenate(off))
@@ -463,7 +464,7 @@ class HybridPipeline:
         cov += np.diag([1e-6, 1e-6, 1e-10])
         sqrt_info = sigmas[0] * np.linalg.cholesky(np.linalg.inv(cov)).T
         return Problem(pb.points, pb.normals, pb.offsets, np.concatenate(grp), np.concatenate(lev), sigmas,
-                       np.asarray(p0, float).copy(), sqrt_info)
+                       np.asarray(p0, float).copy(), sqrt_info, np.array(fid, dtype=np.int64))
 
 
     def bounded_estimate(self, fs: FeasibleSet, map_error: bool) -> LMResult:

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from shapely.geometry import Point, Polygon
@@ -55,12 +55,58 @@ class _WindowFrame:
     odometry: np.ndarray | None  # measured increment from the previous window frame, or None
     odo_sigma: np.ndarray | None  # (3,) its residual scales
     pose: np.ndarray  # (3,) current estimate (anchor frame)
+    facade_terms: FacadeTerms | None = None  # the map-error cost's per-facade sums (hybrid_track.lm_cost)
+    set_prior: tuple[np.ndarray, np.ndarray] | None = None  # (mean (3,), information (3, 3)) of the frame's set
+
+
+@dataclass(frozen=True)
+class FacadeTerms:
+    """One frame's point-to-facade residuals grouped by facade, for the map-error window cost: with
+    ``r_i = z_iᵀ u(p)`` (:func:`line_moments`) and facade f's unknown offset δd and rotation δα about its middle
+    (``r_i − δd − s_i δα``, s_i the point's position along the facade), the sums over f's points of this frame,
+    each divided by the frame's point variance σ_p²: ``S[g] = Σ (z_i; s_i z_i)`` (2, 5) and
+    ``AtA[g] = Σ (1, s_i; s_i, s_i²)`` (2, 2). ``inv_prior``: diag(1/σ_d², 1/σ_α²) of the map error."""
+
+    facades: np.ndarray  # (G,) map facade index of each group
+    S: np.ndarray  # (G, 2, 5)
+    AtA: np.ndarray  # (G, 2, 2)
+    inv_prior: np.ndarray  # (2,)
+
+
+def facade_terms(pb: Problem) -> tuple[np.ndarray, FacadeTerms]:
+    """(the frame's moments Σ z zᵀ / σ_p² (5, 5), its :class:`FacadeTerms`) of a map-error problem
+    (``HybridPipeline.problem(map_error=True)``, already in the anchor frame)."""
+    q, n = pb.points, pb.normals
+    z = np.stack([n[:, 0] * q[:, 0] + n[:, 1] * q[:, 1], n[:, 1] * q[:, 0] - n[:, 0] * q[:, 1], n[:, 0], n[:, 1],
+                  -pb.offsets], axis=1)
+    sp, sd, sa = pb.sigmas
+    w = 1.0 / (sp * sp)
+    g, lev = pb.group, pb.lever
+    n_g = int(g.max()) + 1
+    S = np.zeros((n_g, 2, 5))
+    for k in range(5):
+        S[:, 0, k] = np.bincount(g, weights=z[:, k], minlength=n_g)
+        S[:, 1, k] = np.bincount(g, weights=lev * z[:, k], minlength=n_g)
+    AtA = np.zeros((n_g, 2, 2))
+    AtA[:, 0, 0] = np.bincount(g, minlength=n_g)
+    AtA[:, 0, 1] = AtA[:, 1, 0] = np.bincount(g, weights=lev, minlength=n_g)
+    AtA[:, 1, 1] = np.bincount(g, weights=lev * lev, minlength=n_g)
+    inv_prior = np.array([1.0 / (sd * sd), 1.0 / (sa * sa)])
+    return w * (z.T @ z), FacadeTerms(pb.facades, w * S, w * AtA, inv_prior)
 
 
 def _shift_problem(pb: Problem, origin: np.ndarray, anchor: np.ndarray, weight: np.ndarray) -> Problem:
     """A problem posed in the local frame of ``origin`` → the anchor frame, residuals scaled by ``weight``."""
     off = pb.offsets + pb.normals @ (origin - anchor)
     return Problem(pb.points, pb.normals * weight[:, None], off * weight)
+
+
+def _shift_full(pb: Problem, origin: np.ndarray, anchor: np.ndarray) -> Problem:
+    """A map-error problem posed in the local frame of ``origin`` → the anchor frame (offsets and the set
+    prior's mean move; groups, levers and σ do not depend on the frame)."""
+    shift = origin - anchor
+    mean = None if pb.prior_mean is None else pb.prior_mean + np.r_[shift, 0.0]
+    return replace(pb, offsets=pb.offsets + pb.normals @ shift, prior_mean=mean)
 
 
 def _match_weights(pb: Problem, sigma: float, n_eff: float) -> np.ndarray:
@@ -107,6 +153,11 @@ class _WindowArrays:
     moments: np.ndarray  # (W, 5, 5), zeros for frames without line residuals
     odometry: np.ndarray  # (W − 1, 3) measured increments between consecutive frames
     inv_sigma: np.ndarray  # (W − 1, 3)
+    #: (W, 5, W, 5) the line cost's quadratic form in the stacked u's when facades share map-error unknowns
+    #: across frames (None: the frames' moments alone, block-diagonal)
+    coupled: np.ndarray | None = None
+    set_mean: np.ndarray | None = None  # (W, 3) the sets' moment-matched means, and (W, 3, 3) information
+    set_info: np.ndarray | None = None
 
     @classmethod
     def of(cls, frames: list[_WindowFrame]) -> _WindowArrays:
@@ -117,7 +168,44 @@ class _WindowArrays:
                 M[j] = f.moments
         odo = np.array([f.odometry for f in frames[1:]]).reshape(-1, 3)
         sig = np.array([f.odo_sigma for f in frames[1:]]).reshape(-1, 3)
-        return cls(M, odo, 1.0 / sig)
+        coupled = _coupled_form(frames, M) if any(f.facade_terms is not None for f in frames) else None
+        mean = info = None
+        if any(f.set_prior is not None for f in frames):
+            mean, info = np.zeros((w, 3)), np.zeros((w, 3, 3))
+            for j, f in enumerate(frames):
+                if f.set_prior is not None:
+                    mean[j], info[j] = f.set_prior
+        return cls(M, odo, 1.0 / sig, coupled, mean, info)
+
+
+def _coupled_form(frames: list[_WindowFrame], M: np.ndarray) -> np.ndarray:
+    """(W, 5, W, 5) Q with Σ_frames Σ_points min over every facade's (δd, δα) of the map-error cost = uᵀ Q u:
+    ``Q = blockdiag(M_j) − Σ_f S_fᵀ (Σ_j AtA_jf + Σ⁻¹)⁻¹ S_f``, S_f = (S_1f … S_Wf) (2, 5W) — one facade's
+    map error is the same unknown in every frame that sees it (the residuals of a facade seen from ten poses
+    share one offset and one rotation), marginalised in closed form (a 2 × 2 solve per facade)."""
+    w = len(frames)
+    Q = np.zeros((w, 5, w, 5))
+    for j in range(w):
+        Q[j, :, j, :] = M[j]
+    where: dict[int, list[tuple[int, int]]] = {}
+    inv_prior = None
+    for j, f in enumerate(frames):
+        t = f.facade_terms
+        if t is None:
+            continue
+        inv_prior = t.inv_prior
+        for g, fid in enumerate(t.facades.tolist()):
+            where.setdefault(int(fid), []).append((j, g))
+    for seen in where.values():
+        A = np.diag(inv_prior).astype(float)
+        for j, g in seen:
+            A = A + frames[j].facade_terms.AtA[g]
+        K = np.linalg.inv(A)
+        for j, g in seen:
+            Sj = frames[j].facade_terms.S[g]
+            for k, h in seen:
+                Q[j, :, k, :] -= Sj.T @ K @ frames[k].facade_terms.S[h]
+    return Q
 
 
 def _window_system(arr: _WindowArrays, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
@@ -129,14 +217,30 @@ def _window_system(arr: _WindowArrays, x: np.ndarray) -> tuple[float, np.ndarray
     u = np.stack([c, s, P[:, 0], P[:, 1], np.ones(w)], axis=1)
     D = np.zeros((w, 5, 3))  # ∂u/∂(t_x, t_y, θ)
     D[:, 0, 2], D[:, 1, 2], D[:, 2, 0], D[:, 3, 1] = -s, c, 1.0, 1.0
-    Mu = np.einsum("wij,wj->wi", arr.moments, u)
-    cost = 0.5 * float(np.einsum("wi,wi->", u, Mu))
-    g = np.einsum("wik,wi->wk", D, Mu).ravel()
-    blocks = np.einsum("wik,wij,wjl->wkl", D, arr.moments, D)
     n = 3 * w
-    k3 = 3 * np.arange(w)[:, None, None]
-    i3 = np.arange(3)
-    H = np.bincount(((k3 + i3[:, None]) * n + (k3 + i3[None, :])).ravel(), blocks.ravel(), minlength=n * n)
+    if arr.coupled is not None:
+        Qu = np.einsum("jakb,kb->ja", arr.coupled, u)
+        cost = 0.5 * float(np.einsum("ja,ja->", u, Qu))
+        g = np.einsum("jak,ja->jk", D, Qu).ravel()
+        H = np.einsum("jai,jakb,kbl->jikl", D, arr.coupled, D).reshape(n * n)
+    else:
+        Mu = np.einsum("wij,wj->wi", arr.moments, u)
+        cost = 0.5 * float(np.einsum("wi,wi->", u, Mu))
+        g = np.einsum("wik,wi->wk", D, Mu).ravel()
+        blocks = np.einsum("wik,wij,wjl->wkl", D, arr.moments, D)
+        k3 = 3 * np.arange(w)[:, None, None]
+        i3 = np.arange(3)
+        H = np.bincount(((k3 + i3[:, None]) * n + (k3 + i3[None, :])).ravel(), blocks.ravel(), minlength=n * n)
+    if arr.set_mean is not None:  # each frame's set as a Gaussian pseudo-measurement of its pose
+        e = P - arr.set_mean
+        e[:, 2] = np.arctan2(np.sin(e[:, 2]), np.cos(e[:, 2]))
+        ie = np.einsum("wij,wj->wi", arr.set_info, e)
+        cost += 0.5 * float(np.einsum("wi,wi->", e, ie))
+        g = g + ie.ravel()
+        Hs = H.reshape(w, 3, w, 3).copy()
+        for j in range(w):
+            Hs[j, :, j, :] += arr.set_info[j]
+        H = Hs.reshape(n * n)
     if w > 1:  # odometry residuals between consecutive poses (earlier pose's body frame)
         a, b = P[:-1], P[1:]
         ca, sa = c[:-1], s[:-1]
@@ -338,15 +442,25 @@ class HybridTrackLocalizer(_IntervalMethod):
         p_single = np.array([c[0], c[1], float(th.mid)])
         iters, cost = 0, float("nan")
         odo = None if (reinit or not self.window or frame.odometry is None) else np.asarray(frame.odometry.delta)
+        terms, set_prior = None, None
+        map_error = self.tcfg.lm_cost == "map-error"
         if fs.status == "ok" and fs.matches:
             p0_local = np.array([c[0] - (fs.origin - self.anchor)[0], c[1] - (fs.origin - self.anchor)[1],
                                  float(th.mid)])
-            local = self.pipeline.problem(fs, p0_local)
-            if self.tcfg.points_per_match >= h.max_points_per_facade:  # every point counts: equal weights
-                wt = np.full(len(local.points), 1.0 / self.tcfg.line_sigma_m)
+            # (the map-error problem's set prior is the frame's polygon × arc: here the carried set's)
+            fs_set = replace(fs, polygon=poly - (fs.origin - self.anchor), theta=arc) if map_error else fs
+            local = self.pipeline.problem(fs_set, p0_local, map_error=map_error)
+            if map_error:  # one facade's map error shared by its points and by every window frame seeing it
+                problem = _shift_full(local, fs.origin, self.anchor)
+                if self.tcfg.set_prior:
+                    info = (problem.prior_sqrt_info.T @ problem.prior_sqrt_info) / problem.sigmas[0] ** 2
+                    set_prior = (problem.prior_mean.copy(), info)
             else:
-                wt = _match_weights(local, self.tcfg.line_sigma_m, self.tcfg.points_per_match)
-            problem = _shift_problem(local, fs.origin, self.anchor, wt)
+                if self.tcfg.points_per_match >= h.max_points_per_facade:  # every point counts: equal weights
+                    wt = np.full(len(local.points), 1.0 / self.tcfg.line_sigma_m)
+                else:
+                    wt = _match_weights(local, self.tcfg.line_sigma_m, self.tcfg.points_per_match)
+                problem = _shift_problem(local, fs.origin, self.anchor, wt)
             # the bounded LM of this frame alone (as ``hybrid``) starts the window's new pose: measured on a
             # 120-frame OSM drive, starting from the odometry prediction instead gave RMSE 1.02 m against 0.91 m
             res = bounded_lm(problem, p_single, planes, th_lo, th_hi, max_iterations=h.lm_max_iterations,
@@ -363,8 +477,11 @@ class HybridTrackLocalizer(_IntervalMethod):
             guess = _project_inside(guess, poly, th_lo, th_hi) if problem is None else p_single
         else:
             guess = p_single
-        moments = line_moments(problem) if problem is not None else None
-        self.window.append(_WindowFrame(poly, planes, th_lo, th_hi, moments, odo, sigma, guess))
+        if problem is not None and map_error:
+            moments, terms = facade_terms(problem)
+        else:
+            moments = line_moments(problem) if problem is not None else None
+        self.window.append(_WindowFrame(poly, planes, th_lo, th_hi, moments, odo, sigma, guess, terms, set_prior))
         if len(self.window) == 1:
             return self.window[-1].pose, iters, cost
         frames = list(self.window)
