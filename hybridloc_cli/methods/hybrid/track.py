@@ -208,39 +208,27 @@ def _coupled_form(frames: list[_WindowFrame], M: np.ndarray) -> np.ndarray:
     return Q
 
 
-def _window_system(arr: _WindowArrays, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-    """Cost ½‖r‖², gradient Jᵀr and Gauss–Newton matrix JᵀJ of the window at the stacked poses x (3W,)."""
+def _window_system(arr: _WindowArrays, x: np.ndarray, derivatives: bool = True
+                   ) -> tuple[float, np.ndarray | None, np.ndarray | None]:
+    """Cost ½‖r‖², gradient Jᵀr and Gauss–Newton matrix JᵀJ of the window at the stacked poses x (3W,);
+    ``derivatives=False``: the cost alone (a trial step of the LM), gradient and matrix None."""
     P = x.reshape(-1, 3)
     w = len(P)
     c, s = np.cos(P[:, 2]), np.sin(P[:, 2])
     # line residuals from their moments: Σ r² = uᵀ M u, u = (cos θ, sin θ, t_x, t_y, 1)
     u = np.stack([c, s, P[:, 0], P[:, 1], np.ones(w)], axis=1)
-    D = np.zeros((w, 5, 3))  # ∂u/∂(t_x, t_y, θ)
-    D[:, 0, 2], D[:, 1, 2], D[:, 2, 0], D[:, 3, 1] = -s, c, 1.0, 1.0
     n = 3 * w
     if arr.coupled is not None:
-        Qu = np.einsum("jakb,kb->ja", arr.coupled, u)
-        cost = 0.5 * float(np.einsum("ja,ja->", u, Qu))
-        g = np.einsum("jak,ja->jk", D, Qu).ravel()
-        H = np.einsum("jai,jakb,kbl->jikl", D, arr.coupled, D).reshape(n * n)
+        Q2 = arr.coupled.reshape(5 * w, 5 * w)
+        Qu = (Q2 @ u.ravel()).reshape(w, 5)
     else:
-        Mu = np.einsum("wij,wj->wi", arr.moments, u)
-        cost = 0.5 * float(np.einsum("wi,wi->", u, Mu))
-        g = np.einsum("wik,wi->wk", D, Mu).ravel()
-        blocks = np.einsum("wik,wij,wjl->wkl", D, arr.moments, D)
-        k3 = 3 * np.arange(w)[:, None, None]
-        i3 = np.arange(3)
-        H = np.bincount(((k3 + i3[:, None]) * n + (k3 + i3[None, :])).ravel(), blocks.ravel(), minlength=n * n)
+        Qu = np.einsum("wij,wj->wi", arr.moments, u)
+    cost = 0.5 * float(np.einsum("ja,ja->", u, Qu))
     if arr.set_mean is not None:  # each frame's set as a Gaussian pseudo-measurement of its pose
         e = P - arr.set_mean
         e[:, 2] = np.arctan2(np.sin(e[:, 2]), np.cos(e[:, 2]))
         ie = np.einsum("wij,wj->wi", arr.set_info, e)
         cost += 0.5 * float(np.einsum("wi,wi->", e, ie))
-        g = g + ie.ravel()
-        Hs = H.reshape(w, 3, w, 3).copy()
-        for j in range(w):
-            Hs[j, :, j, :] += arr.set_info[j]
-        H = Hs.reshape(n * n)
     if w > 1:  # odometry residuals between consecutive poses (earlier pose's body frame)
         a, b = P[:-1], P[1:]
         ca, sa = c[:-1], s[:-1]
@@ -249,12 +237,30 @@ def _window_system(arr: _WindowArrays, x: np.ndarray) -> tuple[float, np.ndarray
         r = d - arr.odometry
         r[:, 2] = np.arctan2(np.sin(r[:, 2]), np.cos(r[:, 2]))
         r *= arr.inv_sigma
+        cost += 0.5 * float(np.sum(r * r))
+    if not derivatives:
+        return cost, None, None
+    D = np.zeros((w, 5, 3))  # ∂u/∂(t_x, t_y, θ)
+    D[:, 0, 2], D[:, 1, 2], D[:, 2, 0], D[:, 3, 1] = -s, c, 1.0, 1.0
+    g = np.einsum("jak,ja->jk", D, Qu).ravel()
+    if arr.coupled is not None:  # Dᵀ Q D with D block-diagonal (5W × 3W)
+        Dbd = np.zeros((w, 5, w, 3))
+        Dbd[np.arange(w), :, np.arange(w), :] = D
+        Dbd = Dbd.reshape(5 * w, 3 * w)
+        H = (Dbd.T @ Q2 @ Dbd).reshape(w, 3, w, 3)
+    else:
+        H = np.zeros((w, 3, w, 3))
+        H[np.arange(w), :, np.arange(w), :] = np.einsum("wik,wij,wjl->wkl", D, arr.moments, D)
+    if arr.set_mean is not None:
+        g = g + ie.ravel()
+        H[np.arange(w), :, np.arange(w), :] += arr.set_info
+    H = H.reshape(n * n)
+    if w > 1:
         J = np.zeros((w - 1, 3, 6))  # ∂r/∂(p_{j−1}, p_j)
         J[:, 0, 0], J[:, 0, 1], J[:, 0, 2], J[:, 0, 3], J[:, 0, 4] = -ca, -sa, d[:, 1], ca, sa
         J[:, 1, 0], J[:, 1, 1], J[:, 1, 2], J[:, 1, 3], J[:, 1, 4] = sa, -ca, -d[:, 0], -sa, ca
         J[:, 2, 2], J[:, 2, 5] = -1.0, 1.0
         J *= arr.inv_sigma[:, :, None]
-        cost += 0.5 * float(np.sum(r * r))
         gj = np.einsum("wik,wi->wk", J, r)
         Hj = np.einsum("wik,wil->wkl", J, J)
         k6 = 3 * np.arange(w - 1)
@@ -306,10 +312,10 @@ def window_estimate(frames: list[_WindowFrame], max_iterations: int) -> np.ndarr
                 continue
             alpha = _max_feasible_step(A, b, x, step)
             cand = x + alpha * step
-            c_new = _window_system(arr, cand)
-            if alpha > 0 and c_new[0] < cost:
-                rel = (cost - c_new[0]) / max(cost, 1e-300)
-                x, (cost, g, H) = cand, c_new
+            c_new = _window_system(arr, cand, derivatives=False)[0]
+            if alpha > 0 and c_new < cost:
+                rel = (cost - c_new) / max(cost, 1e-300)
+                x, (cost, g, H) = cand, _window_system(arr, cand)
                 lam = max(lam / 10.0, 1e-9)
                 improved = True
                 if rel < 1e-10 or np.max(np.abs(alpha * step)) < 1e-7:
