@@ -294,9 +294,9 @@ FIGURES: tuple[Figure, ...] = (
            polygon_paper, Form(300, Claim(80.0, 3.0)), Form(60, Claim(35.0, 10.0)),
            part_of="interval.polygon_rigorous"),
     Figure("interval.orientation_splits_gain", "docs/interval.md",
-           "4 orientation sub-arcs: the seed-7 osm drive's sets 11.1 % smaller in small side than with one arc "
-           "(2.84 vs 3.20 m, 300 frames; short: 15.2 %, 2.48 vs 2.93 m over 60), containment the same", "%",
-           orientation_splits_gain, Form(300, Claim(11.1, 2.0)), Form(60, Claim(15.2, 2.0))),
+           "4 orientation sub-arcs: the seed-7 osm drive's sets 11.6 % smaller in small side than with one arc "
+           "(2.91 vs 3.30 m, 300 frames; short: 16.7 %, 2.53 vs 3.04 m over 60), containment the same", "%",
+           orientation_splits_gain, Form(300, Claim(11.6, 2.0)), Form(60, Claim(16.7, 2.0))),
     Figure("simulation.ground_band_default", "docs/simulation.md",
            "default height band: 100 % containment on each of three 60-frame osm drives with clutter (seed 7: "
            "100 %)", "%", ground_band_default, Form(3, Claim(100.0, 0.1, "at_least")),
