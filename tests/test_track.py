@@ -201,6 +201,18 @@ def test_a_dataset_without_odometry_is_said_in_one_line(noisy_drive, tmp_path, c
     assert len(lines) == 1 and "'hybrid-track' needs odometry" in lines[0] and "Traceback" not in err
 
 
+def _numeric_gradient(arr, x: np.ndarray) -> np.ndarray:
+    """Central differences of the window cost."""
+    from hybridloc_cli.methods.hybrid.track import _window_system
+
+    num = np.zeros_like(x)
+    for i in range(len(x)):
+        e = np.zeros_like(x)
+        e[i] = 1e-6
+        num[i] = (_window_system(arr, x + e)[0] - _window_system(arr, x - e)[0]) / 2e-6
+    return num
+
+
 def test_window_cost_gradient_matches_finite_differences():
     from hybridloc_cli.geometry.polygon import HalfPlanes
     from hybridloc_cli.methods.hybrid.bounded_lm import Problem
@@ -218,13 +230,7 @@ def test_window_cost_gradient_matches_finite_differences():
     arr = _WindowArrays.of(frames)
     x = rng.normal(0, 1, 12)
     cost, g, H = _window_system(arr, x)
-    # the moments give the same cost as the residuals themselves
-    num = np.zeros_like(x)
-    for i in range(len(x)):
-        e = np.zeros_like(x)
-        e[i] = 1e-6
-        num[i] = (_window_system(arr, x + e)[0] - _window_system(arr, x - e)[0]) / 2e-6
-    np.testing.assert_allclose(g, num, rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(g, _numeric_gradient(arr, x), rtol=1e-5, atol=1e-4)
     assert np.all(np.linalg.eigvalsh(H) > -1e-9)
 
 
@@ -282,12 +288,7 @@ def test_the_map_error_window_marginalises_each_facade_once_over_the_window():
     np.testing.assert_allclose(cost_line - odo_part, 0.5 * float(np.sum((A @ delta - b) ** 2)), rtol=1e-9)
     arr = _WindowArrays.of(frames)
     cost, g, H = _window_system(arr, x)
-    num = np.zeros_like(x)
-    for i in range(len(x)):
-        e = np.zeros_like(x)
-        e[i] = 1e-6
-        num[i] = (_window_system(arr, x + e)[0] - _window_system(arr, x - e)[0]) / 2e-6
-    np.testing.assert_allclose(g, num, rtol=1e-5, atol=1e-3)
+    np.testing.assert_allclose(g, _numeric_gradient(arr, x), rtol=1e-5, atol=1e-3)
     assert np.all(np.linalg.eigvalsh(H) > -1e-6 * np.abs(H).max())
 
 

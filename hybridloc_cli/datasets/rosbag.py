@@ -573,6 +573,23 @@ _MCAP_MESSAGE_INDEX = 0x07
 _MCAP_MESSAGE_HEAD = 31
 
 
+def _single_storage(reader, topic: str, kind: str):
+    """(rosbags' storage reader of class ``kind``, the topic's connections) when the bag is one uncompressed
+    storage file with one connection for ``topic`` — the only case the own frame reads handle — else None."""
+    readers = getattr(reader, "readers", [])
+    conns = [c for c in reader.connections if c.topic == topic]
+    if len(readers) != 1 or len(conns) != 1:
+        return None
+    storage = getattr(readers[0], "storage", None)
+    if type(storage).__name__ == "DirectoryReader":
+        if getattr(storage.metadata, "compression_mode", None) or len(storage.storages) != 1:
+            return None
+        storage = storage.storages[0]
+    if type(storage).__name__ != kind:
+        return None
+    return storage, conns
+
+
 class _McapFrames:
     """The LiDAR messages of a rosbag2 MCAP file read with one ``readinto`` each from their place in the file,
     found through the chunk index rosbags parsed at open and the chunks' message index records.
@@ -600,17 +617,10 @@ class _McapFrames:
     def build(cls, reader, topic: str, log_ns: np.ndarray) -> _McapFrames | None:
         import struct
 
-        readers = getattr(reader, "readers", [])
-        conns = [c for c in reader.connections if c.topic == topic]
-        if len(readers) != 1 or len(conns) != 1:
+        found = _single_storage(reader, topic, "McapReader")
+        if found is None or not getattr(found[0], "chunks", None):
             return None
-        storage = getattr(readers[0], "storage", None)
-        if type(storage).__name__ == "DirectoryReader":
-            if getattr(storage.metadata, "compression_mode", None) or len(storage.storages) != 1:
-                return None
-            storage = storage.storages[0]
-        if type(storage).__name__ != "McapReader" or not getattr(storage, "chunks", None):
-            return None
+        storage, conns = found
         channels = [c.id for c in storage.connections if c.topic == topic]
         if len(channels) != 1:
             return None
@@ -693,17 +703,10 @@ class _SqliteFrames:
 
     @classmethod
     def build(cls, reader, topic: str, log_ns: np.ndarray) -> _SqliteFrames | None:
-        readers = getattr(reader, "readers", [])
-        conns = [c for c in reader.connections if c.topic == topic]
-        if len(readers) != 1 or len(conns) != 1:
+        found = _single_storage(reader, topic, "Sqlite3Reader")
+        if found is None or getattr(found[0], "dbconn", None) is None:
             return None
-        storage = getattr(readers[0], "storage", None)
-        if type(storage).__name__ == "DirectoryReader":
-            if getattr(storage.metadata, "compression_mode", None) or len(storage.storages) != 1:
-                return None
-            storage = storage.storages[0]
-        if type(storage).__name__ != "Sqlite3Reader" or getattr(storage, "dbconn", None) is None:
-            return None
+        storage, conns = found
         ids = [c.id for c in storage.connections if c.topic == topic]
         if len(ids) != 1:
             return None
