@@ -197,14 +197,12 @@ def _coupled_form(frames: list[_WindowFrame], M: np.ndarray) -> np.ndarray:
         for g, fid in enumerate(t.facades.tolist()):
             where.setdefault(int(fid), []).append((j, g))
     for seen in where.values():
-        A = np.diag(inv_prior).astype(float)
-        for j, g in seen:
-            A = A + frames[j].facade_terms.AtA[g]
-        K = np.linalg.inv(A)
-        for j, g in seen:
-            Sj = frames[j].facade_terms.S[g]
-            for k, h in seen:
-                Q[j, :, k, :] -= Sj.T @ K @ frames[k].facade_terms.S[h]
+        js = np.array([j for j, _ in seen])
+        S = np.stack([frames[j].facade_terms.S[g] for j, g in seen])  # (n, 2, 5)
+        A = np.diag(inv_prior) + sum(frames[j].facade_terms.AtA[g] for j, g in seen)
+        C = np.einsum("pia,ij,qjb->pqab", S, np.linalg.inv(A), S)  # (n, n, 5, 5): S_pᵀ K S_q
+        # (a facade twice in one frame: both of its groups' blocks land on that frame's block)
+        np.subtract.at(Q, (js[:, None], slice(None), js[None, :], slice(None)), C)
     return Q
 
 
@@ -318,7 +316,7 @@ def window_estimate(frames: list[_WindowFrame], max_iterations: int) -> np.ndarr
                 x, (cost, g, H) = cand, _window_system(arr, cand)
                 lam = max(lam / 10.0, 1e-9)
                 improved = True
-                if rel < 1e-10 or np.max(np.abs(alpha * step)) < 1e-7:
+                if rel < 1e-8 or np.max(np.abs(alpha * step)) < 1e-6:
                     return x.reshape(w, 3)
                 break
             lam *= 10.0
