@@ -383,7 +383,7 @@ class HybridPipeline:
         whole, without = binding_matches(theta_init, [_alpha_hull(fac, m) for m in matches],
                                          [m.line.alpha for m in matches])
         ratio = self.cfg.suspect_arc_ratio
-        suspects = [k for k, a in without.items() if whole is not None and a.width > ratio * max(whole.width, 1e-12)]
+        suspects = [k for k, a in without.items() if a.width > ratio * max(whole.width, 1e-12)]
         st["orientation"] = st.get("orientation", 0.0) + (time.perf_counter() - t0)
         arcs, polys = [theta], [poly]
         for k in suspects:

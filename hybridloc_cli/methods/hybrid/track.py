@@ -76,9 +76,7 @@ class FacadeTerms:
 def facade_terms(pb: Problem) -> tuple[np.ndarray, FacadeTerms]:
     """(the frame's moments Σ z zᵀ / σ_p² (5, 5), its :class:`FacadeTerms`) of a map-error problem
     (``HybridPipeline.problem(map_error=True)``, already in the anchor frame)."""
-    q, n = pb.points, pb.normals
-    z = np.stack([n[:, 0] * q[:, 0] + n[:, 1] * q[:, 1], n[:, 1] * q[:, 0] - n[:, 0] * q[:, 1], n[:, 0], n[:, 1],
-                  -pb.offsets], axis=1)
+    z = _line_rows(pb)
     sp, sd, sa = pb.sigmas
     w = 1.0 / (sp * sp)
     g, lev = pb.group, pb.lever
@@ -140,10 +138,15 @@ def line_moments(pb: Problem) -> np.ndarray:
     """(5, 5) moments of a frame's point-to-facade residuals: ``r_i = z_iᵀ u(p)`` with
     ``u = (cos θ, sin θ, t_x, t_y, 1)`` and ``z_i = (n·q_i, n × q_i, n_x, n_y, −d_i)``, so that
     ``Σ r_i² = uᵀ M u`` with ``M = Σ z_i z_iᵀ`` — the window's cost of a frame in O(1) per evaluation."""
-    q, n = pb.points, pb.normals
-    z = np.stack([n[:, 0] * q[:, 0] + n[:, 1] * q[:, 1], n[:, 1] * q[:, 0] - n[:, 0] * q[:, 1], n[:, 0], n[:, 1],
-                  -pb.offsets], axis=1)
+    z = _line_rows(pb)
     return z.T @ z
+
+
+def _line_rows(pb: Problem) -> np.ndarray:
+    """(M, 5) rows z_i of a problem's residuals ``r_i = z_iᵀ u(p)``, u = (cos θ, sin θ, t_x, t_y, 1)."""
+    q, n = pb.points, pb.normals
+    return np.stack([n[:, 0] * q[:, 0] + n[:, 1] * q[:, 1], n[:, 1] * q[:, 0] - n[:, 0] * q[:, 1], n[:, 0], n[:, 1],
+                     -pb.offsets], axis=1)
 
 
 @dataclass(frozen=True)
@@ -451,9 +454,8 @@ class HybridTrackLocalizer(_IntervalMethod):
         if fs.status == "ok" and fs.matches:
             p0_local = np.array([c[0] - (fs.origin - self.anchor)[0], c[1] - (fs.origin - self.anchor)[1],
                                  float(th.mid)])
-            # (the map-error problem's set prior is the frame's polygon × arc: here the carried set's)
-            fs_set = replace(fs, polygon=poly - (fs.origin - self.anchor), theta=arc) if map_error else fs
-            local = self.pipeline.problem(fs_set, p0_local, map_error=map_error)
+            # (an ok frame's set is this frame's polygon × arc: the map-error problem's set prior)
+            local = self.pipeline.problem(fs, p0_local, map_error=map_error)
             if map_error:  # one facade's map error shared by its points and by every window frame seeing it
                 problem = _shift_full(local, fs.origin, self.anchor)
                 if self.tcfg.set_prior:
