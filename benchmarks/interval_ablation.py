@@ -24,7 +24,10 @@ Usage::
     .venv/bin/python benchmarks/interval_ablation.py SCENARIO_DIR [SCENARIO_DIR ...] --config configs/paper_lod2.yaml
 
 prints a table (average small-side radius, orientation radius, containment per variant over the frames
-where the full pipeline has a set) and writes it with ``--out FILE.json``.
+where the full pipeline has a set) and writes it with ``--out FILE.json``. ``--all-frames`` averages over every
+frame instead, with the prior box where a variant has no set (as ``results/paper/summary.json`` does);
+``--exact`` adds **(x)**, the exact pose set that the map bounds leave for every seen facade's exact line (no
+enclosure: :func:`exact_set`) — the floor of any sound single-frame set with perfect lines and recall.
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from shapely.geometry import Point, Polygon
+from shapely.geometry import MultiPoint, Point, Polygon
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -48,7 +51,12 @@ from hybridloc_cli.evaluation.metrics import rectangle_radii  # noqa: E402
 from hybridloc_cli.evaluation.runner import config_for_run, prepare  # noqa: E402
 from hybridloc_cli.geometry.angles import Arc  # noqa: E402
 from hybridloc_cli.geometry.interval import Interval  # noqa: E402
-from hybridloc_cli.geometry.polygon import polygon_centroid  # noqa: E402
+from hybridloc_cli.geometry.polygon import (  # noqa: E402
+    HalfPlanes,
+    box_vertices,
+    clip_halfplanes,
+    polygon_centroid,
+)
 from hybridloc_cli.maps.loader import load_map  # noqa: E402
 from hybridloc_cli.methods.hybrid.hough import LocalLine  # noqa: E402
 from hybridloc_cli.methods.hybrid.localizer import HybridPipeline  # noqa: E402
@@ -134,6 +142,50 @@ def _radii(poly: np.ndarray, theta) -> tuple[float, float]:
     return float(small[0]), float(np.rad2deg(theta.width) / 2)
 
 
+def exact_set(pub, seen, origin: np.ndarray, prior_r: float, th0, pos_bound: float, angle_bound: float,
+              step_rad: float = np.deg2rad(0.02)) -> tuple[np.ndarray, object]:
+    """(x): the exact pose set that the map bounds leave for exactly known lines — no enclosure, no line
+    error. A pose (t, θ) fits a facade when the world line of its exact local line, n(α_l + θ)·(q − t) = d_l,
+    passes through both published endpoints' boxes (± ``pos_bound`` per axis: there are true endpoints within
+    the bounds on it) and its normal lies within ``angle_bound`` of the published facade's. For a fixed θ that
+    is four half-planes per facade (|n·c − d_l − n·t| ≤ b(|n_x| + |n_y|) for each endpoint box centre c), so
+    the position set of each sampled θ (``step_rad`` apart over the prior arc) is a convex polygon; the
+    result is the convex hull of these (the shape every set of the pipeline has) and the arc of the θ's with
+    a non-empty polygon, widened by one step each side. The floor of any sound single-frame set with these
+    associations."""
+    box = box_vertices(-prior_r, -prior_r, prior_r, prior_r)
+    n_th = max(2, int(np.ceil(th0.width / step_rad)) + 1)
+    thetas = th0.lo + np.linspace(0.0, th0.width, n_th)
+    if not seen:
+        return box, th0
+    f = np.array([m.facades[0] for m in seen])
+    a_l = np.array([m.line.alpha.mid for m in seen])
+    d_l = np.array([m.line.d.mid for m in seen])
+    pn = pub.facades.normal[f]
+    phi = np.arctan2(pn[:, 1], pn[:, 0])
+    ends = np.stack([pub.facades.a1[f], pub.facades.a2[f]], axis=1) - origin  # (F, 2, 2) local
+    pts, kept = [], []
+    for th in thetas:
+        ang = a_l + th
+        if np.any(np.abs(np.angle(np.exp(1j * (ang - phi)))) > angle_bound):
+            continue
+        n = np.stack([np.cos(ang), np.sin(ang)], axis=1)  # (F, 2)
+        slack = pos_bound * np.abs(n).sum(axis=1)
+        nc = np.einsum("fj,fkj->fk", n, ends) - d_l[:, None]  # (F, 2): n·c − d_l per endpoint
+        # |nc − n·t| ≤ slack  ⇔  n·t ≤ nc + slack  and  −n·t ≤ slack − nc
+        normals = np.concatenate([np.repeat(n, 2, axis=0), -np.repeat(n, 2, axis=0)])
+        offsets = np.concatenate([(nc + slack[:, None]).ravel(), (slack[:, None] - nc).ravel()])
+        poly = clip_halfplanes(box, HalfPlanes(normals, offsets))
+        if len(poly):
+            pts.append(poly)
+            kept.append(th)
+    if not kept:
+        return np.zeros((0, 2)), None
+    hull = np.asarray(MultiPoint(np.concatenate(pts)).convex_hull.exterior.coords)[:-1]
+    lo, hi = min(kept) - step_rad, max(kept) + step_rad
+    return hull, Arc(lo, hi - lo)
+
+
 def _estimate_errors(pipe: HybridPipeline, fs, matches, poly: np.ndarray, th, here: np.ndarray) -> dict:
     """Translation errors (m) of the set's centroid and of the bounded estimate inside (poly, th) from these
     matches, with Eq. 11 and with the map-error cost (``here``: the truth in the local frame)."""
@@ -151,7 +203,7 @@ def _estimate_errors(pipe: HybridPipeline, fs, matches, poly: np.ndarray, th, he
 
 
 def ablate(scenario: Path, config: Path | None, frames: int | None, passes: int = 1,
-           overrides: dict | None = None) -> dict:
+           overrides: dict | None = None, all_frames: bool = False, exact: bool = False) -> dict:
     dataset, cfg = config_for_run(scenario, config, {"hybrid.passes": passes, **(overrides or {})})
     inp = prepare(dataset, cfg, methods=["hybrid"])
     pub = inp.context.map
@@ -166,9 +218,10 @@ def ablate(scenario: Path, config: Path | None, frames: int | None, passes: int 
         t0 = time.perf_counter()
         fs = pipe.feasible_set(fr)
         t1 = time.perf_counter()
-        if fs.status != "ok" or fr.truth is None:
+        if fr.truth is None or (fs.status != "ok" and not (all_frames and fs.boxes is not None)):
             continue
-        full = pipe.refined_set(fr) if passes > 1 else fs  # (c) with hybrid.passes; (a), (b) from the first pass
+        # (c) with hybrid.passes; (a), (b) from the first pass
+        full = pipe.refined_set(fr) if passes > 1 and fs.status == "ok" else fs
         t_full = time.perf_counter() - t1 if passes > 1 else t1 - t0
         tr = fr.truth
         loc = np.array([tr.x, tr.y]) - fs.origin
@@ -222,8 +275,15 @@ def ablate(scenario: Path, config: Path | None, frames: int | None, passes: int 
         row = {"frame": i, "matches": len(fs.matches), "correct": len(correct), "t_full_s": t_full}
         row["seen"] = len(seen)
         for key, ms in (("c_full", fs.matches), ("b_correct", correct), ("a_oracle", oracle), ("a0_seen", seen),
-                        ("b1_single", single)):
-            if key == "c_full":
+                        ("b1_single", single), ("x_exact", seen)):
+            if key == "x_exact":
+                if not exact:
+                    continue
+                mb = inp.context.config.map
+                poly, th = exact_set(pub, seen, fs.origin, r, th0, mb.pos_bound_m, np.deg2rad(mb.angle_bound_deg))
+            elif key == "c_full" and full.status != "ok":  # what `hybrid` reports without a set: the prior
+                th, poly = th0, np.array([[-r, -r], [r, -r], [r, r], [-r, r]])
+            elif key == "c_full":
                 th, poly = full.theta, full.polygon
             elif ms:
                 th, poly = pipe._sets(ms, th0, fs.boxes, fs.origin, r, {})
@@ -246,7 +306,9 @@ def summary(results: list[dict]) -> dict:
            "precision_pct": 100.0 * sum(r["correct"] for r in rows) / max(1, sum(r["matches"] for r in rows))}
     out["seen_per_frame"] = float(np.mean([r.get("seen", 0) for r in rows]))
     out["matches_per_frame"] = float(np.mean([r["matches"] for r in rows]))
-    for key in ("a0_seen", "a_oracle", "b1_single", "b_correct", "c_full"):
+    for key in ("x_exact", "a0_seen", "a_oracle", "b1_single", "b_correct", "c_full"):
+        if not all(key in r for r in rows):
+            continue
         small = np.array([r[key]["small"] for r in rows], dtype=float)
         orient = np.array([r[key]["orient"] for r in rows], dtype=float)
         out[key] = {"avg_small_side_radius_m": float(np.nanmean(small)),
@@ -266,6 +328,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--passes", type=int, default=1, help="hybrid.passes of the full pipeline (c)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a dotted config override for every variant, e.g. hybrid.orientation_splits=4")
+    ap.add_argument("--all-frames", action="store_true",
+                    help="every frame, the prior where a variant has no set (as results/paper/summary.json "
+                         "averages), not only those where the full pipeline has one")
+    ap.add_argument("--exact", action="store_true",
+                    help="also (x): the exact set of every seen facade's exact line under the bounds, sampled in θ")
     ap.add_argument("--out", type=Path, default=None)
     a = ap.parse_args(argv)
     from hybridloc_cli.config import parse_assignment
@@ -275,20 +342,24 @@ def main(argv: list[str] | None = None) -> int:
         overrides = dict(parse_assignment(item) for item in a.set)
     except ConfigError as exc:
         ap.error(str(exc))
-    results = [ablate(s, a.config, a.frames, a.passes, overrides) for s in a.scenarios]
+    results = [ablate(s, a.config, a.frames, a.passes, overrides, a.all_frames, a.exact) for s in a.scenarios]
     summ = summary(results)
-    print(f"{summ['frames']} frames with a set; association precision {summ['precision_pct']:.1f} %; "
+    which = "in all" if a.all_frames else "with a set"
+    print(f"{summ['frames']} frames {which}; association precision {summ['precision_pct']:.1f} %; "
           f"(c) median {summ['median_time_full_ms']:.0f} ms per frame (interval part, passes {a.passes})")
     print(f"seen facades per frame {summ['seen_per_frame']:.2f}, matches per frame {summ['matches_per_frame']:.2f}")
     print("| variant | avg small-side radius (m) | avg orientation radius (°) | containment | RMSE centroid / "
           "Eq. 11 / map-error (m) |")
     print("| --- | ---: | ---: | ---: | ---: |")
-    names = {"a0_seen": "(a0) exact lines, every seen facade (recall 1)",
+    names = {"x_exact": "(x) the exact set of (a0)'s lines under the bounds (no enclosure)",
+             "a0_seen": "(a0) exact lines, every seen facade (recall 1)",
              "a_oracle": "(a) exact lines, correct matches (floor)",
              "b1_single": "(b1) our lines, correct matches, the right facade only",
              "b_correct": "(b) our lines, correct matches",
              "c_full": "(c) full pipeline"}
     for key, label in names.items():
+        if key not in summ:
+            continue
         s = summ[key]
         rm = " / ".join("–" if s[f"rmse_{e}_m"] is None else f"{s[f'rmse_{e}_m']:.2f}"
                         for e in ("centroid", "paper", "map"))

@@ -311,3 +311,94 @@ def test_the_tracker_runs_its_own_orientation_splits_and_shares_no_cached_set():
     assert e_t.status == e_h.status == "ok"
     assert abs(e_t.polygon.area - polygon_area(want.polygon)) < 1e-9
     assert e_t.polygon.area >= e_h.polygon.area - 1e-9  # the one-arc set holds the four-sub-arc one
+
+
+def _bare_frame(moments=None, odometry=None, sigma=None, pose=None, set_prior=None, carried=None, terms=None):
+    from hybridloc_cli.geometry.polygon import box_vertices, halfplanes_of_polygon
+    from hybridloc_cli.methods.hybrid.track import _WindowFrame
+
+    poly = box_vertices(-50.0, -50.0, 50.0, 50.0)
+    fr = _WindowFrame(poly, halfplanes_of_polygon(poly), -4.0, 4.0, moments, odometry, sigma,
+                      np.zeros(3) if pose is None else np.asarray(pose, float), terms, set_prior)
+    fr.carried = carried
+    return fr
+
+
+def test_the_carried_prior_is_the_first_poses_information_moved_through_the_odometry():
+    """When the first frame leaves the window, the prior it leaves on the second pose is the information of the
+    second pose in the two-frame problem {frame 0's lines (its facades' map errors marginalised over its own
+    points), its set and carried priors, the odometry 0 → 1}: the inverse of that joint problem's marginal
+    covariance of pose 1, computed here from the full joint matrix."""
+    from hybridloc_cli.methods.hybrid.bounded_lm import Problem
+    from hybridloc_cli.methods.hybrid.track import (
+        _coupled_form,
+        _du_dpose,
+        _odometry_jacobians,
+        carried_prior,
+        facade_terms,
+    )
+
+    rng = np.random.default_rng(5)
+    m = 60
+    g = np.r_[0, 1, 2, rng.integers(0, 3, m - 3)]
+    ang = rng.uniform(-np.pi, np.pi, 3)
+    pb = Problem(rng.normal(0, 10, (m, 2)), np.c_[np.cos(ang), np.sin(ang)][g], rng.normal(0, 5, m), g,
+                 rng.normal(0, 6, m), (0.05, 0.6, 0.03), None, None, np.array([4, 8, 15]))
+    mom, terms = facade_terms(pb)
+    p0, p1 = np.array([1.0, -2.0, 0.3]), np.array([2.1, -1.4, 0.33])
+    sig = np.array([0.03, 0.03, 0.002])
+    prior0 = (p0 + 0.1, np.diag([4.0, 9.0, 100.0]))
+    carried0 = (p0 - 0.05, np.diag([25.0, 1.0, 400.0]))
+    frames = [_bare_frame(mom, pose=p0, set_prior=prior0, carried=carried0, terms=terms),
+              _bare_frame(None, odometry=np.array([0.9, 0.2, 0.03]), sigma=sig, pose=p1)]
+    mean, info = carried_prior(frames)
+    np.testing.assert_allclose(mean, p1)
+    # the joint information of (p0, p1): frame 0 alone (lines + both priors), then the odometry factor
+    D = _du_dpose(p0[None, 2])[0]
+    Q = _coupled_form(frames[:1], mom[None])[0, :, 0, :]
+    H = np.zeros((6, 6))
+    H[:3, :3] = D.T @ Q @ D + prior0[1] + carried0[1]
+    J = _odometry_jacobians(p0[None], p1[None], 1.0 / sig[None])[0]
+    H += J.T @ J
+    expected = np.linalg.inv(np.linalg.inv(H)[3:, 3:])
+    np.testing.assert_allclose(info, expected, rtol=1e-6, atol=1e-6 * np.abs(expected).max())
+    # without odometry between them nothing is carried
+    frames[1].odometry = None
+    assert carried_prior(frames) is None
+
+
+def test_a_window_without_facades_keeps_what_the_frames_before_it_measured():
+    """A window whose frames have no line residuals but the last one's set prior (a facade seen after a
+    stretch without any): without the carried prior the chain floats and the set prior pulls every pose to
+    its mean; with it the poses stay where the frames that slid out put them."""
+    from hybridloc_cli.methods.hybrid.track import window_estimate
+
+    still, sig = np.zeros(3), np.array([0.02, 0.02, 0.001])
+
+    def frames(carry):
+        out = [_bare_frame(carried=(np.zeros(3), np.diag([100.0, 100.0, 1e4])) if carry else None)]
+        out += [_bare_frame(odometry=still, sigma=sig) for _ in range(8)]
+        out.append(_bare_frame(odometry=still, sigma=sig,
+                               set_prior=(np.array([3.0, 0.0, 0.0]), np.diag([0.4, 0.4, 100.0]))))
+        return out
+
+    floating = window_estimate(frames(False), 30)
+    held = window_estimate(frames(True), 30)
+    assert abs(floating[-1, 0] - 3.0) < 0.05  # pulled all the way to the set prior's mean
+    assert abs(held[-1, 0]) < 0.2  # kept: information 100 (σ 0.1 m) against 0.4 (σ 1.6 m)
+
+
+def test_the_tracker_leaves_a_carried_prior_when_its_window_slides():
+    scene, frames = _drive(12, n=6)
+    for carry in (True, False):
+        cfg = RunConfig()
+        cfg.hybrid_track.window, cfg.hybrid_track.carry_prior = 3, carry
+        loc = METHODS["hybrid-track"](_ctx(scene, cfg), np.random.default_rng(0))
+        for f in frames:
+            est = loc.process(f)
+            assert _contains(est, f.truth)
+        first = loc.window[0]
+        if carry:
+            assert first.carried is not None and np.all(np.linalg.eigvalsh(first.carried[1]) > 0)
+        else:
+            assert all(f.carried is None for f in loc.window)

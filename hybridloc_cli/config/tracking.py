@@ -47,6 +47,12 @@ class TrackConfig(_Section):
         "pseudo-measurement of its pose, as hybrid's map-error cost has it (without it, or with its information "
         "divided by the window length, the window drifted along the facades: docs/interval.md, Tracking)",
     )
+    carry_prior: bool = Field(
+        True, description="a frame leaving the window leaves its information behind: its pose's block of the window's "
+        "Gauss–Newton matrix, moved through the odometry to the next frame (a fixed-lag smoother's marginalisation "
+        "prior), so that frames without facades keep what the earlier ones measured (without it, a window of frames "
+        "without facades floats and the next facade's set prior pulls it along the facade: docs/interval.md, Tracking)",
+    )
     orientation_splits: int = Field(
         1,
         ge=1,

@@ -57,6 +57,18 @@ class _WindowFrame:
     pose: np.ndarray  # (3,) current estimate (anchor frame)
     facade_terms: FacadeTerms | None = None  # the map-error cost's per-facade sums (hybrid_track.lm_cost)
     set_prior: tuple[np.ndarray, np.ndarray] | None = None  # (mean (3,), information (3, 3)) of the frame's set
+    carried: tuple[np.ndarray, np.ndarray] | None = None  # (mean, information) left by the frames before the window
+
+    def priors(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The frame's Gaussian pseudo-measurements (set prior, carried prior) as one (mean, information)."""
+        got = [p for p in (self.set_prior, self.carried) if p is not None]
+        if len(got) < 2:
+            return got[0] if got else None
+        (m1, i1), (m2, i2) = got
+        m2 = m2.copy()
+        m2[2] = m1[2] + wrap_angle(m2[2] - m1[2])
+        info = i1 + i2
+        return np.linalg.solve(info, i1 @ m1 + i2 @ m2), info
 
 
 @dataclass(frozen=True)
@@ -173,11 +185,12 @@ class _WindowArrays:
         sig = np.array([f.odo_sigma for f in frames[1:]]).reshape(-1, 3)
         coupled = _coupled_form(frames, M) if any(f.facade_terms is not None for f in frames) else None
         mean = info = None
-        if any(f.set_prior is not None for f in frames):
+        priors = [f.priors() for f in frames]
+        if any(p is not None for p in priors):
             mean, info = np.zeros((w, 3)), np.zeros((w, 3, 3))
-            for j, f in enumerate(frames):
-                if f.set_prior is not None:
-                    mean[j], info[j] = f.set_prior
+            for j, p in enumerate(priors):
+                if p is not None:
+                    mean[j], info[j] = p
         return cls(M, odo, 1.0 / sig, coupled, mean, info)
 
 
@@ -207,6 +220,55 @@ def _coupled_form(frames: list[_WindowFrame], M: np.ndarray) -> np.ndarray:
         # (a facade twice in one frame: both of its groups' blocks land on that frame's block)
         np.subtract.at(Q, (js[:, None], slice(None), js[None, :], slice(None)), C)
     return Q
+
+
+def _odometry_jacobians(a: np.ndarray, b: np.ndarray, inv_sigma: np.ndarray) -> np.ndarray:
+    """(n, 3, 6) ∂r/∂(p_a, p_b) of the scaled odometry residuals r = (R(θ_a)ᵀ(t_b − t_a), θ_b − θ_a) − measured."""
+    ca, sa = np.cos(a[:, 2]), np.sin(a[:, 2])
+    ddx, ddy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+    d0, d1 = ca * ddx + sa * ddy, -sa * ddx + ca * ddy
+    J = np.zeros((len(a), 3, 6))
+    J[:, 0, 0], J[:, 0, 1], J[:, 0, 2], J[:, 0, 3], J[:, 0, 4] = -ca, -sa, d1, ca, sa
+    J[:, 1, 0], J[:, 1, 1], J[:, 1, 2], J[:, 1, 3], J[:, 1, 4] = sa, -ca, -d0, -sa, ca
+    J[:, 2, 2], J[:, 2, 5] = -1.0, 1.0
+    return J * inv_sigma[:, :, None]
+
+
+def _du_dpose(theta: np.ndarray) -> np.ndarray:
+    """(n, 5, 3) ∂u/∂(t_x, t_y, θ) of the residual moments' vector u = (cos θ, sin θ, t_x, t_y, 1)."""
+    D = np.zeros((len(theta), 5, 3))
+    D[:, 0, 2], D[:, 1, 2], D[:, 2, 0], D[:, 3, 1] = -np.sin(theta), np.cos(theta), 1.0, 1.0
+    return D
+
+
+def carried_prior(frames: list[_WindowFrame]) -> tuple[np.ndarray, np.ndarray] | None:
+    """What the window's first frame leaves to the second when it slides out (a fixed-lag smoother's
+    marginalisation prior): the information H₀₀ of its pose — its own lines (the Gauss–Newton matrix of its
+    residuals at its estimate, each facade's map error marginalised over this frame's points alone, so a facade
+    the later frames see again is not counted as exactly known), its set and carried priors, the odometry to
+    the second frame — marginalised through that odometry onto the second pose: the Schur complement
+    J₁ᵀJ₁ − J₁ᵀJ₀ H₀₀⁻¹ J₀ᵀJ₁ of the odometry factor's Jacobians J₀, J₁, about the second pose's estimate.
+    None without odometry between them."""
+    if len(frames) < 2 or frames[1].odometry is None:
+        return None
+    J = _odometry_jacobians(frames[0].pose[None], frames[1].pose[None], 1.0 / frames[1].odo_sigma[None])[0]
+    J0, J1 = J[:, :3], J[:, 3:]
+    f0 = frames[0]
+    pr = f0.priors()
+    H00 = (pr[1] if pr is not None else np.zeros((3, 3))) + J0.T @ J0
+    if f0.moments is not None:  # its lines, their facades' map errors marginalised over this frame alone
+        Q = _coupled_form([f0], f0.moments[None])[0, :, 0, :] if f0.facade_terms is not None else f0.moments
+        D = _du_dpose(f0.pose[None, 2])[0]
+        H00 = H00 + D.T @ Q @ D
+    try:
+        K = J0 @ np.linalg.solve(H00, J0.T)
+    except np.linalg.LinAlgError:
+        return None
+    info = J1.T @ (np.eye(3) - K) @ J1
+    info = 0.5 * (info + info.T)
+    if not np.all(np.isfinite(info)) or np.linalg.eigvalsh(info)[0] <= 0:
+        return None
+    return frames[1].pose.copy(), info
 
 
 def _window_system(arr: _WindowArrays, x: np.ndarray, derivatives: bool = True
@@ -241,8 +303,7 @@ def _window_system(arr: _WindowArrays, x: np.ndarray, derivatives: bool = True
         cost += 0.5 * float(np.sum(r * r))
     if not derivatives:
         return cost, None, None
-    D = np.zeros((w, 5, 3))  # ∂u/∂(t_x, t_y, θ)
-    D[:, 0, 2], D[:, 1, 2], D[:, 2, 0], D[:, 3, 1] = -s, c, 1.0, 1.0
+    D = _du_dpose(P[:, 2])
     g = np.einsum("jak,ja->jk", D, Qu).ravel()
     if arr.coupled is not None:  # Dᵀ Q D with D block-diagonal (5W × 3W)
         Dbd = np.zeros((w, 5, w, 3))
@@ -257,11 +318,7 @@ def _window_system(arr: _WindowArrays, x: np.ndarray, derivatives: bool = True
         H[np.arange(w), :, np.arange(w), :] += arr.set_info
     H = H.reshape(n * n)
     if w > 1:
-        J = np.zeros((w - 1, 3, 6))  # ∂r/∂(p_{j−1}, p_j)
-        J[:, 0, 0], J[:, 0, 1], J[:, 0, 2], J[:, 0, 3], J[:, 0, 4] = -ca, -sa, d[:, 1], ca, sa
-        J[:, 1, 0], J[:, 1, 1], J[:, 1, 2], J[:, 1, 3], J[:, 1, 4] = sa, -ca, -d[:, 0], -sa, ca
-        J[:, 2, 2], J[:, 2, 5] = -1.0, 1.0
-        J *= arr.inv_sigma[:, :, None]
+        J = _odometry_jacobians(a, b, arr.inv_sigma)  # ∂r/∂(p_{j−1}, p_j)
         gj = np.einsum("wik,wi->wk", J, r)
         Hj = np.einsum("wik,wil->wkl", J, J)
         k6 = 3 * np.arange(w - 1)
@@ -487,6 +544,9 @@ class HybridTrackLocalizer(_IntervalMethod):
             moments, terms = facade_terms(problem)
         else:
             moments = line_moments(problem) if problem is not None else None
+        if self.tcfg.carry_prior and odo is not None and len(self.window) == self.window.maxlen > 1:
+            # the first frame slides out: its information stays, as a prior on the (new) first frame
+            self.window[1].carried = carried_prior(list(self.window))
         self.window.append(_WindowFrame(poly, planes, th_lo, th_hi, moments, odo, sigma, guess, terms, set_prior))
         if len(self.window) == 1:
             return self.window[-1].pose, iters, cost
