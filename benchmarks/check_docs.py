@@ -271,6 +271,54 @@ def orientation_splits_gain(n: int, work: Path) -> dict[str, Any]:
     return {"value": 100.0 * (1.0 - r[4]["small_m"] / r[1]["small_m"]), "splits": r}
 
 
+@_memoised
+def track_carried_prior(n: int, work: Path) -> dict[str, Any]:
+    """Translation RMSE (m, mean over seeds 0…n−1) of hybrid-track with and without the carried prior
+    (``hybrid_track.carry_prior``) on 120-frame West-Oakland drives in the independent setting of
+    ``configs/experiments/independent_osm.yaml`` (map error within 0.5 m / 1° declared as 1.0 m / 2°, odometry
+    errors within 80 % of 2 % + 2 cm / 0.1°)."""
+    from hybridloc_cli.config import load_config
+    from hybridloc_cli.config.simulation import load_simulation_config
+    from hybridloc_cli.errors import ConfigError
+    from hybridloc_cli.evaluation.metrics import evaluate
+    from hybridloc_cli.evaluation.runner import run
+    from hybridloc_cli.paths import data_root
+    from hybridloc_cli.simulation import simulate
+
+    root = data_root()
+    osm = root / "osm_osmnx_testdata" / "West-Oakland_2017-10-10.osm.bz2" if root else None
+    if osm is None or not osm.is_file():
+        raise ConfigError(f"track_carried_prior: the West-Oakland map is not in the data root ({root})")
+    rmse: dict[bool, list[float]] = {True: [], False: []}
+    for seed in range(n):
+        d = work / f"west-oakland-independent-s{seed}"
+        if not (d / "scenario.yaml").exists():
+            if d.exists():
+                shutil.rmtree(d)
+            cfg = load_simulation_config(None, {
+                "frames": 120, "seed": seed, "sensor": "hdl64", "map_path": str(osm), "map_error.model": "osm",
+                "map_error.pos_bound_m": 0.5, "map_error.angle_bound_deg": 1.0, "odometry.bounds": [0.02, 0.02, 0.1]})
+            simulate(cfg, d)
+        for carry in (True, False):
+            out = work / f"west-oakland-independent-s{seed}-carry{int(carry)}"
+            if out.exists():
+                shutil.rmtree(out)
+            run(d, load_config(None, {"map.pos_bound_m": 1.0, "map.angle_bound_deg": 2.0,
+                                      "hybrid_track.carry_prior": carry}), out, methods=["hybrid-track"])
+            rmse[carry].append(evaluate(out).methods["hybrid-track"].rmse_translation_m)
+    return {"with": float(np.mean(rmse[True])), "without": float(np.mean(rmse[False])), "per_seed": rmse}
+
+
+def track_carried_prior_rmse(n: int, work: Path) -> dict[str, Any]:
+    r = track_carried_prior(n, work)
+    return {"value": r["with"], **r}
+
+
+def track_carried_prior_gain(n: int, work: Path) -> dict[str, Any]:
+    r = track_carried_prior(n, work)
+    return {"value": r["without"] - r["with"], **r}
+
+
 # ------------------------------------------------------------------------------------------------------
 # the registry
 # ------------------------------------------------------------------------------------------------------
@@ -297,6 +345,14 @@ FIGURES: tuple[Figure, ...] = (
            "4 orientation sub-arcs: the seed-7 osm drive's sets 11.6 % smaller in small side than with one arc "
            "(2.91 vs 3.30 m, 300 frames; short: 16.7 %, 2.53 vs 3.04 m over 60), containment the same", "%",
            orientation_splits_gain, Form(300, Claim(11.6, 2.0)), Form(60, Claim(16.7, 2.0))),
+    Figure("interval.track_carried_prior", "docs/interval.md",
+           "hybrid-track with the carried prior on the independent West-Oakland drives (seeds 0-2): RMSE 0.39 / "
+           "0.10 / 0.33 m, mean 0.27 m (short: seed 0, 0.39 m)", "m", track_carried_prior_rmse,
+           Form(3, Claim(0.272, 0.05, "at_most")), Form(1, Claim(0.388, 0.05, "at_most"))),
+    Figure("interval.track_carried_prior_gain", "docs/interval.md",
+           "the carried prior lowers that RMSE by 0.20 m on average (0.91 / 0.10 / 0.40 m without it; short: "
+           "seed 0, by 0.52 m)", "m", track_carried_prior_gain, Form(3, Claim(0.199, 0.05, "at_least")),
+           Form(1, Claim(0.521, 0.1, "at_least")), part_of="interval.track_carried_prior"),
     Figure("simulation.ground_band_default", "docs/simulation.md",
            "default height band: 100 % containment on each of three 60-frame osm drives with clutter (seed 7: "
            "100 %)", "%", ground_band_default, Form(3, Claim(100.0, 0.1, "at_least")),

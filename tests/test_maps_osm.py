@@ -311,3 +311,11 @@ def test_real_kaiserslautern_cc_footprints_are_right(real_data):
     areas = np.array([b.footprint.area for b in m.buildings])
     assert 20 < np.median(areas) < 400  # m², a city centre
     assert all(isinstance(b.footprint, Polygon | shapely.MultiPolygon) for b in m.buildings)
+
+
+def test_a_building_way_cut_by_the_extract_boundary_is_said_plainly():
+    from hybridloc_cli.maps.osm import way_problem
+
+    assert way_problem(5, True, 5) == "none of its 5 nodes is in the file (cut by the extract boundary)"
+    assert way_problem(5, True, 2) == "2 of its 5 nodes are not in the file (cut by the extract boundary)"
+    assert way_problem(5, True, 0) is None

@@ -109,9 +109,9 @@ def _present(value) -> str | None:
 def way_problem(n_nodes: int, closed: bool, n_missing: int) -> str | None:
     """Why a building way cannot be a footprint, or None when it can."""
     if n_missing:
-        which = (f"none of its {n_nodes} nodes is" if n_missing == n_nodes
-                 else f"{n_missing} of its {n_nodes} nodes are")
-        return f"{which} not in the file (cut by the extract boundary)"
+        which = (f"none of its {n_nodes} nodes is in the file" if n_missing == n_nodes
+                 else f"{n_missing} of its {n_nodes} nodes are not in the file")
+        return f"{which} (cut by the extract boundary)"
     if not closed:
         return f"it is not closed ({n_nodes} nodes; cut by the extract boundary)"
     if n_nodes < 4:
