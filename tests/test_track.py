@@ -302,11 +302,13 @@ def test_the_tracker_runs_its_own_orientation_splits_and_shares_no_cached_set():
     hyb = METHODS["hybrid"](ctx, np.random.default_rng(0))
     trk = METHODS["hybrid-track"](ctx, np.random.default_rng(0))
     assert hyb.pipeline.cfg.orientation_splits == 4 and trk.pipeline.cfg.orientation_splits == 1
+    # and its own suspect ratio (safeguard 11 against the carried arc)
+    assert hyb.pipeline.cfg.suspect_arc_ratio == 2.5 and trk.pipeline.cfg.suspect_arc_ratio == 1.4
     # the tracker's lines keep the coarse cells (hybrid_track.refine_angle_cell_deg: 0)
     assert hyb.pipeline.hough.refine_angle_cell_rad > 0 and trk.pipeline.hough.refine_angle_cell_rad == 0
     e_h, e_t = hyb.process(frames[0]), trk.process(frames[0])
     coarse = ctx.config.hybrid.hough.model_copy(update={"refine_angle_cell_deg": 0.0})
-    one = ctx.config.hybrid.model_copy(update={"orientation_splits": 1, "hough": coarse})
+    one = ctx.config.hybrid.model_copy(update={"orientation_splits": 1, "hough": coarse, "suspect_arc_ratio": 1.4})
     want = HybridPipeline(ctx.map, PROFILE, one).feasible_set(frames[0])
     assert e_t.status == e_h.status == "ok"
     assert abs(e_t.polygon.area - polygon_area(want.polygon)) < 1e-9

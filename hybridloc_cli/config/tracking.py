@@ -53,6 +53,13 @@ class TrackConfig(_Section):
         "prior), so that frames without facades keep what the earlier ones measured (without it, a window of frames "
         "without facades floats and the next facade's set prior pulls it along the facade: docs/interval.md, Tracking)",
     )
+    suspect_arc_ratio: float = Field(
+        1.4, gt=1.0, description="hybrid.suspect_arc_ratio for the tracked measurements (safeguard 11): a match "
+        "that binds an end of [θ] is a suspect when [θ] without it is this many times wider. Lower than hybrid's "
+        "2.5 because the tracker's arc is already the narrow carried one, and a wrong match that cuts it by a third "
+        "is carried on: with 2.5 the Kaiserslautern seed-1 tracked sets held the truth in 96.7 % of the frames, "
+        "with 1.4 in 99.7 % (docs/interval.md, Tracking)",
+    )
     orientation_splits: int = Field(
         1,
         ge=1,

@@ -398,7 +398,8 @@ class HybridTrackLocalizer(_IntervalMethod):
     @classmethod
     def _hybrid_config(cls, ctx: MethodContext):
         t = ctx.config.hybrid_track
-        return pipeline_variant(ctx.config.hybrid, t.orientation_splits, t.refine_angle_cell_deg)
+        return pipeline_variant(ctx.config.hybrid, t.orientation_splits, t.refine_angle_cell_deg,
+                                suspect_arc_ratio=t.suspect_arc_ratio)
 
     def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
         super().__init__(ctx, rng)
