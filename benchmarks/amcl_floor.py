@@ -179,17 +179,12 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from bench_logs import find_logs
+    from bench_logs import selected_logs
 
     a = parser().parse_args(argv)
-    if a.data is None:
-        from hybridloc_cli.paths import data_root
-
-        a.data = data_root()
-        if a.data is None:
-            print("Error: no data root (set HYBRIDLOC_DATA or pass --data)", file=sys.stderr)
-            return 1
-    logs = find_logs(a.data, [s for s in a.logs.split(",") if s] or None)
+    logs = selected_logs(a.data, a.logs)
+    if logs is None:
+        return 1
     rows = []
     for name, path in logs.items():
         r = floor_of_log(path, a)

@@ -36,6 +36,19 @@ ROOT = Path(__file__).resolve().parents[1]
 TARGETS = {"amcl": 0.3, "iamcl": 0.3, "ekf": 0.5, "mcl": 0.3}
 
 
+def selected_logs(data: Path | None, names: str) -> dict[str, Path] | None:
+    """The logs ``--logs`` names (comma-separated; empty: all) under ``--data`` or the data root; None (and a
+    one-line error) without a data root."""
+    if data is None:
+        from hybridloc_cli.paths import data_root
+
+        data = data_root()
+        if data is None:
+            print("Error: no data root (set HYBRIDLOC_DATA or pass --data)", file=sys.stderr)
+            return None
+    return find_logs(data, [s for s in names.split(",") if s] or None)
+
+
 def find_logs(data: Path, names: list[str] | None) -> dict[str, Path]:
     """``{short name: path}`` of the corrected logs (``NAME-corrected.log.gz``), optionally only ``names``."""
     found = {
@@ -184,14 +197,9 @@ def main(argv: list[str] | None = None) -> int:
     from hybridloc_cli.config import parse_assignment
 
     overrides = dict(parse_assignment(item) for item in a.set)
-    if a.data is None:
-        from hybridloc_cli.paths import data_root
-
-        a.data = data_root()
-        if a.data is None:
-            print("Error: no data root (set HYBRIDLOC_DATA or pass --data)", file=sys.stderr)
-            return 1
-    logs = find_logs(a.data, [s for s in a.logs.split(",") if s] or None)
+    logs = selected_logs(a.data, a.logs)
+    if logs is None:
+        return 1
     seeds = [int(s) for s in a.seeds.split(",") if s]
     methods = [m for m in a.methods.split(",") if m]
     # shortest logs first; the results file is rewritten after every run (--resume keeps finished runs)
