@@ -383,3 +383,24 @@ def test_a_priors_file_without_radius_is_one_error_line(drive, tmp_path, capsys)
                         "--out", str(tmp_path / "x"))
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert code == 1 and len(lines) == 1 and "pos_radius_m" in lines[0] and lines[0].startswith("Error")
+
+
+def test_with_a_single_set_the_estimate_is_the_trackers_window_inside_that_set():
+    """``hybrid_global.window_estimate``: while one set remains, the estimate comes from hybrid-track's sliding
+    window over the frames since (the window grows frame by frame and every estimate lies in the set); with
+    several sets, or with the option off, the window stays empty and the estimate is the best piece's own LM."""
+    scene, frames = _drive(11, 8)  # two sets for five frames, then one
+    for on in (True, False):
+        cfg = RunConfig()
+        cfg.odometry.trans_bound_frac, cfg.odometry.trans_bound_m, cfg.odometry.yaw_bound_deg = BOUNDS
+        cfg.hybrid_global.window_estimate = on
+        loc = METHODS["hybrid-global"](_ctx(scene.published, cfg), np.random.default_rng(0))
+        single_run = 0
+        for f in frames:
+            est = loc.process(f)
+            single_run = single_run + 1 if est.extra["components"] == 1 else 0
+            assert len(loc.estimator.window) == (min(single_run, cfg.hybrid_track.window) if on else 0)
+            chosen = est.components[0]
+            assert chosen.polygon.buffer(1e-6).contains(Point(est.x, est.y))
+        if on:
+            assert single_run >= 3  # the drive ends with a single set for a few frames: the window was used

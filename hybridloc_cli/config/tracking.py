@@ -117,6 +117,11 @@ class GlobalConfig(_Section):
         4, ge=1, description="a piece in which no line matched is tested by the pipeline again only every this many "
         "frames; it is carried untested in between — sound, a test only removes poses",
     )
+    window_estimate: bool = Field(
+        True, description="while a single set remains, the estimate is hybrid-track's sliding window "
+        "(hybrid_track.*: the facades' map errors shared over the window, the carried prior) over the frames since "
+        "it became single, each pose in its frame's piece; off: each frame's own bounded LM in its best piece",
+    )
     max_pieces: int = Field(
         20000, ge=1, description="refuse (frame status failed) a prior that needs more cells than this",
     )

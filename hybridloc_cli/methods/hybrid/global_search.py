@@ -69,6 +69,7 @@ from .bounded_lm import bounded_lm
 from .completeness import strong_lines, unexplained
 from .free_space import RaySamples, SolidRaster, prune_boxes, ray_samples
 from .localizer import STAGES, FeasibleSet, _IntervalMethod, _lm_options, pipeline_variant
+from .track import WindowEstimator
 
 GLOBAL_STAGES = ("propagate", "boxes", "free_space", *STAGES[1:-1], "components", "optimize")
 #: positions closer than this (m) count as touching when pieces are connected into components
@@ -341,6 +342,8 @@ class HybridGlobalLocalizer(_IntervalMethod):
         self.anchor: np.ndarray | None = None
         self.pieces: list[Piece] | None = None
         self.raster: SolidRaster | None = None
+        self.estimator = WindowEstimator(ctx, self.pipeline, self.bounds, ctx.config.hybrid_track)
+        self._single = False  # the previous frame ended with a single set
         self.last: np.ndarray | None = None  # the previous estimate (x, y, yaw), anchor frame
         self.predicted: np.ndarray | None = None  # the previous estimate moved by this frame's odometry
 
@@ -453,7 +456,7 @@ class HybridGlobalLocalizer(_IntervalMethod):
                 f"frame {frame.index}: hybrid-global needs a prior with a finite position radius > 0 (m) and a "
                 f"yaw radius (rad), got pos_radius_m={prior.pos_radius_m!r}, yaw_radius_rad={prior.yaw_radius_rad!r}")
         if self.anchor is None:
-            self.anchor = np.array([prior.x, prior.y])
+            self.anchor = self.estimator.anchor = np.array([prior.x, prior.y])
         st: dict[str, float] = {}
         t0 = time.perf_counter()
         odo = frame.odometry
@@ -494,6 +497,14 @@ class HybridGlobalLocalizer(_IntervalMethod):
         t3 = time.perf_counter()
         best = comps[0]
         pose, piece = self._estimate(best, pieces, frame)
+        single = len(comps) == 1
+        if self.gcfg.window_estimate and single:  # one set: the tracker's window over the frames since
+            restart = int(not self._single or reinit)
+            p, it, c = self.estimator.estimate(frame, piece.fs, best.poly, best.arc, restart)
+            pose = (float(p[0]), float(p[1]), float(p[2]), it, c)
+        else:
+            self.estimator.window.clear()
+        self._single = single
         extra.update(score=best.score, matches=len(piece.fs.matches) if piece.fs is not None else 0)
         if piece.fs is not None:
             extra.update(lm_iterations=pose[3], lm_cost=pose[4])

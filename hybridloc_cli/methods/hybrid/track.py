@@ -385,118 +385,23 @@ def window_estimate(frames: list[_WindowFrame], max_iterations: int) -> np.ndarr
     return x.reshape(w, 3)
 
 
-class HybridTrackLocalizer(_IntervalMethod):
-    """Interval tracking: set_k = propagate(set_{k−1}, odometry_k) ∩ prior_k ∩ measurements_k; the estimate
-    from a sliding-window bounded optimisation."""
 
-    name = "hybrid-track"
-    requires = frozenset({"scan", "prior", "map", "odometry"})
-    stages = TRACK_STAGES
-    stateful = True
-    extra_columns = (*_IntervalMethod.extra_columns, "reinit", "propagated", "window")
 
-    @classmethod
-    def _hybrid_config(cls, ctx: MethodContext):
-        t = ctx.config.hybrid_track
-        return pipeline_variant(ctx.config.hybrid, t.orientation_splits, t.refine_angle_cell_deg,
-                                suspect_arc_ratio=t.suspect_arc_ratio)
+class WindowEstimator:
+    """The sliding-window bounded estimate of ``hybrid-track`` (and of ``hybrid-global`` once a single set
+    remains): the window of the last ``hybrid_track.window`` frames, each frame's residuals and set, the
+    odometry between them and the carried prior of the frames that left it (``hybrid_track.*``)."""
 
-    def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
-        super().__init__(ctx, rng)
-        self.bounds = OdometryBounds.from_config(ctx.config.odometry)
-        self.tcfg = ctx.config.hybrid_track
+    def __init__(self, ctx: MethodContext, pipeline, bounds: OdometryBounds, tcfg) -> None:
+        self.ctx, self.pipeline, self.bounds, self.tcfg = ctx, pipeline, bounds, tcfg
         self.anchor: np.ndarray | None = None
-        self.poly: np.ndarray | None = None  # previous set (anchor frame)
-        self.arc: Arc | None = None
-        self.window: deque[_WindowFrame] = deque(maxlen=self.tcfg.window)
-        self.reinits = 0
+        self.window: deque[_WindowFrame] = deque(maxlen=tcfg.window)
 
-    # -------------------------------------------------------------------------------------------- the set
-    def _propagated(self, frame: Frame) -> tuple[np.ndarray, Arc] | None:
-        """The previous set moved by this frame's odometry, ∩ this frame's prior, in the anchor frame; None
-        without a previous set or odometry, an empty polygon when the intersection is empty."""
-        if self.poly is None or frame.odometry is None or not np.all(np.isfinite(frame.odometry.delta)):
-            return None
-        moved, lo, width = propagate_set(self.poly, self.arc.lo, self.arc.width, frame.odometry.delta,
-                                         self.bounds)
-        p = frame.prior
-        c = np.array([p.x, p.y]) - self.anchor
-        r = float(np.nextafter(p.pos_radius_m, np.inf))
-        poly = clip_halfplanes(moved, HalfPlanes.from_box(c[0] - r, c[1] - r, c[0] + r, c[1] + r))
-        arcs = intersect(Arc(lo, width), Arc.around(p.yaw, p.yaw_radius_rad))
-        if len(poly) == 0 or not arcs:
-            return np.zeros((0, 2)), Arc(0.0, 0.0)
-        return poly, arc_hull(arcs) if len(arcs) > 1 else arcs[0]
-
-    def process(self, frame: Frame) -> Estimate:
-        prior = frame.prior
-        if prior is None:
-            raise ValueError(f"frame {frame.index}: hybrid-track needs a prior")
-        if self.anchor is None:
-            self.anchor = np.array([prior.x, prior.y])
-        t0 = time.perf_counter()
-        prop = self._propagated(frame)
-        t_prop = time.perf_counter() - t0
-        reinit = 0
-        fs: FeasibleSet
-        self._reused = 0.0
-        if prop is not None and len(prop[0]):
-            local = prop[0] - (np.array([prior.x, prior.y]) - self.anchor)
-            fs = self.pipeline.feasible_set(frame, init=(local, prop[1]))
-            if fs.status == "empty_set":
-                reinit = 1
-                fs = self._feasible(frame)
-        else:
-            reinit = int(prop is not None)  # the propagated set left the prior
-            fs = self._feasible(frame)
-        self.reinits += reinit
-        stages = {"propagate": t_prop, **fs.stages}
-        extra = {**self._extra(fs), "reinit": reinit, "propagated": int(prop is not None and not reinit),
-                 "window": 0}
-
-        # the set of this frame (anchor frame)
-        if fs.status == "ok":
-            poly = fs.polygon + (fs.origin - self.anchor)
-            arc = fs.theta
-        elif fs.status == "no_facades" and prop is not None and not reinit:
-            poly, arc = prop  # nothing measured: the propagated set
-        elif fs.status == "no_facades":
-            self._reset(prior)
-            stages["optimize"] = 0.0
-            extra["window"] = 0
-            return prior_estimate(prior, frame, status="no_facades", stages=stages, extra=extra)
-        else:  # empty even from the prior: no set to carry
-            self.poly, self.arc = None, None
-            self.window.clear()
-            stages.setdefault("polygon", 0.0)
-            stages["optimize"] = 0.0
-            return Estimate(frame.index, frame.timestamp_s, "empty_set", stages=stages, extra=extra,
-                            message="measurements inconsistent with the map under the stated bounds")
-        self.poly, self.arc = poly, arc
-
-        # the estimate: sliding-window bounded optimisation
-        t1 = time.perf_counter()
-        pose, iters, cost = self._estimate(frame, fs, poly, arc, reinit)
-        stages["optimize"] = time.perf_counter() - t1
-        extra.update(window=len(self.window), lm_iterations=iters, lm_cost=cost)
-        lo = arc.normalized()
-        world = pose[:2] + self.anchor
-        return Estimate(
-            frame.index, frame.timestamp_s, "ok", x=float(world[0]), y=float(world[1]),
-            yaw=float(wrap_angle(pose[2])), theta_lo=lo.lo, theta_hi=lo.hi,
-            polygon=Polygon(poly + self.anchor), stages=stages, extra=extra,
-        )
-
-    def _reset(self, prior) -> None:
-        """No set to carry (a first frame without facades): start again from the next frame's measurements."""
-        self.poly = box_vertices(-prior.pos_radius_m, -prior.pos_radius_m, prior.pos_radius_m, prior.pos_radius_m)
-        self.poly = self.poly + (np.array([prior.x, prior.y]) - self.anchor)
-        self.arc = Arc.around(prior.yaw, prior.yaw_radius_rad)
-        self.window.clear()
-
-    # -------------------------------------------------------------------------------------------- estimate
-    def _estimate(self, frame: Frame, fs: FeasibleSet, poly: np.ndarray, arc: Arc, reinit: int
-                  ) -> tuple[np.ndarray, int, float]:
+    def estimate(self, frame: Frame, fs: FeasibleSet | None, poly: np.ndarray, arc: Arc, reinit: int
+                 ) -> tuple[np.ndarray, int, float]:
+        """(x, y, yaw) in the anchor frame, LM iterations and cost of this frame's own bounded LM: the newest pose
+        of the window after adding this frame (its set ``poly`` × ``arc`` in the anchor frame; ``fs`` its
+        measurement, None or without matches when nothing was measured). ``reinit``: start the window again."""
         h = self.ctx.config.hybrid
         th = arc.to_interval_near(frame.prior.yaw)
         th_lo, th_hi = float(th.lo), float(th.hi)
@@ -509,7 +414,7 @@ class HybridTrackLocalizer(_IntervalMethod):
         odo = None if (reinit or not self.window or frame.odometry is None) else np.asarray(frame.odometry.delta)
         terms, set_prior = None, None
         map_error = self.tcfg.lm_cost == "map-error"
-        if fs.status == "ok" and fs.matches:
+        if fs is not None and fs.status == "ok" and fs.matches:
             p0_local = np.array([c[0] - (fs.origin - self.anchor)[0], c[1] - (fs.origin - self.anchor)[1],
                                  float(th.mid)])
             # (an ok frame's set is this frame's polygon × arc: the map-error problem's set prior)
@@ -559,3 +464,119 @@ class HybridTrackLocalizer(_IntervalMethod):
             ) else p
         return self.window[-1].pose, iters, cost
 
+
+class HybridTrackLocalizer(_IntervalMethod):
+    """Interval tracking: set_k = propagate(set_{k−1}, odometry_k) ∩ prior_k ∩ measurements_k; the estimate
+    from a sliding-window bounded optimisation."""
+
+    name = "hybrid-track"
+    requires = frozenset({"scan", "prior", "map", "odometry"})
+    stages = TRACK_STAGES
+    stateful = True
+    extra_columns = (*_IntervalMethod.extra_columns, "reinit", "propagated", "window")
+
+    @classmethod
+    def _hybrid_config(cls, ctx: MethodContext):
+        t = ctx.config.hybrid_track
+        return pipeline_variant(ctx.config.hybrid, t.orientation_splits, t.refine_angle_cell_deg,
+                                suspect_arc_ratio=t.suspect_arc_ratio)
+
+    def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
+        super().__init__(ctx, rng)
+        self.bounds = OdometryBounds.from_config(ctx.config.odometry)
+        self.tcfg = ctx.config.hybrid_track
+        self.anchor: np.ndarray | None = None
+        self.poly: np.ndarray | None = None  # previous set (anchor frame)
+        self.arc: Arc | None = None
+        self.estimator = WindowEstimator(ctx, self.pipeline, self.bounds, self.tcfg)
+        self.reinits = 0
+
+    # -------------------------------------------------------------------------------------------- the set
+    def _propagated(self, frame: Frame) -> tuple[np.ndarray, Arc] | None:
+        """The previous set moved by this frame's odometry, ∩ this frame's prior, in the anchor frame; None
+        without a previous set or odometry, an empty polygon when the intersection is empty."""
+        if self.poly is None or frame.odometry is None or not np.all(np.isfinite(frame.odometry.delta)):
+            return None
+        moved, lo, width = propagate_set(self.poly, self.arc.lo, self.arc.width, frame.odometry.delta,
+                                         self.bounds)
+        p = frame.prior
+        c = np.array([p.x, p.y]) - self.anchor
+        r = float(np.nextafter(p.pos_radius_m, np.inf))
+        poly = clip_halfplanes(moved, HalfPlanes.from_box(c[0] - r, c[1] - r, c[0] + r, c[1] + r))
+        arcs = intersect(Arc(lo, width), Arc.around(p.yaw, p.yaw_radius_rad))
+        if len(poly) == 0 or not arcs:
+            return np.zeros((0, 2)), Arc(0.0, 0.0)
+        return poly, arc_hull(arcs) if len(arcs) > 1 else arcs[0]
+
+    def process(self, frame: Frame) -> Estimate:
+        prior = frame.prior
+        if prior is None:
+            raise ValueError(f"frame {frame.index}: hybrid-track needs a prior")
+        if self.anchor is None:
+            self.anchor = self.estimator.anchor = np.array([prior.x, prior.y])
+        t0 = time.perf_counter()
+        prop = self._propagated(frame)
+        t_prop = time.perf_counter() - t0
+        reinit = 0
+        fs: FeasibleSet
+        self._reused = 0.0
+        if prop is not None and len(prop[0]):
+            local = prop[0] - (np.array([prior.x, prior.y]) - self.anchor)
+            fs = self.pipeline.feasible_set(frame, init=(local, prop[1]))
+            if fs.status == "empty_set":
+                reinit = 1
+                fs = self._feasible(frame)
+        else:
+            reinit = int(prop is not None)  # the propagated set left the prior
+            fs = self._feasible(frame)
+        self.reinits += reinit
+        stages = {"propagate": t_prop, **fs.stages}
+        extra = {**self._extra(fs), "reinit": reinit, "propagated": int(prop is not None and not reinit),
+                 "window": 0}
+
+        # the set of this frame (anchor frame)
+        if fs.status == "ok":
+            poly = fs.polygon + (fs.origin - self.anchor)
+            arc = fs.theta
+        elif fs.status == "no_facades" and prop is not None and not reinit:
+            poly, arc = prop  # nothing measured: the propagated set
+        elif fs.status == "no_facades":
+            self._reset(prior)
+            stages["optimize"] = 0.0
+            extra["window"] = 0
+            return prior_estimate(prior, frame, status="no_facades", stages=stages, extra=extra)
+        else:  # empty even from the prior: no set to carry
+            self.poly, self.arc = None, None
+            self.window.clear()
+            stages.setdefault("polygon", 0.0)
+            stages["optimize"] = 0.0
+            return Estimate(frame.index, frame.timestamp_s, "empty_set", stages=stages, extra=extra,
+                            message="measurements inconsistent with the map under the stated bounds")
+        self.poly, self.arc = poly, arc
+
+        # the estimate: sliding-window bounded optimisation
+        t1 = time.perf_counter()
+        pose, iters, cost = self.estimator.estimate(frame, fs, poly, arc, reinit)
+        stages["optimize"] = time.perf_counter() - t1
+        extra.update(window=len(self.window), lm_iterations=iters, lm_cost=cost)
+        lo = arc.normalized()
+        world = pose[:2] + self.anchor
+        return Estimate(
+            frame.index, frame.timestamp_s, "ok", x=float(world[0]), y=float(world[1]),
+            yaw=float(wrap_angle(pose[2])), theta_lo=lo.lo, theta_hi=lo.hi,
+            polygon=Polygon(poly + self.anchor), stages=stages, extra=extra,
+        )
+
+    @property
+    def window(self) -> deque[_WindowFrame]:
+        """The estimate's sliding window (:class:`WindowEstimator`)."""
+        return self.estimator.window
+
+    def _reset(self, prior) -> None:
+        """No set to carry (a first frame without facades): start again from the next frame's measurements."""
+        self.poly = box_vertices(-prior.pos_radius_m, -prior.pos_radius_m, prior.pos_radius_m, prior.pos_radius_m)
+        self.poly = self.poly + (np.array([prior.x, prior.y]) - self.anchor)
+        self.arc = Arc.around(prior.yaw, prior.yaw_radius_rad)
+        self.window.clear()
+
+    # -------------------------------------------------------------------------------------------- estimate
