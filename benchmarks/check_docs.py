@@ -101,33 +101,35 @@ def _tests_module(name: str):
     return mod
 
 
-def simulated_drive(work: Path, frames: int, seed: int, map_error: str = "osm", sensor: str = "hdl64") -> Path:
-    """A procedural-city drive (``hybridloc simulate --procedural --frames F --map-error E --seed S``),
-    simulated once per check-docs run into ``work``."""
+def simulated_drive(work: Path, frames: int, seed: int, map_error: str = "osm", sensor: str = "hdl64",
+                    name: str | None = None, **more: Any) -> Path:
+    """A simulated drive (``hybridloc simulate --frames F --map-error E --seed S``; the procedural city unless
+    ``more`` names a ``map_path``; ``more``: further dotted simulator keys), simulated once per check-docs run
+    into ``work`` (``name``: its directory there, needed with ``more``)."""
     from hybridloc_cli.config.simulation import load_simulation_config
     from hybridloc_cli.simulation import simulate
 
-    d = work / f"drive-{map_error}-{sensor}-f{frames}-s{seed}"
+    d = work / (name or f"drive-{map_error}-{sensor}-f{frames}-s{seed}")
     if not (d / "scenario.yaml").exists():
         if d.exists():
             shutil.rmtree(d)
         cfg = load_simulation_config(None, {"frames": frames, "seed": seed, "map_error.model": map_error,
-                                            "sensor": sensor})
+                                            "sensor": sensor, **more})
         simulate(cfg, d)
     return d
 
 
-def hybrid_metrics(dataset: Path, out: Path, config: Path | None = None, **overrides: Any):
-    """``hybridloc run DATASET --methods hybrid`` (with config overrides) then ``hybridloc eval``: the
-    hybrid method's :class:`~hybridloc_cli.evaluation.metrics.MethodMetrics`."""
+def hybrid_metrics(dataset: Path, out: Path, config: Path | None = None, method: str = "hybrid", **overrides: Any):
+    """``hybridloc run DATASET --methods METHOD`` (default hybrid; with config overrides) then ``hybridloc
+    eval``: the method's :class:`~hybridloc_cli.evaluation.metrics.MethodMetrics`."""
     from hybridloc_cli.config import load_config
     from hybridloc_cli.evaluation.metrics import evaluate
     from hybridloc_cli.evaluation.runner import run
 
     if out.exists():
         shutil.rmtree(out)
-    run(dataset, load_config(config, overrides), out, methods=["hybrid"])
-    return evaluate(out).methods["hybrid"]
+    run(dataset, load_config(config, overrides), out, methods=[method])
+    return evaluate(out).methods[method]
 
 
 _memo: dict[tuple, dict[str, Any]] = {}
@@ -277,13 +279,8 @@ def track_carried_prior(n: int, work: Path) -> dict[str, Any]:
     (``hybrid_track.carry_prior``) on 120-frame West-Oakland drives in the independent setting of
     ``configs/experiments/independent_osm.yaml`` (map error within 0.5 m / 1° declared as 1.0 m / 2°, odometry
     errors within 80 % of 2 % + 2 cm / 0.1°)."""
-    from hybridloc_cli.config import load_config
-    from hybridloc_cli.config.simulation import load_simulation_config
     from hybridloc_cli.errors import ConfigError
-    from hybridloc_cli.evaluation.metrics import evaluate
-    from hybridloc_cli.evaluation.runner import run
     from hybridloc_cli.paths import data_root
-    from hybridloc_cli.simulation import simulate
 
     root = data_root()
     osm = root / "osm_osmnx_testdata" / "West-Oakland_2017-10-10.osm.bz2" if root else None
@@ -291,21 +288,14 @@ def track_carried_prior(n: int, work: Path) -> dict[str, Any]:
         raise ConfigError(f"track_carried_prior: the West-Oakland map is not in the data root ({root})")
     rmse: dict[bool, list[float]] = {True: [], False: []}
     for seed in range(n):
-        d = work / f"west-oakland-independent-s{seed}"
-        if not (d / "scenario.yaml").exists():
-            if d.exists():
-                shutil.rmtree(d)
-            cfg = load_simulation_config(None, {
-                "frames": 120, "seed": seed, "sensor": "hdl64", "map_path": str(osm), "map_error.model": "osm",
-                "map_error.pos_bound_m": 0.5, "map_error.angle_bound_deg": 1.0, "odometry.bounds": [0.02, 0.02, 0.1]})
-            simulate(cfg, d)
+        d = simulated_drive(work, 120, seed, name=f"west-oakland-independent-s{seed}", map_path=str(osm),
+                            **{"map_error.pos_bound_m": 0.5, "map_error.angle_bound_deg": 1.0,
+                               "odometry.bounds": [0.02, 0.02, 0.1]})
         for carry in (True, False):
-            out = work / f"west-oakland-independent-s{seed}-carry{int(carry)}"
-            if out.exists():
-                shutil.rmtree(out)
-            run(d, load_config(None, {"map.pos_bound_m": 1.0, "map.angle_bound_deg": 2.0,
-                                      "hybrid_track.carry_prior": carry}), out, methods=["hybrid-track"])
-            rmse[carry].append(evaluate(out).methods["hybrid-track"].rmse_translation_m)
+            m = hybrid_metrics(d, work / f"west-oakland-independent-s{seed}-carry{int(carry)}", method="hybrid-track",
+                               **{"map.pos_bound_m": 1.0, "map.angle_bound_deg": 2.0,
+                                  "hybrid_track.carry_prior": carry})
+            rmse[carry].append(m.rmse_translation_m)
     return {"with": float(np.mean(rmse[True])), "without": float(np.mean(rmse[False])), "per_seed": rmse}
 
 

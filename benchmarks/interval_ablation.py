@@ -154,10 +154,10 @@ def exact_set(pub, seen, origin: np.ndarray, prior_r: float, th0, pos_bound: flo
     a non-empty polygon, widened by one step each side. The floor of any sound single-frame set with these
     associations."""
     box = box_vertices(-prior_r, -prior_r, prior_r, prior_r)
-    n_th = max(2, int(np.ceil(th0.width / step_rad)) + 1)
-    thetas = th0.lo + np.linspace(0.0, th0.width, n_th)
     if not seen:
         return box, th0
+    n_th = max(2, int(np.ceil(th0.width / step_rad)) + 1)
+    thetas = th0.lo + np.linspace(0.0, th0.width, n_th)
     f = np.array([m.facades[0] for m in seen])
     a_l = np.array([m.line.alpha.mid for m in seen])
     d_l = np.array([m.line.d.mid for m in seen])
@@ -282,13 +282,13 @@ def ablate(scenario: Path, config: Path | None, frames: int | None, passes: int 
                 mb = inp.context.config.map
                 poly, th = exact_set(pub, seen, fs.origin, r, th0, mb.pos_bound_m, np.deg2rad(mb.angle_bound_deg))
             elif key == "c_full" and full.status != "ok":  # what `hybrid` reports without a set: the prior
-                th, poly = th0, np.array([[-r, -r], [r, -r], [r, r], [-r, r]])
+                th, poly = th0, box_vertices(-r, -r, r, r)
             elif key == "c_full":
                 th, poly = full.theta, full.polygon
             elif ms:
                 th, poly = pipe._sets(ms, th0, fs.boxes, fs.origin, r, {})
             else:
-                th, poly = th0, np.array([[-r, -r], [r, -r], [r, r], [-r, r]])
+                th, poly = th0, box_vertices(-r, -r, r, r)
             small, orient = _radii(poly, th)
             here = loc if key != "c_full" else np.array([tr.x, tr.y]) - full.origin
             inside = (th is not None and len(poly) > 0 and th.contains(tr.yaw)

@@ -48,10 +48,11 @@ class TrackConfig(_Section):
         "divided by the window length, the window drifted along the facades: docs/interval.md, Tracking)",
     )
     carry_prior: bool = Field(
-        True, description="a frame leaving the window leaves its information behind: its pose's block of the window's "
-        "Gauss–Newton matrix, moved through the odometry to the next frame (a fixed-lag smoother's marginalisation "
-        "prior), so that frames without facades keep what the earlier ones measured (without it, a window of frames "
-        "without facades floats and the next facade's set prior pulls it along the facade: docs/interval.md, Tracking)",
+        True, description="a frame leaving the window leaves its information behind: its own lines (each facade's map "
+        "error marginalised over that frame alone), its set and carried priors, moved through the odometry onto the "
+        "next frame (a fixed-lag smoother's marginalisation prior), so that frames without facades keep what the "
+        "earlier ones measured (without it, a window of frames without facades floats and the next facade's set prior "
+        "pulls it along the facade: docs/interval.md, Tracking)",
     )
     suspect_arc_ratio: float = Field(
         1.4, gt=1.0, description="hybrid.suspect_arc_ratio for the tracked measurements (safeguard 11): a match "
@@ -120,7 +121,7 @@ class GlobalConfig(_Section):
     window_estimate: bool = Field(
         True, description="while a single set remains, the estimate is hybrid-track's sliding window "
         "(hybrid_track.*: the facades' map errors shared over the window, the carried prior) over the frames since "
-        "it became single, each pose in its frame's piece; off: each frame's own bounded LM in its best piece",
+        "it became single, each pose in its frame's set; off: each frame's own bounded LM in its best piece",
     )
     max_pieces: int = Field(
         20000, ge=1, description="refuse (frame status failed) a prior that needs more cells than this",
