@@ -404,3 +404,63 @@ def test_with_a_single_set_the_estimate_is_the_trackers_window_inside_that_set()
             assert chosen.polygon.buffer(1e-6).contains(Point(est.x, est.y))
         if on:
             assert single_run >= 3  # the drive ends with a single set for a few frames: the window was used
+
+
+# ------------------------------------------------------------------------------------------------------
+# the evidence that picks the estimate's component
+# ------------------------------------------------------------------------------------------------------
+def _kiosk_world():
+    """The point-symmetric world of the test above plus a 2.5 m kiosk in front of the western building: its
+    walls are shorter than the 3 m facades the pipeline matches, so the pose and its twin turned by π match
+    the same facades with the same points, but only the true pose puts the kiosk's returns on a wall."""
+    polys = [box(9, -5, 19, 3), affinity.rotate(box(-6, 12, 8, 20), 20, origin=(1, 16)), box(-20, -2, -12, 9)]
+    polys += [affinity.rotate(p, 180, origin=(0, 0)) for p in polys]
+    polys.append(box(-7.5, -1.25, -5, 1.25))
+    return polys, building_map([affinity.translate(p, *ORIGIN) for p in polys], 0.5, np.deg2rad(2.0))
+
+
+@pytest.mark.parametrize("yaw", [0.4, 0.4 - np.pi])
+def test_the_field_evidence_picks_the_component_that_explains_every_return(yaw):
+    """``hybrid_global.evidence: field``: of two components that match the same facades equally well (the
+    old facade evidence ties them exactly, and its tie goes to the same heading whichever is true — with
+    ``evidence: facades`` one of the two headings fails), the estimate is the one whose pose puts the kiosk's
+    returns on the map's walls; the sets themselves are those of the facade evidence."""
+    polys, bmap = _kiosk_world()
+    pts = cast_scan(polys, np.full(len(polys), 12.0), np.array([0.0, 0.0, yaw]), PROFILE, np.random.default_rng(0))
+    truth, twin = Pose2(ORIGIN[0], ORIGIN[1], yaw), Pose2(ORIGIN[0], ORIGIN[1], yaw - np.pi)
+    frame = Frame(0, 0.0, Scan(pts, 0.0), prior=Prior(0, 0.0, ORIGIN[0], ORIGIN[1], 0.0, 10.0, np.pi), truth=truth)
+    ests = {}
+    for ev in ("field", "facades"):
+        cfg = RunConfig()
+        cfg.hybrid_global.evidence = ev
+        ests[ev] = METHODS["hybrid-global"](_ctx(bmap, cfg), np.random.default_rng(0)).process(frame)
+    est = ests[RunConfig().hybrid_global.evidence]
+    assert sorted(c.polygon.wkt for c in ests["field"].components) == sorted(
+        c.polygon.wkt for c in ests["facades"].components)  # the same sets, ranked differently
+    assert any(_in_some(est, twin)), "the twin must remain a consistent component"
+    assert est.components[0].contains(truth.x, truth.y, truth.yaw)
+    assert not est.components[0].contains(twin.x, twin.y, twin.yaw)
+    assert np.hypot(est.x - truth.x, est.y - truth.y) < 0.5
+    assert abs((est.yaw - yaw + np.pi) % (2 * np.pi) - np.pi) < np.deg2rad(2.0)
+
+
+def test_field_evidence_is_highest_on_the_walls_and_negative_inside_buildings():
+    """The evidence of a pose: at the truth the returns lie on the facades (the most); turned by 90° they land
+    mostly away from walls (less); moved into the middle of a large building, with its returns inside it, below
+    zero — and zero-floored (not below 0) with ``inside_penalty: 0``."""
+    polys = [box(-40, 8, 40, 40), box(-40, -40, 40, -8)]
+    bmap = building_map([affinity.translate(p, *ORIGIN) for p in polys], 0.5, np.deg2rad(2.0))
+    pts = cast_scan(polys, np.full(2, 12.0), np.array([0.0, 0.0, 0.0]), PROFILE, np.random.default_rng(0))
+    frame = Frame(0, 0.0, Scan(pts, 0.0), prior=Prior(0, 0.0, ORIGIN[0], ORIGIN[1], 0.0, 5.0, 0.3),
+                  truth=Pose2(ORIGIN[0], ORIGIN[1], 0.0))
+    poses = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, np.pi / 2], [0.0, 24.0, 0.0]])
+    out = {}
+    for pen in (1.0, 0.0):
+        cfg = RunConfig()
+        cfg.hybrid_global.inside_penalty = pen
+        loc = METHODS["hybrid-global"](_ctx(bmap, cfg), np.random.default_rng(0))
+        loc.process(frame)  # anchor and solid raster
+        out[pen] = loc.field_evidence(frame, poses - np.r_[loc.anchor - ORIGIN, 0.0])
+    on, turned, inside = out[1.0]
+    assert on > turned > inside and inside < 0
+    assert out[0.0][2] >= 0 and out[0.0][0] == pytest.approx(on)

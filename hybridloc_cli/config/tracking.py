@@ -6,6 +6,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from .methods import LikelihoodConfig
+
 
 class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -112,7 +114,25 @@ class GlobalConfig(_Section):
         1.5, ge=1.0, description="a carried piece wider than this × the cell (position side or yaw) is split in two",
     )
     score_decay: float = Field(
-        0.8, ge=0, le=1, description="a piece's score: decay × its previous score + the boxes supporting its matches",
+        0.8, ge=0, le=1,
+        description="a piece's score: decay × its previous score + its evidence in this frame (evidence)",
+    )
+    evidence: Literal["field", "facades"] = Field(
+        "field", description="a measured piece's evidence in a frame, at its bounded fit: 'field' — the mean over "
+        "the frame's projected scan (hybrid_global.likelihood: its beams in the height band) of the likelihood "
+        "field's log p(d) − log p(far) against the published facades, each return deep inside a building (the "
+        "solid raster of solid_buildings) counting −(log p(0) − log p(far)) × inside_penalty; the same beams for "
+        "every hypothesis, so more visible map gives no bonus; 'facades' — Σ over its matched facades of "
+        "log(1 + the points within 0.3 m of the facade), which did not separate the hypotheses of the ambiguous "
+        "start (docs/interval.md, Global localization)",
+    )
+    inside_penalty: float = Field(
+        1.0, ge=0, description="evidence 'field': a return inside a solid building counts −this × the gain of a "
+        "return on a facade (0: such returns count as far from the map)",
+    )
+    likelihood: LikelihoodConfig = Field(
+        default_factory=LikelihoodConfig, description="evidence 'field': the likelihood field and the projected "
+        "scan it scores (as mcl's)",
     )
     retest_every: int = Field(
         4, ge=1, description="a piece in which no line matched is tested by the pipeline again only every this many "

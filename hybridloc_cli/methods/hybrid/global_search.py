@@ -24,9 +24,12 @@ testing the tiles, SIVIA style (a box is dropped only on a proof that it holds n
    connected group becomes one component, its convex hull × the hull of its arcs (a single POLYGON in
    sets.csv); components whose hulls still overlap are merged until they are disjoint.
 6. **Estimate**: every measured piece gets the bounded Levenberg–Marquardt of ``hybrid`` inside its set and an
-   evidence (Σ over its matched facades of log(1 + the points on that facade at the fit)); a piece scores
-   ``score_decay`` × its previous score + its evidence, a component its best piece; the estimate is the best
-   component's best piece's fit (its centre, or the odometry prediction, when none of it was measured).
+   evidence at that fit (``hybrid_global.evidence``: by default the likelihood field of the published facades
+   over the frame's whole projected scan, :meth:`HybridGlobalLocalizer.field_evidence`; or Σ over its matched
+   facades of log(1 + the points on that facade)); a piece scores ``score_decay`` × its previous score + its
+   evidence, a component its best piece; the estimate is the best component's best piece's fit (its centre,
+   or the odometry prediction, when none of it was measured). The scores only rank: the sets do not depend
+   on them.
 
 Why it is sound: the cells cover the prior, so the truth is in one of them; the two extra tests remove only
 sub-boxes that contradict their stated assumptions (docs/interval.md); the pipeline run on a piece keeps the
@@ -64,6 +67,8 @@ from ...geometry.polygon import (
 from ...geometry.se2 import OdometryBounds, compose, propagate_set
 from ...types import Estimate, Frame, PoseSet, Prior
 from ..base import MethodContext
+from ..likelihood import LikelihoodField, LikelihoodParams
+from ..mcl import scan_beams
 from ..prior import prior_estimate
 from .bounded_lm import bounded_lm
 from .completeness import strong_lines, unexplained
@@ -71,7 +76,7 @@ from .free_space import RaySamples, SolidRaster, prune_boxes, ray_samples
 from .localizer import STAGES, FeasibleSet, _IntervalMethod, _lm_options, pipeline_variant
 from .track import WindowEstimator
 
-GLOBAL_STAGES = ("propagate", "boxes", "free_space", *STAGES[1:-1], "components", "optimize")
+GLOBAL_STAGES = ("propagate", "boxes", "free_space", *STAGES[1:-1], "evidence", "components", "optimize")
 #: positions closer than this (m) count as touching when pieces are connected into components
 TOUCH_M = 1e-6
 #: a point within this distance of its facade line at the fitted pose counts for the piece's evidence (m)
@@ -342,6 +347,7 @@ class HybridGlobalLocalizer(_IntervalMethod):
         self.anchor: np.ndarray | None = None
         self.pieces: list[Piece] | None = None
         self.raster: SolidRaster | None = None
+        self.field: LikelihoodField | None = None  # evidence 'field': the facades' likelihood field, anchor frame
         self.estimator = WindowEstimator(ctx, self.pipeline, self.bounds, ctx.config.hybrid_track)
         self._single = False  # the previous frame ended with a single set
         self.last: np.ndarray | None = None  # the previous estimate (x, y, yaw), anchor frame
@@ -440,11 +446,47 @@ class HybridGlobalLocalizer(_IntervalMethod):
                 continue
             if fs.status == "ok":
                 fit, evidence = self._fit(fs, frame)
+                if self.gcfg.evidence != "facades":  # the field's evidence is added below, all fits at once
+                    evidence = 0.0
                 kept.append(Piece(fs.polygon + (fs.origin - self.anchor), fs.theta, decay * p.score + evidence, True,
                                   fs=fs, fit=fit))
             else:  # no line matched: nothing learnt here; tested again in ``retest_every`` frames
                 kept.append(Piece(p.poly, p.arc, decay * p.score, p.measured, every - 1))
+        if self.gcfg.evidence == "field":  # replace the facade evidence by the field's, all fits at once
+            fitted = [i for i, p in enumerate(kept) if p.fit is not None]
+            if fitted:
+                t0 = time.perf_counter()
+                ev = self.field_evidence(frame, np.array([kept[i].fit[0] for i in fitted]))
+                for i, e in zip(fitted, ev, strict=True):
+                    q = kept[i]
+                    kept[i] = replace(q, score=q.score + float(e))
+                st["evidence"] = st.get("evidence", 0.0) + time.perf_counter() - t0
         return kept
+
+    def field_evidence(self, frame: Frame, poses: np.ndarray) -> np.ndarray:
+        """(P,) evidence of poses (P, 3) (anchor frame) in this frame: the mean over the frame's projected scan
+        (``hybrid_global.likelihood``) of log p(d) − log p(far) of the likelihood field of the published facades
+        (Thrun et al. 2005, §6.4, as ``mcl``: 0 for a return far from every facade, the most for one on a
+        facade), a return inside the solid raster (deep inside a published building) counting
+        −``inside_penalty`` × (log p(0) − log p(far)). Every hypothesis scores the same returns, so a hypothesis
+        that sees more of the map gets no bonus for it; one that puts returns far from walls or inside buildings
+        loses."""
+        g = self.gcfg
+        if self.field is None:
+            self.field = LikelihoodField.from_map(self.map_, LikelihoodParams.from_config(g.likelihood), self.anchor,
+                                                  tile_cells=g.likelihood.tile_cells, max_tiles=g.likelihood.max_tiles)
+        xy = scan_beams(frame, self.ctx, g.likelihood).xy()
+        if not len(xy):
+            return np.zeros(len(poses))
+        pts = self.field.beam_points(poses, xy)  # (P, B, 2)
+        far = self.field._logp_far
+        gain = self.field.log_prob(pts) - far
+        if g.inside_penalty > 0 and g.solid_buildings:
+            top = float(self.field.params.log_prob_of_distance(0.0)) - far
+            raster = self._solid(frame.prior)
+            solid = raster.all_solid(pts[..., 0], pts[..., 1], pts[..., 0], pts[..., 1])
+            gain = np.where(solid, -g.inside_penalty * top, gain)
+        return gain.mean(axis=1)
 
     # ------------------------------------------------------------------------------------------ frame
     def process(self, frame: Frame) -> Estimate:
