@@ -109,6 +109,13 @@ class HybridConfig(_Section):
         "facades whose stripes meet the polygon and the other matches' stripes before they are hulled (sound; "
         "smaller sets on dense maps)",
     )
+    crossing_lines: Literal["drop", "alternatives"] = Field(
+        "alternatives",
+        description="a line sharing boxes with the line of a facade that is not nearly parallel to its own (or that "
+        "such a facade's window could have given): drop it as ambiguous, or keep it as a match naming those "
+        "facades too (one of them is its wall), extracted again over the union of their windows — at a corner "
+        "without the boxes the two lines share; a facade whose direction fits no θ of the set leaves the match",
+    )
     orientation_splits: int = Field(
         4,
         ge=1,

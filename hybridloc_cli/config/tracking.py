@@ -105,6 +105,11 @@ class GlobalConfig(_Section):
         "held the truth in a set in 96.7 % of the frames instead of 99.2 % — a wrong association the hull of a "
         "line's facades had tolerated; docs/interval.md, Global localization)",
     )
+    crossing_lines: Literal["drop", "alternatives"] = Field(
+        "drop",
+        description="hybrid.crossing_lines for every cell's run (drop: an alternatives match relies on the pruning "
+        "of a line's facades, which the cells run without; not measured with alternatives)",
+    )
     cell_m: float = Field(
         10.0, gt=0, description="side of the position cells the prior box is tiled with (m); each cell × yaw cell "
         "is one run of the interval pipeline, the regime its association was tuned in (a ±5 m prior)",

@@ -330,7 +330,7 @@ class HybridGlobalLocalizer(_IntervalMethod):
     def _hybrid_config(cls, ctx):
         g = ctx.config.hybrid_global
         return pipeline_variant(ctx.config.hybrid, g.orientation_splits, g.refine_angle_cell_deg,
-                                prune_alternatives=g.prune_alternatives)
+                                prune_alternatives=g.prune_alternatives, crossing_lines=g.crossing_lines)
     requires = frozenset({"scan", "prior", "map"})
     stages = GLOBAL_STAGES
     stateful = True

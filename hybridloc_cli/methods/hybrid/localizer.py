@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import time
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -27,7 +27,7 @@ from shapely.geometry import Polygon
 
 from ...config.methods import HybridConfig
 from ...features.boxes import Boxes2D, lidar_boxes
-from ...geometry.angles import ANGLE_SLACK, Arc, arc_hull, wrap_pi
+from ...geometry.angles import ANGLE_SLACK, Arc, arc_hull, intersect, wrap_pi
 from ...geometry.interval import Interval
 from ...geometry.polygon import (
     clip_halfplanes,
@@ -199,7 +199,11 @@ class HybridPipeline:
             found, results = self._without_corners(results, found, clusters, boxes, fp, alpha_wins, d_wins, short)
         lines: list[LocalLine] = [results[k] for k in found]
         fits = _window_fits(lines, found, fp, alpha_wins, d_wins, clusters, len(boxes))
-        matches, dropped = _resolve_shared(lines, fac, len(boxes), fits)
+        alt: list[int] = []
+        matches, dropped = _resolve_shared(lines, fac, len(boxes), fits, cfg.crossing_lines, alt)
+        if alt:
+            matches, lost = self._alternative_lines(matches, alt, boxes, fp, alpha_wins, d_wins)
+            dropped += lost
         fs.matches, fs.dropped_ambiguous = matches, dropped
         t3 = time.perf_counter()
         st["hough"] = t3 - t2
@@ -229,6 +233,37 @@ class HybridPipeline:
         fs.polygon = poly if theta is not None else np.zeros((0, 2))
         fs.status = "ok" if theta is not None and len(fs.polygon) else "empty_set"
         return fs
+
+    def _alternative_lines(self, matches, alt, boxes, fp, alpha_wins, d_wins) -> tuple[list[Match], int]:
+        """The lines of ``hybrid.crossing_lines`` alternatives (``matches[k]`` for k in ``alt``) extracted again
+        from their own supporting boxes over the hull of the windows of every facade the match names: whichever
+        of them the boxes' wall is, its line lies in that hull, so the iHT's assumption is the same as for a
+        line of one facade. A match whose line is not found again is not used. Returns (matches, lost)."""
+        index = {int(f): k for k, f in enumerate(fp.ids)}
+        ks = [[index[f] for f in matches[j].facades if f in index] for j in alt]
+        lo_a, hi_a, lo_d, hi_d = [], [], [], []
+        for row in ks:
+            ref = float(alpha_wins.mid[row[0]])
+            shift = 2 * np.pi * np.round((ref - alpha_wins.mid[row]) / (2 * np.pi))  # unwrapped near the first
+            lo_a.append(float(np.min(alpha_wins.lo[row] + shift)))
+            hi_a.append(float(np.max(alpha_wins.hi[row] + shift)))
+            lo_d.append(float(np.min(d_wins.lo[row])))
+            hi_d.append(float(np.max(d_wins.hi[row])))
+        # the shifts are multiples of 2π computed in floating point: widen by a few ulps of 2π
+        pad = 8 * np.spacing(2 * np.pi)
+        again = interval_hough_many(
+            boxes, [np.sort(matches[j].line.support) for j in alt],
+            Interval(np.nextafter(np.array(lo_a) - pad, -np.inf), np.nextafter(np.array(hi_a) + pad, np.inf)),
+            Interval(np.array(lo_d), np.array(hi_d)), self.hough, [matches[j].line.facade for j in alt],
+            [False] * len(alt), threads=self.cfg.threads)
+        out, lost = list(matches), 0
+        for j, line in zip(alt, again, strict=True):
+            if line is None:
+                out[j] = None
+                lost += 1
+            else:
+                out[j] = Match(matches[j].facades, line)
+        return [m for m in out if m is not None], lost
 
     def _without_corners(self, results, found, clusters, boxes, fp, alpha_wins, d_wins, short):
         """Lines extracted again without the boxes they share with the line of a facade that is not nearly
@@ -292,6 +327,13 @@ class HybridPipeline:
         first = None
         for attempt in range(2):
             t3 = time.perf_counter()
+            if self.cfg.crossing_lines == "alternatives":
+                fitting = _fitting_facades(fac, matches, theta_init)
+                if fitting is None:  # some match names no facade whose direction fits a θ of the set
+                    st["orientation"] = st.get("orientation", 0.0) + (time.perf_counter() - t3)
+                    st.setdefault("polygon", 0.0)
+                    return None, np.zeros((0, 2))
+                matches = fitting
             theta = contract_orientation(theta_init, [_alpha_hull(fac, m) for m in matches],
                                          [m.line.alpha for m in matches])
             t4 = time.perf_counter()
@@ -518,6 +560,24 @@ def _merge(group: list[LocalLine], best: LocalLine) -> LocalLine:
                      sum(g.hypotheses for g in group), False, pivot, e)
 
 
+def _fitting_facades(fac, matches: list[Match], theta: Arc) -> list[Match] | None:
+    """The matches without the facades whose Eq. 5 arc ``[α_m] − [α_l]`` misses ``theta`` (same order and
+    length); None when a match keeps none. Sound: the true heading is in ``theta`` and in its true facade's
+    arc, so the true facade stays; a match naming facades of different directions (``hybrid.crossing_lines``)
+    then constrains [θ] by the directions that can hold it instead of by the hull of all of them."""
+    out = []
+    for m in matches:
+        if len(m.facades) == 1:
+            out.append(m)
+            continue
+        keep = tuple(f for f in m.facades
+                     if intersect(theta, Arc.from_interval(_alpha_hull(fac, Match((f,), m.line)) - m.line.alpha)))
+        if not keep:
+            return None
+        out.append(m if len(keep) == len(m.facades) else Match(keep, m.line))
+    return out
+
+
 def _alpha_hull(fac, m: Match) -> Interval:
     """Hull of the candidate facades' [α_m] (unwrapped near the first one)."""
     a = fac.alpha[np.asarray(m.facades)]
@@ -632,6 +692,12 @@ def _window_fits(lines: list[LocalLine], own: list[int], fp, alpha_wins: Interva
 #: lines sharing more than this fraction of the smaller support were extracted from the same boxes
 SHARED_FRACTION = 0.1
 
+#: ``hybrid.crossing_lines: alternatives``: a line that shares at least this fraction of its own support with a
+#: non-parallel facade's line is that line's wall seen from both windows; a smaller share is a corner, whose
+#: few boxes of the other wall may tilt the line beyond the bounds, so they leave it before it is extracted
+#: again (measured on the reproduce drives: keeping them lost the truth in 2 of 900 OSM frames)
+SAME_LINE_FRACTION = 0.5
+
 
 def _support_overlap(lines: list[LocalLine], n_boxes: int) -> tuple[np.ndarray, np.ndarray]:
     """(L, L) boxes shared by each pair of lines' supports (the diagonal: each support's size) and (L,) the
@@ -655,8 +721,8 @@ def _nearly_parallel(fac, fids: np.ndarray) -> np.ndarray:
     return np.abs(wrap_pi(a[:, None] - a[None, :])) <= _parallel_tolerance(fac)
 
 
-def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int,
-                    fits: list[np.ndarray] | None = None) -> tuple[list[Match], int]:
+def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int, fits: list[np.ndarray] | None = None,
+                    crossing: str = "drop", alternatives: list[int] | None = None) -> tuple[list[Match], int]:
     """Resolve lines extracted from the same boxes (more than a tenth of the smaller support shared) for
     several facades.
 
@@ -666,8 +732,19 @@ def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int,
     one match whose constraint is the union of theirs (the hull of their lines, including the lines of
     parallel partners that were dropped as ambiguous, since the shared boxes may be those partners' walls); a
     group whose chain of parallel pairs spreads beyond the tolerance is not used either. (Before, one
-    non-parallel pair anywhere in a chain of sharing lines dropped the whole chain.) Returns (matches, number
-    of lines dropped)."""
+    non-parallel pair anywhere in a chain of sharing lines dropped the whole chain.)
+
+    ``crossing="alternatives"`` (``hybrid.crossing_lines``) keeps each of those unused lines as a match of its
+    own line naming its own facade, the facades of every line it shares boxes with and the facades whose
+    windows could have given it: the same assumption as a parallel group's (the shared boxes lie on one wall,
+    which is one of the sharing lines' facades; a line a window could have given may be that facade's wall),
+    so the match holds its true facade. A line sharing less than :data:`SAME_LINE_FRACTION` of its support with
+    a non-parallel line is a corner: the shared boxes (the other wall's, at the corner) leave its support. Its line was extracted in its own facade's window, which need not hold
+    another named facade's wall line (the peak may be cut off at the window's edge): the caller extracts it
+    again over the union of the named facades' windows (:meth:`HybridPipeline._alternative_lines`; the indices
+    of these matches go to ``alternatives``). A named facade whose direction fits no θ of the set leaves the
+    match before Eq. 5 (``_fitting_facades``) and the position stage prunes the rest per sub-arc. Returns
+    (matches, number of lines not used)."""
     if not lines:
         return [], 0
     overlap, size = _support_overlap(lines, n_boxes)
@@ -685,17 +762,15 @@ def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int,
         if len(g) and np.any(np.abs(wrap_pi(fac.alpha[g] - a[i])) > tol_a):
             ambiguous[i] = True
     keep = np.flatnonzero(~ambiguous)
-    dropped = int(ambiguous.sum())
+    unused = list(np.flatnonzero(ambiguous))
     matches: list[Match] = []
-    if not len(keep):
-        return matches, dropped
-    n_groups, label = sparse.csgraph.connected_components(sparse.csr_matrix(share[np.ix_(keep, keep)]),
-                                                          directed=False)
+    n_groups, label = (sparse.csgraph.connected_components(sparse.csr_matrix(share[np.ix_(keep, keep)]),
+                                                           directed=False) if len(keep) else (0, keep))
     for g in range(n_groups):
         members = keep[label == g]
         spread = np.abs(wrap_pi(a[members][:, None] - a[members][None, :])).max()
         if spread > tol_a:
-            dropped += len(members)
+            unused.extend(members)
             continue
         usable = [i for i in members if not lines[i].claim_only]
         if not usable:
@@ -709,6 +784,24 @@ def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int,
                    if abs(wrap_pi(fac.alpha[f] - fac.alpha[lines[best].facade])) <= tol_a}
         others = sorted(({int(fid[i]) for i in group} | fitting) - {lines[best].facade})
         matches.append(Match((lines[best].facade, *others), _merge([lines[i] for i in group], lines[best])))
+    if crossing != "alternatives":
+        return matches, len(unused)
+    dropped = 0
+    for i in sorted(int(i) for i in unused):
+        if lines[i].claim_only:
+            dropped += 1
+            continue
+        cross = np.flatnonzero(share[i] & ~parallel[i])
+        line = lines[i]
+        corner = cross[overlap[i, cross] < SAME_LINE_FRACTION * size[i]]
+        if len(corner):  # a corner: the few boxes it shares with the other wall's line leave it
+            theirs = np.concatenate([lines[j].support for j in corner])
+            line = replace(line, support=np.setdiff1d(line.support, theirs))
+        others = sorted(({int(fid[j]) for j in np.flatnonzero(share[i])} | {int(f) for f in fits[i]})
+                        - {int(fid[i])})
+        if alternatives is not None:
+            alternatives.append(len(matches))
+        matches.append(Match((int(fid[i]), *others), line))
     return matches, dropped
 
 
