@@ -14,8 +14,8 @@ from shapely.geometry import Point, Polygon, box
 from hybridloc_cli.config import RunConfig
 from hybridloc_cli.geometry.angles import Arc
 from hybridloc_cli.geometry.interval import Interval
-from hybridloc_cli.methods.hybrid.hough import LocalLine
 from hybridloc_cli.methods.hybrid import localizer
+from hybridloc_cli.methods.hybrid.hough import LocalLine
 from hybridloc_cli.methods.hybrid.localizer import HybridPipeline, _fitting_facades, _resolve_shared
 from hybridloc_cli.methods.hybrid.position import Match
 from hybridloc_cli.sensors import get_profile

@@ -739,10 +739,11 @@ def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int, fits: list[np.nda
     windows could have given it: the same assumption as a parallel group's (the shared boxes lie on one wall,
     which is one of the sharing lines' facades; a line a window could have given may be that facade's wall),
     so the match holds its true facade. A line sharing less than :data:`SAME_LINE_FRACTION` of its support with
-    a non-parallel line is a corner: the shared boxes (the other wall's, at the corner) leave its support. Its line was extracted in its own facade's window, which need not hold
-    another named facade's wall line (the peak may be cut off at the window's edge): the caller extracts it
-    again over the union of the named facades' windows (:meth:`HybridPipeline._alternative_lines`; the indices
-    of these matches go to ``alternatives``). A named facade whose direction fits no θ of the set leaves the
+    a non-parallel line is a corner: the shared boxes (the other wall's, at the corner) leave its support.
+    Its line was extracted in its own facade's window, which need not hold another named facade's wall line
+    (the peak may be cut off at the window's edge): the caller extracts it again over the union of the named
+    facades' windows (:meth:`HybridPipeline._alternative_lines`; the indices of these matches go to
+    ``alternatives``). A named facade whose direction fits no θ of the set leaves the
     match before Eq. 5 (``_fitting_facades``) and the position stage prunes the rest per sub-arc. Returns
     (matches, number of lines not used)."""
     if not lines:
