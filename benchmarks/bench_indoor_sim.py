@@ -36,9 +36,11 @@ ABLATIONS = {"IMU+Enc": "indoor_imu_enc", "IMU+Enc+RGB-D": "indoor_rgbd", "IMU+E
              "all": "indoor_all"}
 
 
-def run_one(variant: str, seed: int, out: str, resume: bool, ablations: bool) -> dict:
+def run_one(variant: str, seed: int, out: str, resume: bool, ablations: bool, methods: tuple[str, ...] = METHODS,
+            sim: dict | None = None) -> dict:
     """Simulate, run and evaluate one (variant, seed); returns its per-location MAE (and, ``ablations``, the
-    EKF's MAE with each sensor set of Fig. 13)."""
+    EKF's MAE with each sensor set of Fig. 13). ``methods``: a subset of :data:`METHODS`; ``sim``: further
+    :class:`IndoorSimConfig` fields (a smaller scenario, e.g. ``{"locations": ("D",), "repeats": 1}``)."""
     from hybridloc_cli.config import load_config
     from hybridloc_cli.evaluation.metrics import evaluate
     from hybridloc_cli.evaluation.runner import run
@@ -52,14 +54,14 @@ def run_one(variant: str, seed: int, out: str, resume: bool, ablations: bool) ->
         return row
     if row is None or not (scen / "camera").is_dir():  # the images are deleted when done: simulate again
         shutil.rmtree(scen, ignore_errors=True)
-        cfg = IndoorSimConfig(seed=seed)
+        cfg = IndoorSimConfig(seed=seed, **(sim or {}))
         simulate_indoor(scen, cfg.clean() if variant == "clean" else cfg)
     if row is None:
         shutil.rmtree(res, ignore_errors=True)
-        run(scen, load_config(ROOT / "configs" / "indoor_all.yaml", {"seed": seed}), res, methods=list(METHODS))
+        run(scen, load_config(ROOT / "configs" / "indoor_all.yaml", {"seed": seed}), res, methods=list(methods))
         m = evaluate(res)
         row = {"variant": variant, "seed": seed, "methods": {}}
-        for name in METHODS:
+        for name in methods:
             mm = m.methods[name]
             locs = {loc.location: [loc.mae_x_m, loc.mae_y_m] for loc in m.locations.get(name, ())}
             row["methods"][name] = {"all": [mm.mae_x_m, mm.mae_y_m], **locs}

@@ -63,8 +63,10 @@ def find_logs(data: Path, names: list[str] | None) -> dict[str, Path]:
     return found
 
 
-def run_one(log: str, path: str, seed: int, method: str, work: str, overrides: dict | None = None) -> dict:
-    """One ``hybridloc run`` + ``eval`` (``overrides``: dotted config keys, as ``--set``); returns its row."""
+def run_one(log: str, path: str, seed: int, method: str, work: str, overrides: dict | None = None,
+            frames: tuple[int, int | None] | None = None) -> dict:
+    """One ``hybridloc run`` + ``eval`` (``overrides``: dotted config keys, as ``--set``; ``frames``: a range of
+    scans, as ``--frames A:B``; default the whole log); returns its row."""
     from hybridloc_cli.config import load_config
     from hybridloc_cli.evaluation.metrics import evaluate
     from hybridloc_cli.evaluation.runner import run
@@ -72,7 +74,7 @@ def run_one(log: str, path: str, seed: int, method: str, work: str, overrides: d
     out = Path(work) / f"{log}_s{seed}_{method}"
     shutil.rmtree(out, ignore_errors=True)
     t = time.perf_counter()
-    run(Path(path), load_config(None, {**(overrides or {}), "seed": seed}), out, methods=[method])
+    run(Path(path), load_config(None, {**(overrides or {}), "seed": seed}), out, methods=[method], frames=frames)
     wall = time.perf_counter() - t
     m = evaluate(out)
     mm = m.methods[method]

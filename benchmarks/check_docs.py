@@ -101,6 +101,29 @@ def _tests_module(name: str):
     return mod
 
 
+def _bench_module(name: str):
+    """A script of ``benchmarks/`` as a module (its functions are what the figures re-run)."""
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _need_data(what: str, *parts: str) -> Path:
+    """``parts`` under the data root; ConfigError naming ``what`` when it is not there."""
+    from hybridloc_cli.errors import ConfigError
+    from hybridloc_cli.paths import data_root
+
+    root = data_root()
+    path = root.joinpath(*parts) if root else None
+    if path is None or not path.exists():
+        raise ConfigError(f"{what}: {'/'.join(parts)} is not in the data root ({root})")
+    return path
+
+
 def simulated_drive(work: Path, frames: int, seed: int, map_error: str = "osm", sensor: str = "hdl64",
                     name: str | None = None, **more: Any) -> Path:
     """A simulated drive (``hybridloc simulate --frames F --map-error E --seed S``; the procedural city unless
@@ -309,6 +332,288 @@ def track_carried_prior_gain(n: int, work: Path) -> dict[str, Any]:
     return {"value": r["without"] - r["with"], **r}
 
 
+INTERVAL_SETS_SEEDS = (7, 8, 9)
+
+
+@_memoised
+def interval_drives(n: int, work: Path) -> dict[str, Any]:
+    """Containment (%) and more of ``hybrid`` on the procedural ``osm`` drives of ``n`` frames
+    (``benchmarks/interval_sets.py --scenarios procedural-osm --seeds 7,8,9 --frames n --methods hybrid``: its
+    :func:`run_one`, ``configs/paper_osm.yaml``): seeds 7, 8, 9 for ``n`` ≥ 1000, below only seed 7 (the short
+    form; :func:`boxes_per_facade` shares its run)."""
+    bench = _bench_module("interval_sets")
+    spec = bench.scenarios(None)["procedural-osm"]
+    seeds = INTERVAL_SETS_SEEDS if n >= 1000 else INTERVAL_SETS_SEEDS[:1]
+    per = {s: bench.run_one("procedural-osm", spec, s, n, work / "interval_sets", "hybrid",
+                            work / "interval_sets" / "data")["hybrid"] for s in seeds}
+    keys = ("containment_pct", "avg_small_side_radius_m", "avg_large_side_radius_m", "avg_orientation_radius_deg",
+            "rmse_translation_m", "median_runtime_s")
+    return {"per_seed": {s: {k: m[k] for k in keys} for s, m in per.items()},
+            "containment_mean": float(np.mean([m["containment_pct"] for m in per.values()])),
+            "containment_min": float(np.min([m["containment_pct"] for m in per.values()]))}
+
+
+def interval_drives_containment(n: int, work: Path) -> dict[str, Any]:
+    r = interval_drives(n, work)
+    return {"value": r["containment_min"], **r}
+
+
+@_memoised
+def boxes_per_facade(n: int, work: Path) -> dict[str, Any]:
+    """Containment (%), set radii and RMSE of ``hybrid`` with ``hybrid.max_boxes_per_facade`` 1000 (the default:
+    :func:`interval_drives`' run of seed 7), 500 and 300 on the procedural ``osm`` drive of seed 7 with ``n``
+    frames (``interval_sets.py``'s :func:`run_one` with ``configs/paper_osm.yaml`` extended by the key)."""
+    bench = _bench_module("interval_sets")
+    spec = bench.scenarios(None)["procedural-osm"]
+    d7 = interval_drives(n, work)["per_seed"][7]
+    out = {1000: {"containment_pct": d7["containment_pct"], "small_m": d7["avg_small_side_radius_m"],
+                  "large_m": d7["avg_large_side_radius_m"], "rmse_m": d7["rmse_translation_m"],
+                  "median_runtime_s": d7["median_runtime_s"]}}
+    for k in (500, 300):
+        cfg = work / f"paper_osm_boxes{k}.yaml"
+        cfg.write_text(f"extends: {ROOT / spec['config']}\nhybrid:\n  max_boxes_per_facade: {k}\n")
+        m = bench.run_one("procedural-osm", spec, 7, n, work / "interval_sets", "hybrid",
+                          work / "interval_sets" / "data", config=cfg, tag=f"-boxes{k}")["hybrid"]
+        out[k] = {"containment_pct": m["containment_pct"], "small_m": m["avg_small_side_radius_m"],
+                  "large_m": m["avg_large_side_radius_m"], "rmse_m": m["rmse_translation_m"],
+                  "median_runtime_s": m["median_runtime_s"]}
+    return out
+
+
+def boxes_per_facade_500(n: int, work: Path) -> dict[str, Any]:
+    r = boxes_per_facade(n, work)
+    return {"value": r[500]["containment_pct"], **r}
+
+
+def boxes_per_facade_300(n: int, work: Path) -> dict[str, Any]:
+    r = boxes_per_facade(n, work)
+    return {"value": r[300]["containment_pct"], **r}
+
+
+def boxes_per_facade_1000(n: int, work: Path) -> dict[str, Any]:
+    r = boxes_per_facade(n, work)
+    return {"value": r[1000]["containment_pct"], **r}
+
+
+def _sim_tag(sim: dict[str, Any] | None) -> str:
+    """A directory-name tag of ``IndoorSimConfig`` overrides (empty for the defaults)."""
+    items = sorted((sim or {}).items())
+    return "".join(f"-{k}{'_'.join(map(str, v)) if isinstance(v, tuple) else v}" for k, v in items)
+
+
+def indoor_scenario(work: Path, seed: int, sim: dict[str, Any] | None = None) -> Path:
+    """``hybridloc simulate-indoor --seed SEED`` (ubot-lab; ``sim``: further ``IndoorSimConfig`` fields), once per
+    check-docs run: the realistic scenario of ``bench_indoor_sim.py`` (:func:`indoor_mae`) when that ran first."""
+    from hybridloc_cli.simulation.indoor import IndoorSimConfig, simulate_indoor
+
+    tag = _sim_tag(sim)
+    bench = work / "indoor_sim" / f"realistic{tag}_s{seed}" / "scenario"
+    if (bench / "scenario.yaml").exists():
+        return bench
+    d = work / f"indoor-ubot-lab{tag}-s{seed}"
+    if not (d / "scenario.yaml").exists():
+        shutil.rmtree(d, ignore_errors=True)
+        simulate_indoor(d, IndoorSimConfig(seed=seed, **(sim or {})))
+    return d
+
+
+#: the short forms' smaller ubot-lab run: one test location (D, where the route starts), one round trip
+INDOOR_SHORT = {"locations": ("D",), "repeats": 1}
+
+
+@_memoised
+def indoor_interval(n: int, work: Path) -> dict[str, Any]:
+    """``hybridloc run DIR --config configs/indoor_hybrid.yaml --methods hybrid,unbounded --frames 0:n`` on
+    ``simulate-indoor`` ubot-lab seed 0 (``n`` ≥ 300: the whole default route; below: the one-location route of
+    :data:`INDOOR_SHORT`, its first ``n`` frames)."""
+    from hybridloc_cli.config import load_config
+    from hybridloc_cli.evaluation.metrics import evaluate
+    from hybridloc_cli.evaluation.runner import run
+
+    scen = indoor_scenario(work, 0, None if n >= 300 else INDOOR_SHORT)
+    out = work / f"indoor-interval-{n}"
+    shutil.rmtree(out, ignore_errors=True)
+    run(scen, load_config(ROOT / "configs" / "indoor_hybrid.yaml", {}), out, methods=["hybrid", "unbounded"],
+        frames=(0, n))
+    m = evaluate(out).methods
+    h, u = m["hybrid"], m["unbounded"]
+    return {"frames": h.frames, "frames_ok": h.frames_ok, "containment_pct": h.containment_pct,
+            "rmse_bounded_m": h.rmse_translation_m, "rmse_unbounded_m": u.rmse_translation_m,
+            "small_m": h.avg_small_side_radius_m, "large_m": h.avg_large_side_radius_m,
+            "orient_deg": h.avg_orientation_radius_deg, "unbounded_outside_pct": u.outside_feasible_pct}
+
+
+def indoor_interval_containment(n: int, work: Path) -> dict[str, Any]:
+    r = indoor_interval(n, work)
+    return {"value": r["containment_pct"], **r}
+
+
+def indoor_interval_rmse(n: int, work: Path) -> dict[str, Any]:
+    r = indoor_interval(n, work)
+    return {"value": r["rmse_bounded_m"], **r}
+
+
+@_memoised
+def indoor_mae(n: int, work: Path) -> dict[str, Any]:
+    """MAE x / y (mm, mean over seeds) of ``ekf`` and ``amcl`` on the realistic ubot-lab runs of
+    ``benchmarks/bench_indoor_sim.py`` (its :func:`run_one`: ``simulate-indoor --seed S`` + ``hybridloc run DIR
+    --config configs/indoor_all.yaml --seed S``): ``n`` ≥ 2 — seeds 0…n−1 of the default route; ``n`` = 1 — seed 0
+    of the one-location route of :data:`INDOOR_SHORT`."""
+    bench = _bench_module("bench_indoor_sim")
+    seeds, sim = (list(range(n)), None) if n >= 2 else ([0], INDOOR_SHORT)
+    tag = _sim_tag(sim)
+    rows = []
+    for s in seeds:
+        # run_one's directory is OUT/realistic_sS: the tag keeps the short route's apart (indoor_scenario reuses it)
+        out = work / "indoor_sim"
+        row = bench.run_one("realistic", s, str(out), False, False, ("ekf", "amcl"), sim)
+        if tag:
+            shutil.move(str(out / f"realistic_s{s}"), str(out / f"realistic{tag}_s{s}"))
+        rows.append(row)
+    res: dict[str, Any] = {"seeds": seeds, "route": "default" if sim is None else sim}
+    for m in ("ekf", "amcl"):
+        v = 1e3 * np.array([r["methods"][m]["all"] for r in rows], dtype=float)
+        res[m] = {"mae_x_mm": float(v[:, 0].mean()), "mae_y_mm": float(v[:, 1].mean()),
+                  "std_x_mm": float(v[:, 0].std()), "std_y_mm": float(v[:, 1].std())}
+        locs = sorted({k for r in rows for k in r["methods"][m] if k != "all"})
+        res[m]["per_location_mm"] = {
+            loc: (1e3 * np.mean([r["methods"][m][loc] for r in rows if loc in r["methods"][m]], axis=0)).tolist()
+            for loc in locs}
+    return res
+
+
+def indoor_mae_ekf_x(n: int, work: Path) -> dict[str, Any]:
+    r = indoor_mae(n, work)
+    return {"value": r["ekf"]["mae_x_mm"], **r}
+
+
+def indoor_mae_ekf_y(n: int, work: Path) -> dict[str, Any]:
+    r = indoor_mae(n, work)
+    return {"value": r["ekf"]["mae_y_mm"], **r}
+
+
+def indoor_mae_amcl_x(n: int, work: Path) -> dict[str, Any]:
+    r = indoor_mae(n, work)
+    return {"value": r["amcl"]["mae_x_mm"], **r}
+
+
+def indoor_mae_amcl_y(n: int, work: Path) -> dict[str, Any]:
+    r = indoor_mae(n, work)
+    return {"value": r["amcl"]["mae_y_mm"], **r}
+
+
+@_memoised
+def baselines_accuracy(n: int, work: Path) -> dict[str, Any]:
+    """Translation RMSE (m) of ``mcl``, ``ekf`` and ``prior`` on the two 200-frame procedural drives of
+    ``configs/experiments/baselines_accuracy.yaml`` (exact map, ``osm`` map error) over its first ``n`` run
+    seeds: the sweep's own plan, simulation and runs (``plan_runs``, ``simulate_dataset``, ``execute_run``),
+    one after the other without a cluster."""
+    from hybridloc_cli.evaluation.sweep import dataset_dirs, execute_run, simulate_dataset
+    from hybridloc_cli.evaluation.sweep_plan import load_experiment, plan_runs
+
+    exp = load_experiment(ROOT / "configs" / "experiments" / "baselines_accuracy.yaml")
+    seeds = list(exp.seeds)[:n]
+    runs = [r for r in plan_runs(exp) if r.seed in seeds]
+    out = work / "baselines_accuracy"
+    dirs = dataset_dirs(runs, out)
+    per: dict[str, dict[str, list[float]]] = {}
+    for r in runs:
+        sim = simulate_dataset(r.dataset, str(dirs[(r.dataset.kind, r.dataset.digest, r.seed)]))
+        rec = execute_run(r, str(out / "runs" / r.run_id), sim)
+        if rec["status"] != "ok":
+            raise RuntimeError(f"baselines_accuracy: run {r.run_id} failed: {rec['message']}")
+        for m, mm in rec["methods"].items():
+            d = per.setdefault(r.dataset.name, {}).setdefault(m, [])
+            d.append(float(mm["rmse_translation_m"]))
+    res: dict[str, Any] = {"seeds": seeds, "per_seed_rmse_m": per}
+    for ds, methods in per.items():
+        for m, v in methods.items():
+            res[f"{ds}.{m}.median"] = float(np.median(v))
+            res[f"{ds}.{m}.mean"] = float(np.mean(v))
+    return res
+
+
+def _baselines(key: str):
+    def measure(n: int, work: Path) -> dict[str, Any]:
+        r = baselines_accuracy(n, work)
+        return {"value": r[key], **r}
+
+    measure.__name__ = f"baselines_{key.replace('.', '_')}"
+    return measure
+
+
+#: docs/indoor.md's AMCL rows of the corrected logs that check-docs re-runs
+LOG_FIGURES = ("intel", "csail")
+#: the short form: a stretch of scans of each (csail's first 200 of 406, Intel's first 200 of 910), seed 0
+LOG_SHORT_SCANS = {"intel": 200, "csail": 200}
+
+
+@_memoised
+def logs_amcl(n: int, work: Path) -> dict[str, Any]:
+    """Translation RMSE (m) of ``amcl`` on the corrected Intel and CSAIL logs against their SLAM reference
+    (``benchmarks/bench_logs.py --logs intel,csail --methods amcl``: its :func:`run_one`, the logs' default
+    settings): ``n`` ≥ 2 — whole logs, seeds 0…n−1, mean over them; ``n`` = 1 — seed 0, the first scans of
+    :data:`LOG_SHORT_SCANS`."""
+    bench = _bench_module("bench_logs")
+    data = _need_data("logs_amcl", "radish_carmen_corrected_logs")
+    logs = bench.find_logs(data.parent, list(LOG_FIGURES))
+    seeds = list(range(n)) if n >= 2 else [0]
+    res: dict[str, Any] = {"seeds": seeds}
+    for log, path in logs.items():
+        frames = None if n >= 2 else (0, LOG_SHORT_SCANS[log])
+        rows = [bench.run_one(log, str(path), s, "amcl", str(work / "logs"), None, frames) for s in seeds]
+        res[log] = {"rmse_m": [r["rmse_m"] for r in rows], "mean_m": float(np.mean([r["rmse_m"] for r in rows])),
+                    "frames": rows[0]["frames"]}
+    return res
+
+
+def _log_rmse(log: str):
+    def measure(n: int, work: Path) -> dict[str, Any]:
+        r = logs_amcl(n, work)
+        return {"value": r[log]["mean_m"], **r}
+
+    measure.__name__ = f"logs_amcl_{log}"
+    return measure
+
+
+@_memoised
+def wean_amcl(n: int, work: Path) -> dict[str, Any]:
+    """``hybridloc run robotdataK.log.gz --map wean.dat.gz --methods amcl --frames 0:n`` for robotdata1 and 3
+    (seed 0, the Wean logs' defaults: global localization; ``n`` ≥ 1241: the whole logs): the first frame from
+    which AMCL's particle spread (``spread_m``) stays below 0.5 m, the largest spread after it, the final
+    ``confidence``."""
+    import pandas as pd
+
+    from hybridloc_cli.config import load_config
+    from hybridloc_cli.evaluation.runner import run
+
+    d = _need_data("wean_amcl", "cmu_wean_hall_mcl")
+    res: dict[str, Any] = {}
+    for log in ("robotdata1", "robotdata3"):
+        out = work / f"wean-{log}-{n}"
+        shutil.rmtree(out, ignore_errors=True)
+        run(d / f"{log}.log.gz", load_config(None, {"map.path": str(d / "wean.dat.gz"), "seed": 0}), out,
+            methods=["amcl"], frames=(0, n))
+        est = pd.read_csv(out / "amcl" / "estimates.csv")
+        spread = est["spread_m"].to_numpy(float)
+        above = np.flatnonzero(~(spread < 0.5))
+        first = int(above[-1] + 1) if len(above) else 0
+        res[log] = {"frames": len(est), "converged_frame": int(est["frame"].iloc[first]) if first < len(est) else None,
+                    "max_spread_after_m": float(spread[first:].max()) if first < len(est) else float("nan"),
+                    "final_confidence": float(est["confidence"].iloc[-1])}
+    return res
+
+
+def _wean(log: str):
+    def measure(n: int, work: Path) -> dict[str, Any]:
+        r = wean_amcl(n, work)
+        f = r[log]["converged_frame"]
+        return {"value": float("nan") if f is None else float(f), **r}
+
+    measure.__name__ = f"wean_amcl_{log}"
+    return measure
+
+
 # ------------------------------------------------------------------------------------------------------
 # the registry
 # ------------------------------------------------------------------------------------------------------
@@ -351,6 +656,71 @@ FIGURES: tuple[Figure, ...] = (
            "height band [1.8, 3.5] m (above the cars): 100 % on the same drives (seed 7: 100 %)", "%",
            ground_band_above_cars, Form(3, Claim(100.0, 0.1, "at_least")), Form(1, Claim(100.0, 0.1, "at_least")),
            part_of="simulation.ground_band_default"),
+    Figure("interval.drives_1000_containment", "README.md",
+           "interval sets contain the truth in 100 % of the frames of each of the three 1000-frame procedural osm "
+           "drives, seeds 7-9 (benchmarks/interval_sets.py; the lowest of the three; short: 100 frames each)", "%",
+           interval_drives_containment, Form(1000, Claim(100.0, 0.1, "at_least")),
+           Form(100, Claim(100.0, 0.0, "at_least"))),
+    Figure("interval.boxes_per_facade_500", "docs/interval.md",
+           "hybrid.max_boxes_per_facade 500 on the whole 1000-frame seed-7 drive: containment 99.4 % (short: first "
+           "100 frames)", "%", boxes_per_facade_500, Form(1000, Claim(99.4, 0.5)), Form(100, Claim(100.0, 1.0))),
+    Figure("interval.boxes_per_facade_300", "docs/interval.md",
+           "300 boxes per facade: 96.7 % (short: first 100 frames)", "%", boxes_per_facade_300,
+           Form(1000, Claim(96.7, 1.0)), Form(100, Claim(100.0, 2.0)), part_of="interval.boxes_per_facade_500"),
+    Figure("interval.boxes_per_facade_1000", "docs/interval.md",
+           "the default 1000 boxes per facade: 99.9 % on the same drive (short: first 100 frames)", "%",
+           boxes_per_facade_1000, Form(1000, Claim(99.9, 0.1, "at_least")), Form(100, Claim(100.0, 0.0, "at_least")),
+           part_of="interval.boxes_per_facade_500"),
+    Figure("indoor.sim_ekf_mae_x", "README.md",
+           "indoor ekf on simulated ubot-lab (realistic, seeds 0-2): MAE x 11.3 mm (short: seed 0, location D only, "
+           "1 round trip: 20.9 mm)", "mm", indoor_mae_ekf_x, Form(3, Claim(11.3, 1.5, "at_most")),
+           Form(1, Claim(20.9, 3.0, "at_most"))),
+    Figure("indoor.sim_ekf_mae_y", "README.md", "indoor ekf: MAE y 11.5 mm (short: 14.3 mm)", "mm", indoor_mae_ekf_y,
+           Form(3, Claim(11.5, 1.5, "at_most")), Form(1, Claim(14.3, 3.0, "at_most")),
+           part_of="indoor.sim_ekf_mae_x"),
+    Figure("indoor.sim_amcl_mae_x", "README.md", "indoor amcl (10 000 particles): MAE x 17.4 mm (short: 6.1 mm)", "mm",
+           indoor_mae_amcl_x, Form(3, Claim(17.4, 2.0)), Form(1, Claim(6.1, 2.0)), part_of="indoor.sim_ekf_mae_x"),
+    Figure("indoor.sim_amcl_mae_y", "README.md", "indoor amcl: MAE y 21.7 mm (short: 19.4 mm)", "mm",
+           indoor_mae_amcl_y, Form(3, Claim(21.7, 2.0)), Form(1, Claim(19.4, 2.0)), part_of="indoor.sim_ekf_mae_x"),
+    Figure("interval.indoor_containment", "docs/interval.md",
+           "indoors (simulate-indoor ubot-lab seed 0, configs/indoor_hybrid.yaml, frames 0-300): the sets contain the "
+           "truth in 99.0 % of the frames (short: the one-location route D, 1 round trip, 120 frames: 99.2 %)", "%",
+           indoor_interval_containment, Form(300, Claim(99.0, 0.4, "at_least")),
+           Form(120, Claim(99.2, 0.9, "at_least"))),
+    Figure("interval.indoor_rmse", "docs/interval.md",
+           "indoors: translation RMSE of the bounded estimate 0.167 m (short: 0.191 m)", "m", indoor_interval_rmse,
+           Form(300, Claim(0.167, 0.02, "at_most")), Form(120, Claim(0.191, 0.03, "at_most")),
+           part_of="interval.indoor_containment"),
+    Figure("baselines.mcl_rmse_exact", "docs/baselines.md",
+           "mcl on the 200-frame procedural drive with an exact map: RMSE median 0.126 m over run seeds 0-9 (short: "
+           "seed 0, 0.322 m)", "m", _baselines("procedural_exact.mcl.median"), Form(10, Claim(0.126, 0.03)),
+           Form(1, Claim(0.322, 0.03))),
+    Figure("baselines.mcl_rmse_osm", "docs/baselines.md",
+           "mcl with the osm map error: RMSE median 0.366 m (short: seed 0, 0.417 m)", "m",
+           _baselines("procedural_osm.mcl.median"), Form(10, Claim(0.366, 0.03)), Form(1, Claim(0.417, 0.03)),
+           part_of="baselines.mcl_rmse_exact"),
+    Figure("baselines.ekf_rmse_exact", "docs/baselines.md", "ekf with an exact map: RMSE 0.027 m", "m",
+           _baselines("procedural_exact.ekf.median"), Form(10, Claim(0.027, 0.005, "at_most")),
+           Form(1, Claim(0.027, 0.005, "at_most")), part_of="baselines.mcl_rmse_exact"),
+    Figure("baselines.ekf_rmse_osm", "docs/baselines.md", "ekf with the osm map error: RMSE 0.50 m", "m",
+           _baselines("procedural_osm.ekf.median"), Form(10, Claim(0.50, 0.05, "at_most")),
+           Form(1, Claim(0.50, 0.05, "at_most")), part_of="baselines.mcl_rmse_exact"),
+    Figure("indoor.logs_amcl_intel", "docs/indoor.md",
+           "amcl on the corrected Intel log (seeds 0-2, whole log): RMSE 0.240 m mean (0.303 / 0.102 / 0.313; short: "
+           "seed 0, scans 0-300)", "m", _log_rmse("intel"), Form(3, Claim(0.240, 0.05, "at_most")),
+           Form(1, Claim(0.3, 0.05, "at_most"))),
+    Figure("indoor.logs_amcl_csail", "docs/indoor.md",
+           "amcl on the corrected CSAIL log: RMSE 0.128 m mean (0.119 / 0.130 / 0.136; short: seed 0, scans 0-200)",
+           "m", _log_rmse("csail"), Form(3, Claim(0.128, 0.02, "at_most")), Form(1, Claim(0.13, 0.03, "at_most")),
+           part_of="indoor.logs_amcl_intel"),
+    Figure("indoor.wean_amcl_robotdata1", "docs/indoor.md",
+           "global amcl on Wean robotdata1 (seed 0): the spread first < 0.5 m (and stays below) at frame 69 of 713 "
+           "(short: the first 200 scans)", "frame", _wean("robotdata1"), Form(1241, Claim(69, 10, "at_most")),
+           Form(200, Claim(69, 10, "at_most"))),
+    Figure("indoor.wean_amcl_robotdata3", "docs/indoor.md",
+           "global amcl on Wean robotdata3 (seed 0): at frame 81 of 1 241 (short: the first 200 scans)", "frame",
+           _wean("robotdata3"), Form(1241, Claim(81, 10, "at_most")), Form(200, Claim(81, 10, "at_most")),
+           part_of="indoor.wean_amcl_robotdata1"),
 )
 
 

@@ -61,12 +61,16 @@ def _cli(*args: str) -> None:
     subprocess.run([*exe, "-q", *args], check=True, env=env, cwd=ROOT, stdout=subprocess.DEVNULL)
 
 
-def run_one(name: str, spec: dict, seed: int, frames: int, work: Path, methods: str, cache: Path) -> dict:
+def run_one(name: str, spec: dict, seed: int, frames: int, work: Path, methods: str, cache: Path,
+            config: Path | None = None, tag: str = "") -> dict:
+    """Simulate (once, into ``cache``), run and evaluate one scenario × seed; the methods' metrics. ``config``:
+    another configuration file than the scenario's (e.g. one that ``extends:`` it with a changed key), ``tag``:
+    appended to the run's directory name."""
     data = cache / f"{name}-s{seed}-f{frames}"
     if not (data / "scenario.yaml").is_file():
         _cli("simulate", *spec["sim"], "--frames", str(frames), "--seed", str(seed), "--out", str(data))
-    res = work / "runs" / f"{name}-s{seed}-f{frames}"
-    _cli("run", str(data), "--config", str(ROOT / spec["config"]), "--methods", methods, "--out", str(res),
+    res = work / "runs" / f"{name}-s{seed}-f{frames}{tag}"
+    _cli("run", str(data), "--config", str(config or ROOT / spec["config"]), "--methods", methods, "--out", str(res),
          "--seed", str(seed))
     _cli("eval", str(res), "--format", "json")
     return json.loads((res / "metrics.json").read_text())["methods"]
