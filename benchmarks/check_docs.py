@@ -344,8 +344,12 @@ def interval_drives(n: int, work: Path) -> dict[str, Any]:
     bench = _bench_module("interval_sets")
     spec = bench.scenarios(None)["procedural-osm"]
     seeds = INTERVAL_SETS_SEEDS if n >= 1000 else INTERVAL_SETS_SEEDS[:1]
-    per = {s: bench.run_one("procedural-osm", spec, s, n, work / "interval_sets", "hybrid",
-                            work / "interval_sets" / "data")["hybrid"] for s in seeds}
+    per = {}
+    for s in seeds:
+        per[s] = bench.run_one("procedural-osm", spec, s, n, work / "interval_sets", "hybrid",
+                               work / "interval_sets" / "data")["hybrid"]
+        if s != 7:  # a 1000-frame drive's scans take 2.6 GB; seed 7's are kept for boxes_per_facade
+            shutil.rmtree(work / "interval_sets" / "data" / f"procedural-osm-s{s}-f{n}", ignore_errors=True)
     keys = ("containment_pct", "avg_small_side_radius_m", "avg_large_side_radius_m", "avg_orientation_radius_deg",
             "rmse_translation_m", "median_runtime_s")
     return {"per_seed": {s: {k: m[k] for k in keys} for s, m in per.items()},
@@ -377,6 +381,7 @@ def boxes_per_facade(n: int, work: Path) -> dict[str, Any]:
         out[k] = {"containment_pct": m["containment_pct"], "small_m": m["avg_small_side_radius_m"],
                   "large_m": m["avg_large_side_radius_m"], "rmse_m": m["rmse_translation_m"],
                   "median_runtime_s": m["median_runtime_s"]}
+    shutil.rmtree(work / "interval_sets" / "data" / f"procedural-osm-s7-f{n}", ignore_errors=True)
     return out
 
 
@@ -502,16 +507,28 @@ def indoor_mae_amcl_y(n: int, work: Path) -> dict[str, Any]:
     return {"value": r["amcl"]["mae_y_mm"], **r}
 
 
+#: the short form's drives of baselines_accuracy (frames; the experiment file's are 200)
+BASELINES_SHORT_FRAMES = 80
+
+
 @_memoised
 def baselines_accuracy(n: int, work: Path) -> dict[str, Any]:
     """Translation RMSE (m) of ``mcl``, ``ekf`` and ``prior`` on the two 200-frame procedural drives of
     ``configs/experiments/baselines_accuracy.yaml`` (exact map, ``osm`` map error) over its first ``n`` run
     seeds: the sweep's own plan, simulation and runs (``plan_runs``, ``simulate_dataset``, ``execute_run``),
-    one after the other without a cluster."""
+    one after the other without a cluster. ``n`` = 1 (the short form): seed 0 on the same drives shortened to
+    :data:`BASELINES_SHORT_FRAMES` frames (the file with its ``frames: 200`` changed)."""
     from hybridloc_cli.evaluation.sweep import dataset_dirs, execute_run, simulate_dataset
     from hybridloc_cli.evaluation.sweep_plan import load_experiment, plan_runs
 
-    exp = load_experiment(ROOT / "configs" / "experiments" / "baselines_accuracy.yaml")
+    exp_file = ROOT / "configs" / "experiments" / "baselines_accuracy.yaml"
+    if n == 1:
+        text = exp_file.read_text(encoding="utf-8")
+        if text.count("frames: 200") != 2:
+            raise RuntimeError(f"{exp_file}: expected two datasets with 'frames: 200'")
+        exp_file = work / "baselines_accuracy_short.yaml"
+        exp_file.write_text(text.replace("frames: 200", f"frames: {BASELINES_SHORT_FRAMES}"), encoding="utf-8")
+    exp = load_experiment(exp_file)
     seeds = list(exp.seeds)[:n]
     runs = [r for r in plan_runs(exp) if r.seed in seeds]
     out = work / "baselines_accuracy"
@@ -658,18 +675,20 @@ FIGURES: tuple[Figure, ...] = (
            part_of="simulation.ground_band_default"),
     Figure("interval.drives_1000_containment", "README.md",
            "interval sets contain the truth in 100 % of the frames of each of the three 1000-frame procedural osm "
-           "drives, seeds 7-9 (benchmarks/interval_sets.py; the lowest of the three; short: 100 frames each)", "%",
+           "drives, seeds 7-9 (benchmarks/interval_sets.py; the lowest of the three; short: a 100-frame drive of "
+           "seed 7)", "%",
            interval_drives_containment, Form(1000, Claim(100.0, 0.1, "at_least")),
            Form(100, Claim(100.0, 0.0, "at_least"))),
     Figure("interval.boxes_per_facade_500", "docs/interval.md",
-           "hybrid.max_boxes_per_facade 500 on the whole 1000-frame seed-7 drive: containment 99.4 % (short: first "
-           "100 frames)", "%", boxes_per_facade_500, Form(1000, Claim(99.4, 0.5)), Form(100, Claim(100.0, 1.0))),
+           "hybrid.max_boxes_per_facade 500 on the whole 1000-frame seed-7 drive: containment 99.5 % (short: the "
+           "100-frame seed-7 drive)", "%", boxes_per_facade_500, Form(1000, Claim(99.5, 0.5)),
+           Form(100, Claim(100.0, 1.0))),
     Figure("interval.boxes_per_facade_300", "docs/interval.md",
-           "300 boxes per facade: 96.7 % (short: first 100 frames)", "%", boxes_per_facade_300,
-           Form(1000, Claim(96.7, 1.0)), Form(100, Claim(100.0, 2.0)), part_of="interval.boxes_per_facade_500"),
+           "300 boxes per facade: 99.3 % (short: the 100-frame drive, 99 %)", "%", boxes_per_facade_300,
+           Form(1000, Claim(99.3, 0.5)), Form(100, Claim(99.0, 1.0)), part_of="interval.boxes_per_facade_500"),
     Figure("interval.boxes_per_facade_1000", "docs/interval.md",
-           "the default 1000 boxes per facade: 99.9 % on the same drive (short: first 100 frames)", "%",
-           boxes_per_facade_1000, Form(1000, Claim(99.9, 0.1, "at_least")), Form(100, Claim(100.0, 0.0, "at_least")),
+           "the default 1000 boxes per facade: 100 % on the same drive (short: the 100-frame drive)", "%",
+           boxes_per_facade_1000, Form(1000, Claim(100.0, 0.1, "at_least")), Form(100, Claim(100.0, 0.0, "at_least")),
            part_of="interval.boxes_per_facade_500"),
     Figure("indoor.sim_ekf_mae_x", "README.md",
            "indoor ekf on simulated ubot-lab (realistic, seeds 0-2): MAE x 11.3 mm (short: seed 0, location D only, "
@@ -693,18 +712,19 @@ FIGURES: tuple[Figure, ...] = (
            part_of="interval.indoor_containment"),
     Figure("baselines.mcl_rmse_exact", "docs/baselines.md",
            "mcl on the 200-frame procedural drive with an exact map: RMSE median 0.126 m over run seeds 0-9 (short: "
-           "seed 0, 0.322 m)", "m", _baselines("procedural_exact.mcl.median"), Form(10, Claim(0.126, 0.03)),
-           Form(1, Claim(0.322, 0.03))),
+           "seed 0 on the drive shortened to 80 frames, 0.424 m)", "m", _baselines("procedural_exact.mcl.median"),
+           Form(10, Claim(0.126, 0.03)), Form(1, Claim(0.424, 0.03))),
     Figure("baselines.mcl_rmse_osm", "docs/baselines.md",
-           "mcl with the osm map error: RMSE median 0.366 m (short: seed 0, 0.417 m)", "m",
-           _baselines("procedural_osm.mcl.median"), Form(10, Claim(0.366, 0.03)), Form(1, Claim(0.417, 0.03)),
+           "mcl with the osm map error: RMSE median 0.366 m (short: 0.483 m)", "m",
+           _baselines("procedural_osm.mcl.median"), Form(10, Claim(0.366, 0.03)), Form(1, Claim(0.483, 0.03)),
            part_of="baselines.mcl_rmse_exact"),
-    Figure("baselines.ekf_rmse_exact", "docs/baselines.md", "ekf with an exact map: RMSE 0.027 m", "m",
+    Figure("baselines.ekf_rmse_exact", "docs/baselines.md", "ekf with an exact map: RMSE 0.027 m (short: 0.020 m)", "m",
            _baselines("procedural_exact.ekf.median"), Form(10, Claim(0.027, 0.005, "at_most")),
-           Form(1, Claim(0.027, 0.005, "at_most")), part_of="baselines.mcl_rmse_exact"),
-    Figure("baselines.ekf_rmse_osm", "docs/baselines.md", "ekf with the osm map error: RMSE 0.50 m", "m",
+           Form(1, Claim(0.020, 0.005, "at_most")), part_of="baselines.mcl_rmse_exact"),
+    Figure("baselines.ekf_rmse_osm", "docs/baselines.md", "ekf with the osm map error: RMSE 0.50 m (short: 0.485 m)",
+           "m",
            _baselines("procedural_osm.ekf.median"), Form(10, Claim(0.50, 0.05, "at_most")),
-           Form(1, Claim(0.50, 0.05, "at_most")), part_of="baselines.mcl_rmse_exact"),
+           Form(1, Claim(0.485, 0.05, "at_most")), part_of="baselines.mcl_rmse_exact"),
     Figure("indoor.logs_amcl_intel", "docs/indoor.md",
            "amcl on the corrected Intel log (seeds 0-2, whole log): RMSE 0.240 m mean (0.303 / 0.102 / 0.313; short: "
            "seed 0, scans 0-300)", "m", _log_rmse("intel"), Form(3, Claim(0.240, 0.05, "at_most")),
