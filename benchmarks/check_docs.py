@@ -593,12 +593,16 @@ def _log_rmse(log: str):
     return measure
 
 
+#: robotdata3's scans (the longer log): ``wean_amcl``'s ``n`` from which the whole logs are run
+WEAN_WHOLE = 1241
+
+
 @_memoised
 def wean_amcl(n: int, work: Path) -> dict[str, Any]:
     """``hybridloc run robotdataK.log.gz --map wean.dat.gz --methods amcl --frames 0:n`` for robotdata1 and 3
-    (seed 0, the Wean logs' defaults: global localization; ``n`` ≥ 1241: the whole logs): the first frame from
-    which AMCL's particle spread (``spread_m``) stays below 0.5 m, the largest spread after it, the final
-    ``confidence``."""
+    (seed 0, the Wean logs' defaults: global localization; ``n`` ≥ :data:`WEAN_WHOLE`: the whole logs): the
+    first frame from which AMCL's particle spread (``spread_m``) stays below 0.5 m, the largest spread after it,
+    the final ``confidence``."""
     import pandas as pd
 
     from hybridloc_cli.config import load_config
@@ -610,7 +614,7 @@ def wean_amcl(n: int, work: Path) -> dict[str, Any]:
         out = work / f"wean-{log}-{n}"
         shutil.rmtree(out, ignore_errors=True)
         run(d / f"{log}.log.gz", load_config(None, {"map.path": str(d / "wean.dat.gz"), "seed": 0}), out,
-            methods=["amcl"], frames=(0, n))
+            methods=["amcl"], frames=None if n >= WEAN_WHOLE else (0, n))
         est = pd.read_csv(out / "amcl" / "estimates.csv")
         spread = est["spread_m"].to_numpy(float)
         above = np.flatnonzero(~(spread < 0.5))
@@ -727,11 +731,12 @@ FIGURES: tuple[Figure, ...] = (
            Form(1, Claim(0.485, 0.05, "at_most")), part_of="baselines.mcl_rmse_exact"),
     Figure("indoor.logs_amcl_intel", "docs/indoor.md",
            "amcl on the corrected Intel log (seeds 0-2, whole log): RMSE 0.240 m mean (0.303 / 0.102 / 0.313; short: "
-           "seed 0, scans 0-300)", "m", _log_rmse("intel"), Form(3, Claim(0.240, 0.05, "at_most")),
-           Form(1, Claim(0.3, 0.05, "at_most"))),
+           "seed 0, scans 0-200: 0.090 m)", "m", _log_rmse("intel"), Form(3, Claim(0.240, 0.05, "at_most")),
+           Form(1, Claim(0.090, 0.05, "at_most"))),
     Figure("indoor.logs_amcl_csail", "docs/indoor.md",
-           "amcl on the corrected CSAIL log: RMSE 0.128 m mean (0.119 / 0.130 / 0.136; short: seed 0, scans 0-200)",
-           "m", _log_rmse("csail"), Form(3, Claim(0.128, 0.02, "at_most")), Form(1, Claim(0.13, 0.03, "at_most")),
+           "amcl on the corrected CSAIL log: RMSE 0.128 m mean (0.119 / 0.130 / 0.136; short: seed 0, scans 0-200: "
+           "0.127 m)", "m", _log_rmse("csail"), Form(3, Claim(0.128, 0.02, "at_most")),
+           Form(1, Claim(0.127, 0.03, "at_most")),
            part_of="indoor.logs_amcl_intel"),
     Figure("indoor.wean_amcl_robotdata1", "docs/indoor.md",
            "global amcl on Wean robotdata1 (seed 0): the spread first < 0.5 m (and stays below) at frame 69 of 713 "
