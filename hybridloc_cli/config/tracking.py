@@ -63,6 +63,12 @@ class TrackConfig(_Section):
         "is carried on: with 2.5 the Kaiserslautern seed-1 tracked sets held the truth in 96.7 % of the frames, "
         "with 1.4 in 99.7 % (docs/interval.md, Tracking)",
     )
+    crossing_lines: Literal["drop", "alternatives"] = Field(
+        "drop",
+        description="hybrid.crossing_lines for the tracked measurements (drop: with alternatives the tracked sets "
+        "of the OSM / Kaiserslautern reproduce drives held the truth in 99.6 / 99.3 % of the frames instead of "
+        "99.9 / 99.9 %; docs/interval.md, Tracking)",
+    )
     orientation_splits: int = Field(
         1,
         ge=1,

@@ -479,7 +479,7 @@ class HybridTrackLocalizer(_IntervalMethod):
     def _hybrid_config(cls, ctx: MethodContext):
         t = ctx.config.hybrid_track
         return pipeline_variant(ctx.config.hybrid, t.orientation_splits, t.refine_angle_cell_deg,
-                                suspect_arc_ratio=t.suspect_arc_ratio)
+                                suspect_arc_ratio=t.suspect_arc_ratio, crossing_lines=t.crossing_lines)
 
     def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
         super().__init__(ctx, rng)
