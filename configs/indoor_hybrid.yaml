@@ -7,8 +7,8 @@ map:
   pos_bound_m: 0.10
   angle_bound_deg: 2.0
 hybrid:
-  # lines shared with a non-parallel wall's are dropped, not kept as alternatives (the outdoor default): at
-  # indoor corners alternatives held the truth in 97.5 % of ubot-lab location D's 120 frames instead of 99.2 %
+  # lines shared with a non-parallel wall's are dropped (the default), not kept as alternatives: at indoor
+  # corners alternatives held the truth in 97.5 % of ubot-lab location D's 120 frames instead of 99.2 %
   crossing_lines: drop
   max_range_m: 16.0
   max_facade_distance_m: 16.0

@@ -304,10 +304,14 @@ def test_the_tracker_runs_its_own_orientation_splits_and_shares_no_cached_set():
     assert hyb.pipeline.cfg.orientation_splits == 4 and trk.pipeline.cfg.orientation_splits == 1
     # and its own suspect ratio (safeguard 11 against the carried arc)
     assert hyb.pipeline.cfg.suspect_arc_ratio == 2.5 and trk.pipeline.cfg.suspect_arc_ratio == 1.4
-    # and its own rule for crossing lines (drop: alternatives cost the tracked sets containment)
-    assert hyb.pipeline.cfg.crossing_lines == "alternatives" and trk.pipeline.cfg.crossing_lines == "drop"
-    glb = METHODS["hybrid-global"](ctx, np.random.default_rng(0))
-    assert glb.pipeline.cfg.crossing_lines == "drop"
+    # and its own rule for crossing lines: drop, even when hybrid keeps them as alternatives (they cost the
+    # tracked sets containment); hybrid-global's cells too
+    cfg = ctx.config.model_copy(deep=True)
+    cfg.hybrid.crossing_lines = "alternatives"
+    alt = _ctx(scene, cfg)
+    assert METHODS["hybrid"](alt, np.random.default_rng(0)).pipeline.cfg.crossing_lines == "alternatives"
+    assert METHODS["hybrid-track"](alt, np.random.default_rng(0)).pipeline.cfg.crossing_lines == "drop"
+    assert METHODS["hybrid-global"](alt, np.random.default_rng(0)).pipeline.cfg.crossing_lines == "drop"
     # the tracker's lines keep the coarse cells (hybrid_track.refine_angle_cell_deg: 0)
     assert hyb.pipeline.hough.refine_angle_cell_rad > 0 and trk.pipeline.hough.refine_angle_cell_rad == 0
     e_h, e_t = hyb.process(frames[0]), trk.process(frames[0])

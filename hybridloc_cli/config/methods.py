@@ -110,11 +110,12 @@ class HybridConfig(_Section):
         "smaller sets on dense maps)",
     )
     crossing_lines: Literal["drop", "alternatives"] = Field(
-        "alternatives",
+        "drop",
         description="a line sharing boxes with the line of a facade that is not nearly parallel to its own (or that "
         "such a facade's window could have given): drop it as ambiguous, or keep it as a match naming those "
         "facades too (one of them is its wall), extracted again over the union of their windows — at a corner "
-        "without the boxes the two lines share; a facade whose direction fits no θ of the set leaves the match",
+        "without the boxes the two lines share. alternatives: 2–9 % smaller sets on the simulated drives, but on "
+        "the real KITTI scans 5 of 10 sets miss the truth (docs/interval.md, Tightness) — not the default",
     )
     orientation_splits: int = Field(
         4,
