@@ -67,7 +67,7 @@ class TrackConfig(_Section):
         "drop",
         description="hybrid.crossing_lines for the tracked measurements (drop: with alternatives the tracked sets "
         "of the OSM / Kaiserslautern reproduce drives held the truth in 99.6 / 99.3 % of the frames instead of "
-        "99.9 / 99.9 %; docs/interval.md, Tracking)",
+        "99.9 / 99.9 %; docs/interval.md, Tightness)",
     )
     orientation_splits: int = Field(
         1,

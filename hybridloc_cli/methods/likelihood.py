@@ -366,6 +366,11 @@ class LikelihoodField:
             return np.full(pts.shape[:-1], self.params.max_distance_m)
         return np.where(ok, self._dist.ravel()[flat], self.params.max_distance_m).astype(float)
 
+    @property
+    def logp_far(self) -> float:
+        """log p of a point beyond ``max_distance_m`` from every facade (what :meth:`log_prob` gives off the field)."""
+        return self._logp_far
+
     def log_prob(self, points: np.ndarray) -> np.ndarray:
         """(…) ``log(z_hit·N(d; σ_hit) + z_rand/z_max)`` of beam end points (…, 2) in the field's frame."""
         pts = np.asarray(points, dtype=float)

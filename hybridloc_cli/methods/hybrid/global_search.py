@@ -479,7 +479,7 @@ class HybridGlobalLocalizer(_IntervalMethod):
         if not len(xy):
             return np.zeros(len(poses))
         pts = self.field.beam_points(poses, xy)  # (P, B, 2)
-        far = self.field._logp_far
+        far = self.field.logp_far
         gain = self.field.log_prob(pts) - far
         if g.inside_penalty > 0 and g.solid_buildings:
             top = float(self.field.params.log_prob_of_distance(0.0)) - far

@@ -327,15 +327,12 @@ class HybridPipeline:
         first = None
         for attempt in range(2):
             t3 = time.perf_counter()
-            if self.cfg.crossing_lines == "alternatives":
-                fitting = _fitting_facades(fac, matches, theta_init)
-                if fitting is None:  # some match names no facade whose direction fits a θ of the set
-                    st["orientation"] = st.get("orientation", 0.0) + (time.perf_counter() - t3)
-                    st.setdefault("polygon", 0.0)
-                    return None, np.zeros((0, 2))
-                matches = fitting
-            theta = contract_orientation(theta_init, [_alpha_hull(fac, m) for m in matches],
-                                         [m.line.alpha for m in matches])
+            # a match naming facades of different directions keeps those that fit [θ] (None: one keeps none)
+            alternatives = self.cfg.crossing_lines == "alternatives"
+            fitting = _fitting_facades(fac, matches, theta_init) if alternatives else matches
+            theta = None if fitting is None else contract_orientation(
+                theta_init, [_alpha_hull(fac, m) for m in fitting], [m.line.alpha for m in fitting])
+            matches = fitting if fitting is not None else matches
             t4 = time.perf_counter()
             st["orientation"] = st.get("orientation", 0.0) + (t4 - t3)
             if theta is None:
