@@ -75,8 +75,42 @@ HOUGH_PRESETS: dict[str, dict] = {
 }
 
 
+class GridContractorConfig(_Section):
+    """The scan-to-grid contractor (``hybrid.contractor: grid``; docs/interval.md "Indoors"): the pose set of a
+    2D scan against an occupancy grid by branch and bound with a q-relaxed intersection. The bounds it states:
+    at most ``outlier_fraction`` of a frame's beams are outliers; every other beam's true endpoint lies within
+    ``delta_m`` of an occupied cell; ranges and beam directions within the sensor profile's bounds."""
+
+    delta_m: float = Field(
+        0.10, gt=0,
+        description="an inlier beam's true endpoint lies within this distance of an occupied cell (m): the map's "
+        "error plus what the cells leave out",
+    )
+    outlier_fraction: float = Field(
+        0.35, ge=0, lt=1,
+        description="at most this share of a frame's beams are outliers (people, glass, what the grid lacks): the "
+        "q of the relaxed intersection. On the corrected logs' grids up to a third of the beams at the reference "
+        "pose lie farther than 0.1 m from any occupied cell (docs/interval.md 'Indoors')",
+    )
+    resolution_m: float = Field(0.05, gt=0, description="pose boxes are bisected down to this width in x and y (m)")
+    resolution_deg: float = Field(0.25, gt=0, description="... and this width in θ (°)")
+    max_boxes: int = Field(
+        200_000, ge=100,
+        description="bisection stops when the kept boxes would exceed this many (the set is then coarser, still an "
+        "enclosure; column 'relaxed' = 0, 'candidates' = kept boxes)",
+    )
+
+
 class HybridConfig(_Section):
     """The interval method (``hybrid`` and ``unbounded``)."""
+
+    contractor: Literal["lines", "grid"] = Field(
+        "lines",
+        description="lines: the paper's pipeline (scan lines matched to map facades, iHT, stripes); grid: a 2D scan "
+        "against an occupancy grid beam by beam (hybrid.grid; needs an occupancy grid: a ROS map or a laser log's "
+        "reference map). `unbounded` needs line matches and returns the prior under grid",
+    )
+    grid: GridContractorConfig = Field(default_factory=GridContractorConfig)
 
     ground_band_m: tuple[float, float] = Field(
         (1.8, 4.0),

@@ -26,6 +26,7 @@ from scipy import sparse
 from shapely.geometry import Polygon
 
 from ...config.methods import HybridConfig
+from ...errors import ConfigError
 from ...features.boxes import Boxes2D, lidar_boxes
 from ...geometry.angles import ANGLE_SLACK, Arc, arc_hull, intersect, wrap_pi
 from ...geometry.interval import Interval
@@ -42,6 +43,8 @@ from ..base import REUSED_KEY, Localizer, MethodContext
 from ..prior import prior_estimate
 from .bounded_lm import LMResult, Problem, bounded_lm, unbounded_lm
 from .facades import facade_params
+from .grid import Beams, WallRaster, best_pose
+from .grid import contract as grid_contract
 from .hough import HoughParams, LocalLine, interval_hough_many
 from .orientation import binding_matches, contract_orientation
 from .position import Match, ndot_box, position_polygon, position_polygons, support_extents
@@ -68,6 +71,11 @@ class FeasibleSet:
     excluded: list[int] = field(default_factory=list)
     suspects: int = 0
     stages: dict[str, float] = field(default_factory=dict)
+    #: ``hybrid.contractor: grid``: the estimate chosen inside the set (local frame: x, y, yaw) and the
+    #: contractor's counts (beams used, pose boxes kept)
+    grid_estimate: np.ndarray | None = None
+    grid_beams: int = 0
+    grid_kept: int = 0
 
 
 def hough_params(cfg: HybridConfig, sensor_kind: str = "3d") -> HoughParams:
@@ -91,17 +99,28 @@ CORNER_END = 0.15
 class HybridPipeline:
     """The interval localization of one frame against a building map (no state between frames)."""
 
-    def __init__(self, bmap: BuildingMap, sensor: LidarProfile, cfg: HybridConfig) -> None:
+    def __init__(self, bmap: BuildingMap, sensor: LidarProfile, cfg: HybridConfig, grid=None) -> None:
         self.map = bmap
         self.sensor = sensor
         self.cfg = cfg
         self.hough = hough_params(cfg, sensor.kind)
+        self._raster = None
+        if cfg.contractor == "grid":
+            if grid is None:
+                raise ConfigError(
+                    "hybrid.contractor: grid needs an occupancy grid (--map a ROS map / Wean map, or a laser log "
+                    "with reference poses); expected one, the run has none"
+                )
+            self._raster = WallRaster.build(grid, cfg.grid.delta_m)
 
     def refined_set(self, frame: Frame) -> FeasibleSet:
         """:meth:`feasible_set` from the prior, then ``hybrid.passes − 1`` more passes, each with the previous
         set as Φ_init (selection and iHT windows shrink, so fewer competing lines are hulled). Each pass's set
         is a subset of the one before, so the guarantee carries over; a relaxed set (one association assumed
-        wrong) or a pass without a consistent set ends the passes with the set before it. Stage times add up."""
+        wrong) or a pass without a consistent set ends the passes with the set before it. Stage times add up.
+        With ``hybrid.contractor: grid`` the set is :meth:`grid_set`'s instead."""
+        if self._raster is not None:
+            return self.grid_set(frame)
         fs = self.feasible_set(frame)
         for _ in range(self.cfg.passes - 1):
             if fs.status != "ok" or fs.relaxed:
@@ -114,6 +133,42 @@ class HybridPipeline:
                 nxt.stages[k] = nxt.stages.get(k, 0.0) + v
             fs = nxt
         return fs
+
+    def grid_set(self, frame: Frame) -> FeasibleSet:
+        """The scan-to-grid contractor's set (:mod:`.grid`) from the prior's box, and its estimate. Status
+        ``ok``, or ``empty_set`` when no pose of the prior keeps enough beams near walls."""
+        g = self.cfg.grid
+        ras = self._raster
+        pr = frame.prior
+        origin = np.array([pr.x, pr.y])
+        t0 = time.perf_counter()
+        beams = Beams.from_points(frame.scan.points, self.sensor.range_bound_m,
+                                  float(np.deg2rad(self.sensor.azimuth_bound_deg)), self.sensor.min_range_m,
+                                  min(self.cfg.max_range_m, self.sensor.max_range_m))
+        c = ras.to_grid(origin)
+        th = pr.yaw - ras.origin[2]
+        r, t = pr.pos_radius_m, pr.yaw_radius_rad
+        box = np.array([c[0] - r, c[0] + r, c[1] - r, c[1] + r, th - t, th + t])
+        t1 = time.perf_counter()
+        gs = grid_contract(ras, beams, box, g.outlier_fraction, g.resolution_m, float(np.deg2rad(g.resolution_deg)),
+                           max_boxes=g.max_boxes)
+        t2 = time.perf_counter()
+        stages = {"boxes": t1 - t0, "polygon": t2 - t1}
+        if gs.empty:
+            return FeasibleSet("empty_set", origin, pr, stages=stages, grid_beams=len(beams))
+        b = gs.boxes
+        corners = ras.to_map(np.concatenate([b[:, [0, 2]], b[:, [1, 2]], b[:, [0, 3]], b[:, [1, 3]]])) - origin
+        # rotating the grid frame into the map frame rounds: widen the hull by far more than that
+        poly = convex_hull(corners)
+        poly = poly + 1e-9 * np.sign(poly - poly.mean(axis=0))
+        theta = Arc(float(b[:, 4].min()) + ras.origin[2] - ANGLE_SLACK,
+                    float(b[:, 5].max() - b[:, 4].min()) + 2 * ANGLE_SLACK)
+        t3 = time.perf_counter()
+        p = best_pose(ras, beams, gs)
+        est = np.concatenate([ras.to_map(p[:2]) - origin, [p[2] + ras.origin[2]]])
+        stages["optimize"] = time.perf_counter() - t3
+        return FeasibleSet("ok", origin, pr, theta=theta, polygon=poly, stages=stages, grid_estimate=est,
+                           grid_beams=len(beams), grid_kept=len(b), candidates=int(gs.truncated))
 
     def frame_boxes(self, frame: Frame) -> Boxes2D:
         """The frame's LiDAR boxes (§III-B), as :meth:`feasible_set` computes them."""
@@ -837,9 +892,11 @@ def _lm_options(h: HybridConfig) -> dict[str, float]:
 def pipeline_variant(h: HybridConfig, orientation_splits: int, refine_angle_cell_deg: float,
                      **more: Any) -> HybridConfig:
     """``hybrid.*`` with a method's own orientation sub-arcs and line refinement (and any other ``hybrid``
-    keys): how ``hybrid-track`` and ``hybrid-global`` configure their interval pipeline."""
+    keys): how ``hybrid-track`` and ``hybrid-global`` configure their interval pipeline (the line pipeline:
+    ``hybrid.contractor`` is ``hybrid``'s own)."""
     hough = h.hough.model_copy(update={"refine_angle_cell_deg": refine_angle_cell_deg})
-    return h.model_copy(update={"orientation_splits": orientation_splits, "hough": hough, **more})
+    return h.model_copy(update={"orientation_splits": orientation_splits, "hough": hough, "contractor": "lines",
+                                **more})
 
 
 def _cache(ctx: MethodContext) -> OrderedDict:
@@ -851,11 +908,13 @@ class _IntervalMethod(Localizer):
     stages = STAGES
     extra_columns = ("matches", "candidates", "boxes", "ambiguous", "see_through", "relaxed", "suspects",
                      "lm_iterations",
-                     "lm_cost", "match_facades", "match_support", "match_sample")
+                     "lm_cost", "match_facades", "match_support", "match_sample", "grid_beams", "grid_kept")
 
     def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
         super().__init__(ctx, rng)
-        self.pipeline = HybridPipeline(ctx.map, ctx.sensor, self._hybrid_config(ctx))
+        cfg = self._hybrid_config(ctx)
+        self.pipeline = HybridPipeline(ctx.map, ctx.sensor, cfg,
+                                       grid=getattr(ctx, "occupancy", None) if cfg.contractor == "grid" else None)
         self._reused = 0.0
         # methods share a frame's set only when their pipelines are configured alike
         self._settings = self.pipeline.cfg.model_dump_json()
@@ -893,6 +952,8 @@ class _IntervalMethod(Localizer):
             "lm_iterations": iters,
             "lm_cost": cost,
             **match_columns(fs, self.pipeline.map.facades),
+            "grid_beams": fs.grid_beams,
+            "grid_kept": fs.grid_kept,
         }
 
 
@@ -913,8 +974,11 @@ class HybridLocalizer(_IntervalMethod):
             return Estimate(frame.index, frame.timestamp_s, "empty_set", stages=stages, extra=self._extra(fs),
                             message="measurements inconsistent with the map under the stated bounds")
         t0 = time.perf_counter()
-        res = self.pipeline.bounded_estimate(fs, self.ctx.config.hybrid.lm_cost == "map-error")
-        stages["optimize"] = time.perf_counter() - t0
+        if fs.grid_estimate is not None:  # hybrid.contractor: grid: the set's maximum-consensus pose
+            res = LMResult(fs.grid_estimate, float("nan"), 0, 0)
+        else:
+            res = self.pipeline.bounded_estimate(fs, self.ctx.config.hybrid.lm_cost == "map-error")
+            stages["optimize"] = time.perf_counter() - t0
         lo = fs.theta.normalized()
         return Estimate(
             frame.index, frame.timestamp_s, "ok",

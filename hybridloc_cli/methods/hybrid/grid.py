@@ -1,0 +1,356 @@
+"""The scan-to-grid contractor: the pose set of a 2D scan against an occupancy grid (``hybrid.contractor: grid``).
+
+Indoors the map is an occupancy grid and the line pipeline's facades are traced from it; on grids built from
+laser logs those walls are dashed and fragmentary, and the line pipeline loses the truth in ~10 % of the
+frames (docs/interval.md, "Indoors"). This contractor uses the grid directly, as the classic set-membership
+localizers do (SIVIA with a q-relaxed intersection, e.g. Kieffer, Jaulin, Walter & Meizel 2000): every beam
+says "my true endpoint lies near a wall", and a pose is feasible when enough beams agree.
+
+Assumption (the stated bounds): the true beam ranges are within ``range_bound_m`` of the measured ones and
+their directions within ``azimuth_bound_deg`` (the sensor profile); of the N beams of a frame with a return
+inside ``max_range_m``, at most ⌊q·N⌋ are *outliers* (``outlier_fraction`` q: people, glass, things the grid
+lacks); the true endpoint of every other beam lies within ``delta_m`` of an occupied cell of the grid (a cell
+with P(occupied) above the grid's wall threshold, taken as its whole square). Then the true pose is in the
+set returned, which is an outer enclosure:
+
+* :class:`WallRaster` marks every cell whose square lies within ``delta_m`` of an occupied cell's square
+  (tested on the cell centres with the slack of both half-diagonals, so it can only mark too many), and
+  answers "does this axis-aligned box touch a marked cell / lie wholly in marked cells" from a summed-area
+  table in O(1).
+* :func:`contract` branches and bounds over pose boxes (x, y, θ), starting from the prior's box: for each
+  box every beam's endpoint is enclosed by a world box (sound cos / sin bounds of the angle interval, the
+  range interval, widened outward), so a beam whose box touches no marked cell is an outlier for *every*
+  pose of the box, and a beam whose box lies wholly in marked cells is an inlier for every pose. A box with
+  more than ⌊q·N⌋ certain outliers is removed; a box with at least N − ⌊q·N⌋ certain inliers is wholly
+  feasible and kept without bisection; the others are bisected along their widest dimension (x, y in m, θ
+  scaled by ``lever_m``) down to ``resolution_m`` / ``resolution_deg``, where they are kept. A beam decided
+  for a box is decided for its children (their endpoint boxes are inside the parent's), so only the
+  undecided (box, beam) pairs are tested again.
+
+The set is the convex hull of the kept boxes (x, y) × the hull of their θ intervals; the estimate is the
+centre of the kept box whose centre pose has the smallest robust cost Σ min(dᵢ, 2·delta)² (dᵢ: the distance
+of beam i's endpoint from the nearest occupied cell centre) — a maximum-consensus pick inside the set.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from ...geometry.polygon import convex_hull
+from ...maps.occupancy import OccupancyGrid
+from .free_space import COORD_SLACK, cos_sin_bounds
+
+#: (box, beam) pairs evaluated at once (memory: a few arrays of this many float64)
+MAX_PAIRS = 1 << 21
+
+
+@dataclass(frozen=True)
+class WallRaster:
+    """Marked cells of an occupancy grid (within ``delta_m`` of a wall), in the grid's own frame.
+
+    ``sat`` is the (H + 1, W + 1) summed-area table of the (H, W) mask (rows = y); ``dist`` the distance (m)
+    of each cell centre from the nearest occupied cell centre (for the estimate's cost); ``origin`` the grid's
+    (x, y, yaw) in the map frame."""
+
+    x0: float
+    y0: float
+    res: float
+    sat: np.ndarray
+    dist: np.ndarray
+    origin: tuple[float, float, float]
+    delta_m: float
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.sat.shape[0] - 1, self.sat.shape[1] - 1)
+
+    @classmethod
+    def build(cls, grid: OccupancyGrid, delta_m: float) -> WallRaster:
+        prob = np.nan_to_num(np.asarray(grid.prob, dtype=float), nan=0.0)
+        occ = prob > float(grid.wall_thresh)
+        res = float(grid.resolution_m)
+        if occ.any():
+            dist = ndimage.distance_transform_edt(~occ) * res
+        else:
+            dist = np.full(occ.shape, np.inf)
+        # squares within delta of each other ⇒ centres within delta + 2·(half-diagonal): mark generously
+        mark = dist <= delta_m + np.sqrt(2.0) * res * (1.0 + 1e-9) + COORD_SLACK
+        h, w = mark.shape
+        sat = np.zeros((h + 1, w + 1), dtype=np.int64)
+        sat[1:, 1:] = mark.cumsum(axis=0).cumsum(axis=1)
+        return cls(0.0, 0.0, res, sat, dist.astype(np.float32), tuple(float(v) for v in grid.origin), float(delta_m))
+
+    def _cells(self, xmin, ymin, xmax, ymax):
+        h, w = self.shape
+        c0 = np.floor((xmin - self.x0) / self.res).astype(np.int64)
+        c1 = np.floor((xmax - self.x0) / self.res).astype(np.int64)
+        r0 = np.floor((ymin - self.y0) / self.res).astype(np.int64)
+        r1 = np.floor((ymax - self.y0) / self.res).astype(np.int64)
+        outside = (c1 < 0) | (r1 < 0) | (c0 >= w) | (r0 >= h)
+        partly_out = (c0 < 0) | (r0 < 0) | (c1 >= w) | (r1 >= h)
+        c0, c1 = np.clip(c0, 0, w - 1), np.clip(c1, 0, w - 1)
+        r0, r1 = np.clip(r0, 0, h - 1), np.clip(r1, 0, h - 1)
+        s = self.sat
+        n = s[r1 + 1, c1 + 1] - s[r0, c1 + 1] - s[r1 + 1, c0] + s[r0, c0]
+        return n, (r1 - r0 + 1) * (c1 - c0 + 1), outside, partly_out
+
+    def touch_and_inside(self, xmin, ymin, xmax, ymax) -> tuple[np.ndarray, np.ndarray]:
+        """(touches a marked cell, lies wholly in marked cells) for boxes in the grid frame (elementwise)."""
+        n, area, outside, partly_out = self._cells(xmin, ymin, xmax, ymax)
+        return (n > 0) & ~outside, (n == area) & ~partly_out
+
+    def distance(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Distance (m) of grid-frame points from the nearest occupied cell centre (inf outside the grid)."""
+        h, w = self.shape
+        c = np.floor((x - self.x0) / self.res).astype(np.int64)
+        r = np.floor((y - self.y0) / self.res).astype(np.int64)
+        ok = (c >= 0) & (c < w) & (r >= 0) & (r < h)
+        out = np.full(np.shape(x), np.inf)
+        out[ok] = self.dist[r[ok], c[ok]]
+        return out
+
+    # map frame <-> grid frame (the grid's origin pose)
+    def to_grid(self, xy: np.ndarray) -> np.ndarray:
+        ox, oy, oth = self.origin
+        c, s = np.cos(oth), np.sin(oth)
+        d = np.asarray(xy, dtype=float) - np.array([ox, oy])
+        return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
+
+    def to_map(self, xy: np.ndarray) -> np.ndarray:
+        ox, oy, oth = self.origin
+        c, s = np.cos(oth), np.sin(oth)
+        p = np.asarray(xy, dtype=float)
+        return np.stack([c * p[..., 0] - s * p[..., 1] + ox, s * p[..., 0] + c * p[..., 1] + oy], axis=-1)
+
+
+@dataclass(frozen=True)
+class Beams:
+    """The beams of one frame used by the contractor: range interval [r_lo, r_hi] (m, r_lo > 0) and azimuth
+    interval [phi_lo, phi_hi] (rad, sensor frame), (N,) each; ``r``, ``phi`` the measured values."""
+
+    r: np.ndarray
+    phi: np.ndarray
+    r_lo: np.ndarray
+    r_hi: np.ndarray
+    phi_lo: np.ndarray
+    phi_hi: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.r)
+
+    @classmethod
+    def from_points(cls, points: np.ndarray, range_bound_m: float, azimuth_bound_rad: float,
+                    min_range_m: float, max_range_m: float) -> Beams:
+        """Beams from a 2D scan's points (sensor frame; z ignored), those with min_range + range_bound <
+        range ≤ max_range."""
+        p = np.asarray(points, dtype=float)
+        r = np.hypot(p[:, 0], p[:, 1])
+        keep = np.isfinite(r) & (r <= max_range_m) & (r > max(min_range_m, 0.0) + range_bound_m)
+        r = r[keep]
+        phi = np.arctan2(p[keep, 1], p[keep, 0])
+        # the measured angle from atan2 is within an ulp or so: widened with the bound
+        a = azimuth_bound_rad + 1e-12
+        return cls(r, phi, r - range_bound_m - COORD_SLACK, r + range_bound_m + COORD_SLACK, phi - a, phi + a)
+
+
+@dataclass
+class GridSet:
+    """The contractor's result in the grid frame: kept boxes (K, 6) rows ``x0, x1, y0, y1, t0, t1``;
+    ``need`` the certain inliers a pose needs; ``tested`` the (box, beam) pairs tested; ``sure`` / ``out`` (K,)
+    each box's certain inliers and outliers; ``truncated`` when ``max_boxes`` stopped
+    the bisection (the set is then coarser, still an enclosure)."""
+
+    boxes: np.ndarray
+    beams: int
+    need: int
+    tested: int
+    truncated: bool
+    sure: np.ndarray
+    out: np.ndarray
+
+    @property
+    def empty(self) -> bool:
+        return len(self.boxes) == 0
+
+
+def _endpoint_boxes(beams: Beams, j: np.ndarray, bx: np.ndarray, trig) -> tuple[np.ndarray, ...]:
+    """World (grid-frame) boxes of beams ``j`` seen from pose boxes ``bx`` (rows x0 x1 y0 y1 ...), given the
+    cos / sin bounds ``trig`` of their angle intervals (elementwise)."""
+    cmin, cmax, smin, smax = trig
+    rlo, rhi = beams.r_lo[j], beams.r_hi[j]
+    # r·c over r ∈ [rlo, rhi] (rlo > 0), c ∈ [cmin, cmax]: extremes at the corners
+    pxlo = np.minimum(rlo * cmin, rhi * cmin)
+    pxhi = np.maximum(rlo * cmax, rhi * cmax)
+    pylo = np.minimum(rlo * smin, rhi * smin)
+    pyhi = np.maximum(rlo * smax, rhi * smax)
+    sl = COORD_SLACK
+    return (bx[:, 0] + pxlo - sl, bx[:, 2] + pylo - sl, bx[:, 1] + pxhi + sl, bx[:, 3] + pyhi + sl)
+
+
+def contract(raster: WallRaster, beams: Beams, box: np.ndarray, outlier_fraction: float, resolution_m: float,
+             resolution_rad: float, max_boxes: int = 200_000) -> GridSet:
+    """Branch and bound over pose boxes from ``box`` (6,) = x0, x1, y0, y1, t0, t1 (grid frame, rad); see the
+    module docstring.
+
+    Only what can move the result is bisected: the set is reported as the convex hull of the kept boxes × the
+    hull of their θ intervals, so a box lying strictly inside the hull of all the boxes still kept and strictly
+    inside their θ range is left whole (its parts could only lie inside too); each round re-tests that as the
+    boundary boxes shrink or die. Returns every kept box with its counts."""
+    n = len(beams)
+    allowed = int(np.floor(outlier_fraction * n + 1e-9))
+    need = n - allowed
+    b0 = np.asarray(box, dtype=float).reshape(1, 6)
+    if n == 0:
+        return GridSet(b0, 0, 0, 0, False, np.zeros(1, np.int64), np.zeros(1, np.int64))
+    boxes = b0
+    undecided = np.ones((1, n), dtype=bool)
+    sure = np.zeros(1, dtype=np.int64)  # certain inliers
+    out = np.zeros(1, dtype=np.int64)   # certain outliers
+    new = np.ones(1, dtype=bool)
+    settled: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    hull_pts = np.zeros((0, 2))  # hull vertices of the settled boxes
+    t_lo, t_hi = np.inf, -np.inf  # θ range of the settled boxes
+    tested = 0
+    truncated = False
+    while len(boxes):
+        tested += _test(raster, beams, boxes, undecided, sure, out, new)
+        alive = out <= allowed
+        boxes, undecided, sure, out = boxes[alive], undecided[alive], sure[alive], out[alive]
+        wx = boxes[:, 1] - boxes[:, 0]
+        wy = boxes[:, 3] - boxes[:, 2]
+        wt = boxes[:, 5] - boxes[:, 4]
+        final = (sure >= need) | ((wx <= resolution_m) & (wy <= resolution_m) & (wt <= resolution_rad))
+        if final.any():
+            fb = boxes[final]
+            settled.append((fb, sure[final], out[final]))
+            hull_pts = _hull_vertices(np.concatenate([hull_pts, _corners(fb)]))
+            t_lo, t_hi = min(t_lo, float(fb[:, 4].min())), max(t_hi, float(fb[:, 5].max()))
+            keep = ~final
+            boxes, undecided, sure, out = boxes[keep], undecided[keep], sure[keep], out[keep]
+            wx, wy, wt = wx[keep], wy[keep], wt[keep]
+        if not len(boxes):
+            break
+        # boundary boxes: not strictly inside the hull of everything kept, or at an end of the θ range
+        hv = _hull_vertices(np.concatenate([hull_pts, _corners(boxes)]))
+        lo = min(t_lo, float(boxes[:, 4].min()))
+        hi = max(t_hi, float(boxes[:, 5].max()))
+        edge = ~_strictly_inside(hv, boxes) | (boxes[:, 4] <= lo + 1e-12) | (boxes[:, 5] >= hi - 1e-12)
+        if not edge.any():
+            break
+        if len(boxes) + int(edge.sum()) + sum(len(b) for b, _, _ in settled) > max_boxes:
+            truncated = True
+            break
+        rest = ~edge
+        sb = boxes[edge]
+        dim = np.argmax(np.stack([wx[edge] / resolution_m, wy[edge] / resolution_m, wt[edge] / resolution_rad],
+                                 axis=1), axis=1)
+        lo_b, hi_b = sb.copy(), sb.copy()
+        rows = np.arange(len(sb))
+        mid = 0.5 * (sb[rows, 2 * dim] + sb[rows, 2 * dim + 1])
+        lo_b[rows, 2 * dim + 1] = mid
+        hi_b[rows, 2 * dim] = mid
+        ue, se, oe = undecided[edge], sure[edge], out[edge]
+        boxes = np.concatenate([boxes[rest], lo_b, hi_b])
+        undecided = np.concatenate([undecided[rest], ue, ue])
+        sure = np.concatenate([sure[rest], se, se])
+        out = np.concatenate([out[rest], oe, oe])
+        new = np.concatenate([np.zeros(int(rest.sum()), dtype=bool), np.ones(2 * len(sb), dtype=bool)])
+    parts = settled + ([(boxes, sure, out)] if len(boxes) else [])
+    if not parts:
+        return GridSet(np.zeros((0, 6)), n, need, tested, truncated, np.zeros(0, np.int64), np.zeros(0, np.int64))
+    return GridSet(np.concatenate([p[0] for p in parts]), n, need, tested, truncated,
+                   np.concatenate([p[1] for p in parts]), np.concatenate([p[2] for p in parts]))
+
+
+def _test(raster: WallRaster, beams: Beams, boxes: np.ndarray, undecided: np.ndarray, sure: np.ndarray,
+          out: np.ndarray, new: np.ndarray) -> int:
+    """Test the undecided beams of the ``new`` boxes (in place: counts, undecided); returns the pairs tested."""
+    bi_all, j_all = np.nonzero(undecided & new[:, None])
+    if not len(bi_all):
+        return 0
+    # the boxes' θ intervals repeat (bisection halves them alike): cos / sin bounds once per (interval, beam)
+    tu, tinv = np.unique(boxes[:, 4:6], axis=0, return_inverse=True)
+    tinv = tinv.ravel()
+    table = cos_sin_bounds(tu[:, :1] + beams.phi_lo[None, :], tu[:, 1:] + beams.phi_hi[None, :])
+    for a in range(0, len(bi_all), MAX_PAIRS):
+        bi, j = bi_all[a:a + MAX_PAIRS], j_all[a:a + MAX_PAIRS]
+        u = tinv[bi]
+        trig = tuple(t[u, j] for t in table)
+        touch, inside = raster.touch_and_inside(*_endpoint_boxes(beams, j, boxes[bi], trig))
+        out += np.bincount(bi[~touch], minlength=len(boxes))
+        sure += np.bincount(bi[inside], minlength=len(boxes))
+        undecided[bi, j] = touch & ~inside
+    return len(bi_all)
+
+
+def _corners(b: np.ndarray) -> np.ndarray:
+    return np.concatenate([b[:, [0, 2]], b[:, [1, 2]], b[:, [0, 3]], b[:, [1, 3]]])
+
+
+def _hull_vertices(pts: np.ndarray) -> np.ndarray:
+    return convex_hull(pts) if len(pts) else pts
+
+
+def _strictly_inside(hull: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(B,) True where box ``b``'s xy rectangle lies strictly inside the convex polygon ``hull`` (CCW)."""
+    if len(hull) < 3:
+        return np.zeros(len(b), dtype=bool)
+    e = np.roll(hull, -1, axis=0) - hull
+    nrm = np.stack([e[:, 1], -e[:, 0]], axis=1)  # outward for a counter-clockwise polygon
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
+    c = np.einsum("ij,ij->i", nrm, hull)
+    ok = np.ones(len(b), dtype=bool)
+    for xi in (0, 1):
+        for yi in (2, 3):
+            ok &= np.all(b[:, [xi]] * nrm[:, 0] + b[:, [yi]] * nrm[:, 1] < c - 1e-9, axis=1)
+    return ok
+
+
+def robust_cost(raster: WallRaster, beams: Beams, poses: np.ndarray, chunk: int = 4096) -> np.ndarray:
+    """(P,) Σ_i min(d_i, 2·delta)² over the beams at the (grid-frame) poses ``poses`` (P, 3)."""
+    cap = 2.0 * raster.delta_m
+    out = np.empty(len(poses))
+    for a in range(0, len(poses), chunk):
+        p = poses[a:a + chunk]
+        ang = p[:, 2:3] + beams.phi[None, :]
+        x = p[:, 0:1] + beams.r * np.cos(ang)
+        y = p[:, 1:2] + beams.r * np.sin(ang)
+        d = np.minimum(raster.distance(x, y), cap)
+        out[a:a + chunk] = (d * d).sum(axis=1)
+    return out
+
+
+def best_pose(raster: WallRaster, beams: Beams, gs: GridSet, candidates: int = 2000,
+              step_m: float = 0.2, step_rad: float = np.deg2rad(1.0), min_step_m: float = 0.005,
+              min_step_rad: float = np.deg2rad(0.025)) -> np.ndarray:
+    """(3,) the estimate (grid frame): the kept box centre of least :func:`robust_cost` among the boxes with the
+    fewest certain outliers (at most ``candidates`` of them, most certain inliers first), refined by a pattern
+    search (27 moves, steps halved to ``min_step``) that stays inside the set's hull and θ range."""
+    b = gs.boxes
+    order = np.lexsort((-gs.sure, gs.out))[:candidates]
+    cen = np.stack([0.5 * (b[order, 0] + b[order, 1]), 0.5 * (b[order, 2] + b[order, 3]),
+                    0.5 * (b[order, 4] + b[order, 5])], axis=1)
+    cost = robust_cost(raster, beams, cen)
+    p, c = cen[int(np.argmin(cost))], float(cost.min())
+    hull = _hull_vertices(_corners(b))
+    t_lo, t_hi = float(b[:, 4].min()), float(b[:, 5].max())
+    moves = np.stack(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij"), axis=-1).reshape(-1, 3)
+    moves = moves[np.any(moves != 0, axis=1)].astype(float)
+    sm, sr = step_m, step_rad
+    while sm >= min_step_m or sr >= min_step_rad:
+        cand = p + moves * np.array([sm, sm, sr])
+        ok = (cand[:, 2] >= t_lo) & (cand[:, 2] <= t_hi)
+        if len(hull) >= 3:
+            pt = np.concatenate([cand[:, :2], cand[:, :2]], axis=1)[:, [0, 2, 1, 3]]  # degenerate boxes
+            ok &= _strictly_inside(hull, np.concatenate([pt, cand[:, 2:3], cand[:, 2:3]], axis=1))
+        if ok.any():
+            cc = robust_cost(raster, beams, cand[ok])
+            k = int(np.argmin(cc))
+            if cc[k] < c:
+                p, c = cand[ok][k], float(cc[k])
+                continue
+        sm, sr = sm * 0.5, sr * 0.5
+    return p
