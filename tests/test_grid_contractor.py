@@ -57,7 +57,7 @@ def _cast(segs: np.ndarray, pose: np.ndarray, ang: np.ndarray) -> np.ndarray:
     return np.where(ok, t, np.inf).min(axis=1)
 
 
-def _scene(seed: int, outliers: float = 0.2, delta: float = 0.1):
+def _scene(seed: int, outliers: float = 0.2, delta: float = 0.1, clearance: float | None = 0.3):
     rng = np.random.default_rng(seed)
     segs = _room(rng)
     w, h = segs[:, [0, 2]].max(), segs[:, [1, 3]].max()
@@ -78,7 +78,7 @@ def _scene(seed: int, outliers: float = 0.2, delta: float = 0.1):
     prior = truth + np.concatenate([rng.uniform(-1.0, 1.0, 2), rng.uniform(-0.1, 0.1, 1)])
     box = np.array([prior[0] - 1.5, prior[0] + 1.5, prior[1] - 1.5, prior[1] + 1.5, prior[2] - 0.15,
                     prior[2] + 0.15])
-    beams = Beams.from_points(pts, RANGE_BOUND, AZ_BOUND, 0.05, 30.0)
+    beams = Beams.from_points(pts, RANGE_BOUND, AZ_BOUND, 0.05, 30.0, free_clearance_m=clearance)
     # the contractor works in the grid's own frame (origin at its lower-left corner)
     o = np.array([grid.origin[0], grid.origin[1], 0.0])
     return grid, beams, box - np.repeat(o, 2), truth - o
@@ -91,10 +91,11 @@ def _inside(gs, truth) -> bool:
                        & (truth[1] <= b[:, 3]) & (b[:, 4] <= t) & (t <= b[:, 5])))
 
 
+@pytest.mark.parametrize("free", [True, False], ids=["rays", "returns"])
 @pytest.mark.parametrize("seed", range(40))
-def test_the_set_contains_the_true_pose_when_the_bounds_hold(seed):
-    grid, beams, box, truth = _scene(seed)
-    gs = contract(WallRaster.build(grid, 0.1), beams, box, 0.25, 0.05, np.deg2rad(0.25))
+def test_the_set_contains_the_true_pose_when_the_bounds_hold(seed, free):
+    grid, beams, box, truth = _scene(seed, clearance=0.3 if free else None)
+    gs = contract(WallRaster.build(grid, 0.1, free_space=free), beams, box, 0.25, 0.05, np.deg2rad(0.25))
     assert not gs.empty and _inside(gs, truth), f"seed {seed}: the true pose is outside every kept box"
 
 

@@ -79,7 +79,8 @@ class GridContractorConfig(_Section):
     """The scan-to-grid contractor (``hybrid.contractor: grid``; docs/interval.md "Indoors"): the pose set of a
     2D scan against an occupancy grid by branch and bound with a q-relaxed intersection. The bounds it states:
     at most ``outlier_fraction`` of a frame's beams are outliers; every other beam's true endpoint lies within
-    ``delta_m`` of an occupied cell; ranges and beam directions within the sensor profile's bounds."""
+    ``delta_m`` of an occupied cell and (``free_space``) its ray crosses no occupied or unobserved cell before
+    ``free_clearance_m`` short of it; ranges and beam directions within the sensor profile's bounds."""
 
     delta_m: float = Field(
         0.10, gt=0,
@@ -91,6 +92,17 @@ class GridContractorConfig(_Section):
         description="at most this share of a frame's beams are outliers (people, glass, what the grid lacks): the "
         "q of the relaxed intersection. On the corrected logs' grids up to a third of the beams at the reference "
         "pose lie farther than 0.1 m from any occupied cell (docs/interval.md 'Indoors')",
+    )
+    free_space: bool = Field(
+        True,
+        description="use the rays too: an inlier beam's ray is free (no occupied or unobserved cell) up to "
+        "free_clearance_m short of its return, and the sensor stands in an observed free cell; returns beyond "
+        "hybrid.max_range_m give their free ray up to that range",
+    )
+    free_clearance_m: float = Field(
+        0.3, ge=0,
+        description="how far short of its return an inlier's ray may already be inside the wall's cells (m; rays "
+        "grazing a wall run along its cells)",
     )
     resolution_m: float = Field(0.05, gt=0, description="pose boxes are bisected down to this width in x and y (m)")
     resolution_deg: float = Field(0.25, gt=0, description="... and this width in θ (°)")

@@ -62,14 +62,16 @@ class WallRaster:
     dist: np.ndarray
     origin: tuple[float, float, float]
     delta_m: float
+    solid_sat: np.ndarray | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
         return (self.sat.shape[0] - 1, self.sat.shape[1] - 1)
 
     @classmethod
-    def build(cls, grid: OccupancyGrid, delta_m: float) -> WallRaster:
-        prob = np.nan_to_num(np.asarray(grid.prob, dtype=float), nan=0.0)
+    def build(cls, grid: OccupancyGrid, delta_m: float, free_space: bool = True) -> WallRaster:
+        raw = np.asarray(grid.prob, dtype=float)
+        prob = np.nan_to_num(raw, nan=0.0)
         occ = prob > float(grid.wall_thresh)
         res = float(grid.resolution_m)
         if occ.any():
@@ -81,9 +83,15 @@ class WallRaster:
         h, w = mark.shape
         sat = np.zeros((h + 1, w + 1), dtype=np.int64)
         sat[1:, 1:] = mark.cumsum(axis=0).cumsum(axis=1)
-        return cls(0.0, 0.0, res, sat, dist.astype(np.float32), tuple(float(v) for v in grid.origin), float(delta_m))
+        solid_sat = None
+        if free_space:  # cells a ray cannot cross: occupied or never observed
+            solid = occ | np.isnan(raw)
+            solid_sat = np.zeros((h + 1, w + 1), dtype=np.int64)
+            solid_sat[1:, 1:] = solid.cumsum(axis=0).cumsum(axis=1)
+        return cls(0.0, 0.0, res, sat, dist.astype(np.float32), tuple(float(v) for v in grid.origin), float(delta_m),
+                   solid_sat)
 
-    def _cells(self, xmin, ymin, xmax, ymax):
+    def _cells(self, xmin, ymin, xmax, ymax, sat=None):
         h, w = self.shape
         c0 = np.floor((xmin - self.x0) / self.res).astype(np.int64)
         c1 = np.floor((xmax - self.x0) / self.res).astype(np.int64)
@@ -93,7 +101,7 @@ class WallRaster:
         partly_out = (c0 < 0) | (r0 < 0) | (c1 >= w) | (r1 >= h)
         c0, c1 = np.clip(c0, 0, w - 1), np.clip(c1, 0, w - 1)
         r0, r1 = np.clip(r0, 0, h - 1), np.clip(r1, 0, h - 1)
-        s = self.sat
+        s = self.sat if sat is None else sat
         n = s[r1 + 1, c1 + 1] - s[r0, c1 + 1] - s[r1 + 1, c0] + s[r0, c0]
         return n, (r1 - r0 + 1) * (c1 - c0 + 1), outside, partly_out
 
@@ -101,6 +109,12 @@ class WallRaster:
         """(touches a marked cell, lies wholly in marked cells) for boxes in the grid frame (elementwise)."""
         n, area, outside, partly_out = self._cells(xmin, ymin, xmax, ymax)
         return (n > 0) & ~outside, (n == area) & ~partly_out
+
+    def solid_touch_and_inside(self, xmin, ymin, xmax, ymax) -> tuple[np.ndarray, np.ndarray]:
+        """(touches a solid cell, lies wholly in solid cells) for boxes in the grid frame; a box reaching out of
+        the grid touches (the outside is unobserved) and is not wholly solid."""
+        n, area, outside, partly_out = self._cells(xmin, ymin, xmax, ymax, self.solid_sat)
+        return (n > 0) | partly_out, (n == area) & ~partly_out
 
     def distance(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Distance (m) of grid-frame points from the nearest occupied cell centre (inf outside the grid)."""
@@ -137,23 +151,37 @@ class Beams:
     r_hi: np.ndarray
     phi_lo: np.ndarray
     phi_hi: np.ndarray
+    #: (N,) the beam's return is used (False: a return beyond max_range, only its free ray is)
+    has_end: np.ndarray | None = None
+    #: (N, S) distances along the ray known to be free for an inlier (0: no sample)
+    free_s: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.r)
 
     @classmethod
     def from_points(cls, points: np.ndarray, range_bound_m: float, azimuth_bound_rad: float,
-                    min_range_m: float, max_range_m: float) -> Beams:
+                    min_range_m: float, max_range_m: float, free_clearance_m: float | None = None,
+                    free_fractions: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0)) -> Beams:
         """Beams from a 2D scan's points (sensor frame; z ignored), those with min_range + range_bound <
-        range ≤ max_range."""
+        range; returns beyond ``max_range_m`` are kept for their free ray only. ``free_clearance_m`` (None: no
+        free-space samples): the ray of an inlier is free up to this much short of its true return (and up to
+        ``max_range_m``); samples at ``free_fractions`` of that length."""
         p = np.asarray(points, dtype=float)
         r = np.hypot(p[:, 0], p[:, 1])
-        keep = np.isfinite(r) & (r <= max_range_m) & (r > max(min_range_m, 0.0) + range_bound_m)
+        keep = np.isfinite(r) & (r > max(min_range_m, 0.0) + range_bound_m)
+        if free_clearance_m is None:
+            keep &= r <= max_range_m
         r = r[keep]
         phi = np.arctan2(p[keep, 1], p[keep, 0])
         # the measured angle from atan2 is within an ulp or so: widened with the bound
         a = azimuth_bound_rad + 1e-12
-        return cls(r, phi, r - range_bound_m - COORD_SLACK, r + range_bound_m + COORD_SLACK, phi - a, phi + a)
+        r_lo = r - range_bound_m - COORD_SLACK
+        free_s = None
+        if free_clearance_m is not None:
+            length = np.minimum(r_lo - free_clearance_m, max_range_m)
+            free_s = np.clip(length, 0.0, None)[:, None] * np.asarray(free_fractions)[None, :]
+        return cls(r, phi, r_lo, r + range_bound_m + COORD_SLACK, phi - a, phi + a, r <= max_range_m, free_s)
 
 
 @dataclass
@@ -190,6 +218,13 @@ def _endpoint_boxes(beams: Beams, j: np.ndarray, bx: np.ndarray, trig) -> tuple[
     return (bx[:, 0] + pxlo - sl, bx[:, 2] + pylo - sl, bx[:, 1] + pxhi + sl, bx[:, 3] + pyhi + sl)
 
 
+def _sample_boxes(sk: np.ndarray, bx: np.ndarray, trig) -> tuple[np.ndarray, ...]:
+    """World boxes of the points at distance ``sk`` (≥ 0) along the beams seen from pose boxes ``bx``."""
+    cmin, cmax, smin, smax = trig
+    sl = COORD_SLACK
+    return (bx[:, 0] + sk * cmin - sl, bx[:, 2] + sk * smin - sl, bx[:, 1] + sk * cmax + sl, bx[:, 3] + sk * smax + sl)
+
+
 def contract(raster: WallRaster, beams: Beams, box: np.ndarray, outlier_fraction: float, resolution_m: float,
              resolution_rad: float, max_boxes: int = 200_000) -> GridSet:
     """Branch and bound over pose boxes from ``box`` (6,) = x0, x1, y0, y1, t0, t1 (grid frame, rad); see the
@@ -211,13 +246,15 @@ def contract(raster: WallRaster, beams: Beams, box: np.ndarray, outlier_fraction
     out = np.zeros(1, dtype=np.int64)   # certain outliers
     new = np.ones(1, dtype=bool)
     settled: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    hull_pts = np.zeros((0, 2))  # hull vertices of the settled boxes
+    h_settled = np.full(len(_DIRS), -np.inf)  # support function of the settled boxes
     t_lo, t_hi = np.inf, -np.inf  # θ range of the settled boxes
     tested = 0
     truncated = False
     while len(boxes):
         tested += _test(raster, beams, boxes, undecided, sure, out, new)
         alive = out <= allowed
+        if raster.solid_sat is not None:  # the sensor itself stands in an observed free cell
+            alive &= ~raster.solid_touch_and_inside(boxes[:, 0], boxes[:, 2], boxes[:, 1], boxes[:, 3])[1]
         boxes, undecided, sure, out = boxes[alive], undecided[alive], sure[alive], out[alive]
         wx = boxes[:, 1] - boxes[:, 0]
         wy = boxes[:, 3] - boxes[:, 2]
@@ -226,18 +263,21 @@ def contract(raster: WallRaster, beams: Beams, box: np.ndarray, outlier_fraction
         if final.any():
             fb = boxes[final]
             settled.append((fb, sure[final], out[final]))
-            hull_pts = _hull_vertices(np.concatenate([hull_pts, _corners(fb)]))
+            h_settled = np.maximum(h_settled, _support(fb).max(axis=0))
             t_lo, t_hi = min(t_lo, float(fb[:, 4].min())), max(t_hi, float(fb[:, 5].max()))
             keep = ~final
             boxes, undecided, sure, out = boxes[keep], undecided[keep], sure[keep], out[keep]
             wx, wy, wt = wx[keep], wy[keep], wt[keep]
         if not len(boxes):
             break
-        # boundary boxes: not strictly inside the hull of everything kept, or at an end of the θ range
-        hv = _hull_vertices(np.concatenate([hull_pts, _corners(boxes)]))
+        # boundary boxes: not strictly inside everything kept (its support function in 64 directions: a
+        # polygon around the hull, so a box left whole may touch the hull, which then only includes it), or at
+        # an end of the θ range
+        sup = _support(boxes)
+        hk = np.maximum(h_settled, sup.max(axis=0))
         lo = min(t_lo, float(boxes[:, 4].min()))
         hi = max(t_hi, float(boxes[:, 5].max()))
-        edge = ~_strictly_inside(hv, boxes) | (boxes[:, 4] <= lo + 1e-12) | (boxes[:, 5] >= hi - 1e-12)
+        edge = np.any(sup >= hk - 1e-9, axis=1) | (boxes[:, 4] <= lo + 1e-12) | (boxes[:, 5] >= hi - 1e-12)
         if not edge.any():
             break
         if len(boxes) + int(edge.sum()) + sum(len(b) for b, _, _ in settled) > max_boxes:
@@ -268,22 +308,49 @@ def contract(raster: WallRaster, beams: Beams, box: np.ndarray, outlier_fraction
 def _test(raster: WallRaster, beams: Beams, boxes: np.ndarray, undecided: np.ndarray, sure: np.ndarray,
           out: np.ndarray, new: np.ndarray) -> int:
     """Test the undecided beams of the ``new`` boxes (in place: counts, undecided); returns the pairs tested."""
-    bi_all, j_all = np.nonzero(undecided & new[:, None])
+    rows = np.flatnonzero(new)
+    bi_all, j_all = np.nonzero(undecided[rows])
     if not len(bi_all):
         return 0
+    bi_all = rows[bi_all]
     # the boxes' θ intervals repeat (bisection halves them alike): cos / sin bounds once per (interval, beam)
-    tu, tinv = np.unique(boxes[:, 4:6], axis=0, return_inverse=True)
+    key, tinv = np.unique(boxes[:, 4] + 1j * boxes[:, 5], return_inverse=True)
     tinv = tinv.ravel()
-    table = cos_sin_bounds(tu[:, :1] + beams.phi_lo[None, :], tu[:, 1:] + beams.phi_hi[None, :])
+    table = cos_sin_bounds(key.real[:, None] + beams.phi_lo[None, :], key.imag[:, None] + beams.phi_hi[None, :])
     for a in range(0, len(bi_all), MAX_PAIRS):
         bi, j = bi_all[a:a + MAX_PAIRS], j_all[a:a + MAX_PAIRS]
         u = tinv[bi]
         trig = tuple(t[u, j] for t in table)
-        touch, inside = raster.touch_and_inside(*_endpoint_boxes(beams, j, boxes[bi], trig))
+        bx = boxes[bi]
+        touch, inside = raster.touch_and_inside(*_endpoint_boxes(beams, j, bx, trig))
+        if beams.has_end is not None:
+            free_only = ~beams.has_end[j]
+            touch |= free_only
+            inside |= free_only
+        if beams.free_s is not None and raster.solid_sat is not None:
+            for k in range(beams.free_s.shape[1]):
+                sk = beams.free_s[j, k]
+                has = sk > 0
+                wb = _sample_boxes(sk, bx, trig)
+                hit, wholly = raster.solid_touch_and_inside(*wb)
+                touch &= ~(wholly & has)   # the ray certainly crosses a solid cell: an outlier
+                inside &= ~(hit & has)     # it may cross one: not certainly an inlier
         out += np.bincount(bi[~touch], minlength=len(boxes))
         sure += np.bincount(bi[inside], minlength=len(boxes))
         undecided[bi, j] = touch & ~inside
     return len(bi_all)
+
+
+#: directions of the support function that decides which boxes lie inside the set's hull
+_DIRS = np.stack([np.cos(np.arange(64) * np.pi / 32), np.sin(np.arange(64) * np.pi / 32)], axis=1)
+
+
+def _support(b: np.ndarray) -> np.ndarray:
+    """(B, 64) max of u·p over each box's xy rectangle, for the directions u of :data:`_DIRS`."""
+    cx, cy = 0.5 * (b[:, 0] + b[:, 1]), 0.5 * (b[:, 2] + b[:, 3])
+    hx, hy = 0.5 * (b[:, 1] - b[:, 0]), 0.5 * (b[:, 3] - b[:, 2])
+    u = _DIRS
+    return cx[:, None] * u[:, 0] + cy[:, None] * u[:, 1] + hx[:, None] * np.abs(u[:, 0]) + hy[:, None] * np.abs(u[:, 1])
 
 
 def _corners(b: np.ndarray) -> np.ndarray:
@@ -319,38 +386,65 @@ def robust_cost(raster: WallRaster, beams: Beams, poses: np.ndarray, chunk: int 
         x = p[:, 0:1] + beams.r * np.cos(ang)
         y = p[:, 1:2] + beams.r * np.sin(ang)
         d = np.minimum(raster.distance(x, y), cap)
+        if beams.has_end is not None:
+            d = np.where(beams.has_end[None, :], d, 0.0)
+        if beams.free_s is not None and raster.solid_sat is not None:
+            # a ray through a solid cell costs as much as a return far from every wall
+            crossed = np.zeros(d.shape, dtype=bool)
+            for k in range(beams.free_s.shape[1]):
+                sk = beams.free_s[:, k][None, :]
+                fx, fy = p[:, 0:1] + sk * np.cos(ang), p[:, 1:2] + sk * np.sin(ang)
+                crossed |= (sk > 0) & raster.solid_touch_and_inside(fx, fy, fx, fy)[1]
+            d = np.where(crossed, cap, d)
         out[a:a + chunk] = (d * d).sum(axis=1)
     return out
 
 
-def best_pose(raster: WallRaster, beams: Beams, gs: GridSet, candidates: int = 2000,
-              step_m: float = 0.2, step_rad: float = np.deg2rad(1.0), min_step_m: float = 0.005,
+def best_pose(raster: WallRaster, beams: Beams, gs: GridSet, candidates: int = 20000, spread_m: float = 0.5,
+              starts: int = 64, step_m: float = 0.2, step_rad: float = np.deg2rad(1.0), min_step_m: float = 0.005,
               min_step_rad: float = np.deg2rad(0.025)) -> np.ndarray:
-    """(3,) the estimate (grid frame): the kept box centre of least :func:`robust_cost` among the boxes with the
-    fewest certain outliers (at most ``candidates`` of them, most certain inliers first), refined by a pattern
-    search (27 moves, steps halved to ``min_step``) that stays inside the set's hull and θ range."""
+    """(3,) the estimate (grid frame), the pose of least :func:`robust_cost` found by a multi-start pattern
+    search inside the set: the kept box centres (at most ``candidates`` boxes, fewest certain outliers first)
+    are scored, the best of each ``spread_m`` cell of the plane (at most ``starts`` of them, best first) start
+    a pattern search (26 moves, steps halved down to ``min_step``; all starts at once) that stays inside the
+    set's hull and θ range. Coarse boxes (left whole inside the hull) have poor centres, so one start per cell
+    keeps a well-fitting region with only coarse boxes in play."""
     b = gs.boxes
     order = np.lexsort((-gs.sure, gs.out))[:candidates]
     cen = np.stack([0.5 * (b[order, 0] + b[order, 1]), 0.5 * (b[order, 2] + b[order, 3]),
                     0.5 * (b[order, 4] + b[order, 5])], axis=1)
     cost = robust_cost(raster, beams, cen)
-    p, c = cen[int(np.argmin(cost))], float(cost.min())
+    cell = np.floor(cen[:, :2] / spread_m).astype(np.int64)
+    by_cost = np.argsort(cost, kind="stable")
+    _, first = np.unique(cell[by_cost], axis=0, return_index=True)
+    sel = by_cost[np.sort(first)][:starts]  # the best centre of each cell, best cells first
+    p, c = cen[sel].copy(), cost[sel].copy()
     hull = _hull_vertices(_corners(b))
     t_lo, t_hi = float(b[:, 4].min()), float(b[:, 5].max())
     moves = np.stack(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij"), axis=-1).reshape(-1, 3)
     moves = moves[np.any(moves != 0, axis=1)].astype(float)
-    sm, sr = step_m, step_rad
-    while sm >= min_step_m or sr >= min_step_rad:
-        cand = p + moves * np.array([sm, sm, sr])
+    sm = np.full(len(p), step_m)
+    sr = np.full(len(p), step_rad)
+    active = np.ones(len(p), dtype=bool)
+    while active.any():
+        ia = np.flatnonzero(active)
+        cand = p[ia, None, :] + moves[None, :, :] * np.stack([sm[ia], sm[ia], sr[ia]], axis=1)[:, None, :]
+        cand = cand.reshape(-1, 3)
         ok = (cand[:, 2] >= t_lo) & (cand[:, 2] <= t_hi)
         if len(hull) >= 3:
-            pt = np.concatenate([cand[:, :2], cand[:, :2]], axis=1)[:, [0, 2, 1, 3]]  # degenerate boxes
-            ok &= _strictly_inside(hull, np.concatenate([pt, cand[:, 2:3], cand[:, 2:3]], axis=1))
+            pt = np.stack([cand[:, 0], cand[:, 0], cand[:, 1], cand[:, 1], cand[:, 2], cand[:, 2]], axis=1)
+            ok &= _strictly_inside(hull, pt)
+        cc = np.full(len(cand), np.inf)
         if ok.any():
-            cc = robust_cost(raster, beams, cand[ok])
-            k = int(np.argmin(cc))
-            if cc[k] < c:
-                p, c = cand[ok][k], float(cc[k])
-                continue
-        sm, sr = sm * 0.5, sr * 0.5
-    return p
+            cc[ok] = robust_cost(raster, beams, cand[ok])
+        cc = cc.reshape(len(ia), len(moves))
+        k = np.argmin(cc, axis=1)
+        better = cc[np.arange(len(ia)), k] < c[ia]
+        up = ia[better]
+        p[up] = cand.reshape(len(ia), len(moves), 3)[better, k[better]]
+        c[up] = cc[better, k[better]]
+        down = ia[~better]
+        sm[down] *= 0.5
+        sr[down] *= 0.5
+        active = (sm >= min_step_m) | (sr >= min_step_rad)
+    return p[int(np.argmin(c))]

@@ -111,7 +111,7 @@ class HybridPipeline:
                     "hybrid.contractor: grid needs an occupancy grid (--map a ROS map / Wean map, or a laser log "
                     "with reference poses); expected one, the run has none"
                 )
-            self._raster = WallRaster.build(grid, cfg.grid.delta_m)
+            self._raster = WallRaster.build(grid, cfg.grid.delta_m, free_space=cfg.grid.free_space)
 
     def refined_set(self, frame: Frame) -> FeasibleSet:
         """:meth:`feasible_set` from the prior, then ``hybrid.passes − 1`` more passes, each with the previous
@@ -144,7 +144,8 @@ class HybridPipeline:
         t0 = time.perf_counter()
         beams = Beams.from_points(frame.scan.points, self.sensor.range_bound_m,
                                   float(np.deg2rad(self.sensor.azimuth_bound_deg)), self.sensor.min_range_m,
-                                  min(self.cfg.max_range_m, self.sensor.max_range_m))
+                                  min(self.cfg.max_range_m, self.sensor.max_range_m),
+                                  free_clearance_m=g.free_clearance_m if g.free_space else None)
         c = ras.to_grid(origin)
         th = pr.yaw - ras.origin[2]
         r, t = pr.pos_radius_m, pr.yaw_radius_rad
