@@ -164,6 +164,12 @@ class GlobalConfig(_Section):
     )
     solid_margin_m: float = Field(
         0.5, ge=0, description="added to √2 × the map position bound when eroding footprints (m)")
+    grid_free_space: bool = Field(
+        True, description="with an occupancy-grid map (indoors): the sensor lies within √2 × the map position "
+        "bound + solid_margin_m of a known-free cell of the grid; sub-boxes whose every pose puts it farther (in "
+        "walls, unknown or unmapped space) are removed. Only the sensor is tested against the grid, not the rays "
+        "(rays pass through open doors into unknown space); the wall blobs are too thin to erode into solid cells",
+    )
     solid_raster_m: float = Field(0.5, gt=0, description="cell of the solid-building raster (m)")
     sub_cell_m: float = Field(2.5, gt=0, description="position side of the free-space test's sub-boxes (m)")
     sub_cell_deg: float = Field(5.0, gt=0, description="yaw width of the free-space test's sub-boxes (deg)")

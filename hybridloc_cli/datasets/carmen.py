@@ -73,8 +73,20 @@ _WEAN_AMCL = {
     # robotdata1/3, 10 000 in 4/8
     "max_particles": 20000,
 }
-#: Configuration defaults of the CMU Wean Hall logs (global localization with AMCL / IAMCL on ``wean.dat``).
-WEAN_RUN_DEFAULTS: dict = {"amcl": _WEAN_AMCL, "iamcl": {"base": _WEAN_AMCL}}
+#: ``hybrid-global`` on ``wean.dat`` (docs/interval.md "Global localization", Wean): the walls of the grid as
+#: facades with bounds of two 10 cm cells and 2° (the walls are traced contours moved half a cell towards free
+#: space; not verified against truth, there is none — at the tracking reference 89.5 % (robotdata1) and 96.6 %
+#: (robotdata3) of the returns within 16 m lie within 0.2 m of a wall cell, benchmarks/bench_wean_global.py;
+#: the rest are people, doors and clutter, which the pipeline treats as unmatched), and the pipeline of
+#: configs/indoor_hybrid.yaml (planar Hough preset, 16 m range, crossing lines dropped)
+_WEAN_INTERVAL = {
+    "map": {"pos_bound_m": 0.2, "angle_bound_deg": 2.0},
+    "hybrid": {"crossing_lines": "drop", "max_range_m": 16.0, "max_facade_distance_m": 16.0,
+               "hough": {"preset": "planar"}},
+}
+#: Configuration defaults of the CMU Wean Hall logs (global localization with AMCL / IAMCL / hybrid-global on
+#: ``wean.dat``).
+WEAN_RUN_DEFAULTS: dict = {"amcl": _WEAN_AMCL, "iamcl": {"base": _WEAN_AMCL}, **_WEAN_INTERVAL}
 
 #: the default synthetic odometry noise of these logs (``DatasetConfig.odometry_noise``), which AMCL's motion
 #: model takes for α2..α4 below

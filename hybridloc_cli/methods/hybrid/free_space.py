@@ -85,6 +85,40 @@ class SolidRaster:
         sat[1:, 1:] = np.cumsum(np.cumsum(mask, axis=0, dtype=np.int32), axis=1)
         return cls(float(x0), float(y0), float(res), sat)
 
+    @classmethod
+    def from_grid(cls, grid, anchor: np.ndarray, extent: tuple[float, float, float, float], res: float,
+                  dist_m: float) -> SolidRaster:
+        """Raster over ``extent`` (anchor frame) of the cells lying wholly farther than ``dist_m`` from every
+        known-free cell of the occupancy grid ``grid`` (walls, unknown and unmapped space beyond the margin).
+
+        A raster cell is marked when the grid cell containing its centre is farther than ``dist_m`` + half the
+        raster cell's diagonal + a grid cell's diagonal from the nearest free cell centre (a free cell reaches
+        half its diagonal from its centre, the raster centre is within half a diagonal of its grid cell's
+        centre): every point of the marked cell is then farther than ``dist_m`` from every free point. Centres
+        outside the grid count by their distance to the grid's nearest cell (nothing outside is free)."""
+        from scipy.ndimage import distance_transform_edt
+
+        x0, y0, x1, y1 = extent
+        w = max(1, int(np.ceil((x1 - x0) / res)))
+        h = max(1, int(np.ceil((y1 - y0) / res)))
+        g = grid.resolution_m
+        need = dist_m + res * np.sqrt(2.0) / 2.0 + g * np.sqrt(2.0)
+        pad = int(np.ceil(need / g)) + 2  # unknown cells around the grid: distances beyond it stay exact
+        free = np.pad(grid.free, pad, constant_values=False)
+        d = distance_transform_edt(~free) * g if free.any() else np.full(free.shape, np.inf)
+        xs = x0 + (np.arange(w) + 0.5) * res + anchor[0]
+        ys = y0 + (np.arange(h) + 0.5) * res + anchor[1]
+        gx, gy = np.meshgrid(xs, ys)
+        rows, cols = grid.world_to_cell(np.stack([gx, gy], axis=-1))
+        rows, cols = rows + pad, cols + pad
+        H, W = free.shape
+        inside = (rows >= 0) & (rows < H) & (cols >= 0) & (cols < W)
+        # beyond the padded grid every point is farther than ``need`` from the free cells (the pad is wider)
+        mask = np.where(inside, d[np.clip(rows, 0, H - 1), np.clip(cols, 0, W - 1)] > need, True)
+        sat = np.zeros((h + 1, w + 1), dtype=np.int32)
+        sat[1:, 1:] = np.cumsum(np.cumsum(mask, axis=0, dtype=np.int32), axis=1)
+        return cls(float(x0), float(y0), float(res), sat)
+
     def _counts(self, xmin, ymin, xmax, ymax):
         h, w = self.shape
         i0 = np.floor((xmin - COORD_SLACK - self.x0) / self.res)

@@ -194,14 +194,16 @@ def merge_pieces(pieces: list[Piece], cell_m: float, cell_rad: float, max_side: 
 
 
 def carve(pieces: list[Piece], raster: SolidRaster | None, samples: RaySamples | None, sub_m: float, sub_rad: float,
-          min_hits: int, walls: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None
-          ) -> list[Piece]:
+          min_hits: int, walls: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None,
+          sensor: SolidRaster | None = None) -> list[Piece]:
     """The free-space test (SIVIA's "outside" test at one level): each piece's bounding box × arc is cut into
     sub-boxes of at most ``sub_m`` × ``sub_rad``; sub-boxes outside the polygon or inconsistent with free space
     (:func:`free_space.prune_boxes`) are removed; every connected group of the rest becomes a piece (the
     polygon clipped to the group's bounding box × the group's arc), so the pieces cover every pose of the
     input that the test could not exclude. ``walls(boxes, parents, parent_of)``: a further test giving True
-    for the sub-boxes to remove (the long-wall test, :func:`completeness.unexplained`)."""
+    for the sub-boxes to remove (the long-wall test, :func:`completeness.unexplained`). ``sensor``: a raster
+    the sensor cannot be wholly inside (an occupancy grid's space beyond reach of its free cells,
+    :meth:`SolidRaster.from_grid`); sub-boxes wholly in it are removed before the other tests."""
     from scipy import ndimage
 
     grids, parts, parents, parent_of = [], [], [], []
@@ -225,15 +227,21 @@ def carve(pieces: list[Piece], raster: SolidRaster | None, samples: RaySamples |
     allb = np.concatenate(parts)
     parents_a, parent_of_a = np.array(parents), np.concatenate(parent_of)
     bad = np.zeros(len(allb), dtype=bool)
-    if raster is not None:
-        bad = prune_boxes(raster, samples, allb, parents_a, parent_of_a, min_hits)
-    if walls is not None:
+    if sensor is not None:
+        bad = sensor.all_solid(allb[:, 0], allb[:, 1], allb[:, 2], allb[:, 3])
+
+    def test_rest(test):  # ``test(boxes, parents, parent_of)`` on the boxes not yet removed
         keep = np.flatnonzero(~bad)
         if len(keep):
             used = np.unique(parent_of_a[keep])
             remap = np.full(len(parents_a), -1)
             remap[used] = np.arange(len(used))
-            bad[keep] |= walls(allb[keep], parents_a[used], remap[parent_of_a[keep]])
+            bad[keep] |= test(allb[keep], parents_a[used], remap[parent_of_a[keep]])
+
+    if raster is not None:
+        test_rest(lambda bx, par, par_of: prune_boxes(raster, samples, bx, par, par_of, min_hits))
+    if walls is not None:
+        test_rest(walls)
     out: list[Piece] = []
     start = 0
     for (p, ex, ey, et, shape), part in zip(grids, parts, strict=True):
@@ -333,6 +341,15 @@ class HybridGlobalLocalizer(_IntervalMethod):
                                 prune_alternatives=g.prune_alternatives, crossing_lines=g.crossing_lines)
     requires = frozenset({"scan", "prior", "map"})
     stages = GLOBAL_STAGES
+
+    @classmethod
+    def applicable(cls, ctx: MethodContext) -> bool:
+        """Scan and map, and either priors or an occupancy grid whose free space bounds the pose (no prior:
+        the CMU Wean logs; :meth:`grid_prior`)."""
+        if super().applicable(ctx):
+            return True
+        have = set(ctx.provides) | ({"map"} if ctx.map is not None else set())
+        return ctx.occupancy is not None and cls.requires - {"prior"} <= have
     stateful = True
     writes_sets = True
     extra_columns = ("components", "pieces", "measured_pieces", "reinit", "matches", "score", "long_runs",
@@ -352,6 +369,33 @@ class HybridGlobalLocalizer(_IntervalMethod):
         self._single = False  # the previous frame ended with a single set
         self.last: np.ndarray | None = None  # the previous estimate (x, y, yaw), anchor frame
         self.predicted: np.ndarray | None = None  # the previous estimate moved by this frame's odometry
+        self.sensor_raster: SolidRaster | None = None  # grid_free_space: where the sensor cannot be
+        self._grid_prior: Prior | None = None
+
+    def grid_prior(self, frame: Frame) -> Prior:
+        """The prior of a frame without one (global localization on an occupancy grid, as ``amcl``'s global
+        initialisation): the square around the bounding box of the grid's known-free cells (each cell whole,
+        widened by √2 × the map position bound + ``solid_margin_m``, the margin of the grid free-space test),
+        any yaw. Sound when the sensor is in the mapped free space within that margin — the assumption of
+        ``grid_free_space``, which removes the rest of the square in the first frame."""
+        grid = self.ctx.occupancy
+        if grid is None:
+            raise ValueError(f"frame {frame.index}: hybrid-global needs a prior, or an occupancy grid to bound the "
+                             "pose without one (--map a ROS map_server YAML or a beesoft .dat)")
+        if self._grid_prior is None:
+            r, c = np.nonzero(grid.free)
+            if not len(r):
+                raise ValueError(f"{grid.source}: the occupancy grid has no free cell to bound the pose in")
+            half = 0.5 * grid.resolution_m * np.sqrt(2.0)  # a cell's corners from its centre
+            xy = grid.cell_to_world(r, c)
+            lo, hi = xy.min(axis=0) - half - self._grid_margin(), xy.max(axis=0) + half + self._grid_margin()
+            cx, cy = 0.5 * (lo + hi)
+            self._grid_prior = Prior(frame.index, frame.timestamp_s, float(cx), float(cy), 0.0,
+                                     float(0.5 * np.max(hi - lo)), float(np.pi))
+        return replace(self._grid_prior, frame=frame.index, timestamp_s=frame.timestamp_s)
+
+    def _grid_margin(self) -> float:
+        return float(np.sqrt(2.0) * self.map_.facades.pos_bound_m + self.gcfg.solid_margin_m)
 
     # ------------------------------------------------------------------------------------------ pieces
     def _cells(self, prior: Prior) -> list[Piece]:
@@ -398,10 +442,26 @@ class HybridGlobalLocalizer(_IntervalMethod):
                                             float(h.ground_band_m[1]))
         return self.raster
 
+    def _uses_grid(self) -> bool:
+        return self.gcfg.grid_free_space and self.ctx.occupancy is not None
+
+    def _sensor_raster(self, prior: Prior) -> SolidRaster | None:
+        """grid_free_space: the raster of the space farther than the margin from the grid's free cells, over
+        the prior box (rebuilt with a margin when the prior leaves it); None without a grid."""
+        if not self._uses_grid():
+            return None
+        x0, y0, x1, y1 = prior_box(prior, self.anchor)
+        if self.sensor_raster is None or not self.sensor_raster.covers(x0, y0, x1, y1):
+            m = 20.0
+            grid = self.ctx.occupancy
+            self.sensor_raster = SolidRaster.from_grid(grid, self.anchor, (x0 - m, y0 - m, x1 + m, y1 + m),
+                                                       grid.resolution_m, self._grid_margin())
+        return self.sensor_raster
+
     def _carve(self, frame: Frame, pieces: list[Piece], boxes, st: dict[str, float]) -> list[Piece]:
         t0 = time.perf_counter()
         g = self.gcfg
-        if (g.solid_buildings or g.mapped_walls) and pieces:
+        if (g.solid_buildings or g.mapped_walls or self._uses_grid()) and pieces:
             samples = ray_samples(boxes, g.ray_sectors, tuple(g.ray_fractions)) if g.solid_buildings else None
             raster = self._solid(frame.prior) if g.solid_buildings else None
             walls = None
@@ -420,7 +480,7 @@ class HybridGlobalLocalizer(_IntervalMethod):
 
                 self._runs = len(lines)
             pieces = carve(pieces, raster, samples, g.sub_cell_m, float(np.deg2rad(g.sub_cell_deg)),
-                           g.min_solid_hits, walls)
+                           g.min_solid_hits, walls, self._sensor_raster(frame.prior))
             side, wmax = g.split_factor * g.cell_m, g.split_factor * self.cell_rad
             pieces = merge_pieces(pieces, g.cell_m, self.cell_rad, side, wmax)
         st["free_space"] = st.get("free_space", 0.0) + time.perf_counter() - t0
@@ -490,6 +550,8 @@ class HybridGlobalLocalizer(_IntervalMethod):
 
     # ------------------------------------------------------------------------------------------ frame
     def process(self, frame: Frame) -> Estimate:
+        if frame.prior is None and self.ctx.occupancy is not None:  # no prior: the grid's free space bounds it
+            frame = replace(frame, prior=self.grid_prior(frame))
         prior = frame.prior
         if prior is None:
             raise ValueError(f"frame {frame.index}: hybrid-global needs a prior (a position radius and a yaw radius)")
