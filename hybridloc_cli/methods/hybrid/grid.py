@@ -448,3 +448,16 @@ def best_pose(raster: WallRaster, beams: Beams, gs: GridSet, candidates: int = 2
         sr[down] *= 0.5
         active = (sm >= min_step_m) | (sr >= min_step_rad)
     return p[int(np.argmin(c))]
+
+
+def outliers_at(raster: WallRaster, beams: Beams, pose: np.ndarray) -> int:
+    """The beams the contractor counts as certain outliers at the single pose ``pose`` (3,) (grid frame): the
+    smallest number of outliers a set containing that pose can allow (the oracle floor of
+    ``benchmarks/bench_grid_logs.py --oracle``)."""
+    n = len(beams)
+    box = np.array([[pose[0], pose[0], pose[1], pose[1], pose[2], pose[2]]], dtype=float)
+    undecided = np.ones((1, n), dtype=bool)
+    sure = np.zeros(1, dtype=np.int64)
+    out = np.zeros(1, dtype=np.int64)
+    _test(raster, beams, box, undecided, sure, out, np.ones(1, dtype=bool))
+    return int(out[0])

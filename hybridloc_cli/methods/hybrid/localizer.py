@@ -134,6 +134,15 @@ class HybridPipeline:
             fs = nxt
         return fs
 
+    def grid_beams(self, frame: Frame) -> Beams:
+        """The frame's beams as the grid contractor uses them (returns up to ``hybrid.max_range_m``, the free
+        rays of longer ones; the sensor profile's range and direction bounds)."""
+        g = self.cfg.grid
+        return Beams.from_points(frame.scan.points, self.sensor.range_bound_m,
+                                 float(np.deg2rad(self.sensor.azimuth_bound_deg)), self.sensor.min_range_m,
+                                 min(self.cfg.max_range_m, self.sensor.max_range_m),
+                                 free_clearance_m=g.free_clearance_m if g.free_space else None)
+
     def grid_set(self, frame: Frame) -> FeasibleSet:
         """The scan-to-grid contractor's set (:mod:`.grid`) from the prior's box, and its estimate. Status
         ``ok``, or ``empty_set`` when no pose of the prior keeps enough beams near walls."""
@@ -142,10 +151,7 @@ class HybridPipeline:
         pr = frame.prior
         origin = np.array([pr.x, pr.y])
         t0 = time.perf_counter()
-        beams = Beams.from_points(frame.scan.points, self.sensor.range_bound_m,
-                                  float(np.deg2rad(self.sensor.azimuth_bound_deg)), self.sensor.min_range_m,
-                                  min(self.cfg.max_range_m, self.sensor.max_range_m),
-                                  free_clearance_m=g.free_clearance_m if g.free_space else None)
+        beams = self.grid_beams(frame)
         c = ras.to_grid(origin)
         th = pr.yaw - ras.origin[2]
         r, t = pr.pos_radius_m, pr.yaw_radius_rad
