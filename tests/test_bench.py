@@ -9,7 +9,13 @@ import pytest
 
 from hybridloc_cli.cli.main import main
 from hybridloc_cli.config import MapConfig, load_config
-from hybridloc_cli.evaluation.bench import TARGETS, label_building_map, render_text, time_localizer
+from hybridloc_cli.evaluation.bench import (
+    TARGETS,
+    label_building_map,
+    render_text,
+    target_rows,
+    time_localizer,
+)
 from hybridloc_cli.methods import METHODS
 from hybridloc_cli.methods.base import Localizer, MethodContext
 from hybridloc_cli.sensors import get_profile
@@ -51,9 +57,11 @@ def test_bench_json_on_two_frames(real_data, capsys):
     assert kitti["map"]["facades"] > 10
     sim = res["suites"]["simulated"]
     for suite in (kitti, sim):
-        assert set(suite["methods"]) == {"hybrid", "unbounded", "mcl", "ekf"}
+        assert set(suite["methods"]) == {"hybrid", "unbounded", "hybrid-track", "mcl", "ekf"}
         for m, t in suite["methods"].items():
             _check_timing(t, 2, METHODS[m].stages)
+        # the tracker ran on consecutive frames with odometry: both timed frames started from the carried set
+        assert suite["methods"]["hybrid-track"]["counts"]["propagated"] == 2
     indoor = res["suites"]["indoor"]
     assert "skipped" not in indoor and "failed" not in indoor, indoor
     ms = indoor["methods"]
@@ -75,7 +83,11 @@ def test_bench_json_on_two_frames(real_data, capsys):
         else:
             assert r["within_target"] is (r["wall_median_s"] <= r["target_s"])
             cpu = r["cpu_median_s"]
-            assert r["within_target_cpu"] is (None if cpu is None else cpu <= r["target_s"])
+            assert r["within_target_cpu"] is (None if cpu is None else cpu <= r["target_cpu_s"])
+    for key, suite in (("hybrid_track", kitti), ("hybrid_track_sim", sim)):  # the tracker against hybrid's medians
+        ref = suite["methods"]["hybrid"]
+        assert rows[key]["relative_to"] == "hybrid"
+        assert rows[key]["target_s"] == ref["wall_s"]["median"] and rows[key]["target_cpu_s"] == ref["cpu_s"]["median"]
     assert rows["hybrid"]["target_s"] == 0.025 and rows["hybrid"]["paper_s"] == 0.098
     assert rows["amcl_10k"]["target_s"] == 0.040 and rows["amcl_10k"]["paper_s"] == 0.112
     text = render_text(res)
@@ -138,14 +150,16 @@ class _Staged(Localizer):
             frame.timestamp_s,
             "ok" if frame.index % 2 else "no_facades",
             stages={"a": 0.001 * frame.index, "camera": 5.0},
+            extra={"reinit": int(frame.index in (0, 3))},
         )
 
 
 def test_time_localizer_leaves_out_the_first_frame_and_reports_stages():
     ctx = MethodContext(load_config(None), get_profile("hdl64"), "local", frozenset({"scan"}))
     frames = [Frame(i, 0.1 * i, Scan(np.zeros((1, 3)), 0.1 * i)) for i in range(5)]
-    t = time_localizer(_Staged, ctx, frames, repeat=2, exclude_stages=("camera",))
+    t = time_localizer(_Staged, ctx, frames, repeat=2, exclude_stages=("camera",), counts=("reinit",))
     assert t["frames_timed"] == 8  # 2 passes × frames 1–4
+    assert t["counts"] == {"reinit": 2}  # frame 3 of each pass; frame 0 is the untimed first one
     assert t["stages_s"]["a"]["median"] == pytest.approx(0.0025) and t["stages_s"]["a"]["n"] == 8
     assert t["stages_s"]["camera"]["mean"] == 5.0
     assert t["status"] == {"ok": 4, "no_facades": 4}
@@ -185,10 +199,76 @@ def test_bench_set_reaches_the_outdoor_suites_and_a_bad_key_is_one_line(capsys):
     from cli_helpers import run_cli
 
     code, out, err = run_cli(capsys, "-q", "bench", "--suites", "simulated", "--methods", "hybrid", "--frames", "1",
-                             "--format", "json", "--set", "hybrid.orientation_splits=2")
+                             "--format", "json", "--set", "hybrid.orientation_splits=2",
+                             "--set", "odometry.yaw_bound_deg=0.2")
     assert code == 0, err
     res = json.loads(out)
-    assert res["settings"]["overrides"] == {"hybrid.orientation_splits": 2}
-    assert "hybrid" in res["suites"]["simulated"]["methods"]
+    assert res["settings"]["overrides"] == {"hybrid.orientation_splits": 2, "odometry.yaw_bound_deg": 0.2}
+    sim = res["suites"]["simulated"]
+    assert "hybrid" in sim["methods"]
+    # the drive's scenario.yaml declares its odometry bounds; as for `hybridloc run DIR`, a --set key wins
+    assert sim["odometry_declared"] == {"trans_bound_frac": 0.02, "trans_bound_m": 0.02, "yaw_bound_deg": 0.1}
+    assert sim["odometry_bounds"] == {"trans_bound_frac": 0.02, "trans_bound_m": 0.02, "yaw_bound_deg": 0.2}
     code, out, err = run_cli(capsys, "bench", "--suites", "simulated", "--set", "hybrid.orientation_splits")
     assert code == 2 and "--set" in err and "Traceback" not in err
+
+
+@pytest.mark.slow  # simulates a 4-frame drive and times two methods on it: ~10 s
+def test_bench_times_the_tracker_on_the_simulated_drive_beside_hybrid(capsys):
+    """``--methods hybrid,hybrid-track`` on the simulated suite: both timed on the same consecutive frames; the
+    tracker's frames after the first start from the set carried by the odometry (none re-initialised), its
+    propagation is a stage of its own, and its target is hybrid's median of the same run."""
+    from cli_helpers import run_cli
+
+    code, out, err = run_cli(capsys, "-q", "bench", "--suites", "simulated", "--methods", "hybrid,hybrid-track",
+                             "--frames", "3", "--threads", "1", "--format", "json")
+    assert code == 0, err
+    res = json.loads(out)
+    sim = res["suites"]["simulated"]
+    assert list(sim["methods"]) == ["hybrid", "hybrid-track"] and sim["frames_used"] == 4
+    hyb, trk = sim["methods"]["hybrid"], sim["methods"]["hybrid-track"]
+    _check_timing(hyb, 3, METHODS["hybrid"].stages)
+    _check_timing(trk, 3, METHODS["hybrid-track"].stages)
+    assert "counts" not in hyb
+    assert trk["status"] == {"ok": 3}
+    assert trk["counts"] == {"propagated": 3, "reinit": 0}
+    assert trk["stages_s"]["propagate"]["n"] == 3 and trk["stages_s"]["propagate"]["median"] > 0
+    assert {"hough", "polygon", "optimize"} <= set(trk["stages_s"])
+    assert sim["odometry_declared"] == sim["odometry_bounds"] == {
+        "trans_bound_frac": 0.02, "trans_bound_m": 0.02, "yaw_bound_deg": 0.1}
+    row = {r["key"]: r for r in res["targets"]}["hybrid_track_sim"]
+    assert row["wall_median_s"] == trk["wall_s"]["median"] and row["cpu_median_s"] == trk["cpu_s"]["median"]
+    assert row["target_s"] == hyb["wall_s"]["median"] and row["target_cpu_s"] == hyb["cpu_s"]["median"]
+    assert row["within_target"] is (row["wall_median_s"] <= row["target_s"])
+    text = render_text(res)
+    assert "  hybrid-track  " in text and "t_propagate" in text
+    assert "frames: propagated 3 of 3, reinit 0 of 3" in text
+    assert "odometry bounds 2 % + 2 cm / 0.1° per step" in text
+
+
+def test_a_relative_target_compares_with_the_other_methods_medians():
+    """The tracker's target is hybrid's median of the same suite, wall against wall and CPU against CPU; without
+    hybrid timed there is no reference (said so, not counted as met)."""
+
+    def res(methods):
+        return {"settings": {"suites": ["simulated"]}, "suites": {"simulated": {"methods": methods}}}
+
+    def timing(wall, cpu):
+        return {"wall_s": {"median": wall}, "cpu_s": {"median": cpu}}
+
+    both = res({"hybrid": timing(0.020, 0.019), "hybrid-track": timing(0.021, 0.018)})
+    rows = {r["key"]: r for r in target_rows(both)}
+    r = rows["hybrid_track_sim"]
+    assert (r["target_s"], r["target_cpu_s"]) == (0.020, 0.019)
+    assert r["within_target"] is False and r["within_target_cpu"] is True
+    assert rows["hybrid_sim"]["target_s"] == rows["hybrid_sim"]["target_cpu_s"] == 0.025  # absolute budgets stay
+    assert rows["hybrid_track"]["not_available"] == "not run"  # the kitti suite
+    alone = res({"hybrid-track": timing(0.021, 0.018)})
+    r = {r["key"]: r for r in target_rows(alone)}["hybrid_track_sim"]
+    assert r["target_s"] is None and r["within_target"] is None and r["not_available"] is None
+    text = render_text({"machine": {"platform": "p", "cpus": 2, "load_average_1min": 0.1}, "seconds": 1.0,
+                        **alone, "targets": target_rows(alone)})
+    assert "no reference: hybrid not timed in this suite" in text
+    assert "over target (CPU within)" in render_text(
+        {"machine": {"platform": "p", "cpus": 2, "load_average_1min": 0.1}, "seconds": 1.0, **both,
+         "targets": target_rows(both)})

@@ -35,7 +35,11 @@ def _names(value: str | None, param: str) -> list[str] | None:
     show_default=True,
     help="Timed frames per suite (the real KITTI scans give at most 9).",
 )
-@click.option("--methods", help="Comma-separated subset of hybrid, unbounded, mcl, ekf, amcl, iamcl.")
+@click.option(
+    "--methods",
+    help="Comma-separated subset of hybrid, unbounded, hybrid-track, mcl, ekf, amcl, iamcl (hybrid-track runs on "
+    "the outdoor suites' consecutive frames with their odometry, as in hybridloc run).",
+)
 @click.option("--suites", help="Comma-separated subset of kitti, simulated, indoor (default: all).")
 @click.option(
     "--repeat",
@@ -54,7 +58,7 @@ def _names(value: str | None, param: str) -> list[str] | None:
 @click.option(
     "--threads",
     type=click.IntRange(min=0),
-    help="hybrid.threads for hybrid/unbounded (default: the configuration's, 0 = all cores).",
+    help="hybrid.threads for hybrid/unbounded/hybrid-track (default: the configuration's, 0 = all cores).",
 )
 @click.option(
     "--set",

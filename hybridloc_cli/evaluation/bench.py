@@ -8,8 +8,10 @@ suites:
   ±5 m / ±10° priors, derived odometry). No building map of that area ships with the data, so the map is
   made from the SemanticKITTI building labels (class 50) of the same scans (:func:`label_building_map`):
   real facade geometry and counts for the timings, **not** a map to measure accuracy against.
-* ``simulated`` — a small procedural scenario simulated on the fly (HDL-64, map error ``lod2``) into a
-  temporary directory and read back through the runner like any scenario.
+* ``simulated`` — a small procedural scenario simulated on the fly (HDL-64, map error ``lod2``, odometry
+  errors within 80 % of the bounds 2 % + 2 cm / 0.1° per step, as ``simulate --odometry-noise 0.02,0.02,0.1``
+  and ``make reproduce``) into a temporary directory and read back through the runner like any scenario: the
+  bounds ``scenario.yaml`` declares are the run's ``odometry.*``, as for ``hybridloc run DIR``.
 * ``indoor`` — the fusion paper's targets on a short ``simulate-indoor`` drive (location A, one round trip):
   the EKF step with the images already decoded (and without the camera stage), QR detection per 640 × 480
   image, AMCL at 10 000 particles updating on every frame, and the ``indoor_all.yaml`` methods per frame.
@@ -19,9 +21,14 @@ A suite whose input data is absent (the real KITTI scans, their labels) is repor
 timings, and ``hybridloc bench`` then exits 1 (:class:`BenchFailed`): a crash is never a skip.
 
 Per method the first frame is reported apart (it builds likelihood tiles, corner maps, the first particle
-set). Times are ``time.perf_counter`` (wall) and ``time.process_time`` (CPU of this process, all its
-threads): on a shared machine the wall time is inflated by other load, the CPU time much less; both are
-reported.
+set). Every method is fed the suite's consecutive frames in order, so the sequential ones run as in
+``hybridloc run``: ``hybrid-track`` starts from its single-frame set at the first (warm-up) frame and from then
+on carries the set with the odometry; its rows count the frames that started from the propagated set and the
+re-initialisations (``counts``), and its target is ``hybrid``'s median on the same frames of the same suite
+(issue 12: the tracker must not be slower than the single-frame method).
+
+Times are ``time.perf_counter`` (wall) and ``time.process_time`` (CPU of this process, all its threads): on a
+shared machine the wall time is inflated by other load, the CPU time much less; both are reported.
 
 Library use::
 
@@ -51,9 +58,13 @@ KITTI_CONFIG = configs_dir() / "kitti_odometry_00.yaml"
 INDOOR_CONFIG = configs_dir() / "indoor_all.yaml"
 KITTI_DIR = "kitti_odometry_seq00_drive0027"
 SUITES = ("kitti", "simulated", "indoor")
-OUTDOOR_METHODS = ("hybrid", "unbounded", "mcl", "ekf")
+OUTDOOR_METHODS = ("hybrid", "unbounded", "hybrid-track", "mcl", "ekf")
 INDOOR_METHODS = ("ekf", "amcl", "iamcl")
 BUILDING_CLASS = 50  # SemanticKITTI "building"
+#: the simulated drive's odometry bounds FRAC, M, DEG (errors drawn within 80 % of them), as ``make reproduce``'s
+SIM_ODOMETRY_BOUNDS = (0.02, 0.02, 0.1)
+#: per method, the integer columns of its rows summed over the timed frames (how a sequential method ran)
+FRAME_COUNTS: dict[str, tuple[str, ...]] = {"hybrid-track": ("propagated", "reinit")}
 
 
 class BenchFailed(HybridlocError):
@@ -69,7 +80,10 @@ class BenchFailed(HybridlocError):
 
 @dataclass(frozen=True)
 class Target:
-    """A time budget of ours (``target_s``) and the paper's measurement (``paper_s``), per frame / call."""
+    """A time budget of ours (``target_s``) and the paper's measurement (``paper_s``), per frame / call.
+
+    ``relative_to``: the budget is that method's measured median in the same suite (wall against wall, CPU
+    against CPU) instead of a fixed ``target_s``."""
 
     key: str
     label: str
@@ -78,6 +92,7 @@ class Target:
     target_s: float | None
     paper_s: float | None
     paper_note: str = ""
+    relative_to: str | None = None
 
 
 #: Our budgets (the brief of this project) beside the papers' measurements.
@@ -99,6 +114,24 @@ TARGETS = (
         0.025,
         0.098,
         "interval paper §VII-A",
+    ),
+    Target(
+        "hybrid_track",
+        "hybrid-track per frame (real scans), target ≤ hybrid's",
+        "kitti",
+        "hybrid-track",
+        None,
+        None,
+        relative_to="hybrid",
+    ),
+    Target(
+        "hybrid_track_sim",
+        "hybrid-track per frame (simulated drive), target ≤ hybrid's",
+        "simulated",
+        "hybrid-track",
+        None,
+        None,
+        relative_to="hybrid",
     ),
     Target(
         "mcl",
@@ -187,19 +220,28 @@ def time_calls(fn: Callable[[Any], Any], items: Sequence[Any], repeat: int = 1) 
 
 
 def time_localizer(
-    cls, ctx, frames: Sequence[Frame], repeat: int = 1, seed: int = 0, exclude_stages: Sequence[str] = ()
+    cls,
+    ctx,
+    frames: Sequence[Frame],
+    repeat: int = 1,
+    seed: int = 0,
+    exclude_stages: Sequence[str] = (),
+    counts: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Run a localizer over ``frames`` in order (a fresh instance per pass) and time each ``process`` call.
 
     The first frame of each pass is reported apart (``first_frame_s``); the others give wall / CPU statistics,
     per-stage statistics of the method's own ``t_<stage>_s`` timings, and the status counts.
     ``exclude_stages``: also report ``step_s``, the wall time minus those stages (e.g. the camera stage).
+    ``counts``: also report ``counts``, the sums of these integer columns of the rows (``Estimate.extra``) over
+    the timed frames (e.g. ``hybrid-track``'s ``propagated`` and ``reinit``).
     """
     from ..methods.base import MethodContext
 
     wall, cpu, step, first = [], [], [], []
     stages: dict[str, list[float]] = {s: [] for s in cls.stages}
     status: dict[str, int] = {}
+    summed = {c: 0 for c in counts}
     for r in range(repeat):
         run_ctx = MethodContext(**{**ctx.__dict__, "extra": dict(ctx.extra)})  # no cache shared across passes
         loc = cls(run_ctx, np.random.default_rng([seed, r]))
@@ -213,6 +255,8 @@ def time_localizer(
             wall.append(dt)
             cpu.append(dc)
             status[est.status] = status.get(est.status, 0) + 1
+            for c in counts:
+                summed[c] += int(est.extra.get(c, 0))
             for s in cls.stages:
                 if s in est.stages:
                     stages[s].append(float(est.stages[s]))
@@ -226,6 +270,8 @@ def time_localizer(
         "stages_s": {s: _stats(v) for s, v in stages.items() if v},
         "status": status,
     }
+    if counts:
+        out["counts"] = summed
     if exclude_stages:
         out["step_s"] = _stats(step)
         out["step_excludes"] = list(exclude_stages)
@@ -356,7 +402,7 @@ def _kitti_suite(data_root: Path, frames: int, repeat: int, methods: Sequence[st
         if not cls.applicable(ctx):
             out["methods"][m] = {"skipped": f"needs {', '.join(sorted(cls.requires))}"}
             continue
-        out["methods"][m] = time_localizer(cls, ctx, fr, repeat)
+        out["methods"][m] = time_localizer(cls, ctx, fr, repeat, counts=FRAME_COUNTS.get(m, ()))
     return out
 
 
@@ -378,6 +424,7 @@ def _simulated_suite(frames: int, repeat: int, methods: Sequence[str], seed: int
                 "map_error.model": "lod2",
                 "city.blocks_x": 2,
                 "city.blocks_y": 2,
+                "odometry.bounds": list(SIM_ODOMETRY_BOUNDS),
             },
         )
         t0 = time.perf_counter()
@@ -387,17 +434,25 @@ def _simulated_suite(frames: int, repeat: int, methods: Sequence[str], seed: int
         fr = [inputs.dataset[i] for i in inputs.frames]
         ctx = inputs.context
         out: dict[str, Any] = {
-            "description": "procedural city (2 × 2 blocks), simulated HDL-64 with map error lod2",
+            "description": "procedural city (2 × 2 blocks), simulated HDL-64 with map error lod2, odometry "
+            "errors within 80 % of its bounds",
             "frames_used": len(fr),
             "points_per_scan": int(np.mean([len(f.scan.points) for f in fr])),
             "simulate_s": t_sim,
             "map": {"facades": len(ctx.map.facades), "buildings": len(ctx.map.buildings)},
+            # what the run trusts (``odometry.*``: the bounds scenario.yaml declares, unless ``--set odometry.…``)
+            "odometry_bounds": ctx.config.odometry.model_dump(),
+            "odometry_declared": (inputs.info.extra.get("config_defaults") or {}).get("odometry"),
             "methods": {},
         }
         for m in methods:
             if m not in OUTDOOR_METHODS:
                 continue
-            out["methods"][m] = time_localizer(METHODS[m], ctx, fr, repeat)
+            cls = METHODS[m]
+            if not cls.applicable(ctx):
+                out["methods"][m] = {"skipped": f"needs {', '.join(sorted(cls.requires))}"}
+                continue
+            out["methods"][m] = time_localizer(cls, ctx, fr, repeat, counts=FRAME_COUNTS.get(m, ()))
     return out
 
 
@@ -511,12 +566,13 @@ def bench(
     Parameters
     ----------
     frames : timed frames per suite (one more is run first and reported apart; the KITTI suite has at most 9).
-    methods : subset of hybrid, unbounded, mcl, ekf, amcl, iamcl (default: all).
+    methods : subset of hybrid, unbounded, hybrid-track, mcl, ekf, amcl, iamcl (default: all).
     suites : subset of kitti, simulated, indoor (default: all).
     repeat : passes over the frames (a fresh localizer each).
     data : data root (default: ``$HYBRIDLOC_DATA``, else ``../shared/data`` next to the repository).
     progress : called with a line when a suite starts.
-    threads : ``hybrid.threads`` of the outdoor suites (None: the configuration's default, all cores).
+    threads : ``hybrid.threads`` of the outdoor suites (None: the configuration's default, all cores; it is
+        ``hybrid-track``'s too).
     raise_on_failure : raise :class:`BenchFailed` (carrying the result) when a suite raised; else return the
         result with that suite's ``"failed"``.
     overrides : dotted configuration keys for the outdoor suites (``bench --set``), e.g.
@@ -585,13 +641,21 @@ def bench(
 
 
 def target_rows(res: Mapping[str, Any]) -> list[dict[str, Any]]:
-    """Each :data:`TARGETS` entry with the measured median wall / CPU time (None = not available)."""
+    """Each :data:`TARGETS` entry with the measured median wall / CPU time (None = not available).
+
+    A relative target (``relative_to``) takes that method's medians in the same suite as ``target_s`` (wall)
+    and ``target_cpu_s`` (CPU); None when that method was not timed there."""
     rows = []
     for t in TARGETS:
         suite = res["suites"].get(t.suite) or {}
         m = (suite.get("methods") or {}).get(t.method) or {}
         wall = (m.get("wall_s") or {}).get("median")
         cpu = (m.get("cpu_s") or {}).get("median")
+        target, target_cpu = t.target_s, t.target_s
+        if t.relative_to is not None:
+            ref = (suite.get("methods") or {}).get(t.relative_to) or {}
+            target = (ref.get("wall_s") or {}).get("median")
+            target_cpu = (ref.get("cpu_s") or {}).get("median")
         why = None
         if wall is None:
             why = (
@@ -607,11 +671,13 @@ def target_rows(res: Mapping[str, Any]) -> list[dict[str, Any]]:
                 "suite": t.suite,
                 "wall_median_s": wall,
                 "cpu_median_s": cpu,
-                "target_s": t.target_s,
+                "target_s": target,
+                "target_cpu_s": target_cpu,
+                "relative_to": t.relative_to,
                 "paper_s": t.paper_s,
                 "paper_note": t.paper_note,
-                "within_target": None if wall is None or t.target_s is None else bool(wall <= t.target_s),
-                "within_target_cpu": None if cpu is None or t.target_s is None else bool(cpu <= t.target_s),
+                "within_target": None if wall is None or target is None else bool(wall <= target),
+                "within_target_cpu": None if cpu is None or target_cpu is None else bool(cpu <= target_cpu),
                 "not_available": why,
             }
         )
@@ -638,7 +704,7 @@ def render_text(res: Mapping[str, Any]) -> str:
         f"(start) / {mc.get('load_average_1min_end', float('nan')):.2f} (end); {res['seconds']:.0f} s",
         "Times in ms per frame (first frame of each method excluded); wall = perf_counter, cpu = "
         "process_time (all threads).",
-        f"hybrid/unbounded: iHT on {_threads_text(res['settings'].get('threads'))}.",
+        f"hybrid/unbounded/hybrid-track: iHT on {_threads_text(res['settings'].get('threads'))}.",
         "",
     ]
     head = (
@@ -657,6 +723,12 @@ def render_text(res: Mapping[str, Any]) -> str:
             extra.append(f"{suite['points_per_scan']} points/scan")
         if "map" in suite:
             extra.append(f"map {suite['map']['facades']} facades")
+        if "odometry_bounds" in suite:
+            ob = suite["odometry_bounds"]
+            extra.append(
+                f"odometry bounds {100 * ob['trans_bound_frac']:g} % + {100 * ob['trans_bound_m']:g} cm / "
+                f"{ob['yaw_bound_deg']:g}° per step"
+            )
         lines += [
             f"{name}: {suite.get('description', '')}" + (f" ({', '.join(extra)})" if extra else ""),
             head,
@@ -677,6 +749,10 @@ def render_text(res: Mapping[str, Any]) -> str:
                     f"{'t_' + s:<24}{st['n']:>5}{_ms(st['median']):>10}{_ms(st['mean']):>9}"
                     f"{_ms(st['p90']):>9}"
                 )
+            if t.get("counts"):
+                lines.append(
+                    "    frames: " + ", ".join(f"{k} {v} of {n}" for k, v in t["counts"].items())
+                )
         lines.append("")
     lines += [
         "Targets (median per frame / call, ms)",
@@ -685,6 +761,8 @@ def render_text(res: Mapping[str, Any]) -> str:
     for r in res["targets"]:
         if r["not_available"]:
             verdict = f"not available: {r['not_available']}"
+        elif r["within_target"] is None and r.get("relative_to"):
+            verdict = f"no reference: {r['relative_to']} not timed in this suite"
         elif r["within_target"] is None:
             verdict = "no target (paper value for comparison)"
         else:
