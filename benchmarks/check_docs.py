@@ -596,11 +596,11 @@ def _log_rmse(log: str):
 def grid_logs_fr101(n: int, work: Path) -> dict[str, Any]:
     """``hybrid`` with the scan-to-grid contractor (configs/indoor_grid.yaml) on the corrected freiburg-101 log
     (``benchmarks/bench_grid_logs.py --logs freiburg-101``: its :func:`run_one`): ``n`` ≥ 2 — seeds 0…n−1,
-    every 10th scan (the docs' table row), means over the seeds; ``n`` = 1 — seed 0, every 50th scan."""
+    every 25th scan (the docs' table row), means over the seeds; ``n`` = 1 — seed 0, every 50th scan."""
     bench = _bench_module("bench_grid_logs")
     data = _need_data("grid_logs_fr101", "radish_carmen_corrected_logs", "freiburg-101-corrected.log.gz")
     seeds = list(range(n)) if n >= 2 else [0]
-    step = 10 if n >= 2 else 50
+    step = 25 if n >= 2 else 50
     rows = [bench.run_one("freiburg-101", str(data), s, step, str(ROOT / "configs" / "indoor_grid.yaml"),
                           str(work / "grid_logs")) for s in seeds]
     mean = {k: float(np.mean([r[k] for r in rows])) for k in ("containment_pct", "small_m", "orientation_deg",

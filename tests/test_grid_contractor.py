@@ -172,3 +172,15 @@ def test_the_grid_contractor_needs_a_grid(tmp_path):
     cfg = HybridConfig(contractor="grid")
     with pytest.raises(ConfigError, match="contractor: grid needs an occupancy grid"):
         HybridPipeline(None, LidarProfile(name="x", kind="2d", elevations_deg=(0.0,)), cfg)
+
+
+def test_the_grid_contractor_is_for_2d_scanners():
+    from hybridloc_cli.config import HybridConfig
+    from hybridloc_cli.errors import ConfigError
+    from hybridloc_cli.methods.hybrid.localizer import HybridPipeline
+    from hybridloc_cli.sensors import LidarProfile
+
+    grid = OccupancyGrid(np.zeros((10, 10), dtype=np.float32), 0.05)
+    with pytest.raises(ConfigError, match="grid is for 2D scanners"):
+        HybridPipeline(None, LidarProfile(name="hdl64", kind="3d", elevations_deg=(0.0, 1.0)),
+                       HybridConfig(contractor="grid"), grid=grid)

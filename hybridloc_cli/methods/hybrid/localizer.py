@@ -111,6 +111,11 @@ class HybridPipeline:
                     "hybrid.contractor: grid needs an occupancy grid (--map a ROS map / Wean map, or a laser log "
                     "with reference poses); expected one, the run has none"
                 )
+            if sensor.kind != "2d":
+                raise ConfigError(
+                    f"hybrid.contractor: grid is for 2D scanners; sensor {sensor.name!r} is {sensor.kind} "
+                    "(expected a planar laser: laser logs, simulate-indoor, a 2D bag topic)"
+                )
             self._raster = WallRaster.build(grid, cfg.grid.delta_m, free_space=cfg.grid.free_space)
 
     def refined_set(self, frame: Frame) -> FeasibleSet:
