@@ -3,14 +3,15 @@
 Every corrected log in ``$HYBRIDLOC_DATA/radish_carmen_corrected_logs`` (or ``--data DIR``) × every seed (the
 seed draws the priors, ±5 m / ±10° around the reference) is run as ``hybridloc run LOG --methods hybrid
 --config CONFIG --seed S`` does it (``runner.prepare``, the method's own ``process``, the estimates written
-with the run's writer and scored by ``hybridloc eval``'s ``evaluate``), on every ``--step``-th scan (whole
-logs take hours: 12 700 scans at about a second each). Output: ``results/grid_logs.json`` (every run and
-the means), ``results/grid_logs.md`` (the table), and with ``--docs FILE`` the table between the markers
-``<!-- grid-logs:start -->`` / ``<!-- grid-logs:end -->`` of FILE (``--docs-marker`` for another pair).
+with the run's writer and scored by ``hybridloc eval``'s ``evaluate``), on every ``--step``-th scan or on
+``--scans N`` scans evenly spaced over each log (whole logs take hours: 12 700 scans at 1–9 s each).
+Output: ``results/grid_logs.json`` (every run and the means), ``results/grid_logs.md`` (the table), and with
+``--docs FILE`` the table between the markers ``<!-- grid-logs:start -->`` / ``<!-- grid-logs:end -->`` of
+FILE (``--docs-marker`` for another pair).
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_grid_logs.py --seeds 0,1,2 --step 10 --jobs 2 --docs docs/interval.md
+    .venv/bin/python benchmarks/bench_grid_logs.py --seeds 0,1,2 --scans 30 --jobs 2 --docs docs/interval.md
     .venv/bin/python benchmarks/bench_grid_logs.py --logs freiburg-101 --seeds 0 --step 1
     .venv/bin/python benchmarks/bench_grid_logs.py --config configs/indoor_hybrid.yaml --out results/lines_logs
 """
@@ -37,8 +38,9 @@ TARGETS = {"containment_pct": 99.0, "small_m": 0.5, "orientation_deg": 3.0}
 
 
 def run_one(log: str, path: str, seed: int, step: int, config: str, work: str,
-            overrides: dict | None = None, oracle: bool = False) -> dict:
-    """``hybrid`` on every ``step``-th scan of one log with one seed's priors; its row. ``oracle``: each
+            overrides: dict | None = None, oracle: bool = False, scans: int = 0) -> dict:
+    """``hybrid`` on every ``step``-th scan of one log (``scans`` > 0: that many scans evenly spaced over the
+    log instead) with one seed's priors; its row. ``oracle``: each
     frame's outlier bound is the number of beams the contractor rejects at the reference pose itself (known
     only with the truth): the smallest sets the grid contractor can give that still hold the reference."""
     from hybridloc_cli.config import load_config
@@ -56,7 +58,9 @@ def run_one(log: str, path: str, seed: int, step: int, config: str, work: str,
     out = Path(work) / f"{log}_s{seed}"
     shutil.rmtree(out, ignore_errors=True)
     out.mkdir(parents=True)
-    frames = list(range(0, len(inputs.dataset), step))
+    n_all = len(inputs.dataset)
+    frames = (sorted({int(k) for k in np.linspace(0, n_all - 1, scans)}) if scans > 0
+              else list(range(0, n_all, step)))
     write_json(out / "run.json", {"crs": inputs.context.crs, "dataset": str(path), "methods": ["hybrid"],
                                   "frames": len(frames), "truth": inputs.info.extra.get("truth", "independent")})
     writer = EstimatesWriter(out / "hybrid" / "estimates.csv", cls.stages, cls.extra_columns)
@@ -82,7 +86,8 @@ def run_one(log: str, path: str, seed: int, step: int, config: str, work: str,
     wall = time.perf_counter() - t_all
     m = evaluate(out).methods["hybrid"]
     row = {
-        "log": log, "seed": seed, "step": step, "frames": int(m.frames), "ok": int(m.frames_ok),
+        "log": log, "seed": seed, "step": step, "scans": scans, "log_scans": n_all, "frames": int(m.frames),
+        "ok": int(m.frames_ok),
         "empty": int(m.frames_empty_set), "containment_pct": m.containment_pct,
         "small_m": m.avg_small_side_radius_m, "large_m": m.avg_large_side_radius_m,
         "orientation_deg": m.avg_orientation_radius_deg, "rmse_m": m.rmse_translation_m,
@@ -103,10 +108,12 @@ def markdown(rows: list[dict], command: str) -> str:
     lines = [
         ("The oracle floor (each frame's outlier bound from the reference pose) of " if oracle else "")
         + f"`hybrid` on the corrected logs, `{command}` (seeds {', '.join(map(str, seeds))}: the priors, ±5 m / ±10° "
-        "around the reference; every "
-        f"{rows[0]['step'] if rows else '?'}th scan; mean ± std over the seeds; scored against the SLAM reference):",
+        "around the reference; "
+        + (f"{rows[0]['scans']} scans evenly spaced over each log" if rows and rows[0].get("scans")
+           else f"every {rows[0]['step'] if rows else '?'}th scan")
+        + "; mean ± std over the seeds; scored against the SLAM reference):",
         "",
-        "| log | scans | empty sets | contains the reference | small side | large side | orientation | RMSE | "
+        "| log | scans run (of) | empty sets | contains the reference | small side | large side | orientation | RMSE | "
         "median time |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
@@ -120,7 +127,8 @@ def markdown(rows: list[dict], command: str) -> str:
     for log in logs:
         rs = [r for r in rows if r["log"] == log]
         lines.append(
-            f"| {log} | {rs[0]['frames']} | {sum(r['empty'] for r in rs)} | {ms(rs, 'containment_pct', '.1f', ' %')} | "
+            f"| {log} | {rs[0]['frames']} ({rs[0].get('log_scans', '?')}) | {sum(r['empty'] for r in rs)} | "
+            f"{ms(rs, 'containment_pct', '.1f', ' %')} | "
             f"{ms(rs, 'small_m', '.2f', ' m')} | {ms(rs, 'large_m', '.2f', ' m')} | "
             f"{ms(rs, 'orientation_deg', '.1f', '°')} | {ms(rs, 'rmse_m', '.3f', ' m')} | "
             f"{ms(rs, 'median_runtime_s', '.2f', ' s')} |"
@@ -149,6 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--logs", default="", help="comma-separated short names (default: every corrected log)")
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--step", type=int, default=10, help="every STEP-th scan (1: the whole log)")
+    ap.add_argument("--scans", type=int, default=0, help="N scans evenly spaced over each log (instead of --step)")
     ap.add_argument("--config", default=str(ROOT / "configs" / "indoor_grid.yaml"))
     ap.add_argument("--jobs", type=int, default=1, help="runs in parallel (processes)")
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "grid_logs")
@@ -190,13 +199,13 @@ def main(argv: list[str] | None = None) -> int:
         try:
             if a.jobs > 1:
                 with ProcessPoolExecutor(a.jobs) as ex:
-                    futs = [ex.submit(run_one, n, p, s, a.step, a.config, work, overrides, a.oracle)
+                    futs = [ex.submit(run_one, n, p, s, a.step, a.config, work, overrides, a.oracle, a.scans)
                             for n, p, s in jobs]
                     for f in futs:
                         save(f.result())
             else:
                 for n, p, s in jobs:
-                    save(run_one(n, p, s, a.step, a.config, work, overrides, a.oracle))
+                    save(run_one(n, p, s, a.step, a.config, work, overrides, a.oracle, a.scans))
         finally:
             shutil.rmtree(work, ignore_errors=True)
     rows.sort(key=lambda r: (r["log"], r["seed"]))

@@ -596,21 +596,26 @@ def _log_rmse(log: str):
 def grid_logs_fr101(n: int, work: Path) -> dict[str, Any]:
     """``hybrid`` with the scan-to-grid contractor (configs/indoor_grid.yaml) on the corrected freiburg-101 log
     (``benchmarks/bench_grid_logs.py --logs freiburg-101``: its :func:`run_one`): ``n`` ≥ 2 — seeds 0…n−1,
-    every 25th scan (the docs' table row), means over the seeds; ``n`` = 1 — seed 0, every 50th scan."""
+    30 scans evenly spaced (the docs' table row), means over the seeds; ``n`` = 1 — seed 0, 8 scans."""
     bench = _bench_module("bench_grid_logs")
     data = _need_data("grid_logs_fr101", "radish_carmen_corrected_logs", "freiburg-101-corrected.log.gz")
     seeds = list(range(n)) if n >= 2 else [0]
-    step = 25 if n >= 2 else 50
-    rows = [bench.run_one("freiburg-101", str(data), s, step, str(ROOT / "configs" / "indoor_grid.yaml"),
-                          str(work / "grid_logs")) for s in seeds]
+    scans = 30 if n >= 2 else 8
+    rows = [bench.run_one("freiburg-101", str(data), s, 1, str(ROOT / "configs" / "indoor_grid.yaml"),
+                          str(work / "grid_logs"), scans=scans) for s in seeds]
     mean = {k: float(np.mean([r[k] for r in rows])) for k in ("containment_pct", "small_m", "orientation_deg",
                                                                "rmse_m")}
-    return {"seeds": seeds, "step": step, "rows": rows, **mean}
+    return {"seeds": seeds, "scans": scans, "rows": rows, **mean}
+
+
+_GRID_FR101: dict[int, dict[str, Any]] = {}  # one measurement per form for the three figures
 
 
 def _grid_fr101(key: str):
     def measure(n: int, work: Path) -> dict[str, Any]:
-        r = grid_logs_fr101(n, work)
+        if n not in _GRID_FR101:
+            _GRID_FR101[n] = grid_logs_fr101(n, work)
+        r = _GRID_FR101[n]
         return {"value": r[key], **r}
 
     measure.__name__ = f"grid_logs_fr101_{key}"
@@ -762,6 +767,18 @@ FIGURES: tuple[Figure, ...] = (
            "0.127 m)", "m", _log_rmse("csail"), Form(3, Claim(0.128, 0.02, "at_most")),
            Form(1, Claim(0.127, 0.03, "at_most")),
            part_of="indoor.logs_amcl_intel"),
+    Figure("interval.grid_logs_fr101_containment", "docs/interval.md",
+           "hybrid with the scan-to-grid contractor on freiburg-101 (seeds 0-2, 30 scans): the sets contain the "
+           "reference in 100 % of the scans (short: seed 0, 8 scans: 100 %)", "%", _grid_fr101("containment_pct"),
+           Form(3, Claim(100.0, 0.0, "at_least")), Form(1, Claim(100.0, 0.0, "at_least"))),
+    Figure("interval.grid_logs_fr101_small", "docs/interval.md",
+           "... average small-side radius 0.35 m (short: 0.40 m)", "m", _grid_fr101("small_m"),
+           Form(3, Claim(0.35, 0.03, "at_most")), Form(1, Claim(0.40, 0.03, "at_most")),
+           part_of="interval.grid_logs_fr101_containment"),
+    Figure("interval.grid_logs_fr101_rmse", "docs/interval.md",
+           "... translation RMSE 0.043 m (short: 0.052 m)", "m", _grid_fr101("rmse_m"),
+           Form(3, Claim(0.043, 0.01, "at_most")), Form(1, Claim(0.052, 0.01, "at_most")),
+           part_of="interval.grid_logs_fr101_containment"),
     Figure("indoor.wean_amcl_robotdata1", "docs/indoor.md",
            "global amcl on Wean robotdata1 (seed 0): the spread first < 0.5 m (and stays below) at frame 69 of 713 "
            "(short: the first 200 scans)", "frame", _wean("robotdata1"), Form(1241, Claim(69, 10, "at_most")),
