@@ -593,6 +593,7 @@ def _log_rmse(log: str):
     return measure
 
 
+@_memoised
 def grid_logs_fr101(n: int, work: Path) -> dict[str, Any]:
     """``hybrid`` with the scan-to-grid contractor (configs/indoor_grid.yaml) on the corrected freiburg-101 log
     (``benchmarks/bench_grid_logs.py --logs freiburg-101``: its :func:`run_one`): ``n`` ≥ 2 — seeds 0…n−1,
@@ -608,14 +609,9 @@ def grid_logs_fr101(n: int, work: Path) -> dict[str, Any]:
     return {"seeds": seeds, "scans": scans, "rows": rows, **mean}
 
 
-_GRID_FR101: dict[int, dict[str, Any]] = {}  # one measurement per form for the three figures
-
-
 def _grid_fr101(key: str):
     def measure(n: int, work: Path) -> dict[str, Any]:
-        if n not in _GRID_FR101:
-            _GRID_FR101[n] = grid_logs_fr101(n, work)
-        r = _GRID_FR101[n]
+        r = grid_logs_fr101(n, work)
         return {"value": r[key], **r}
 
     measure.__name__ = f"grid_logs_fr101_{key}"

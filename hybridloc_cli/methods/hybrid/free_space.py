@@ -54,6 +54,14 @@ class SolidRaster:
                 and ymax <= self.y0 + h * self.res)
 
     @classmethod
+    def from_mask(cls, mask: np.ndarray, res: float, x0: float = 0.0, y0: float = 0.0) -> SolidRaster:
+        """The raster of a (H, W) boolean mask (rows = y) whose cell (0, 0) has its lower-left corner at (x0, y0)."""
+        h, w = mask.shape
+        sat = np.zeros((h + 1, w + 1), dtype=np.int32)
+        sat[1:, 1:] = np.cumsum(np.cumsum(mask, axis=0, dtype=np.int32), axis=1)
+        return cls(float(x0), float(y0), float(res), sat)
+
+    @classmethod
     def build(cls, bmap: BuildingMap, anchor: np.ndarray, extent: tuple[float, float, float, float], res: float,
               margin_m: float, min_height_m: float) -> SolidRaster:
         """Raster over ``extent`` (anchor frame) of the published footprints eroded by √2·pos_bound + margin."""
@@ -81,9 +89,7 @@ class SolidRaster:
                 continue
             gx, gy = np.meshgrid(xs[i0:i1], ys[j0:j1])
             mask[j0:j1, i0:i1] |= shapely.contains_xy(core, gx, gy)
-        sat = np.zeros((h + 1, w + 1), dtype=np.int32)
-        sat[1:, 1:] = np.cumsum(np.cumsum(mask, axis=0, dtype=np.int32), axis=1)
-        return cls(float(x0), float(y0), float(res), sat)
+        return cls.from_mask(mask, res, x0, y0)
 
     @classmethod
     def from_grid(cls, grid, anchor: np.ndarray, extent: tuple[float, float, float, float], res: float,
@@ -115,9 +121,7 @@ class SolidRaster:
         inside = (rows >= 0) & (rows < H) & (cols >= 0) & (cols < W)
         # beyond the padded grid every point is farther than ``need`` from the free cells (the pad is wider)
         mask = np.where(inside, d[np.clip(rows, 0, H - 1), np.clip(cols, 0, W - 1)] > need, True)
-        sat = np.zeros((h + 1, w + 1), dtype=np.int32)
-        sat[1:, 1:] = np.cumsum(np.cumsum(mask, axis=0, dtype=np.int32), axis=1)
-        return cls(float(x0), float(y0), float(res), sat)
+        return cls.from_mask(mask, res, x0, y0)
 
     def _counts(self, xmin, ymin, xmax, ymax):
         h, w = self.shape
@@ -135,6 +139,12 @@ class SolidRaster:
     def any_solid(self, xmin: np.ndarray, ymin: np.ndarray, xmax: np.ndarray, ymax: np.ndarray) -> np.ndarray:
         """Whether each box touches a solid cell (its part inside the raster)."""
         return self._counts(xmin, ymin, xmax, ymax)[0] > 0
+
+    def touch_all_inside(self, xmin: np.ndarray, ymin: np.ndarray, xmax: np.ndarray, ymax: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`any_solid`, :meth:`all_solid` and whether the box lies inside the raster, from one query."""
+        count, cells, inside = self._counts(xmin, ymin, xmax, ymax)
+        return count > 0, inside & (count == cells), inside
 
     def all_solid(self, xmin: np.ndarray, ymin: np.ndarray, xmax: np.ndarray, ymax: np.ndarray) -> np.ndarray:
         """Whether each box [xmin, xmax] × [ymin, ymax] (anchor frame) lies wholly in solid cells (arrays of one

@@ -39,9 +39,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from ...geometry.polygon import convex_hull
+from ...geometry.polygon import convex_hull, halfplanes_of_polygon
 from ...maps.occupancy import OccupancyGrid
-from .free_space import COORD_SLACK, cos_sin_bounds
+from .free_space import COORD_SLACK, SolidRaster, cos_sin_bounds
 
 #: (box, beam) pairs evaluated at once (memory: a few arrays of this many float64)
 MAX_PAIRS = 1 << 21
@@ -49,30 +49,31 @@ MAX_PAIRS = 1 << 21
 
 @dataclass(frozen=True)
 class WallRaster:
-    """Marked cells of an occupancy grid (within ``delta_m`` of a wall), in the grid's own frame.
+    """An occupancy grid as the contractor reads it, in the grid's own frame (origin at its lower-left corner).
 
-    ``sat`` is the (H + 1, W + 1) summed-area table of the (H, W) mask (rows = y); ``dist`` the distance (m)
-    of each cell centre from the nearest occupied cell centre (for the estimate's cost); ``origin`` the grid's
-    (x, y, yaw) in the map frame."""
+    ``marked``: the cells within ``delta_m`` of an occupied cell; ``solid`` (free-space tests on): the cells a
+    ray cannot cross, occupied or never observed — both summed-area tables answering box queries in O(1)
+    (:class:`~.free_space.SolidRaster`); ``dist`` the distance (m) of each cell centre from the nearest occupied
+    cell centre (for the estimate's cost); ``origin`` the grid's (x, y, yaw) in the map frame."""
 
-    x0: float
-    y0: float
-    res: float
-    sat: np.ndarray
+    marked: SolidRaster
+    solid: SolidRaster | None
     dist: np.ndarray
     origin: tuple[float, float, float]
     delta_m: float
-    solid_sat: np.ndarray | None = None
+
+    @property
+    def res(self) -> float:
+        return self.marked.res
 
     @property
     def shape(self) -> tuple[int, int]:
-        return (self.sat.shape[0] - 1, self.sat.shape[1] - 1)
+        return self.marked.shape
 
     @classmethod
     def build(cls, grid: OccupancyGrid, delta_m: float, free_space: bool = True) -> WallRaster:
         raw = np.asarray(grid.prob, dtype=float)
-        prob = np.nan_to_num(raw, nan=0.0)
-        occ = prob > float(grid.wall_thresh)
+        occ = np.nan_to_num(raw, nan=0.0) > float(grid.wall_thresh)
         res = float(grid.resolution_m)
         if occ.any():
             dist = ndimage.distance_transform_edt(~occ) * res
@@ -80,47 +81,26 @@ class WallRaster:
             dist = np.full(occ.shape, np.inf)
         # squares within delta of each other ⇒ centres within delta + 2·(half-diagonal): mark generously
         mark = dist <= delta_m + np.sqrt(2.0) * res * (1.0 + 1e-9) + COORD_SLACK
-        h, w = mark.shape
-        sat = np.zeros((h + 1, w + 1), dtype=np.int64)
-        sat[1:, 1:] = mark.cumsum(axis=0).cumsum(axis=1)
-        solid_sat = None
-        if free_space:  # cells a ray cannot cross: occupied or never observed
-            solid = occ | np.isnan(raw)
-            solid_sat = np.zeros((h + 1, w + 1), dtype=np.int64)
-            solid_sat[1:, 1:] = solid.cumsum(axis=0).cumsum(axis=1)
-        return cls(0.0, 0.0, res, sat, dist.astype(np.float32), tuple(float(v) for v in grid.origin), float(delta_m),
-                   solid_sat)
-
-    def _cells(self, xmin, ymin, xmax, ymax, sat=None):
-        h, w = self.shape
-        c0 = np.floor((xmin - self.x0) / self.res).astype(np.int64)
-        c1 = np.floor((xmax - self.x0) / self.res).astype(np.int64)
-        r0 = np.floor((ymin - self.y0) / self.res).astype(np.int64)
-        r1 = np.floor((ymax - self.y0) / self.res).astype(np.int64)
-        outside = (c1 < 0) | (r1 < 0) | (c0 >= w) | (r0 >= h)
-        partly_out = (c0 < 0) | (r0 < 0) | (c1 >= w) | (r1 >= h)
-        c0, c1 = np.clip(c0, 0, w - 1), np.clip(c1, 0, w - 1)
-        r0, r1 = np.clip(r0, 0, h - 1), np.clip(r1, 0, h - 1)
-        s = self.sat if sat is None else sat
-        n = s[r1 + 1, c1 + 1] - s[r0, c1 + 1] - s[r1 + 1, c0] + s[r0, c0]
-        return n, (r1 - r0 + 1) * (c1 - c0 + 1), outside, partly_out
+        solid = SolidRaster.from_mask(occ | np.isnan(raw), res) if free_space else None
+        return cls(SolidRaster.from_mask(mark, res), solid, dist.astype(np.float32),
+                   tuple(float(v) for v in grid.origin), float(delta_m))
 
     def touch_and_inside(self, xmin, ymin, xmax, ymax) -> tuple[np.ndarray, np.ndarray]:
         """(touches a marked cell, lies wholly in marked cells) for boxes in the grid frame (elementwise)."""
-        n, area, outside, partly_out = self._cells(xmin, ymin, xmax, ymax)
-        return (n > 0) & ~outside, (n == area) & ~partly_out
+        touch, inside, _ = self.marked.touch_all_inside(xmin, ymin, xmax, ymax)
+        return touch, inside
 
     def solid_touch_and_inside(self, xmin, ymin, xmax, ymax) -> tuple[np.ndarray, np.ndarray]:
         """(touches a solid cell, lies wholly in solid cells) for boxes in the grid frame; a box reaching out of
         the grid touches (the outside is unobserved) and is not wholly solid."""
-        n, area, outside, partly_out = self._cells(xmin, ymin, xmax, ymax, self.solid_sat)
-        return (n > 0) | partly_out, (n == area) & ~partly_out
+        touch, wholly, in_grid = self.solid.touch_all_inside(xmin, ymin, xmax, ymax)
+        return touch | ~in_grid, wholly
 
     def distance(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Distance (m) of grid-frame points from the nearest occupied cell centre (inf outside the grid)."""
         h, w = self.shape
-        c = np.floor((x - self.x0) / self.res).astype(np.int64)
-        r = np.floor((y - self.y0) / self.res).astype(np.int64)
+        c = np.floor(x / self.res).astype(np.int64)
+        r = np.floor(y / self.res).astype(np.int64)
         ok = (c >= 0) & (c < w) & (r >= 0) & (r < h)
         out = np.full(np.shape(x), np.inf)
         out[ok] = self.dist[r[ok], c[ok]]
@@ -253,7 +233,7 @@ def contract(raster: WallRaster, beams: Beams, box: np.ndarray, outlier_fraction
     while len(boxes):
         tested += _test(raster, beams, boxes, undecided, sure, out, new)
         alive = out <= allowed
-        if raster.solid_sat is not None:  # the sensor itself stands in an observed free cell
+        if raster.solid is not None:  # the sensor itself stands in an observed free cell
             alive &= ~raster.solid_touch_and_inside(boxes[:, 0], boxes[:, 2], boxes[:, 1], boxes[:, 3])[1]
         boxes, undecided, sure, out = boxes[alive], undecided[alive], sure[alive], out[alive]
         wx = boxes[:, 1] - boxes[:, 0]
@@ -327,7 +307,7 @@ def _test(raster: WallRaster, beams: Beams, boxes: np.ndarray, undecided: np.nda
             free_only = ~beams.has_end[j]
             touch |= free_only
             inside |= free_only
-        if beams.free_s is not None and raster.solid_sat is not None:
+        if beams.free_s is not None and raster.solid is not None:
             for k in range(beams.free_s.shape[1]):
                 sk = beams.free_s[j, k]
                 has = sk > 0
@@ -353,27 +333,13 @@ def _support(b: np.ndarray) -> np.ndarray:
     return cx[:, None] * u[:, 0] + cy[:, None] * u[:, 1] + hx[:, None] * np.abs(u[:, 0]) + hy[:, None] * np.abs(u[:, 1])
 
 
-def _corners(b: np.ndarray) -> np.ndarray:
+def box_corners(b: np.ndarray) -> np.ndarray:
+    """(4K, 2) the xy corners of pose boxes ``b`` (K, 6)."""
     return np.concatenate([b[:, [0, 2]], b[:, [1, 2]], b[:, [0, 3]], b[:, [1, 3]]])
 
 
 def _hull_vertices(pts: np.ndarray) -> np.ndarray:
     return convex_hull(pts) if len(pts) else pts
-
-
-def _strictly_inside(hull: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(B,) True where box ``b``'s xy rectangle lies strictly inside the convex polygon ``hull`` (CCW)."""
-    if len(hull) < 3:
-        return np.zeros(len(b), dtype=bool)
-    e = np.roll(hull, -1, axis=0) - hull
-    nrm = np.stack([e[:, 1], -e[:, 0]], axis=1)  # outward for a counter-clockwise polygon
-    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
-    c = np.einsum("ij,ij->i", nrm, hull)
-    ok = np.ones(len(b), dtype=bool)
-    for xi in (0, 1):
-        for yi in (2, 3):
-            ok &= np.all(b[:, [xi]] * nrm[:, 0] + b[:, [yi]] * nrm[:, 1] < c - 1e-9, axis=1)
-    return ok
 
 
 def robust_cost(raster: WallRaster, beams: Beams, poses: np.ndarray, chunk: int = 4096) -> np.ndarray:
@@ -388,7 +354,7 @@ def robust_cost(raster: WallRaster, beams: Beams, poses: np.ndarray, chunk: int 
         d = np.minimum(raster.distance(x, y), cap)
         if beams.has_end is not None:
             d = np.where(beams.has_end[None, :], d, 0.0)
-        if beams.free_s is not None and raster.solid_sat is not None:
+        if beams.free_s is not None and raster.solid is not None:
             # a ray through a solid cell costs as much as a return far from every wall
             crossed = np.zeros(d.shape, dtype=bool)
             for k in range(beams.free_s.shape[1]):
@@ -419,7 +385,8 @@ def best_pose(raster: WallRaster, beams: Beams, gs: GridSet, candidates: int = 2
     _, first = np.unique(cell[by_cost], axis=0, return_index=True)
     sel = by_cost[np.sort(first)][:starts]  # the best centre of each cell, best cells first
     p, c = cen[sel].copy(), cost[sel].copy()
-    hull = _hull_vertices(_corners(b))
+    hull = _hull_vertices(box_corners(b))
+    planes = halfplanes_of_polygon(hull) if len(hull) >= 3 else None
     t_lo, t_hi = float(b[:, 4].min()), float(b[:, 5].max())
     moves = np.stack(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij"), axis=-1).reshape(-1, 3)
     moves = moves[np.any(moves != 0, axis=1)].astype(float)
@@ -431,9 +398,8 @@ def best_pose(raster: WallRaster, beams: Beams, gs: GridSet, candidates: int = 2
         cand = p[ia, None, :] + moves[None, :, :] * np.stack([sm[ia], sm[ia], sr[ia]], axis=1)[:, None, :]
         cand = cand.reshape(-1, 3)
         ok = (cand[:, 2] >= t_lo) & (cand[:, 2] <= t_hi)
-        if len(hull) >= 3:
-            pt = np.stack([cand[:, 0], cand[:, 0], cand[:, 1], cand[:, 1], cand[:, 2], cand[:, 2]], axis=1)
-            ok &= _strictly_inside(hull, pt)
+        if planes is not None:  # strictly inside the hull
+            ok &= planes.contains(cand[:, :2], tol=-1e-9)
         cc = np.full(len(cand), np.inf)
         if ok.any():
             cc[ok] = robust_cost(raster, beams, cand[ok])

@@ -43,7 +43,7 @@ from ..base import REUSED_KEY, Localizer, MethodContext
 from ..prior import prior_estimate
 from .bounded_lm import LMResult, Problem, bounded_lm, unbounded_lm
 from .facades import facade_params
-from .grid import Beams, WallRaster, best_pose
+from .grid import Beams, WallRaster, best_pose, box_corners
 from .grid import contract as grid_contract
 from .hough import HoughParams, LocalLine, interval_hough_many
 from .orientation import binding_matches, contract_orientation
@@ -169,7 +169,7 @@ class HybridPipeline:
         if gs.empty:
             return FeasibleSet("empty_set", origin, pr, stages=stages, grid_beams=len(beams))
         b = gs.boxes
-        corners = ras.to_map(np.concatenate([b[:, [0, 2]], b[:, [1, 2]], b[:, [0, 3]], b[:, [1, 3]]])) - origin
+        corners = ras.to_map(box_corners(b)) - origin
         # rotating the grid frame into the map frame rounds: widen the hull by far more than that
         poly = convex_hull(corners)
         poly = poly + 1e-9 * np.sign(poly - poly.mean(axis=0))
