@@ -14,6 +14,12 @@ Usage::
     .venv/bin/python benchmarks/bench_grid_logs.py --seeds 0,1,2 --scans 30 --jobs 2 --docs docs/interval.md
     .venv/bin/python benchmarks/bench_grid_logs.py --logs freiburg-101 --seeds 0 --step 1
     .venv/bin/python benchmarks/bench_grid_logs.py --config configs/indoor_hybrid.yaml --out results/lines_logs
+    .venv/bin/python benchmarks/bench_grid_logs.py --method hybrid-track --segments 3 --length 20 \\
+        --out results/grid_track_logs --docs docs/interval.md --docs-marker grid-track-logs
+
+``--method hybrid-track`` (``configs/indoor_track.yaml``: the logs' synthetic odometry drawn within its
+declared bounds) runs the tracker over ``--segments`` runs of consecutive scans; ``--method hybrid`` with the
+same ``--segments`` gives the single-scan sets of the same scans.
 """
 
 from __future__ import annotations
@@ -37,12 +43,22 @@ ROOT = Path(__file__).resolve().parents[1]
 TARGETS = {"containment_pct": 99.0, "small_m": 0.5, "orientation_deg": 3.0}
 
 
+def segment_frames(n_all: int, segments: int, length: int) -> list[list[int]]:
+    """``segments`` runs of ``length`` consecutive scans, their starts evenly spaced over a log of ``n_all``."""
+    length = min(length, n_all)
+    starts = sorted({int(k) for k in np.linspace(0, n_all - length, segments)})
+    return [list(range(s, s + length)) for s in starts]
+
+
 def run_one(log: str, path: str, seed: int, step: int, config: str, work: str,
-            overrides: dict | None = None, oracle: bool = False, scans: int = 0) -> dict:
-    """``hybrid`` on every ``step``-th scan of one log (``scans`` > 0: that many scans evenly spaced over the
-    log instead) with one seed's priors; its row. ``oracle``: each
-    frame's outlier bound is the number of beams the contractor rejects at the reference pose itself (known
-    only with the truth): the smallest sets the grid contractor can give that still hold the reference."""
+            overrides: dict | None = None, oracle: bool = False, scans: int = 0, method: str = "hybrid",
+            segments: int = 0, length: int = 0) -> dict:
+    """``method`` (``hybrid``, or ``hybrid-track``) on every ``step``-th scan of one log (``scans`` > 0: that
+    many scans evenly spaced over the log instead; ``segments`` > 0: that many runs of ``length`` consecutive
+    scans, a fresh localizer at the start of each — what tracking needs) with one seed's priors; its row.
+    ``oracle``: each frame's outlier bound is the number of beams the contractor rejects at the reference pose
+    itself (known only with the truth): the smallest sets the grid contractor can give that still hold the
+    reference."""
     from hybridloc_cli.config import load_config
     from hybridloc_cli.evaluation.metrics import evaluate
     from hybridloc_cli.evaluation.runner import method_seed, prepare
@@ -52,21 +68,28 @@ def run_one(log: str, path: str, seed: int, step: int, config: str, work: str,
     from hybridloc_cli.types import Estimate
 
     cfg = load_config(Path(config), {**(overrides or {}), "seed": seed})
-    inputs = prepare(Path(path), cfg, methods=["hybrid"])
-    cls = METHODS["hybrid"]
-    loc = cls(inputs.context, method_seed(seed, "hybrid"))
-    out = Path(work) / f"{log}_s{seed}"
+    inputs = prepare(Path(path), cfg, methods=[method])
+    cls = METHODS[method]
+    out = Path(work) / f"{log}_s{seed}_{method}"
     shutil.rmtree(out, ignore_errors=True)
     out.mkdir(parents=True)
     n_all = len(inputs.dataset)
-    frames = (sorted({int(k) for k in np.linspace(0, n_all - 1, scans)}) if scans > 0
-              else list(range(0, n_all, step)))
-    write_json(out / "run.json", {"crs": inputs.context.crs, "dataset": str(path), "methods": ["hybrid"],
+    if segments > 0:
+        runs = segment_frames(n_all, segments, length)
+    else:
+        runs = [sorted({int(k) for k in np.linspace(0, n_all - 1, scans)}) if scans > 0
+                else list(range(0, n_all, step))]
+    frames = [k for r in runs for k in r]
+    write_json(out / "run.json", {"crs": inputs.context.crs, "dataset": str(path), "methods": [method],
                                   "frames": len(frames), "truth": inputs.info.extra.get("truth", "independent")})
-    writer = EstimatesWriter(out / "hybrid" / "estimates.csv", cls.stages, cls.extra_columns)
+    writer = EstimatesWriter(out / method / "estimates.csv", cls.stages, cls.extra_columns)
+    starts = {r[0] for r in runs}
+    loc = None
     t_all = time.perf_counter()
     try:
         for k in frames:
+            if loc is None or k in starts:  # a fresh localizer per segment (tracking starts again)
+                loc = cls(inputs.context, method_seed(seed, method))
             frame = inputs.dataset[k]
             if oracle:
                 pipe = loc.pipeline
@@ -84,14 +107,16 @@ def run_one(log: str, path: str, seed: int, step: int, config: str, work: str,
     finally:
         writer.close()
     wall = time.perf_counter() - t_all
-    m = evaluate(out).methods["hybrid"]
+    m = evaluate(out).methods[method]
     row = {
-        "log": log, "seed": seed, "step": step, "scans": scans, "log_scans": n_all, "frames": int(m.frames),
+        "log": log, "seed": seed, "step": step, "scans": scans, "segments": segments, "length": length,
+        "method": method, "log_scans": n_all, "frames": int(m.frames),
         "ok": int(m.frames_ok),
         "empty": int(m.frames_empty_set), "containment_pct": m.containment_pct,
         "small_m": m.avg_small_side_radius_m, "large_m": m.avg_large_side_radius_m,
         "orientation_deg": m.avg_orientation_radius_deg, "rmse_m": m.rmse_translation_m,
         "median_runtime_s": m.median_runtime_s, "wall_s": wall, "oracle": oracle,
+        "reinit": int(m.reinit_frames) if getattr(m, "reinit_frames", None) is not None else None,
     }
     shutil.rmtree(out, ignore_errors=True)
     return row
@@ -105,17 +130,24 @@ def markdown(rows: list[dict], command: str) -> str:
     logs = sorted({r["log"] for r in rows})
     seeds = sorted({r["seed"] for r in rows})
     oracle = any(r.get("oracle") for r in rows)
+    method = rows[0].get("method", "hybrid") if rows else "hybrid"
+    r0 = rows[0] if rows else {}
+    if r0.get("segments"):
+        which = (f"{r0['segments']} runs of {r0['length']} consecutive scans each, their starts evenly spaced over "
+                 "each log (a fresh localizer at each start)")
+    elif r0.get("scans"):
+        which = f"{r0['scans']} scans evenly spaced over each log"
+    else:
+        which = f"every {r0.get('step', '?')}th scan"
+    tracked = any(r.get("reinit") is not None for r in rows)
     lines = [
         ("The oracle floor (each frame's outlier bound from the reference pose) of " if oracle else "")
-        + f"`hybrid` on the corrected logs, `{command}` (seeds {', '.join(map(str, seeds))}: the priors, ±5 m / ±10° "
-        "around the reference; "
-        + (f"{rows[0]['scans']} scans evenly spaced over each log" if rows and rows[0].get("scans")
-           else f"every {rows[0]['step'] if rows else '?'}th scan")
-        + "; mean ± std over the seeds; scored against the SLAM reference):",
+        + f"`{method}` on the corrected logs, `{command}` (seeds {', '.join(map(str, seeds))}: the priors, ±5 m / "
+        f"±10° around the reference; {which}; mean ± std over the seeds; scored against the SLAM reference):",
         "",
         "| log | scans run (of) | empty sets | contains the reference | small side | large side | orientation | RMSE | "
-        "median time |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "median time |" + (" re-inits |" if tracked else ""),
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |" + (" --- |" if tracked else ""),
     ]
 
     def ms(rs, key, fmt, unit=""):
@@ -132,6 +164,7 @@ def markdown(rows: list[dict], command: str) -> str:
             f"{ms(rs, 'small_m', '.2f', ' m')} | {ms(rs, 'large_m', '.2f', ' m')} | "
             f"{ms(rs, 'orientation_deg', '.1f', '°')} | {ms(rs, 'rmse_m', '.3f', ' m')} | "
             f"{ms(rs, 'median_runtime_s', '.2f', ' s')} |"
+            + (f" {sum(r.get('reinit') or 0 for r in rs)} |" if tracked else "")
         )
     if rows:
         allv = {k: np.array([r[k] for r in rows if r[k] is not None], dtype=float)
@@ -158,7 +191,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--step", type=int, default=10, help="every STEP-th scan (1: the whole log)")
     ap.add_argument("--scans", type=int, default=0, help="N scans evenly spaced over each log (instead of --step)")
-    ap.add_argument("--config", default=str(ROOT / "configs" / "indoor_grid.yaml"))
+    ap.add_argument("--segments", type=int, default=0,
+                    help="K runs of --length consecutive scans per log (for --method hybrid-track)")
+    ap.add_argument("--length", type=int, default=20, help="scans per run of --segments")
+    ap.add_argument("--method", default="hybrid", choices=["hybrid", "hybrid-track"])
+    ap.add_argument("--config", default=None,
+                    help="default: configs/indoor_grid.yaml (hybrid) / configs/indoor_track.yaml (hybrid-track)")
     ap.add_argument("--jobs", type=int, default=1, help="runs in parallel (processes)")
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "grid_logs")
     ap.add_argument("--docs", type=Path, default=None, help="write the table into this markdown file")
@@ -172,6 +210,8 @@ def main(argv: list[str] | None = None) -> int:
     from hybridloc_cli.config import parse_assignment
 
     overrides = dict(parse_assignment(item) for item in a.set)
+    if a.config is None:
+        a.config = str(ROOT / "configs" / ("indoor_track.yaml" if a.method == "hybrid-track" else "indoor_grid.yaml"))
     out_json = a.out.with_suffix(".json")
     command = "python benchmarks/bench_grid_logs.py " + " ".join(argv if argv is not None else sys.argv[1:])
     rows: list[dict] = []
@@ -199,13 +239,15 @@ def main(argv: list[str] | None = None) -> int:
         try:
             if a.jobs > 1:
                 with ProcessPoolExecutor(a.jobs) as ex:
-                    futs = [ex.submit(run_one, n, p, s, a.step, a.config, work, overrides, a.oracle, a.scans)
+                    futs = [ex.submit(run_one, n, p, s, a.step, a.config, work, overrides, a.oracle, a.scans,
+                                      a.method, a.segments, a.length)
                             for n, p, s in jobs]
                     for f in futs:
                         save(f.result())
             else:
                 for n, p, s in jobs:
-                    save(run_one(n, p, s, a.step, a.config, work, overrides, a.oracle, a.scans))
+                    save(run_one(n, p, s, a.step, a.config, work, overrides, a.oracle, a.scans, a.method,
+                                     a.segments, a.length))
         finally:
             shutil.rmtree(work, ignore_errors=True)
     rows.sort(key=lambda r: (r["log"], r["seed"]))

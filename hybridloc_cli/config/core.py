@@ -35,6 +35,13 @@ class DatasetConfig(_Section):
         (0.05, 0.01, 0.05, 0.01),
         description="alpha1..4 of the odometry motion model used to derive noisy odometry from reference poses",
     )
+    odometry_model: Literal["gaussian", "bounded"] = Field(
+        "gaussian",
+        description="the synthetic odometry of logs with reference poses: 'gaussian' (odometry_noise's motion "
+        "model, unbounded) or 'bounded' (errors within 0.8 × the declared odometry.* bounds, a constant part plus a "
+        "slowly varying one, as simulate --odometry-noise: for hybrid-track, whose sets need bounds that hold; "
+        "every method of the run gets the same odometry)",
+    )
 
 
 class MapConfig(_Section):

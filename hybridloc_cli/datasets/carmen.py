@@ -13,7 +13,8 @@ What a frame holds (DESIGN §2)
   Wean logs have none (``"none"``).
 * ``odometry``: for reference-pose logs, derived from consecutive reference poses and perturbed by the
   odometry motion model with ``config.dataset.odometry_noise`` = (α1, α2, α3, α4) (Thrun et al., Probabilistic
-  Robotics, Table 5.6), seeded per frame; for the Wean logs the robot's own raw odometry (laser poses of the
+  Robotics, Table 5.6), seeded per frame — or, with ``dataset.odometry_model: bounded``, by errors within 0.8 ×
+  the declared ``odometry.*`` bounds (``hybrid-track``'s bounds then hold); for the Wean logs the robot's own raw odometry (laser poses of the
   ``L`` lines).
 * ``prior``: the reference pose displaced by a seeded error uniform in the disc of radius
   ``config.prior.pos_radius_m`` and in ``± config.prior.yaw_radius_deg`` — the prior's stated bounds hold
@@ -54,7 +55,7 @@ import numpy as np
 
 from ..errors import DatasetError
 from ..geometry.se2 import between as relative_motion  # the increment p1 in p0's frame
-from ..geometry.se2 import perturb_odometry, wrap_angle
+from ..geometry.se2 import bounded_increment_errors, perturb_odometry, wrap_angle
 from ..types import Frame, Odometry, Pose2, Prior, Scan
 from .base import Dataset, DatasetInfo
 
@@ -450,6 +451,12 @@ def read_laser_log(path: str | Path) -> LaserLog:
 # ------------------------------------------------------------------------------------------------------
 # odometry from reference poses
 # ------------------------------------------------------------------------------------------------------
+#: ``dataset.odometry_model: bounded``: the errors use at most this share of the declared bounds, with a
+#: slowly varying part of this time constant (frames) — ``simulate --odometry-noise``'s defaults
+BOUNDED_ODOMETRY_FRACTION = 0.8
+BOUNDED_ODOMETRY_CORRELATION = 10.0
+
+
 def noisy_odometry(delta: np.ndarray, alphas, rng: np.random.Generator) -> np.ndarray:
     """Perturb a relative motion (dx, dy, dyaw) with the odometry motion model's noise.
 
@@ -521,6 +528,7 @@ class LaserLogDataset(Dataset):
         self.config = config if config is not None else RunConfig()
         self.log = read_laser_log(info.path)
         self._occupancy = None
+        self._odo_errors: np.ndarray | None = None
         self.kind = info.kind
         self.has_reference = self.log.pose_kind == "reference"
         self.provides = frozenset(
@@ -592,11 +600,25 @@ class LaserLogDataset(Dataset):
             return None
         p = self.log.poses
         delta = relative_motion(p[index - 1], p[index])
-        if self.has_reference:
+        if self.has_reference and self.config.dataset.odometry_model == "bounded":
+            delta = delta + self._bounded_errors()[index - 1]
+        elif self.has_reference:
             rng = np.random.default_rng([self.seed, index, 2])
             delta = noisy_odometry(delta, self.config.dataset.odometry_noise, rng)
         dt = float(self.timestamps[index] - self.timestamps[index - 1])
         return Odometry(delta=np.asarray(delta, dtype=float), dt_s=dt)
+
+    def _bounded_errors(self) -> np.ndarray:
+        """(N−1, 3) the increments' errors of ``dataset.odometry_model: bounded``: within
+        :data:`BOUNDED_ODOMETRY_FRACTION` of the declared ``odometry.*`` bounds of each true increment (so the
+        bounds ``hybrid-track`` is given hold), drawn once per run from the seed."""
+        if self._odo_errors is None:
+            o = self.config.odometry
+            p = self.log.poses
+            self._odo_errors = bounded_increment_errors(
+                relative_motion(p[:-1], p[1:]), (o.trans_bound_frac, o.trans_bound_m, o.yaw_bound_deg),
+                BOUNDED_ODOMETRY_FRACTION, BOUNDED_ODOMETRY_CORRELATION, np.random.default_rng([self.seed, 3]))
+        return self._odo_errors
 
     def truth(self, index: int) -> Pose2 | None:
         if not self.has_reference:

@@ -167,6 +167,29 @@ def perturb_odometry(delta: np.ndarray, alphas: Sequence[float], normals: np.nda
     return out.reshape(shape)
 
 
+def bounded_increment_errors(true_delta: np.ndarray, bounds: tuple[float, float, float], fraction: float,
+                             correlation_frames: float, rng: np.random.Generator) -> np.ndarray:
+    """(K, 3) errors (m, m, rad) of K true increments (K, 3) within ``fraction`` × the bounds (FRAC, M, DEG):
+    ``e_k = fraction · b_k · (0.7·β + 0.3·w_k)`` with ``b_k`` the bounds of the true increment, ``β = ±U[0.5, 1]³``
+    constant (a scale / bias part) and ``w_k`` a first-order filtered ``U[−1, 1]³`` (time constant
+    ``correlation_frames``): the bounded odometry of ``simulate --odometry-noise`` and of laser logs with
+    ``dataset.odometry_model: bounded``."""
+    frac, m, deg = (float(v) for v in bounds)
+    k = len(true_delta)
+    beta = rng.choice([-1.0, 1.0], 3) * rng.uniform(0.5, 1.0, 3)
+    xi = rng.uniform(-1.0, 1.0, (k, 3))
+    rho = float(np.exp(-1.0 / correlation_frames))
+    w = np.empty((k, 3))
+    prev = xi[0] if k else np.zeros(3)
+    for i in range(k):  # a first-order filter over K ≤ thousands of steps (3 values each)
+        prev = rho * prev + (1.0 - rho) * xi[i] if i else prev
+        w[i] = prev
+    u = 0.7 * beta + 0.3 * w
+    bt = m + frac * np.hypot(true_delta[:, 0], true_delta[:, 1])
+    b = np.stack([bt, bt, np.full(k, np.deg2rad(deg))], axis=1)
+    return fraction * b * u
+
+
 # ------------------------------------------------------------------------------------------------------
 # odometry bounds (interval counterpart)
 # ------------------------------------------------------------------------------------------------------

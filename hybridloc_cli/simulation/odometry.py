@@ -18,26 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..geometry.se2 import between, compose, inverse
-
-
-def bounded_increment_errors(true_delta: np.ndarray, bounds: tuple[float, float, float], fraction: float,
-                             correlation_frames: float, rng: np.random.Generator) -> np.ndarray:
-    """(K, 3) errors (m, m, rad) of K true increments (K, 3) within ``fraction`` × the bounds (FRAC, M, DEG)."""
-    frac, m, deg = (float(v) for v in bounds)
-    k = len(true_delta)
-    beta = rng.choice([-1.0, 1.0], 3) * rng.uniform(0.5, 1.0, 3)
-    xi = rng.uniform(-1.0, 1.0, (k, 3))
-    rho = float(np.exp(-1.0 / correlation_frames))
-    w = np.empty((k, 3))
-    prev = xi[0] if k else np.zeros(3)
-    for i in range(k):  # a first-order filter over K ≤ thousands of steps (3 values each)
-        prev = rho * prev + (1.0 - rho) * xi[i] if i else prev
-        w[i] = prev
-    u = 0.7 * beta + 0.3 * w
-    bt = m + frac * np.hypot(true_delta[:, 0], true_delta[:, 1])
-    b = np.stack([bt, bt, np.full(k, np.deg2rad(deg))], axis=1)
-    return fraction * b * u
+from ..geometry.se2 import between, bounded_increment_errors, compose, inverse
 
 
 def velocities_for_increments(delta_lidar: np.ndarray, dt: np.ndarray, C: np.ndarray, v0: np.ndarray) -> np.ndarray:

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from ...geometry.polygon import convex_hull, halfplanes_of_polygon
+from ...geometry.polygon import HalfPlanes, convex_hull, halfplanes_of_polygon
 from ...maps.occupancy import OccupancyGrid
 from .free_space import COORD_SLACK, SolidRaster, cos_sin_bounds
 
@@ -206,9 +206,11 @@ def _sample_boxes(sk: np.ndarray, bx: np.ndarray, trig) -> tuple[np.ndarray, ...
 
 
 def contract(raster: WallRaster, beams: Beams, box: np.ndarray, outlier_fraction: float, resolution_m: float,
-             resolution_rad: float, max_boxes: int = 200_000) -> GridSet:
+             resolution_rad: float, max_boxes: int = 200_000, region: HalfPlanes | None = None) -> GridSet:
     """Branch and bound over pose boxes from ``box`` (6,) = x0, x1, y0, y1, t0, t1 (grid frame, rad); see the
-    module docstring.
+    module docstring. ``region``: a convex polygon's half-planes (grid frame) the position is known to lie in
+    (``hybrid-track``'s propagated set): a box whose rectangle lies wholly outside one of them is dropped
+    untested.
 
     Only what can move the result is bisected: the set is reported as the convex hull of the kept boxes × the
     hull of their θ intervals, so a box lying strictly inside the hull of all the boxes still kept and strictly
@@ -231,6 +233,10 @@ def contract(raster: WallRaster, beams: Beams, box: np.ndarray, outlier_fraction
     tested = 0
     truncated = False
     while len(boxes):
+        if region is not None:  # outside the known region: no pose of the box is possible
+            far = _outside(boxes, region) & new
+            out[far] = allowed + 1
+            new &= ~far
         tested += _test(raster, beams, boxes, undecided, sure, out, new)
         alive = out <= allowed
         if raster.solid is not None:  # the sensor itself stands in an observed free cell
@@ -283,6 +289,18 @@ def contract(raster: WallRaster, beams: Beams, box: np.ndarray, outlier_fraction
         return GridSet(np.zeros((0, 6)), n, need, tested, truncated, np.zeros(0, np.int64), np.zeros(0, np.int64))
     return GridSet(np.concatenate([p[0] for p in parts]), n, need, tested, truncated,
                    np.concatenate([p[1] for p in parts]), np.concatenate([p[2] for p in parts]))
+
+
+def _outside(boxes: np.ndarray, region: HalfPlanes) -> np.ndarray:
+    """(B,) whether each box's xy rectangle lies wholly outside one of ``region``'s half-planes (n·p ≤ c: the
+    rectangle's least n·p exceeds c)."""
+    n, c = region.normals, region.offsets
+    lo_x = np.where(n[:, 0] >= 0, 1, 0)  # the coordinate that minimises n·p: x0 for n_x ≥ 0
+    lo_y = np.where(n[:, 1] >= 0, 1, 0)
+    xs = np.stack([boxes[:, 1], boxes[:, 0]], axis=1)  # [x1, x0]: index 1 = x0
+    ys = np.stack([boxes[:, 3], boxes[:, 2]], axis=1)
+    least = xs[:, lo_x] * n[:, 0] + ys[:, lo_y] * n[:, 1]
+    return np.any(least > c, axis=1)
 
 
 def _test(raster: WallRaster, beams: Beams, boxes: np.ndarray, undecided: np.ndarray, sure: np.ndarray,
@@ -368,13 +386,14 @@ def robust_cost(raster: WallRaster, beams: Beams, poses: np.ndarray, chunk: int 
 
 def best_pose(raster: WallRaster, beams: Beams, gs: GridSet, candidates: int = 20000, spread_m: float = 0.5,
               starts: int = 64, step_m: float = 0.2, step_rad: float = np.deg2rad(1.0), min_step_m: float = 0.005,
-              min_step_rad: float = np.deg2rad(0.025)) -> np.ndarray:
+              min_step_rad: float = np.deg2rad(0.025), guesses: np.ndarray | None = None) -> np.ndarray:
     """(3,) the estimate (grid frame), the pose of least :func:`robust_cost` found by a multi-start pattern
     search inside the set: the kept box centres (at most ``candidates`` boxes, fewest certain outliers first)
     are scored, the best of each ``spread_m`` cell of the plane (at most ``starts`` of them, best first) start
     a pattern search (26 moves, steps halved down to ``min_step``; all starts at once) that stays inside the
     set's hull and θ range. Coarse boxes (left whole inside the hull) have poor centres, so one start per cell
-    keeps a well-fitting region with only coarse boxes in play."""
+    keeps a well-fitting region with only coarse boxes in play. ``guesses`` (K, 3): more starts (e.g. the
+    previous estimate moved by the odometry), used where they lie inside the set's hull and θ range."""
     b = gs.boxes
     order = np.lexsort((-gs.sure, gs.out))[:candidates]
     cen = np.stack([0.5 * (b[order, 0] + b[order, 1]), 0.5 * (b[order, 2] + b[order, 3]),
@@ -388,6 +407,13 @@ def best_pose(raster: WallRaster, beams: Beams, gs: GridSet, candidates: int = 2
     hull = _hull_vertices(box_corners(b))
     planes = halfplanes_of_polygon(hull) if len(hull) >= 3 else None
     t_lo, t_hi = float(b[:, 4].min()), float(b[:, 5].max())
+    if guesses is not None and len(guesses):
+        g = np.asarray(guesses, dtype=float).reshape(-1, 3)
+        g = g[(g[:, 2] >= t_lo) & (g[:, 2] <= t_hi)]
+        if planes is not None and len(g):
+            g = g[planes.contains(g[:, :2], tol=-1e-9)]
+        if len(g):
+            p, c = np.concatenate([p, g]), np.concatenate([c, robust_cost(raster, beams, g)])
     moves = np.stack(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij"), axis=-1).reshape(-1, 3)
     moves = moves[np.any(moves != 0, axis=1)].astype(float)
     sm = np.full(len(p), step_m)

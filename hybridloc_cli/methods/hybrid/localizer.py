@@ -148,22 +148,43 @@ class HybridPipeline:
                                  min(self.cfg.max_range_m, self.sensor.max_range_m),
                                  free_clearance_m=g.free_clearance_m if g.free_space else None)
 
-    def grid_set(self, frame: Frame) -> FeasibleSet:
+    @property
+    def uses_grid(self) -> bool:
+        """Whether the sets come from the scan-to-grid contractor (``hybrid.contractor: grid``)."""
+        return self._raster is not None
+
+    def grid_set(self, frame: Frame, init: tuple[np.ndarray, Arc] | None = None,
+                 guess: np.ndarray | None = None) -> FeasibleSet:
         """The scan-to-grid contractor's set (:mod:`.grid`) from the prior's box, and its estimate. Status
-        ``ok``, or ``empty_set`` when no pose of the prior keeps enough beams near walls."""
+        ``ok``, or ``empty_set`` when no pose of the prior keeps enough beams near walls. ``init``: a set known
+        to hold the pose instead of the prior (``hybrid-track``'s propagated set: a convex polygon (V, 2, CCW)
+        in the local frame of the prior centre and an arc); the search starts from its bounding box and arc,
+        drops boxes outside the polygon and the set is clipped to it. ``guess``: a pose (local frame) the
+        estimate's search also starts from."""
         g = self.cfg.grid
         ras = self._raster
         pr = frame.prior
         origin = np.array([pr.x, pr.y])
         t0 = time.perf_counter()
         beams = self.grid_beams(frame)
-        c = ras.to_grid(origin)
-        th = pr.yaw - ras.origin[2]
-        r, t = pr.pos_radius_m, pr.yaw_radius_rad
-        box = np.array([c[0] - r, c[0] + r, c[1] - r, c[1] + r, th - t, th + t])
+        region = None
+        if init is None:
+            c = ras.to_grid(origin)
+            th = pr.yaw - ras.origin[2]
+            r, t = pr.pos_radius_m, pr.yaw_radius_rad
+            box = np.array([c[0] - r, c[0] + r, c[1] - r, c[1] + r, th - t, th + t])
+        else:
+            clip, arc0 = np.asarray(init[0], dtype=float), init[1]
+            v = ras.to_grid(clip + origin)
+            # rotating into the grid frame rounds: widen by far more than that
+            sl = 1e-9 * (1.0 + float(np.max(np.abs(v))))
+            region = halfplanes_of_polygon(v).widened(sl)
+            th = arc0.to_interval_near(pr.yaw)
+            box = np.array([v[:, 0].min() - sl, v[:, 0].max() + sl, v[:, 1].min() - sl, v[:, 1].max() + sl,
+                            float(th.lo) - ras.origin[2] - ANGLE_SLACK, float(th.hi) - ras.origin[2] + ANGLE_SLACK])
         t1 = time.perf_counter()
         gs = grid_contract(ras, beams, box, g.outlier_fraction, g.resolution_m, float(np.deg2rad(g.resolution_deg)),
-                           max_boxes=g.max_boxes)
+                           max_boxes=g.max_boxes, region=region)
         t2 = time.perf_counter()
         stages = {"boxes": t1 - t0, "polygon": t2 - t1}
         if gs.empty:
@@ -173,10 +194,20 @@ class HybridPipeline:
         # rotating the grid frame into the map frame rounds: widen the hull by far more than that
         poly = convex_hull(corners)
         poly = poly + 1e-9 * np.sign(poly - poly.mean(axis=0))
+        if init is not None:  # the pose is in both
+            poly = clip_halfplanes(poly, halfplanes_of_polygon(np.asarray(init[0], dtype=float)).widened(1e-9))
+            if len(poly) < 3:
+                return FeasibleSet("empty_set", origin, pr, stages=stages, grid_beams=len(beams))
         theta = Arc(float(b[:, 4].min()) + ras.origin[2] - ANGLE_SLACK,
                     float(b[:, 5].max() - b[:, 4].min()) + 2 * ANGLE_SLACK)
         t3 = time.perf_counter()
-        p = best_pose(ras, beams, gs)
+        gp = None
+        if guess is not None:
+            gq = np.asarray(guess, dtype=float)
+            gp = np.concatenate([ras.to_grid(gq[:2] + origin), [gq[2] - ras.origin[2]]])[None, :]
+            # the set's θ range is on the branch of the boxes: move the guess onto it
+            gp[0, 2] = b[:, 4].min() + np.mod(gp[0, 2] - b[:, 4].min(), 2 * np.pi)
+        p = best_pose(ras, beams, gs, guesses=gp)
         est = np.concatenate([ras.to_map(p[:2]) - origin, [p[2] + ras.origin[2]]])
         stages["optimize"] = time.perf_counter() - t3
         return FeasibleSet("ok", origin, pr, theta=theta, polygon=poly, stages=stages, grid_estimate=est,
@@ -904,8 +935,8 @@ def _lm_options(h: HybridConfig) -> dict[str, float]:
 def pipeline_variant(h: HybridConfig, orientation_splits: int, refine_angle_cell_deg: float,
                      **more: Any) -> HybridConfig:
     """``hybrid.*`` with a method's own orientation sub-arcs and line refinement (and any other ``hybrid``
-    keys): how ``hybrid-track`` and ``hybrid-global`` configure their interval pipeline (the line pipeline:
-    ``hybrid.contractor`` is ``hybrid``'s own)."""
+    keys): how ``hybrid-track`` and ``hybrid-global`` configure their interval pipeline (the line pipeline,
+    unless ``more`` names a ``contractor``: ``hybrid-track`` keeps ``hybrid.contractor``)."""
     hough = h.hough.model_copy(update={"refine_angle_cell_deg": refine_angle_cell_deg})
     return h.model_copy(update={"orientation_splits": orientation_splits, "hough": hough, "contractor": "lines",
                                 **more})

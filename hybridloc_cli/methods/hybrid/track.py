@@ -479,7 +479,8 @@ class HybridTrackLocalizer(_IntervalMethod):
     def _hybrid_config(cls, ctx: MethodContext):
         t = ctx.config.hybrid_track
         return pipeline_variant(ctx.config.hybrid, t.orientation_splits, t.refine_angle_cell_deg,
-                                suspect_arc_ratio=t.suspect_arc_ratio, crossing_lines=t.crossing_lines)
+                                suspect_arc_ratio=t.suspect_arc_ratio, crossing_lines=t.crossing_lines,
+                                contractor=ctx.config.hybrid.contractor)
 
     def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
         super().__init__(ctx, rng)
@@ -490,6 +491,7 @@ class HybridTrackLocalizer(_IntervalMethod):
         self.arc: Arc | None = None
         self.estimator = WindowEstimator(ctx, self.pipeline, self.bounds, self.tcfg)
         self.reinits = 0
+        self.last_pose: np.ndarray | None = None  # the previous estimate (anchor frame)
 
     # -------------------------------------------------------------------------------------------- the set
     def _propagated(self, frame: Frame) -> tuple[np.ndarray, Arc] | None:
@@ -521,8 +523,16 @@ class HybridTrackLocalizer(_IntervalMethod):
         fs: FeasibleSet
         self._reused = 0.0
         if prop is not None and len(prop[0]):
-            local = prop[0] - (np.array([prior.x, prior.y]) - self.anchor)
-            fs = self.pipeline.feasible_set(frame, init=(local, prop[1]))
+            shift = np.array([prior.x, prior.y]) - self.anchor
+            local = prop[0] - shift
+            if self.pipeline.uses_grid:  # the scan-to-grid contractor inside the propagated set
+                guess = None
+                if self.last_pose is not None:  # the estimate's search also starts from the odometry's
+                    guess = compose(self.last_pose, np.asarray(frame.odometry.delta))
+                    guess[:2] -= shift
+                fs = self.pipeline.grid_set(frame, init=(local, prop[1]), guess=guess)
+            else:
+                fs = self.pipeline.feasible_set(frame, init=(local, prop[1]))
             if fs.status == "empty_set":
                 reinit = 1
                 fs = self._feasible(frame)
@@ -546,7 +556,7 @@ class HybridTrackLocalizer(_IntervalMethod):
             extra["window"] = 0
             return prior_estimate(prior, frame, status="no_facades", stages=stages, extra=extra)
         else:  # empty even from the prior: no set to carry
-            self.poly, self.arc = None, None
+            self.poly, self.arc, self.last_pose = None, None, None
             self.window.clear()
             stages.setdefault("polygon", 0.0)
             stages["optimize"] = 0.0
@@ -554,11 +564,15 @@ class HybridTrackLocalizer(_IntervalMethod):
                             message="measurements inconsistent with the map under the stated bounds")
         self.poly, self.arc = poly, arc
 
-        # the estimate: sliding-window bounded optimisation
-        t1 = time.perf_counter()
-        pose, iters, cost = self.estimator.estimate(frame, fs, poly, arc, reinit)
-        stages["optimize"] = time.perf_counter() - t1
-        extra.update(window=len(self.window), lm_iterations=iters, lm_cost=cost)
+        if fs.grid_estimate is not None:  # the grid contractor's maximum-consensus pose inside the tracked set
+            pose = np.concatenate([fs.grid_estimate[:2] + (fs.origin - self.anchor), fs.grid_estimate[2:]])
+            self.window.clear()
+        else:  # the estimate: sliding-window bounded optimisation
+            t1 = time.perf_counter()
+            pose, iters, cost = self.estimator.estimate(frame, fs, poly, arc, reinit)
+            stages["optimize"] = time.perf_counter() - t1
+            extra.update(window=len(self.window), lm_iterations=iters, lm_cost=cost)
+        self.last_pose = np.asarray(pose, dtype=float).copy()
         lo = arc.normalized()
         world = pose[:2] + self.anchor
         return Estimate(
@@ -577,6 +591,7 @@ class HybridTrackLocalizer(_IntervalMethod):
         self.poly = box_vertices(-prior.pos_radius_m, -prior.pos_radius_m, prior.pos_radius_m, prior.pos_radius_m)
         self.poly = self.poly + (np.array([prior.x, prior.y]) - self.anchor)
         self.arc = Arc.around(prior.yaw, prior.yaw_radius_rad)
+        self.last_pose = None
         self.window.clear()
 
     # -------------------------------------------------------------------------------------------- estimate
