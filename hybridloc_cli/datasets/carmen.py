@@ -14,8 +14,8 @@ What a frame holds (DESIGN §2)
 * ``odometry``: for reference-pose logs, derived from consecutive reference poses and perturbed by the
   odometry motion model with ``config.dataset.odometry_noise`` = (α1, α2, α3, α4) (Thrun et al., Probabilistic
   Robotics, Table 5.6), seeded per frame — or, with ``dataset.odometry_model: bounded``, by errors within 0.8 ×
-  the declared ``odometry.*`` bounds (``hybrid-track``'s bounds then hold); for the Wean logs the robot's own raw odometry (laser poses of the
-  ``L`` lines).
+  the declared ``odometry.*`` bounds (``hybrid-track``'s bounds then hold); for the Wean logs the robot's own
+  raw odometry (laser poses of the ``L`` lines).
 * ``prior``: the reference pose displaced by a seeded error uniform in the disc of radius
   ``config.prior.pos_radius_m`` and in ``± config.prior.yaw_radius_deg`` — the prior's stated bounds hold
   by construction. None for logs without reference.
