@@ -87,16 +87,18 @@ def test_bounded_log_odometry_keeps_within_its_declared_bounds(tmp_path):
     poses = _write_log(log, 5, scans=40)
     cfg = RunConfig.model_validate({"dataset": {"odometry_model": "bounded"},
                                     "odometry": {"trans_bound_frac": 0.05, "trans_bound_m": 0.05,
-                                                 "yaw_bound_deg": 2.0}})
+                                                 "yaw_bound_deg": 0.5, "yaw_bound_frac": 0.03,
+                                                 "yaw_bound_deg_per_m": 1.0}})
     ds = open_laser_log(log, cfg)
     true = between(poses[:-1], poses[1:])
     meas = np.array([ds.odometry(i).delta for i in range(1, len(poses))])
     err = meas - true
     bt = 0.05 + 0.05 * np.hypot(true[:, 0], true[:, 1])
     assert np.all(np.abs(err[:, :2]) <= 0.8 * bt[:, None] + 1e-9)
-    assert np.all(np.abs(err[:, 2]) <= 0.8 * np.deg2rad(2.0) + 1e-12)
+    by = np.deg2rad(0.5) + 0.03 * np.abs(true[:, 2]) + np.deg2rad(1.0) * np.hypot(true[:, 0], true[:, 1])
+    assert np.all(np.abs(err[:, 2]) <= 0.8 * by + 1e-12)
     # not a quiet odometry: most errors use a good share of the bound (a constant scale / bias part)
-    assert np.median(np.abs(err[:, 2])) > 0.3 * np.deg2rad(2.0)
+    assert np.median(np.abs(err[:, 2]) / by) > 0.3
     assert np.median(np.abs(err[:, :2]) / bt[:, None]) > 0.2
     # the default stays the logs' Gaussian motion model
     gauss = open_laser_log(log, RunConfig())

@@ -101,7 +101,7 @@ def test_bounds_validation():
 
 def _errors_within(rng, true_d, bounds, frac=1.0):
     e = bounds.translation_bound(true_d) * frac
-    yaw = rng.uniform(-1, 1, len(true_d)) * bounds.yaw_rad * frac
+    yaw = rng.uniform(-1, 1, len(true_d)) * bounds.yaw_bound(true_d) * frac
     return np.c_[rng.uniform(-1, 1, (len(true_d), 2)) * e[:, None], yaw]
 
 
@@ -115,6 +115,26 @@ def test_increment_box_encloses_the_true_increment_at_the_bound():
     bx, by, bth = b.increment_box(meas)
     assert bx.contains(true_d[:, 0]).all() and by.contains(true_d[:, 1]).all()
     assert bth.contains(true_d[:, 2]).all()
+
+
+def test_increment_box_encloses_the_true_increment_with_turn_and_distance_terms():
+    """The yaw bound ``DEG + f·|dyaw| + k·‖d‖`` is stated for the *true* increment; from the measured one the
+    box must still enclose it, errors at the bound (corners), in-place turns and long steps included."""
+    rng = np.random.default_rng(4)
+    b = se2.OdometryBounds(0.05, 0.02, np.deg2rad(0.1), yaw_frac=0.05, yaw_per_m=np.deg2rad(1.0))
+    true_d = np.c_[rng.uniform(-3, 3, (4000, 2)) * (rng.uniform(size=(4000, 1)) > 0.3),
+                   rng.uniform(-1.5, 1.5, 4000)]
+    e = b.translation_bound(true_d)[:, None] * np.sign(rng.uniform(-1, 1, (4000, 2)))
+    meas = true_d + np.c_[e, np.sign(rng.uniform(-1, 1, 4000)) * b.yaw_bound(true_d)]
+    bx, by, bth = b.increment_box(meas)
+    assert bx.contains(true_d[:, 0]).all() and by.contains(true_d[:, 1]).all()
+    assert bth.contains(true_d[:, 2]).all()
+    # and not much wider than needed: (1 + f) / (1 − f) of the true bound plus the distance's own slack
+    assert np.all(0.5 * bth.width <= 1.25 * b.yaw_bound(true_d) + 1e-2)
+    # the fixed-bound form is unchanged
+    assert se2.OdometryBounds(0.0, 0.0, 0.01).measured_yaw_bound(meas[:3]) == pytest.approx(0.01)
+    with pytest.raises(ValueError, match="yaw_frac"):
+        se2.OdometryBounds(0.0, 0.0, 0.0, yaw_frac=1.0)
 
 
 def test_compose_box_encloses_point_compositions():
@@ -150,13 +170,15 @@ def _random_convex(rng, n, centre, size):
     frac=st.floats(0.0, 0.1),
     m=st.floats(0.0, 0.1),
     yaw_deg=st.floats(0.0, 1.0),
+    yaw_frac=st.sampled_from([0.0, 0.0, 0.03, 0.1]),
+    yaw_deg_per_m=st.sampled_from([0.0, 0.0, 0.5, 2.0]),
 )
 def test_propagated_set_encloses_the_exactly_moved_pose(seed, theta_lo, theta_width, dist, heading, dyaw, frac, m,
-                                                         yaw_deg):
+                                                         yaw_deg, yaw_frac, yaw_deg_per_m):
     """For random sets, increments and errors within the bounds, every pose of the set moved by the true
     increment lies in the propagated set (position polygon and orientation arc)."""
     rng = np.random.default_rng(seed)
-    bounds = se2.OdometryBounds(frac, m, np.deg2rad(yaw_deg))
+    bounds = se2.OdometryBounds(frac, m, np.deg2rad(yaw_deg), yaw_frac, np.deg2rad(yaw_deg_per_m))
     poly = _random_convex(rng, 8, np.array([455_000.0, 5_430_000.0]) * rng.integers(0, 2), rng.uniform(0.01, 3.0))
     true_d = np.array([dist * np.cos(heading), dist * np.sin(heading), dyaw])
     # a pose of the set: a convex combination of vertices, a yaw in the arc (ends included)
@@ -166,7 +188,7 @@ def test_propagated_set_encloses_the_exactly_moved_pose(seed, theta_lo, theta_wi
     t = w @ poly
     th = theta_lo + theta_width * np.r_[0.0, 1.0, rng.uniform(0, 1, k - 2)]
     err = _errors_within(rng, np.tile(true_d, (k, 1)), bounds)
-    err[0] = np.r_[bounds.translation_bound(true_d) * np.array([1.0, -1.0]), bounds.yaw_rad]  # at the bound
+    err[0] = np.r_[bounds.translation_bound(true_d) * np.array([1.0, -1.0]), bounds.yaw_bound(true_d)]  # at the bound
     measured = true_d + err  # one measured increment per sample: check each against its own propagation
     for i in range(0, k, 16):
         out, lo, width = se2.propagate_set(poly, theta_lo, theta_width, measured[i], bounds)

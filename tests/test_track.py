@@ -161,7 +161,8 @@ def test_end_to_end_run_and_eval(noisy_drive, tmp_path, capsys):
     code, _, err = _cli(capsys, "-q", "run", str(noisy_drive), "--methods", "hybrid,hybrid-track", "--out", str(out))
     assert code == 0, err
     cfg = yaml.safe_load((out / "config.yaml").read_text())
-    assert cfg["odometry"] == {"trans_bound_frac": 0.02, "trans_bound_m": 0.02, "yaw_bound_deg": 0.1}
+    assert cfg["odometry"] == {"trans_bound_frac": 0.02, "trans_bound_m": 0.02, "yaw_bound_deg": 0.1,
+                               "yaw_bound_frac": 0.0, "yaw_bound_deg_per_m": 0.0}
     df = read_estimates(out / "hybrid-track" / "estimates.csv")
     assert {"reinit", "propagated", "window", "t_propagate_s"} <= set(df.columns)
     code, js, err = _cli(capsys, "eval", str(out), "--format", "json")

@@ -16,12 +16,18 @@ class _Section(BaseModel):
 class OdometryConfig(_Section):
     """The dataset's odometry is trusted to these bounds: per frame-to-frame increment, in the body frame of
     the earlier pose, ``|error dx|, |error dy| ≤ trans_bound_m + trans_bound_frac·‖(dx, dy)‖`` and
-    ``|error dyaw| ≤ yaw_bound_deg``. A simulated scenario declares its own (``simulate --odometry-noise``);
+    ``|error dyaw| ≤ yaw_bound_deg + yaw_bound_frac·|dyaw| + yaw_bound_deg_per_m·‖(dx, dy)‖``. A simulated scenario declares its own (``simulate --odometry-noise``);
     KITTI OXTS increments and laser logs get these values."""
 
     trans_bound_frac: float = Field(0.02, ge=0, lt=0.7071, description="share of the step length (per axis)")
     trans_bound_m: float = Field(0.02, ge=0, description="constant part of the translation bound (m, per axis)")
     yaw_bound_deg: float = Field(0.1, ge=0, description="bound of the yaw increment's error (deg per step)")
+    yaw_bound_frac: float = Field(
+        0.0, ge=0, lt=1, description="... plus this share of the step's |dyaw| (a wheelbase error; config only)"
+    )
+    yaw_bound_deg_per_m: float = Field(
+        0.0, ge=0, description="... plus this many degrees per metre of the step (unequal wheels; config only)"
+    )
 
 
 class TrackConfig(_Section):

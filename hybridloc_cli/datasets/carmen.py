@@ -617,7 +617,8 @@ class LaserLogDataset(Dataset):
             p = self.log.poses
             self._odo_errors = bounded_increment_errors(
                 relative_motion(p[:-1], p[1:]), (o.trans_bound_frac, o.trans_bound_m, o.yaw_bound_deg),
-                BOUNDED_ODOMETRY_FRACTION, BOUNDED_ODOMETRY_CORRELATION, np.random.default_rng([self.seed, 3]))
+                BOUNDED_ODOMETRY_FRACTION, BOUNDED_ODOMETRY_CORRELATION, np.random.default_rng([self.seed, 3]),
+                yaw_frac=o.yaw_bound_frac, yaw_deg_per_m=o.yaw_bound_deg_per_m)
         return self._odo_errors
 
     def truth(self, index: int) -> Pose2 | None:

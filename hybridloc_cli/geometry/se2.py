@@ -168,11 +168,13 @@ def perturb_odometry(delta: np.ndarray, alphas: Sequence[float], normals: np.nda
 
 
 def bounded_increment_errors(true_delta: np.ndarray, bounds: tuple[float, float, float], fraction: float,
-                             correlation_frames: float, rng: np.random.Generator) -> np.ndarray:
+                             correlation_frames: float, rng: np.random.Generator, yaw_frac: float = 0.0,
+                             yaw_deg_per_m: float = 0.0) -> np.ndarray:
     """(K, 3) errors (m, m, rad) of K true increments (K, 3) within ``fraction`` × the bounds (FRAC, M, DEG):
     ``e_k = fraction · b_k · (0.7·β + 0.3·w_k)`` with ``b_k`` the bounds of the true increment, ``β = ±U[0.5, 1]³``
     constant (a scale / bias part) and ``w_k`` a first-order filtered ``U[−1, 1]³`` (time constant
-    ``correlation_frames``): the bounded odometry of ``simulate --odometry-noise`` and of laser logs with
+    ``correlation_frames``); the yaw bound ``DEG + yaw_frac·|dyaw| + yaw_deg_per_m·‖d‖`` (see
+    :class:`OdometryBounds`): the bounded odometry of ``simulate --odometry-noise`` and of laser logs with
     ``dataset.odometry_model: bounded``."""
     frac, m, deg = (float(v) for v in bounds)
     k = len(true_delta)
@@ -186,7 +188,9 @@ def bounded_increment_errors(true_delta: np.ndarray, bounds: tuple[float, float,
         w[i] = prev
     u = 0.7 * beta + 0.3 * w
     bt = m + frac * np.hypot(true_delta[:, 0], true_delta[:, 1])
-    b = np.stack([bt, bt, np.full(k, np.deg2rad(deg))], axis=1)
+    by = np.deg2rad(deg) + yaw_frac * np.abs(true_delta[:, 2]) + np.deg2rad(yaw_deg_per_m) * np.hypot(
+        true_delta[:, 0], true_delta[:, 1])
+    b = np.stack([bt, bt, by], axis=1)
     return fraction * b * u
 
 
@@ -204,24 +208,51 @@ def _down(x):
 @dataclass(frozen=True)
 class OdometryBounds:
     """Declared odometry error bounds (DESIGN §2): ``|e_dx|, |e_dy| ≤ trans_m + trans_frac·‖d_true‖`` (body
-    frame of the earlier pose) and ``|e_dyaw| ≤ yaw_rad`` per increment."""
+    frame of the earlier pose) and ``|e_dyaw| ≤ yaw_rad + yaw_frac·|dyaw_true| + yaw_per_m·‖d_true‖`` per
+    increment (the last two 0 unless configured: a heading error growing with the turn — a wheelbase error —
+    and with the distance — unequal wheel diameters)."""
 
     trans_frac: float
     trans_m: float
     yaw_rad: float
+    yaw_frac: float = 0.0
+    yaw_per_m: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("trans_frac", "trans_m", "yaw_rad"):
+        for name in ("trans_frac", "trans_m", "yaw_rad", "yaw_frac", "yaw_per_m"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"OdometryBounds.{name}: expected a finite value ≥ 0, got {v}")
         if self.trans_frac >= 1.0 / np.sqrt(2.0):
             raise ValueError(f"OdometryBounds.trans_frac: expected < 0.7071, got {self.trans_frac}")
+        if self.yaw_frac >= 1.0:
+            raise ValueError(f"OdometryBounds.yaw_frac: expected < 1, got {self.yaw_frac}")
 
     @classmethod
     def from_config(cls, odo) -> OdometryBounds:
-        """From the ``odometry`` config section (``trans_bound_frac``, ``trans_bound_m``, ``yaw_bound_deg``)."""
-        return cls(float(odo.trans_bound_frac), float(odo.trans_bound_m), float(np.deg2rad(odo.yaw_bound_deg)))
+        """From the ``odometry`` config section (``trans_bound_frac``, ``trans_bound_m``, ``yaw_bound_deg``,
+        ``yaw_bound_frac``, ``yaw_bound_deg_per_m``)."""
+        return cls(float(odo.trans_bound_frac), float(odo.trans_bound_m), float(np.deg2rad(odo.yaw_bound_deg)),
+                   float(getattr(odo, "yaw_bound_frac", 0.0)),
+                   float(np.deg2rad(getattr(odo, "yaw_bound_deg_per_m", 0.0))))
+
+    def yaw_bound(self, true_delta: np.ndarray) -> np.ndarray:
+        """(…,) the yaw bound of true increments (…, 3)."""
+        d = np.asarray(true_delta, dtype=float)
+        return self.yaw_rad + self.yaw_frac * np.abs(d[..., 2]) + self.yaw_per_m * np.hypot(d[..., 0], d[..., 1])
+
+    def measured_yaw_bound(self, measured: np.ndarray) -> np.ndarray:
+        """(…,) a sound bound of the yaw error given the *measured* increment: from ``|dyaw_true| ≤ |dỹaw| + e``
+        and ``‖d_true‖ ≤ ‖d̃‖ + √2·e_t`` (``e_t`` :meth:`measured_translation_bound`),
+        ``e ≤ (yaw_rad + yaw_frac·|dỹaw| + yaw_per_m·(‖d̃‖ + √2·e_t)) / (1 − yaw_frac)``, rounded up."""
+        d = np.asarray(measured, dtype=float)
+        if self.yaw_frac == 0.0 and self.yaw_per_m == 0.0:
+            return np.broadcast_to(_up(self.yaw_rad), d.shape[:-1]).astype(float)
+        dist = _up(_up(np.hypot(d[..., 0], d[..., 1]) * (1 + 1e-15))
+                   + _up(_up(np.sqrt(2.0)) * self.measured_translation_bound(d)))
+        num = _up(_up(self.yaw_rad + _up(self.yaw_frac * np.abs(d[..., 2]))) + _up(self.yaw_per_m * dist))
+        den = _down(1.0 - self.yaw_frac)
+        return _up(_up(num / den) * (1 + 1e-15))
 
     def translation_bound(self, true_delta: np.ndarray) -> np.ndarray:
         """(…,) the per-axis translation bound of true increments (…, 3)."""
@@ -242,7 +273,7 @@ class OdometryBounds:
         d = np.asarray(measured, dtype=float)
         e = self.measured_translation_bound(d)
         return (Interval.around(d[..., 0], e), Interval.around(d[..., 1], e),
-                Interval.around(d[..., 2], _up(self.yaw_rad)))
+                Interval.around(d[..., 2], self.measured_yaw_bound(d)))
 
 
 def compose_box(x: Interval, y: Interval, th: Interval, dx: Interval, dy: Interval, dth: Interval

@@ -440,7 +440,8 @@ class WindowEstimator:
         sigma = None
         if odo is not None:  # start from the previous estimate moved by the odometry, inside this frame's set
             e = float(self.bounds.measured_translation_bound(odo))
-            sigma = np.array([max(e, 1e-4), max(e, 1e-4), max(self.bounds.yaw_rad, 1e-5)]) / np.sqrt(3.0)
+            ey = float(self.bounds.measured_yaw_bound(odo))
+            sigma = np.array([max(e, 1e-4), max(e, 1e-4), max(ey, 1e-5)]) / np.sqrt(3.0)
             guess = compose(self.window[-1].pose, odo)
             guess[2] = th_lo + np.mod(guess[2] - th_lo, 2 * np.pi)
             guess = _project_inside(guess, poly, th_lo, th_hi) if problem is None else p_single
