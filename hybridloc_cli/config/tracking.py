@@ -16,8 +16,9 @@ class _Section(BaseModel):
 class OdometryConfig(_Section):
     """The dataset's odometry is trusted to these bounds: per frame-to-frame increment, in the body frame of
     the earlier pose, ``|error dx|, |error dy| ≤ trans_bound_m + trans_bound_frac·‖(dx, dy)‖`` and
-    ``|error dyaw| ≤ yaw_bound_deg + yaw_bound_frac·|dyaw| + yaw_bound_deg_per_m·‖(dx, dy)‖``. A simulated scenario declares its own (``simulate --odometry-noise``);
-    KITTI OXTS increments and laser logs get these values."""
+    ``|error dyaw| ≤ yaw_bound_deg + yaw_bound_frac·|dyaw| + yaw_bound_deg_per_m·‖(dx, dy)‖``. A simulated
+    scenario declares its own (``simulate --odometry-noise``); KITTI OXTS increments and laser logs get these
+    values."""
 
     trans_bound_frac: float = Field(0.02, ge=0, lt=0.7071, description="share of the step length (per axis)")
     trans_bound_m: float = Field(0.02, ge=0, description="constant part of the translation bound (m, per axis)")
