@@ -609,13 +609,40 @@ def grid_logs_fr101(n: int, work: Path) -> dict[str, Any]:
     return {"seeds": seeds, "scans": scans, "rows": rows, **mean}
 
 
-def _grid_fr101(key: str):
+def _value_of(fn: Callable[[int, Path], dict[str, Any]], key: str):
+    """A measurement reporting ``fn``'s ``key`` as its value (several figures from one memoised run)."""
     def measure(n: int, work: Path) -> dict[str, Any]:
-        r = grid_logs_fr101(n, work)
+        r = fn(n, work)
         return {"value": r[key], **r}
 
-    measure.__name__ = f"grid_logs_fr101_{key}"
+    measure.__name__ = f"{fn.__name__}_{key}"
     return measure
+
+
+def _grid_fr101(key: str):
+    return _value_of(grid_logs_fr101, key)
+
+
+@_memoised
+def grid_track_fr101(n: int, work: Path) -> dict[str, Any]:
+    """``hybrid-track`` with the scan-to-grid contractor (configs/indoor_track.yaml) on the corrected
+    freiburg-101 log (``benchmarks/bench_grid_logs.py --method hybrid-track --segments 2 --length 20 --logs
+    freiburg-101``: its :func:`run_one`): ``n`` ≥ 2 — seeds 0…n−1, two runs of 20 consecutive scans (the docs'
+    table row), means over the seeds; ``n`` = 1 — seed 0, one run of 10 scans."""
+    bench = _bench_module("bench_grid_logs")
+    data = _need_data("grid_track_fr101", "radish_carmen_corrected_logs", "freiburg-101-corrected.log.gz")
+    seeds = list(range(n)) if n >= 2 else [0]
+    segments, length = (2, 20) if n >= 2 else (1, 10)
+    rows = [bench.run_one("freiburg-101", str(data), s, 1, str(ROOT / "configs" / "indoor_track.yaml"),
+                          str(work / "grid_track"), method="hybrid-track", segments=segments, length=length)
+            for s in seeds]
+    mean = {k: float(np.mean([r[k] for r in rows])) for k in ("containment_pct", "small_m", "orientation_deg",
+                                                               "rmse_m")}
+    return {"seeds": seeds, "segments": segments, "length": length, "rows": rows, **mean}
+
+
+def _track_fr101(key: str):
+    return _value_of(grid_track_fr101, key)
 
 
 #: robotdata3's scans (the longer log): ``wean_amcl``'s ``n`` from which the whole logs are run
@@ -775,6 +802,23 @@ FIGURES: tuple[Figure, ...] = (
            "... translation RMSE 0.043 m (short: 0.052 m)", "m", _grid_fr101("rmse_m"),
            Form(3, Claim(0.043, 0.01, "at_most")), Form(1, Claim(0.052, 0.01, "at_most")),
            part_of="interval.grid_logs_fr101_containment"),
+    Figure("interval.grid_track_fr101_containment", "docs/interval.md",
+           "hybrid-track with the scan-to-grid contractor on freiburg-101 (configs/indoor_track.yaml, seeds 0-2, two "
+           "runs of 20 consecutive scans): the sets contain the reference in 100 % of the scans (short: seed 0, one "
+           "run of 10 scans: 100 %)", "%", _track_fr101("containment_pct"),
+           Form(3, Claim(100.0, 0.0, "at_least")), Form(1, Claim(100.0, 0.0, "at_least"))),
+    Figure("interval.grid_track_fr101_small", "docs/interval.md",
+           "... average small-side radius 0.33 m (short: 0.33 m)", "m", _track_fr101("small_m"),
+           Form(3, Claim(0.33, 0.03, "at_most")), Form(1, Claim(0.33, 0.03, "at_most")),
+           part_of="interval.grid_track_fr101_containment"),
+    Figure("interval.grid_track_fr101_orientation", "docs/interval.md",
+           "... average orientation radius 4.2° (short: 5.5°, its first scan the prior's ±10°)", "deg",
+           _track_fr101("orientation_deg"), Form(3, Claim(4.2, 0.5, "at_most")), Form(1, Claim(5.5, 0.5, "at_most")),
+           part_of="interval.grid_track_fr101_containment"),
+    Figure("interval.grid_track_fr101_rmse", "docs/interval.md",
+           "... translation RMSE 0.035 m (short: 0.038 m)", "m", _track_fr101("rmse_m"),
+           Form(3, Claim(0.035, 0.01, "at_most")), Form(1, Claim(0.038, 0.01, "at_most")),
+           part_of="interval.grid_track_fr101_containment"),
     Figure("indoor.wean_amcl_robotdata1", "docs/indoor.md",
            "global amcl on Wean robotdata1 (seed 0): the spread first < 0.5 m (and stays below) at frame 69 of 713 "
            "(short: the first 200 scans)", "frame", _wean("robotdata1"), Form(1241, Claim(69, 10, "at_most")),
