@@ -208,7 +208,8 @@ def test_bench_set_reaches_the_outdoor_suites_and_a_bad_key_is_one_line(capsys):
     assert "hybrid" in sim["methods"]
     # the drive's scenario.yaml declares its odometry bounds; as for `hybridloc run DIR`, a --set key wins
     assert sim["odometry_declared"] == {"trans_bound_frac": 0.02, "trans_bound_m": 0.02, "yaw_bound_deg": 0.1}
-    assert sim["odometry_bounds"] == {"trans_bound_frac": 0.02, "trans_bound_m": 0.02, "yaw_bound_deg": 0.2}
+    assert sim["odometry_bounds"] == {"trans_bound_frac": 0.02, "trans_bound_m": 0.02, "yaw_bound_deg": 0.2,
+                                      "yaw_bound_frac": 0.0, "yaw_bound_deg_per_m": 0.0}
     code, out, err = run_cli(capsys, "bench", "--suites", "simulated", "--set", "hybrid.orientation_splits")
     assert code == 2 and "--set" in err and "Traceback" not in err
 
@@ -234,8 +235,8 @@ def test_bench_times_the_tracker_on_the_simulated_drive_beside_hybrid(capsys):
     assert trk["counts"] == {"propagated": 3, "reinit": 0}
     assert trk["stages_s"]["propagate"]["n"] == 3 and trk["stages_s"]["propagate"]["median"] > 0
     assert {"hough", "polygon", "optimize"} <= set(trk["stages_s"])
-    assert sim["odometry_declared"] == sim["odometry_bounds"] == {
-        "trans_bound_frac": 0.02, "trans_bound_m": 0.02, "yaw_bound_deg": 0.1}
+    assert sim["odometry_declared"] == {"trans_bound_frac": 0.02, "trans_bound_m": 0.02, "yaw_bound_deg": 0.1}
+    assert sim["odometry_bounds"] == {**sim["odometry_declared"], "yaw_bound_frac": 0.0, "yaw_bound_deg_per_m": 0.0}
     row = {r["key"]: r for r in res["targets"]}["hybrid_track_sim"]
     assert row["wall_median_s"] == trk["wall_s"]["median"] and row["cpu_median_s"] == trk["cpu_s"]["median"]
     assert row["target_s"] == hyb["wall_s"]["median"] and row["target_cpu_s"] == hyb["cpu_s"]["median"]
