@@ -128,3 +128,21 @@ def test_hybrid_track_on_a_laser_log_holds_the_reference_and_tightens(tmp_path):
     # the carried sets are smaller than the single-scan ones, in area and in orientation
     assert sizes["hybrid-track"][0] < 0.9 * sizes["hybrid"][0], sizes
     assert sizes["hybrid-track"][1] < 0.9 * sizes["hybrid"][1], sizes
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("dataset:\n  odometry_model: exact\n", "field 'dataset.odometry_model': Input should be 'gaussian' or 'bounded'"),
+    ("odometry:\n  yaw_bound_frac: 1.5\n", "field 'odometry.yaw_bound_frac': Input should be less than 1"),
+    ("odometry:\n  yaw_bound_deg_per_m: -1\n", "field 'odometry.yaw_bound_deg_per_m'"),
+])
+def test_bad_odometry_options_are_one_line_errors(tmp_path, capsys, text, expected):
+    from cli_helpers import run_cli
+
+    log = tmp_path / "room-corrected.log"
+    _write_log(log, 5, scans=3)
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text(text)
+    code, _, err = run_cli(capsys, "-q", "run", log, "--methods", "hybrid-track", "--config", cfg, "--out",
+                           tmp_path / "res")
+    assert code != 0 and expected in err, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
