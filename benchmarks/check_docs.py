@@ -598,15 +598,21 @@ def grid_logs_fr101(n: int, work: Path) -> dict[str, Any]:
     """``hybrid`` with the scan-to-grid contractor (configs/indoor_grid.yaml) on the corrected freiburg-101 log
     (``benchmarks/bench_grid_logs.py --logs freiburg-101``: its :func:`run_one`): ``n`` ≥ 2 — seeds 0…n−1,
     30 scans evenly spaced (the docs' table row), means over the seeds; ``n`` = 1 — seed 0, 8 scans."""
-    bench = _bench_module("bench_grid_logs")
-    data = _need_data("grid_logs_fr101", "radish_carmen_corrected_logs", "freiburg-101-corrected.log.gz")
-    seeds = list(range(n)) if n >= 2 else [0]
     scans = 30 if n >= 2 else 8
-    rows = [bench.run_one("freiburg-101", str(data), s, 1, str(ROOT / "configs" / "indoor_grid.yaml"),
-                          str(work / "grid_logs"), scans=scans) for s in seeds]
+    return {"scans": scans, **_fr101_rows("grid_logs_fr101", n, work, "indoor_grid.yaml", scans=scans)}
+
+
+def _fr101_rows(name: str, n: int, work: Path, config: str, **select: Any) -> dict[str, Any]:
+    """``bench_grid_logs.run_one`` on freiburg-101 with ``configs/CONFIG`` for seeds 0…n−1 (``n`` ≥ 2) or seed 0:
+    the rows and their means."""
+    bench = _bench_module("bench_grid_logs")
+    data = _need_data(name, "radish_carmen_corrected_logs", "freiburg-101-corrected.log.gz")
+    seeds = list(range(n)) if n >= 2 else [0]
+    rows = [bench.run_one("freiburg-101", str(data), s, 1, str(ROOT / "configs" / config), str(work / name),
+                          **select) for s in seeds]
     mean = {k: float(np.mean([r[k] for r in rows])) for k in ("containment_pct", "small_m", "orientation_deg",
                                                                "rmse_m")}
-    return {"seeds": seeds, "scans": scans, "rows": rows, **mean}
+    return {"seeds": seeds, "rows": rows, **mean}
 
 
 def _value_of(fn: Callable[[int, Path], dict[str, Any]], key: str):
@@ -629,16 +635,10 @@ def grid_track_fr101(n: int, work: Path) -> dict[str, Any]:
     freiburg-101 log (``benchmarks/bench_grid_logs.py --method hybrid-track --segments 2 --length 20 --logs
     freiburg-101``: its :func:`run_one`): ``n`` ≥ 2 — seeds 0…n−1, two runs of 20 consecutive scans (the docs'
     table row), means over the seeds; ``n`` = 1 — seed 0, one run of 10 scans."""
-    bench = _bench_module("bench_grid_logs")
-    data = _need_data("grid_track_fr101", "radish_carmen_corrected_logs", "freiburg-101-corrected.log.gz")
-    seeds = list(range(n)) if n >= 2 else [0]
     segments, length = (2, 20) if n >= 2 else (1, 10)
-    rows = [bench.run_one("freiburg-101", str(data), s, 1, str(ROOT / "configs" / "indoor_track.yaml"),
-                          str(work / "grid_track"), method="hybrid-track", segments=segments, length=length)
-            for s in seeds]
-    mean = {k: float(np.mean([r[k] for r in rows])) for k in ("containment_pct", "small_m", "orientation_deg",
-                                                               "rmse_m")}
-    return {"seeds": seeds, "segments": segments, "length": length, "rows": rows, **mean}
+    return {"segments": segments, "length": length,
+            **_fr101_rows("grid_track_fr101", n, work, "indoor_track.yaml", method="hybrid-track",
+                          segments=segments, length=length)}
 
 
 def _track_fr101(key: str):

@@ -233,8 +233,7 @@ class OdometryBounds:
         """From the ``odometry`` config section (``trans_bound_frac``, ``trans_bound_m``, ``yaw_bound_deg``,
         ``yaw_bound_frac``, ``yaw_bound_deg_per_m``)."""
         return cls(float(odo.trans_bound_frac), float(odo.trans_bound_m), float(np.deg2rad(odo.yaw_bound_deg)),
-                   float(getattr(odo, "yaw_bound_frac", 0.0)),
-                   float(np.deg2rad(getattr(odo, "yaw_bound_deg_per_m", 0.0))))
+                   float(odo.yaw_bound_frac), float(np.deg2rad(odo.yaw_bound_deg_per_m)))
 
     def yaw_bound(self, true_delta: np.ndarray) -> np.ndarray:
         """(…,) the yaw bound of true increments (…, 3)."""
