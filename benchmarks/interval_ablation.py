@@ -67,10 +67,22 @@ def _true_facades(scenario: Path, crs: str, cfg: MapConfig):
     spec = yaml.safe_load((scenario / "scenario.yaml").read_text())
     sim = spec.get("simulation", {})
     path = sim.get("map_path")
-    if not path:
-        raise SystemExit(f"{scenario}: scenario.yaml names no true map (simulation.map_path); procedural "
-                         "drives are not supported by this script")
-    return load_map(path, crs=sim.get("map_crs"), config=cfg)
+    if path:
+        return load_map(path, crs=sim.get("map_crs"), config=cfg)
+    # the procedural city: rebuilt from the scenario's parameters and seed (the simulator's first stream)
+    import tempfile
+
+    from hybridloc_cli.config.simulation import SimulationConfig
+    from hybridloc_cli.simulation.city import procedural_city
+    from hybridloc_cli.simulation.simulate import STAGES
+    from hybridloc_cli.simulation.writers import write_osm
+
+    params = SimulationConfig.model_validate(sim)
+    stream = np.random.default_rng(params.seed).spawn(len(STAGES))[STAGES.index("city")]
+    src = procedural_city(params.city, stream)
+    with tempfile.TemporaryDirectory() as tmp:
+        osm = write_osm(Path(tmp) / "true.osm", src.buildings, src.streets, src.crs)
+        return load_map(osm, crs=src.crs, config=cfg)
 
 
 def _published_ids(scenario: Path) -> dict[str, str]:
@@ -79,6 +91,9 @@ def _published_ids(scenario: Path) -> dict[str, str]:
     osm = scenario / "map.osm"
     if not osm.is_file():
         return {}
+    sim = yaml.safe_load((scenario / "scenario.yaml").read_text()).get("simulation", {})
+    if not sim.get("map_path"):  # the rebuilt procedural city is written by the same writer, in the same
+        return {}                # order: its ids are the published ones
     from lxml import etree
 
     out = {}
@@ -142,6 +157,54 @@ def _radii(poly: np.ndarray, theta) -> tuple[float, float]:
     return float(small[0]), float(np.rad2deg(theta.width) / 2)
 
 
+def seen_matches(i: int, fs, tr, seen_by_frame: dict, csv_to_pub: dict, truth, pub, true, ids: dict) -> list:
+    """(a0)'s matches of frame ``i``: every facade the simulator's record says the scan sees well enough, with
+    the exact line of its true wall in the true sensor frame (pose ``tr``) and its own boxes of ``fs``."""
+    seen = []
+    labels = truth.returns(i) if truth is not None else None
+    for fid in sorted(seen_by_frame.get(i, ())):
+        f = csv_to_pub.get(fid)
+        g = _counterpart(pub, true, f, ids) if f is not None else None
+        if g is None or labels is None:
+            continue
+        sup = np.flatnonzero(labels[fs.boxes.index] == fid)
+        if len(sup) < 2:
+            continue
+        n_w = true.facades.normal[g]
+        a_l = float(np.arctan2(n_w[1], n_w[0]) - tr.yaw)
+        d_l = float(n_w @ (true.facades.a1[g] - np.array([tr.x, tr.y])))
+        u = np.array([-np.sin(a_l), np.cos(a_l)])
+        along = fs.boxes.centre[sup] @ u
+        ends = np.array([sup[np.argmin(along)], sup[np.argmax(along)]])
+        line = LocalLine(f, Interval(a_l - 1e-9, a_l + 1e-9), Interval(d_l - 1e-9, d_l + 1e-9), ends, sup,
+                         len(sup), float(np.ptp(along)), sup)
+        seen.append(Match((f,), line))
+    return seen
+
+
+def exact_halfplanes(pub, seen, origin: np.ndarray, th: float, pos_bound: float, angle_bound: float
+                     ) -> HalfPlanes | None:
+    """The positions (local to ``origin``) at which heading ``th`` fits every facade of ``seen`` with its exact
+    line under the map bounds (:func:`exact_set`): four half-planes per facade, or None when ``th`` turns
+    some facade's normal beyond ``angle_bound``."""
+    f = np.array([m.facades[0] for m in seen])
+    a_l = np.array([m.line.alpha.mid for m in seen])
+    d_l = np.array([m.line.d.mid for m in seen])
+    pn = pub.facades.normal[f]
+    phi = np.arctan2(pn[:, 1], pn[:, 0])
+    ang = a_l + th
+    if np.any(np.abs(np.angle(np.exp(1j * (ang - phi)))) > angle_bound):
+        return None
+    ends = np.stack([pub.facades.a1[f], pub.facades.a2[f]], axis=1) - origin  # (F, 2, 2) local
+    n = np.stack([np.cos(ang), np.sin(ang)], axis=1)  # (F, 2)
+    slack = pos_bound * np.abs(n).sum(axis=1)
+    nc = np.einsum("fj,fkj->fk", n, ends) - d_l[:, None]  # (F, 2): n·c − d_l per endpoint
+    # |nc − n·t| ≤ slack  ⇔  n·t ≤ nc + slack  and  −n·t ≤ slack − nc
+    normals = np.concatenate([np.repeat(n, 2, axis=0), -np.repeat(n, 2, axis=0)])
+    offsets = np.concatenate([(nc + slack[:, None]).ravel(), (slack[:, None] - nc).ravel()])
+    return HalfPlanes(normals, offsets)
+
+
 def exact_set(pub, seen, origin: np.ndarray, prior_r: float, th0, pos_bound: float, angle_bound: float,
               step_rad: float = np.deg2rad(0.02)) -> tuple[np.ndarray, object]:
     """(x): the exact pose set that the map bounds leave for exactly known lines — no enclosure, no line
@@ -158,24 +221,10 @@ def exact_set(pub, seen, origin: np.ndarray, prior_r: float, th0, pos_bound: flo
         return box, th0
     n_th = max(2, int(np.ceil(th0.width / step_rad)) + 1)
     thetas = th0.lo + np.linspace(0.0, th0.width, n_th)
-    f = np.array([m.facades[0] for m in seen])
-    a_l = np.array([m.line.alpha.mid for m in seen])
-    d_l = np.array([m.line.d.mid for m in seen])
-    pn = pub.facades.normal[f]
-    phi = np.arctan2(pn[:, 1], pn[:, 0])
-    ends = np.stack([pub.facades.a1[f], pub.facades.a2[f]], axis=1) - origin  # (F, 2, 2) local
     pts, kept = [], []
     for th in thetas:
-        ang = a_l + th
-        if np.any(np.abs(np.angle(np.exp(1j * (ang - phi)))) > angle_bound):
-            continue
-        n = np.stack([np.cos(ang), np.sin(ang)], axis=1)  # (F, 2)
-        slack = pos_bound * np.abs(n).sum(axis=1)
-        nc = np.einsum("fj,fkj->fk", n, ends) - d_l[:, None]  # (F, 2): n·c − d_l per endpoint
-        # |nc − n·t| ≤ slack  ⇔  n·t ≤ nc + slack  and  −n·t ≤ slack − nc
-        normals = np.concatenate([np.repeat(n, 2, axis=0), -np.repeat(n, 2, axis=0)])
-        offsets = np.concatenate([(nc + slack[:, None]).ravel(), (slack[:, None] - nc).ravel()])
-        poly = clip_halfplanes(box, HalfPlanes(normals, offsets))
+        hp = exact_halfplanes(pub, seen, origin, th, pos_bound, angle_bound)
+        poly = clip_halfplanes(box, hp) if hp is not None else np.zeros((0, 2))
         if len(poly):
             pts.append(poly)
             kept.append(th)
@@ -251,25 +300,7 @@ def ablate(scenario: Path, config: Path | None, frames: int | None, passes: int 
             oracle.append(Match((f,), line))
         # (a0) every facade the scan sees well enough (the simulator's record), with its exact line and its
         # own boxes: the floor with perfect recall as well as perfect lines
-        seen = []
-        labels = truth.returns(i) if truth is not None else None
-        for fid in sorted(seen_by_frame.get(i, ())):
-            f = csv_to_pub.get(fid)
-            g = _counterpart(pub, true, f, ids) if f is not None else None
-            if g is None or labels is None:
-                continue
-            sup = np.flatnonzero(labels[fs.boxes.index] == fid)
-            if len(sup) < 2:
-                continue
-            n_w = true.facades.normal[g]
-            a_l = float(np.arctan2(n_w[1], n_w[0]) - tr.yaw)
-            d_l = float(n_w @ (true.facades.a1[g] - np.array([tr.x, tr.y])))
-            u = np.array([-np.sin(a_l), np.cos(a_l)])
-            along = fs.boxes.centre[sup] @ u
-            ends = np.array([sup[np.argmin(along)], sup[np.argmax(along)]])
-            line = LocalLine(f, Interval(a_l - 1e-9, a_l + 1e-9), Interval(d_l - 1e-9, d_l + 1e-9), ends, sup,
-                             len(sup), float(np.ptp(along)), sup)
-            seen.append(Match((f,), line))
+        seen = seen_matches(i, fs, tr, seen_by_frame, csv_to_pub, truth, pub, true, ids)
         th0 = Arc.around(fr.prior.yaw, fr.prior.yaw_radius_rad)
         r = fr.prior.pos_radius_m
         row = {"frame": i, "matches": len(fs.matches), "correct": len(correct), "t_full_s": t_full}

@@ -432,3 +432,108 @@ def test_corner_exclusion_keeps_the_truth():
         assert Polygon(fs.polygon + fs.origin).distance(Point(t.x, t.y)) <= 1e-6 and fs.theta.contains(t.yaw), seed
     assert ok >= 25
     assert len(again) >= 35, len(again)  # one first pass per frame, and re-extractions in some frames
+
+
+def _long_wall_match(length=60.0, dist=10.0, pos_bound=0.5, angle_deg=2.0):
+    """A building whose south facade, ``length`` m long, lies ``dist`` m north of a sensor at the map origin
+    heading east; the exact local line of that facade with boxes on it. Returns (facades, match, boxes)."""
+    import sys
+    from pathlib import Path
+
+    from shapely.geometry import box
+
+    from hybridloc_cli.methods.hybrid.hough import LocalLine
+    from hybridloc_cli.methods.hybrid.position import Match
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from boxworld import building_map
+
+    bmap = building_map([box(-length / 2, dist, length / 2, dist + 15.0)], pos_bound, np.deg2rad(angle_deg))
+    fac = bmap.facades
+    f = int(np.argmin(np.hypot(fac.normal[:, 0], fac.normal[:, 1] + 1.0)))  # outward normal (0, −1)
+    a_l = float(np.arctan2(fac.normal[f, 1], fac.normal[f, 0]))  # heading 0: the local normal is the world's
+    d_l = float(fac.normal[f] @ fac.a1[f])  # −dist
+    xs = np.linspace(-0.4 * length, 0.4 * length, 41)
+    pts = np.stack([xs, np.full_like(xs, dist)], axis=1)
+    boxes = Boxes2D(Interval.around(np.hypot(pts[:, 0], pts[:, 1]), 0.05),
+                    Interval.around(np.arctan2(pts[:, 1], pts[:, 0]), 1e-3), pts, np.arange(len(xs)))
+    sup = np.arange(len(xs))
+    line = LocalLine(f, Interval(a_l - 1e-9, a_l + 1e-9), Interval(d_l - 1e-9, d_l + 1e-9), np.array([0, len(xs) - 1]),
+                     sup, len(sup), float(np.ptp(xs)), sup)
+    return fac, Match((f,), line), boxes
+
+
+def test_a_long_facades_endpoint_boxes_rule_out_a_turned_heading():
+    """The normal stripe also encloses n(α*)·[a₁] and n(α*)·[a₂] (every point of the true line, the true
+    endpoints too, has the same n(α*)·q): for a 60 m facade and a heading 1.6–2° off, the two endpoint boxes
+    (± 0.5 m) project 60·sin 1.6° = 1.7 m apart — more than the stripe's 1.0 m width — so no position fits,
+    although the angle bound (2°) allows that heading. The nearest-point form alone keeps it (fails without
+    the endpoint forms); around the true heading the truth stays inside."""
+    from shapely.geometry import Point, Polygon
+
+    from hybridloc_cli.geometry.angles import Arc
+    from hybridloc_cli.methods.hybrid.position import position_polygons
+
+    fac, m, boxes = _long_wall_match()
+    turned = Arc(np.deg2rad(1.6), np.deg2rad(0.4))
+    near = Arc(np.deg2rad(-0.3), np.deg2rad(0.6))
+    off, ok = position_polygons(fac, [m], boxes, [turned, near], np.zeros(2), 5.0)
+    assert len(off) == 0, "a heading the endpoint boxes exclude kept a position"
+    assert len(ok) and Polygon(ok).distance(Point(0.0, 0.0)) <= 1e-9
+    # a short facade (10 m: 0.28 m apart) cannot rule that heading out by its endpoints
+    fac, m, boxes = _long_wall_match(length=10.0)
+    (short,) = position_polygons(fac, [m], boxes, [turned], np.zeros(2), 5.0)
+    assert len(short)
+
+
+def test_end_splits_narrow_the_arc_and_keep_the_truth():
+    """``hybrid.orientation_end_splits``: the first and the last sub-arc with a polygon split again, pieces
+    without a polygon leaving [θ]. Over random box worlds (map errors and LiDAR noise near their bounds) the
+    set with end splits contains the truth, lies inside the set without (in position and in [θ]), and its
+    orientation radius is smaller on average (fails when the pieces are not computed)."""
+    import sys
+    from pathlib import Path
+
+    from shapely.geometry import Point, Polygon
+
+    from hybridloc_cli.config import RunConfig
+    from hybridloc_cli.methods.hybrid.localizer import HybridPipeline
+    from hybridloc_cli.sensors import get_profile
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from boxworld import make_scene
+
+    from shapely import affinity
+    from shapely.geometry import box
+
+    profile = get_profile("hdl64")
+    off, on = RunConfig().hybrid, RunConfig().hybrid
+    off.orientation_end_splits, on.orientation_end_splits = 1, 4
+    w_off, w_on = [], []
+    for seed in range(30):
+        rng = np.random.default_rng(2000 + seed)
+        # a street of two long blocks (40–90 m fronts) and a cross block, turned at random: long facades are
+        # where a turned heading moves the endpoint boxes apart
+        w = rng.uniform(14.0, 22.0) / 2
+        la, lb = rng.uniform(40.0, 90.0, 2)
+        blocks = [box(-la / 2, w, la / 2, w + 15.0), box(-lb / 2 + 5.0, -w - 15.0, lb / 2 + 5.0, -w),
+                  box(la / 2 + 14.0, -w, la / 2 + 30.0, w + 10.0)]
+        turn = rng.uniform(0.0, 360.0)
+        blocks = [affinity.rotate(b, turn, origin=(0.0, 0.0)) for b in blocks]
+        scene = make_scene(rng, profile, pos_bound=1.0, angle_bound_deg=2.0, buildings=blocks)
+        a = HybridPipeline(scene.published, profile, off).feasible_set(scene.frame)
+        b = HybridPipeline(scene.published, profile, on).feasible_set(scene.frame)
+        assert a.status in ("ok", "no_facades") and b.status == a.status, f"seed {seed}: {a.status} {b.status}"
+        if a.status != "ok":
+            continue
+        t = scene.truth
+        pa, pb = Polygon(a.polygon + a.origin), Polygon(b.polygon + b.origin)
+        assert pb.distance(Point(t.x, t.y)) <= 1e-6 and b.theta.contains(t.yaw), f"seed {seed}: truth outside"
+        assert pa.buffer(1e-6).contains(pb), f"seed {seed}: end-split set outside the other"
+        assert b.theta.width <= a.theta.width + 1e-9
+        w_off.append(a.theta.width)
+        w_on.append(b.theta.width)
+    assert len(w_off) >= 22
+    # measured: 3.3 % narrower on average (2.84° → 2.75° wide), narrower in most scenes
+    assert np.mean(w_on) < 0.985 * np.mean(w_off), (np.mean(w_off), np.mean(w_on))
+    assert sum(b < a - 1e-6 for a, b in zip(w_off, w_on, strict=True)) >= len(w_off) // 3

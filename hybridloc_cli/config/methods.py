@@ -170,6 +170,13 @@ class HybridConfig(_Section):
         description="rigorous polygon per this many sub-arcs of the contracted [θ], the set their hull (smaller "
         "lever arms; sub-arcs without a polygon leave [θ]); each costs one more polygon",
     )
+    orientation_end_splits: int = Field(
+        1,
+        ge=1,
+        le=16,
+        description="the first and the last sub-arc with a polygon split again into this many pieces, pieces "
+        "without a polygon leaving [θ] (1: off): [θ]'s ends at a finer step for 2 × this many more polygons",
+    )
     passes: int = Field(
         1,
         ge=1,

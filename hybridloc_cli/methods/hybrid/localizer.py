@@ -496,6 +496,8 @@ class HybridPipeline:
                                 prune=prune, pair_out=outk)
         polys = [p for p in got if len(p)]
         arcs = [a for a, p in zip(subs, got, strict=True) if len(p)]
+        if polys and self.cfg.orientation_end_splits > 1:
+            arcs, polys = self._shave_ends(matches, boxes, arcs, polys, o, r, ext, prune)
         if not polys:
             return None, np.zeros((0, 2)), None
         # a pair out for the whole arc, or out for every sub-arc, is the right one for no θ in [θ]
@@ -505,6 +507,39 @@ class HybridPipeline:
         lo = max(arcs[0].lo, theta.lo)
         hi = min(arcs[-1].hi, theta.hi)
         return Arc(lo, hi - lo), hull, gone
+
+    def _shave_ends(self, matches, boxes, arcs: list[Arc], polys: list[np.ndarray], o, r, ext, prune: bool
+                    ) -> tuple[list[Arc], list[np.ndarray]]:
+        """The first and the last of the sub-arcs that have a polygon (``arcs``, ``polys``, in order) split again
+        into ``hybrid.orientation_end_splits`` pieces, each piece's polygon started from its sub-arc's: the
+        pieces cover the sub-arc (their ends shared exactly, as the sub-arcs'), so a piece without a polygon
+        cannot hold the true heading and leaves [θ], and the sub-arc's polygon becomes the hull of its pieces'
+        (each inside the sub-arc's). Only [θ]'s ends are refined — where the set's size is decided at the cost of
+        2 × this many polygons instead of a finer split of the whole arc. A sub-arc none of whose pieces has a
+        polygon is dropped (then the next one is not refined: [θ] stays sound, only less tight)."""
+        m = self.cfg.orientation_end_splits
+        ends = [0] if len(arcs) == 1 else [0, len(arcs) - 1]
+        new_arcs, new_polys = list(arcs), list(polys)
+        for e in ends:
+            a = arcs[e]
+            step = a.width / m
+            pieces = []
+            for i in range(m):
+                lo = a.lo + i * step
+                hi = a.hi if i == m - 1 else a.lo + (i + 1) * step
+                pieces.append(Arc(lo - ANGLE_SLACK, (hi - lo) + 2.0 * ANGLE_SLACK))
+            got = position_polygons(self.map.facades, matches, boxes, pieces, o, r, refinements=0, start=polys[e],
+                                    extents=ext, prune=prune)
+            keep = [i for i, g in enumerate(got) if len(g)]
+            if not keep:
+                new_arcs[e], new_polys[e] = None, None
+                continue
+            lo, hi = pieces[keep[0]].lo, pieces[keep[-1]].hi
+            new_arcs[e] = Arc(lo, hi - lo)
+            kept = [got[i] for i in keep]
+            new_polys[e] = kept[0] if len(kept) == 1 else convex_hull(np.concatenate(kept))
+        pairs = [(a, p) for a, p in zip(new_arcs, new_polys, strict=True) if a is not None]
+        return [a for a, _ in pairs], [p for _, p in pairs]
 
     def _with_suspects(self, matches, theta, poly, theta_init, boxes, o, r, st, clip=None):
         """The set widened against one wrong association that cuts [θ] (``hybrid.suspect_arc_ratio``).

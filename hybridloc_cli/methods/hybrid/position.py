@@ -200,6 +200,13 @@ def _stripes_batch(
     qy = one_minus * a1y + lam_iv * a2y
     dn = ndot_box(a_star, qx, qy) - dl
     n_lo, n_hi = dn.lo - lever, dn.hi + lever
+    # every point of the true line has the same n(α*)·q, the true endpoints too: n(α*)·[a₁] and n(α*)·[a₂]
+    # enclose it as well. Where α* turns away from the published direction the two endpoint boxes project
+    # apart by |a₂ − a₁|·|sin(α* − α_m)|, so for a long facade their intersection is far narrower than the
+    # nearest-point form — the position information about the heading that a sub-arc's stripes then carry
+    for ax, ay in ((a1x, a1y), (a2x, a2y)):
+        de = ndot_box(a_star, ax, ay) - dl
+        n_lo, n_hi = np.maximum(n_lo, de.lo - lever), np.minimum(n_hi, de.hi + lever)
     # the same stripe from the line's pivot form n(α)·(m − p) ∈ [e] (hough.LocalLine): with α* = θ + α,
     # n(α)·p = n(α*)·R(θ)p, so n(α*)·(t − ref) ∈ n(α*)·(q' − ref − R(θ)p) − [e] for the true wall point q'
     # nearest to where the pivot lands — α* and the pivot's lever cancel, and what is left grows with the
