@@ -40,7 +40,11 @@ def test_packaged_indoor_defaults_are_indoor_all_yaml():
 
 
 def test_indoor_defaults_applied_without_a_config(scen, tmp_path):
-    assert detect(scen).extra["config_defaults"] == INDOOR_RUN_DEFAULTS
+    defaults = detect(scen).extra["config_defaults"]
+    assert {k: v for k, v in defaults.items() if k != "odometry"} == INDOOR_RUN_DEFAULTS
+    # and the odometry bounds the scenario declares (for hybrid-track; docs/indoor.md "Interval tracking on ubot-lab")
+    declared = yaml.safe_load((scen / "scenario.yaml").read_text())["odometry_bounds"]
+    assert defaults["odometry"] == {k: v for k, v in declared.items() if k != "basis"}
     cfg = prepare(scen, RunConfig(), methods=["ekf"]).config
     assert cfg.ekf.disagreement_threshold_m == 0.2 and cfg.ekf.max_range_m == 8.0
     assert cfg.ekf.motion.alpha1 == 0.01 and cfg.ekf.indoor.qr_yaw_sigma_deg == 1.0

@@ -22,6 +22,9 @@ merged by the runner under the user's config): the ``run_defaults:`` mapping of 
 scenario has one, else :data:`INDOOR_RUN_DEFAULTS` — the ``ekf`` section of ``configs/indoor_all.yaml`` (a 2D
 RPLIDAR in a room, encoder-level motion noise, D_ther = 200 mm), so that ``hybridloc run DIR`` alone runs the
 paper's indoor setting.
+The scenario's ``odometry_bounds:`` (the bounds its encoder + IMU odometry keeps per frame, derived by
+``simulate-indoor`` from its error model) become the run's ``odometry`` section unless ``run_defaults`` or the
+user's config sets one: what ``hybrid-track`` carries its sets with (``configs/indoor_lab_track.yaml``).
 """
 
 from __future__ import annotations
@@ -126,6 +129,29 @@ def _read_meta(yml: Path) -> dict:
     return meta if isinstance(meta, dict) else {}
 
 
+#: the fields of ``odometry_bounds:`` in scenario.yaml (the ``odometry`` config section's)
+ODOMETRY_BOUND_KEYS = ("trans_bound_frac", "trans_bound_m", "yaw_bound_deg", "yaw_bound_frac", "yaw_bound_deg_per_m")
+
+
+def declared_odometry_bounds(meta: dict, yml: Path) -> dict | None:
+    """The scenario's ``odometry_bounds:`` (what its encoder + IMU odometry keeps per frame, written by
+    ``simulate-indoor`` from its error model: :func:`~hybridloc_cli.simulation.indoor.odometry_bounds`) as the
+    ``odometry`` config section, or None when the scenario declares none (written before they were added). The
+    runner merges it under the user's config: an ``odometry`` section of the config wins."""
+    ob = meta.get("odometry_bounds")
+    if ob is None:
+        return None
+    if not isinstance(ob, dict):
+        raise DatasetError(f"{yml}: 'odometry_bounds' must be a mapping ({', '.join(ODOMETRY_BOUND_KEYS)})")
+    out = {}
+    for key in ODOMETRY_BOUND_KEYS:
+        v = ob.get(key, 0.0 if key in ("yaw_bound_frac", "yaw_bound_deg_per_m") else None)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
+            raise DatasetError(f"{yml}: odometry_bounds.{key}: expected a number ≥ 0, got {v!r}")
+        out[key] = float(v)
+    return out
+
+
 def detect(path: str | Path) -> DatasetInfo | None:
     """An indoor scenario directory (or its scenario.yaml); None for anything else (including the outdoor
     scenario format)."""
@@ -151,6 +177,9 @@ def detect(path: str | Path) -> DatasetInfo | None:
     defaults = meta.get("run_defaults", INDOOR_RUN_DEFAULTS)
     if not isinstance(defaults, dict):
         raise DatasetError(f"{yml}: 'run_defaults' must be a mapping of config sections (e.g. ekf: {{...}})")
+    bounds = declared_odometry_bounds(meta, yml)
+    if bounds is not None and "odometry" not in defaults:
+        defaults = {**defaults, "odometry": bounds}
     return DatasetInfo(
         kind="indoor",
         path=path,

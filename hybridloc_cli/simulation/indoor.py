@@ -61,6 +61,12 @@ from .indoor_world import IndoorWorld, cast_rays, get_world, on_glass
 log = logging.getLogger(__name__)
 
 SCENARIO_FORMAT = "hybridloc-indoor-scenario"
+#: turn rate of the transits' in-place turns (rad/s)
+TRANSIT_OMEGA_RAD_S = 0.6
+#: the Gaussian terms of the odometry error model are bounded at this many standard deviations
+ODOMETRY_BOUND_SIGMAS = 5.0
+#: the declared odometry bounds are this factor above the terms' sum (:func:`odometry_bounds`)
+ODOMETRY_BOUND_MARGIN = 1.25
 
 
 @dataclass(frozen=True)
@@ -224,8 +230,8 @@ def plan_trajectory(
     for i, loc in enumerate(route):
         if i > 0:
             for wp in world.waypoints.get(loc, ()):
-                drv.go_to(wp, rb.speed_m_s, 0.6, "transit")
-            drv.go_to(world.locations[loc], rb.speed_m_s, 0.6, "transit")
+                drv.go_to(wp, rb.speed_m_s, TRANSIT_OMEGA_RAD_S, "transit")
+            drv.go_to(world.locations[loc], rb.speed_m_s, TRANSIT_OMEGA_RAD_S, "transit")
         qr_id = world.location_qr[loc]
         q = world.landmarks.qr_by_id[qr_id]
         omega = float(rng.uniform(cfg.omega_min, cfg.omega_max))
@@ -276,6 +282,57 @@ def simulate_imu(w: np.ndarray, dt: float, imu: ImuParams, rng: np.random.Genera
     """(T,) measured yaw rate (rad/s): truth + random-walk bias + white noise."""
     bias = imu.bias_rad_s + np.cumsum(rng.normal(0, imu.bias_walk_rad_s_sqrt_s * np.sqrt(dt), len(w)))
     return w + bias + rng.normal(0, imu.noise_rad_s, len(w))
+
+
+def odometry_bounds(cfg: IndoorSimConfig, duration_s: float) -> dict:
+    """The bounds of the loader's encoder + IMU odometry (``datasets/indoor.py``) per frame interval that this
+    error model keeps, in the form of the ``odometry`` config section (DESIGN §2), and the terms they come
+    from (``basis``). With n = sim steps per frame, Δt = n·dt, v, ω the largest speed and turn rate,
+    K = :data:`ODOMETRY_BOUND_SIGMAS` and every sum × :data:`ODOMETRY_BOUND_MARGIN`:
+
+    * ``trans_bound_frac``: the larger wheel calibration error + K·σ_slip/√(2n) (the distance of a straight
+      step is the mean of 2n slipped wheel increments) + half the heading bound (the chord's direction);
+    * ``trans_bound_m``: the chord model ``(Δs cos(Δθ/2), Δs sin(Δθ/2))`` when a frame holds a turn and a drive,
+      at most v·Δt·sin(ω·Δt/2); one encoder pulse per wheel, r·2π/pulses; slip and calibration of the wheels'
+      opposite travel in an in-place turn, (K·√(2n)·σ_slip/2 + calibration)·ω·(b/2)·dt·(n or 1);
+    * ``yaw_bound_deg``: the IMU bias over the run, (|b₀| + K·σ_walk·√T)·Δt (T = ``duration_s``), and its white
+      noise integrated over n samples, K·σ_noise·dt·√n.
+
+    Slip, the IMU noise and the bias walk are Gaussian (unbounded): K = 5 standard deviations, a bias walk's
+    largest excursion over the run included (P ≈ 10⁻⁶ per run)."""
+    rb, imu, dt = cfg.robot, cfg.imu, cfg.sim_dt_s
+    n = max(1, int(round(1.0 / (cfg.rate_hz * dt))))
+    frame_dt = n * dt
+    k, m = ODOMETRY_BOUND_SIGMAS, ODOMETRY_BOUND_MARGIN
+    v = rb.speed_m_s
+    w = max(cfg.omega_max, TRANSIT_OMEGA_RAD_S)
+    calib = max(abs(rb.scale_error_left), abs(rb.scale_error_right))
+    wheel_turn = w * rb.wheel_base_m / 2 * dt  # each wheel's travel per sim step of an in-place turn (m)
+    imu_bias = (abs(imu.bias_rad_s) + k * imu.bias_walk_rad_s_sqrt_s * np.sqrt(duration_s)) * frame_dt
+    imu_noise = k * imu.noise_rad_s * dt * np.sqrt(n)
+    terms = {
+        # (+ half the heading error: the chord's direction is off by that much)
+        "scale_frac": calib + k * rb.slip_sigma / np.sqrt(2 * n) + (imu_bias + imu_noise) / 2,
+        "chord_m": v * frame_dt * np.sin(w * frame_dt / 2),
+        "ticks_m": rb.wheel_radius_m * 2 * np.pi / rb.ticks_per_rev,
+        "turn_slip_m": k * np.sqrt(2 * n) * rb.slip_sigma / 2 * wheel_turn + calib * wheel_turn * n,
+        "imu_bias_rad": imu_bias,
+        "imu_noise_rad": imu_noise,
+    }
+    trans_m = terms["chord_m"] + terms["ticks_m"] + terms["turn_slip_m"]
+    yaw = terms["imu_bias_rad"] + terms["imu_noise_rad"]
+    def up6(x: float) -> float:  # rounded up to 6 decimals
+        return float(np.ceil(x * 1e6) / 1e6)
+
+    return {
+        "trans_bound_frac": up6(m * terms["scale_frac"]),
+        "trans_bound_m": up6(m * trans_m),
+        "yaw_bound_deg": up6(np.rad2deg(m * yaw)),
+        "yaw_bound_frac": 0.0,
+        "yaw_bound_deg_per_m": 0.0,
+        "basis": {**{key: float(val) for key, val in terms.items()}, "frame_dt_s": frame_dt, "sigmas": k,
+                  "margin": m, "duration_s": float(duration_s)},
+    }
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -667,6 +724,9 @@ def simulate_indoor(
         },
         "map_bounds": {"pos_bound_m": cfg.map_pos_bound_m, "angle_bound_deg": cfg.map_angle_bound_deg},
         "prior": {"pos_radius_m": cfg.prior_pos_radius_m, "yaw_radius_deg": cfg.prior_yaw_radius_deg},
+        # what the encoder + IMU odometry's increment errors keep per frame (the loader declares them as the
+        # run's odometry.* bounds, for hybrid-track)
+        "odometry_bounds": odometry_bounds(cfg, float(t[-1])),
         "locations": {k: list(v) for k, v in world.locations.items() if k in cfg.locations},
         "location_qr": {k: v for k, v in world.location_qr.items() if k in cfg.locations},
         "parameters": _plain(asdict(cfg)),
@@ -694,6 +754,7 @@ __all__ = [
     "plan_trajectory",
     "simulate_encoders",
     "simulate_imu",
+    "odometry_bounds",
     "simulate_scan",
     "spurious_box",
     "SCENARIO_FORMAT",
