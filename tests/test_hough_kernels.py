@@ -143,3 +143,26 @@ def test_compiled_recentring_equals_its_numpy_reference(seed, threads):
     want = recentred_boxes_numpy(rho, phi, ref)
     for g, w in zip(got, want, strict=True):
         np.testing.assert_allclose(g, w, rtol=1e-14, atol=1e-14)
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.sampled_from([1, 2]))
+def test_recentring_by_index_equals_recentring_of_the_gathered_boxes(seed, threads):
+    """``hough.recentred_boxes_flat`` (what the iHT calls: the frame's boxes, the clusters' box indices, which
+    repeat across clusters, and one reference point per entry) gives bit for bit what ``recentred_boxes`` gives
+    on the gathered boxes: only the box-only part is computed once per box instead of once per entry."""
+    from hybridloc_cli.geometry.interval import Interval
+    from hybridloc_cli.methods.hybrid.hough import recentred_boxes, recentred_boxes_flat
+
+    rng = np.random.default_rng(seed)
+    n = 3000
+    rc, pc = rng.uniform(1.0, 80.0, n), rng.uniform(-np.pi, np.pi, n)
+    dr, dp = rng.uniform(0.0, 0.3, n), rng.uniform(0.0, np.deg2rad(rng.choice([0.2, 5.0, 120.0])), n)
+    rho, phi = Interval(rc - dr, rc + dr), Interval(pc - dp, pc + dp)
+    flat = rng.integers(0, n, 9000)
+    ref = rng.uniform(-60.0, 60.0, (len(flat), 2))
+    ref[:50] = np.stack([rc[flat[:50]] * np.cos(pc[flat[:50]]), rc[flat[:50]] * np.sin(pc[flat[:50]])], axis=1)
+    got = recentred_boxes_flat(rho, phi, flat, ref, threads)
+    want = recentred_boxes(rho[flat], phi[flat], ref, threads)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)

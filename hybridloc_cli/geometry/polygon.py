@@ -25,6 +25,12 @@ import numpy as np
 PLANE_SLACK_MIN = 1e-9
 
 
+def _next(a: np.ndarray) -> np.ndarray:
+    """``np.roll(a, -1, axis=0)`` (the next vertex of each), without np.roll's per-call overhead (the same
+    values: this runs on small polygons many times per frame)."""
+    return np.concatenate((a[1:], a[:1]))
+
+
 @dataclass(frozen=True)
 class HalfPlanes:
     """``normals`` (K, 2) unit vectors and ``offsets`` (K,): the set ``{p : normals·p ≤ offsets}``."""
@@ -104,8 +110,8 @@ def clip_halfplanes_numpy(vertices: np.ndarray, planes: HalfPlanes) -> np.ndarra
             continue
         if not inside.any():
             return np.zeros((0, 2))
-        nxt = np.roll(poly, -1, axis=0)
-        s_nxt = np.roll(s, -1)
+        nxt = _next(poly)
+        s_nxt = _next(s)
         crossing = inside != (s_nxt <= 0.0)
         # intersection of edge i → i+1 with the line n·p = c
         t = np.where(crossing, s / np.where(crossing, s - s_nxt, 1.0), 0.0)
@@ -120,7 +126,7 @@ def clip_halfplanes_numpy(vertices: np.ndarray, planes: HalfPlanes) -> np.ndarra
 
 
 def _dedupe(poly: np.ndarray, tol: float = 1e-12) -> np.ndarray:
-    d = np.linalg.norm(poly - np.roll(poly, -1, axis=0), axis=1)
+    d = np.linalg.norm(poly - _next(poly), axis=1)
     out = poly[d > tol]
     return out if len(out) >= 3 else np.zeros((0, 2))
 
@@ -162,17 +168,17 @@ def polygon_area(v: np.ndarray) -> float:
     if len(v) < 3:
         return 0.0
     x, y = v[:, 0], v[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+    return 0.5 * float(np.dot(x, _next(y)) - np.dot(y, _next(x)))
 
 
 def polygon_centroid(v: np.ndarray) -> np.ndarray:
     x, y = v[:, 0], v[:, 1]
-    cross = x * np.roll(y, -1) - np.roll(x, -1) * y
+    cross = x * _next(y) - _next(x) * y
     a = cross.sum() / 2.0
     if abs(a) < 1e-15:
         return v.mean(axis=0)
-    cx = ((x + np.roll(x, -1)) * cross).sum() / (6 * a)
-    cy = ((y + np.roll(y, -1)) * cross).sum() / (6 * a)
+    cx = ((x + _next(x)) * cross).sum() / (6 * a)
+    cy = ((y + _next(y)) * cross).sum() / (6 * a)
     return np.array([cx, cy])
 
 
@@ -180,7 +186,7 @@ def polygon_covariance(v: np.ndarray) -> np.ndarray:
     """(2, 2) covariance of the uniform distribution over the simple polygon ``v`` (its second area moments
     about the centroid over the area); a degenerate polygon gives its vertices' covariance."""
     x, y = v[:, 0], v[:, 1]
-    x1, y1 = np.roll(x, -1), np.roll(y, -1)
+    x1, y1 = _next(x), _next(y)
     cross = x * y1 - x1 * y
     a = cross.sum() / 2.0
     if abs(a) < 1e-12:
@@ -213,7 +219,7 @@ def halfplanes_of_polygon(v: np.ndarray) -> HalfPlanes:
     """Half-planes of a convex polygon (outward normals), given counter-clockwise or clockwise."""
     if polygon_area(v) < 0:
         v = v[::-1]
-    e = np.roll(v, -1, axis=0) - v
+    e = _next(v) - v
     n = np.stack([e[:, 1], -e[:, 0]], axis=1)
     L = np.linalg.norm(n, axis=1)
     ok = L > 0

@@ -786,7 +786,9 @@ def _corner(cu, cv, base, m2, mx):
 
 
 @njit(cache=True, nogil=True)
-def _recentred_one(rl, rh, plo, phi_, rx, ry):
+def _sector_rect(rl, rh, plo, phi_):
+    """The part of :func:`_recentred_one` that depends on the box only: its centre azimuth, cos / sin of it
+    and the rectangle u ∈ [u_lo, u_hi], v ∈ ±v_hi enclosing the sector in the frame along that azimuth."""
     phic = 0.5 * plo + 0.5 * phi_
     dlt = np.nextafter(max(phi_ - phic, phic - plo), np.inf)
     if dlt > 0.5 * np.pi:
@@ -796,6 +798,12 @@ def _recentred_one(rl, rh, plo, phi_, rx, ry):
     u_lo = max(rl * np.cos(dlt) * (1 - 1e-12) - 1e-12, 0.0)
     u_hi = rh * (1 + 1e-12) + 1e-12
     v_hi = rh * np.sin(dlt) * (1 + 1e-12) + 1e-12
+    return phic, c, s, u_lo, u_hi, v_hi
+
+
+@njit(cache=True, nogil=True)
+def _seen_from(phic, c, s, u_lo, u_hi, v_hi, rx, ry):
+    """The rest of :func:`_recentred_one`: the rectangle of :func:`_sector_rect` seen from (rx, ry)."""
     pu = rx * c + ry * s
     pv = -rx * s + ry * c
     dx = max(max(u_lo - pu, pu - u_hi), 0.0)
@@ -810,6 +818,12 @@ def _recentred_one(rl, rh, plo, phi_, rx, ry):
     if dx == 0.0 and dy == 0.0:  # ref inside the rectangle: every bearing
         return 0.0, r_hi, base + phic, np.pi
     return max(np.hypot(dx, dy) * (1 - 1e-12) - 1e-9, 0.0), r_hi, base + phic, mx * (1 + 1e-12) + 1e-12
+
+
+@njit(cache=True, nogil=True)
+def _recentred_one(rl, rh, plo, phi_, rx, ry):
+    phic, c, s, u_lo, u_hi, v_hi = _sector_rect(rl, rh, plo, phi_)
+    return _seen_from(phic, c, s, u_lo, u_hi, v_hi, rx, ry)
 
 
 @njit(cache=True, nogil=True)
@@ -839,4 +853,57 @@ def recentred_parallel(rho_lo, rho_hi, phi_lo, phi_hi, ref_x, ref_y):
     for i in prange(n):
         r_lo[i], r_hi[i], bearing[i], half[i] = _recentred_one(rho_lo[i], rho_hi[i], phi_lo[i], phi_hi[i],
                                                                ref_x[i], ref_y[i])
+    return r_lo, r_hi, bearing, half
+
+
+@njit(cache=True, nogil=True)
+def _flat_rects(rho_lo, rho_hi, phi_lo, phi_hi, flat):
+    """:func:`_sector_rect` of every box that ``flat`` names (once per box, however many clusters hold it),
+    as (6, N) rows indexed by box; the distinct boxes of ``flat`` in ascending order."""
+    n = rho_lo.shape[0]
+    mark = np.zeros(n, dtype=np.bool_)
+    for i in range(flat.shape[0]):
+        mark[flat[i]] = True
+    used = np.flatnonzero(mark)
+    return np.empty((6, n)), used
+
+
+@njit(cache=True, nogil=True)
+def recentred_flat(rho_lo, rho_hi, phi_lo, phi_hi, flat, ref_x, ref_y):
+    """:func:`recentred` of the boxes ``flat`` (indices into the frame's box arrays, a box may repeat) about
+    ``ref`` (one point per entry of ``flat``): the same values, the box-only part computed once per box."""
+    rect, used = _flat_rects(rho_lo, rho_hi, phi_lo, phi_hi, flat)
+    for q in range(used.shape[0]):
+        b = used[q]
+        rect[0, b], rect[1, b], rect[2, b], rect[3, b], rect[4, b], rect[5, b] = _sector_rect(
+            rho_lo[b], rho_hi[b], phi_lo[b], phi_hi[b])
+    n = flat.shape[0]
+    r_lo = np.empty(n)
+    r_hi = np.empty(n)
+    bearing = np.empty(n)
+    half = np.empty(n)
+    for i in range(n):
+        b = flat[i]
+        r_lo[i], r_hi[i], bearing[i], half[i] = _seen_from(rect[0, b], rect[1, b], rect[2, b], rect[3, b],
+                                                           rect[4, b], rect[5, b], ref_x[i], ref_y[i])
+    return r_lo, r_hi, bearing, half
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def recentred_flat_parallel(rho_lo, rho_hi, phi_lo, phi_hi, flat, ref_x, ref_y):
+    """:func:`recentred_flat` over numba's threads (the result is the same)."""
+    rect, used = _flat_rects(rho_lo, rho_hi, phi_lo, phi_hi, flat)
+    for q in prange(used.shape[0]):
+        b = used[q]
+        rect[0, b], rect[1, b], rect[2, b], rect[3, b], rect[4, b], rect[5, b] = _sector_rect(
+            rho_lo[b], rho_hi[b], phi_lo[b], phi_hi[b])
+    n = flat.shape[0]
+    r_lo = np.empty(n)
+    r_hi = np.empty(n)
+    bearing = np.empty(n)
+    half = np.empty(n)
+    for i in prange(n):
+        b = flat[i]
+        r_lo[i], r_hi[i], bearing[i], half[i] = _seen_from(rect[0, b], rect[1, b], rect[2, b], rect[3, b],
+                                                           rect[4, b], rect[5, b], ref_x[i], ref_y[i])
     return r_lo, r_hi, bearing, half

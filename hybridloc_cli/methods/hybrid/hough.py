@@ -168,7 +168,7 @@ def interval_hough_many(
         from numba import get_num_threads
 
         threads = get_num_threads()
-    rho_lo, rho_hi, phic, dphi = recentred_boxes(boxes.rho[flat], boxes.phi[flat], refs[owner], threads)
+    rho_lo, rho_hi, phic, dphi = recentred_boxes_flat(boxes.rho, boxes.phi, flat, refs[owner], threads)
     w = 0.5 * da + dphi
     centre = boxes.centre[flat] - refs[owner]
     n_threads = max(1, min(int(threads), len(todo)))
@@ -285,6 +285,22 @@ def recentred_boxes(rho: Interval, phi: Interval, ref: np.ndarray, threads: int 
     return _kernels.recentred(*args)
 
 
+def recentred_boxes_flat(rho: Interval, phi: Interval, flat: np.ndarray, ref: np.ndarray,
+                         threads: int = 1) -> tuple[np.ndarray, ...]:
+    """:func:`recentred_boxes` of ``rho[flat]``, ``phi[flat]`` about ``ref`` (one point per entry of ``flat``,
+    a box may repeat: one per cluster holding it) — the same values; the part that depends on the box only
+    (its sector's rectangle: two cosines, two sines) is computed once per box (``_kernels.recentred_flat``)."""
+    ref = np.ascontiguousarray(ref, dtype=np.float64)
+    args = (np.ascontiguousarray(rho.lo, dtype=np.float64), np.ascontiguousarray(rho.hi, dtype=np.float64),
+            np.ascontiguousarray(phi.lo, dtype=np.float64), np.ascontiguousarray(phi.hi, dtype=np.float64),
+            np.ascontiguousarray(flat, dtype=np.int64), np.ascontiguousarray(ref[:, 0]),
+            np.ascontiguousarray(ref[:, 1]))
+    if threads > 1 and len(flat) > 4096:
+        with _LAUNCH:
+            return _kernels.recentred_flat_parallel(*args)
+    return _kernels.recentred_flat(*args)
+
+
 def recentred_boxes_numpy(rho: Interval, phi: Interval, ref: np.ndarray) -> tuple[np.ndarray, ...]:
     """Polar boxes about the points ``ref`` (N, 2) enclosing the annular sectors [ρ] × [φ] (about the origin).
 
@@ -354,3 +370,5 @@ def warm_up() -> None:
                             threads=threads)
     big = np.arange(5000) % len(t)  # the parallel re-centring runs above 4096 boxes
     recentred_boxes(rho[big], phi[big], np.zeros((len(big), 2)) + 1.0, threads=2)
+    for threads in (1, 2):
+        recentred_boxes_flat(rho, phi, big, np.zeros((len(big), 2)) + 1.0, threads=threads)

@@ -679,13 +679,15 @@ def _merge(group: list[LocalLine], best: LocalLine) -> LocalLine:
     pivot, e = None, None
     if all(g.pivot is not None and g.e is not None for g in group):
         pivot = best.pivot
-        lo, hi = np.inf, -np.inf
-        for g, k in zip(group, shifts, strict=True):
-            v = g.pivot - pivot
-            ag = Interval(float(g.alpha.lo) + k, float(g.alpha.hi) + k) if k else g.alpha
-            eg = g.e + ndot_box(ag, Interval.around(v[0], 1e-12), Interval.around(v[1], 1e-12))
-            lo, hi = min(lo, float(eg.lo)), max(hi, float(eg.hi))
-        e = Interval(lo, hi)
+        # every member at once (element-wise the same operations as one member at a time)
+        k = np.array(shifts)
+        a_lo = np.array([float(g.alpha.lo) for g in group])
+        a_hi = np.array([float(g.alpha.hi) for g in group])
+        ag = Interval(np.where(k != 0, a_lo + k, a_lo), np.where(k != 0, a_hi + k, a_hi))
+        v = np.array([g.pivot for g in group], dtype=float) - pivot
+        eg = Interval(np.array([float(g.e.lo) for g in group]), np.array([float(g.e.hi) for g in group])) + ndot_box(
+            ag, Interval.around(v[:, 0], 1e-12), Interval.around(v[:, 1], 1e-12))
+        e = Interval(float(np.min(eg.lo)), float(np.max(eg.hi)))
     return LocalLine(best.facade, alpha, d, best.ends, support, best.votes, best.length, best.primary,
                      sum(g.hypotheses for g in group), False, pivot, e)
 
@@ -803,10 +805,12 @@ def _window_fits(lines: list[LocalLine], own: list[int], fp, alpha_wins: Interva
         return [np.zeros(0, dtype=np.int64) for _ in lines]
     prim = [np.asarray(ln.primary, dtype=np.int64) for ln in lines]
     n_prim, n_clu = [len(q) for q in prim], [len(c) for c in clusters]
-    P = sparse.csr_matrix((np.ones(sum(n_prim)), (np.repeat(np.arange(len(lines)), n_prim), np.concatenate(prim))),
+    # built in compressed form directly (rows of P: the lines' primaries; columns of C: the clusters), the same
+    # 0/1 matrices as from coordinates: the product counts each line's primary boxes in each cluster exactly
+    P = sparse.csr_matrix((np.ones(sum(n_prim)), np.concatenate(prim), np.r_[0, np.cumsum(n_prim)]),
                           shape=(len(lines), n_boxes))
-    C = sparse.csr_matrix((np.ones(sum(n_clu)), (np.concatenate(clusters), np.repeat(np.arange(len(clusters)), n_clu))),
-                          shape=(n_boxes, len(clusters)))
+    C = sparse.csc_matrix((np.ones(sum(n_clu)), np.concatenate(clusters).astype(np.int64, copy=False),
+                           np.r_[0, np.cumsum(n_clu)]), shape=(n_boxes, len(clusters)))
     inside = (P @ C).toarray() > WINDOW_FIT_SHARE * np.maximum(n_prim, 1)[:, None]
     la = Interval(np.array([float(ln.alpha.lo) for ln in lines]), np.array([float(ln.alpha.hi) for ln in lines]))
     ld = Interval(np.array([float(ln.d.lo) for ln in lines]), np.array([float(ln.d.hi) for ln in lines]))

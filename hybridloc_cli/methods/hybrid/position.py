@@ -86,6 +86,11 @@ def ndot_box(alpha: Interval, bx: Interval, by: Interval) -> Interval:
     return core + Interval(-box.hi, box.hi)
 
 
+def _stack(ivs: list[Interval]) -> Interval:
+    """The intervals of ``ivs`` (each (P,)) one after another, (len(ivs)·P,)."""
+    return Interval(np.concatenate([iv.lo for iv in ivs]), np.concatenate([iv.hi for iv in ivs]))
+
+
 def polar_dot(alpha: Interval, rho: Interval, phi: Interval) -> Interval:
     """Enclosure of ``{n(α)·ρ(cos φ, sin φ)} = [ρ]·cos([α] − [φ])``."""
     return rho * (alpha - phi).cos()
@@ -198,19 +203,19 @@ def _stripes_batch(
     lam_iv = Interval.point(lam)
     qx = one_minus * a1x + lam_iv * a2x
     qy = one_minus * a1y + lam_iv * a2y
-    dn = ndot_box(a_star, qx, qy) - dl
-    n_lo, n_hi = dn.lo - lever, dn.hi + lever
     # every point of the true line has the same n(α*)·q, the true endpoints too: n(α*)·[a₁] and n(α*)·[a₂]
     # enclose it as well. Where α* turns away from the published direction the two endpoint boxes project
     # apart by |a₂ − a₁|·|sin(α* − α_m)|, so for a long facade their intersection is far narrower than the
-    # nearest-point form — the position information about the heading that a sub-arc's stripes then carry
-    for ax, ay in ((a1x, a1y), (a2x, a2y)):
-        de = ndot_box(a_star, ax, ay) - dl
-        n_lo, n_hi = np.maximum(n_lo, de.lo - lever), np.minimum(n_hi, de.hi + lever)
-    # the same stripe from the line's pivot form n(α)·(m − p) ∈ [e] (hough.LocalLine): with α* = θ + α,
+    # nearest-point form — the position information about the heading that a sub-arc's stripes then carry.
+    # The same stripe from the line's pivot form n(α)·(m − p) ∈ [e] (hough.LocalLine): with α* = θ + α,
     # n(α)·p = n(α*)·R(θ)p, so n(α*)·(t − ref) ∈ n(α*)·(q' − ref − R(θ)p) − [e] for the true wall point q'
     # nearest to where the pivot lands — α* and the pivot's lever cancel, and what is left grows with the
-    # width of [θ] (narrow under hybrid.orientation_splits) instead of with |p|·width([α_l])
+    # width of [θ] (narrow under hybrid.orientation_splits) instead of with |p|·width([α_l]).
+    # The parallel stripe: the facade's extent along u(α*) = n(α* + π/2) minus the seen extent.
+    # Every n(·)·box of these forms in one ndot_box call over the stacked blocks (element-wise the same
+    # operations as one call per form): [α*]·q, [α*]·[a₁], [α*]·[a₂], ([α*]·v), [α* + π/2]·[a₁], [α* + π/2]·[a₂]
+    au = a_star + HALF_PI
+    blk_a, blk_x, blk_y = [a_star, a_star, a_star], [qx, a1x, a2x], [qy, a1y, a2y]
     piv = np.array([m.line.pivot is not None for m in matches])
     if piv.any():
         has = piv[owner]
@@ -229,12 +234,25 @@ def _stripes_batch(
         l2 = Interval.point(lam2)
         vx = om2 * a1x + l2 * a2x - rxp
         vy = om2 * a1y + l2 * a2y - ryp
-        dn2 = ndot_box(a_star, vx, vy) - Interval(e_lo, e_hi)
+        blk_a.append(a_star)
+        blk_x.append(vx)
+        blk_y.append(vy)
+    blk_a += [au, au]
+    blk_x += [a1x, a2x]
+    blk_y += [a1y, a2y]
+    nd = ndot_box(_stack(blk_a), _stack(blk_x), _stack(blk_y))
+    P = len(a_star.lo)
+    dots = [Interval(nd.lo[i * P:(i + 1) * P], nd.hi[i * P:(i + 1) * P]) for i in range(len(blk_a))]
+    dn = dots[0] - dl
+    n_lo, n_hi = dn.lo - lever, dn.hi + lever
+    for d_end in dots[1:3]:
+        de = d_end - dl
+        n_lo, n_hi = np.maximum(n_lo, de.lo - lever), np.minimum(n_hi, de.hi + lever)
+    if piv.any():
+        dn2 = dots[3] - Interval(e_lo, e_hi)
         n_lo = np.where(has, np.maximum(n_lo, dn2.lo - lever), n_lo)
         n_hi = np.where(has, np.minimum(n_hi, dn2.hi + lever), n_hi)
-    # parallel stripe: the facade's extent minus the seen extent
-    au = a_star + HALF_PI
-    ext = ndot_box(au, a1x, a1y).hull(ndot_box(au, a2x, a2y))
+    ext = dots[-2].hull(dots[-1])
     dp = ext - extents[owner]
     p_lo, p_hi = dp.lo - lever, dp.hi + lever
     # a pair whose two normal-stripe forms do not meet cannot be the right facade: out of the hull
@@ -351,7 +369,7 @@ def _meets_rectangles(poly: np.ndarray, c, s, u_lo, u_hi, v_lo, v_hi) -> np.ndar
     # the polygon's edge half-planes as geometry.polygon.halfplanes_of_polygon gives them, inline: the polygon
     # comes from clip_halfplanes, so it is counter-clockwise, and skipping the orientation test and the
     # HalfPlanes object saves 1–2 ms per real KITTI frame (this runs per sub-arc and round)
-    e = np.roll(poly, -1, axis=0) - poly  # CCW: outward normals (e_y, −e_x)
+    e = np.concatenate((poly[1:], poly[:1])) - poly  # np.roll(poly, -1, axis=0) − poly; CCW: outward normals (e_y, −e_x)
     nl = np.hypot(e[:, 0], e[:, 1])
     keep = nl > 0
     nx, ny = e[keep, 1] / nl[keep], -e[keep, 0] / nl[keep]
