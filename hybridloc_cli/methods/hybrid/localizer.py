@@ -29,7 +29,7 @@ from ...config.methods import HybridConfig
 from ...errors import ConfigError
 from ...features.boxes import Boxes2D, lidar_boxes
 from ...geometry.angles import ANGLE_SLACK, Arc, arc_hull, intersect, wrap_pi
-from ...geometry.interval import Interval
+from ...geometry.interval import TWO_PI, Interval
 from ...geometry.polygon import (
     clip_halfplanes,
     convex_hull,
@@ -759,7 +759,7 @@ def behind_shares(lines: list[LocalLine], boxes: Boxes2D, margin_m: float) -> np
         held[k_prim - k0] = True
         # the boxes within the line's azimuth range: a cheap pre-filter on the raw azimuths (widened for
         # rounding), then the exact test on the few that pass — the same boxes as testing all of them
-        a, b = float(wrap_pi(pc + lo - 1e-9)), float(wrap_pi(pc + hi + 1e-9))
+        a, b = _wrap_scalar(pc + lo - 1e-9), _wrap_scalar(pc + hi + 1e-9)
         if hi - lo >= np.pi:
             cand = np.arange(len(ph))
         elif a <= b:
@@ -776,6 +776,13 @@ def behind_shares(lines: list[LocalLine], boxes: Boxes2D, margin_m: float) -> np
         s = ctr[in_bins] @ n - float(n @ c0)
         out[i] = float(np.mean(s < -margin_m))
     return out
+
+
+def _wrap_scalar(a: float) -> float:
+    """``wrap_pi`` of one float, without numpy's per-call overhead: Python's float ``%`` is numpy's ``np.mod``
+    (fmod, then the divisor's sign), so the value is the same bit for bit."""
+    w = (a + np.pi) % TWO_PI - np.pi
+    return w + TWO_PI if w <= -np.pi else w
 
 
 def _tls_normal(d: np.ndarray) -> np.ndarray:
@@ -836,9 +843,11 @@ SAME_LINE_FRACTION = 0.5
 def _support_overlap(lines: list[LocalLine], n_boxes: int) -> tuple[np.ndarray, np.ndarray]:
     """(L, L) boxes shared by each pair of lines' supports (the diagonal: each support's size) and (L,) the
     sizes as floats."""
-    rows = np.concatenate([np.full(len(ln.support), i) for i, ln in enumerate(lines)])
+    sizes = [len(ln.support) for ln in lines]
     cols = np.concatenate([ln.support for ln in lines])
-    M = sparse.csr_matrix((np.ones(len(rows), dtype=np.int32), (rows, cols)), shape=(len(lines), n_boxes))
+    # in compressed form directly: row i holds line i's support (the same matrix as from coordinates)
+    M = sparse.csr_matrix((np.ones(len(cols), dtype=np.int32), cols, np.r_[0, np.cumsum(sizes)]),
+                          shape=(len(lines), n_boxes))
     overlap = (M @ M.T).toarray()
     return overlap, np.diag(overlap).astype(float)
 

@@ -111,20 +111,18 @@ def select_clusters(
     ka = np.floor(boxes.phi.mid / np.deg2rad(cell_deg)).astype(np.int64)
     kr = np.floor(boxes.rho.mid / cell_m).astype(np.int64)
     key = (ka - ka.min()) * (kr.max() - kr.min() + 1) + (kr - kr.min())
-    uniq, inv = np.unique(key, return_inverse=True)
-    c = len(uniq)
-    rho_lo = np.full(c, np.inf)
-    rho_hi = np.full(c, -np.inf)
-    phi_lo = np.full(c, np.inf)
-    phi_hi = np.full(c, -np.inf)
-    np.minimum.at(rho_lo, inv, boxes.rho.lo)
-    np.maximum.at(rho_hi, inv, boxes.rho.hi)
-    np.minimum.at(phi_lo, inv, boxes.phi.lo)
-    np.maximum.at(phi_hi, inv, boxes.phi.hi)
+    # the boxes sorted by cell (one stable sort: the members of each cell contiguous, the cells in ascending
+    # key order — np.unique's cells, and the order np.argsort(inverse, kind="stable") gives)
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    first = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])  # where each cell's run starts
+    bounds = np.r_[first, n].astype(np.int64)
+    # each cell's hull (min / max are exact: the same values as the per-box ufunc.at updates)
+    rho_lo = np.minimum.reduceat(boxes.rho.lo[order], first)
+    rho_hi = np.maximum.reduceat(boxes.rho.hi[order], first)
+    phi_lo = np.minimum.reduceat(boxes.phi.lo[order], first)
+    phi_hi = np.maximum.reduceat(boxes.phi.hi[order], first)
     cx, cy = transform_polar(Interval(rho_lo, rho_hi), Interval(phi_lo, phi_hi), tx, ty, theta)
     cell_ok = _eq4(cx, cy, fp)  # (C, F)
-    # members of each cell, contiguous after sorting by cell
-    order = np.argsort(inv, kind="stable")
-    bounds = np.r_[0, np.cumsum(np.bincount(inv, minlength=c))].astype(np.int64)
     idx, starts = _members(cell_ok, order.astype(np.int64), bounds, n)
     return [idx[starts[f]:starts[f + 1]] for f in range(len(fp))]
