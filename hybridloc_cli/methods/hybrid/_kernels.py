@@ -857,53 +857,46 @@ def recentred_parallel(rho_lo, rho_hi, phi_lo, phi_hi, ref_x, ref_y):
 
 
 @njit(cache=True, nogil=True)
-def _flat_rects(rho_lo, rho_hi, phi_lo, phi_hi, flat):
-    """:func:`_sector_rect` of every box that ``flat`` names (once per box, however many clusters hold it),
-    as (6, N) rows indexed by box; the distinct boxes of ``flat`` in ascending order."""
-    n = rho_lo.shape[0]
-    mark = np.zeros(n, dtype=np.bool_)
-    for i in range(flat.shape[0]):
-        mark[flat[i]] = True
-    used = np.flatnonzero(mark)
-    return np.empty((6, n)), used
+def _recentred_range(rho_lo, rho_hi, phi_lo, phi_hi, flat, ref_x, ref_y, i0, i1, r_lo, r_hi, bearing, half):
+    """Entries i0 … i1 − 1 of :func:`recentred_flat`, each box's :func:`_sector_rect` computed at its first
+    entry in the range and reused for the others (its own cache: one per thread)."""
+    nb = rho_lo.shape[0]
+    rect = np.empty((6, nb))
+    done = np.zeros(nb, dtype=np.bool_)
+    for i in range(i0, i1):
+        b = flat[i]
+        if not done[b]:
+            rect[0, b], rect[1, b], rect[2, b], rect[3, b], rect[4, b], rect[5, b] = _sector_rect(
+                rho_lo[b], rho_hi[b], phi_lo[b], phi_hi[b])
+            done[b] = True
+        r_lo[i], r_hi[i], bearing[i], half[i] = _seen_from(rect[0, b], rect[1, b], rect[2, b], rect[3, b],
+                                                           rect[4, b], rect[5, b], ref_x[i], ref_y[i])
 
 
 @njit(cache=True, nogil=True)
 def recentred_flat(rho_lo, rho_hi, phi_lo, phi_hi, flat, ref_x, ref_y):
     """:func:`recentred` of the boxes ``flat`` (indices into the frame's box arrays, a box may repeat) about
     ``ref`` (one point per entry of ``flat``): the same values, the box-only part computed once per box."""
-    rect, used = _flat_rects(rho_lo, rho_hi, phi_lo, phi_hi, flat)
-    for q in range(used.shape[0]):
-        b = used[q]
-        rect[0, b], rect[1, b], rect[2, b], rect[3, b], rect[4, b], rect[5, b] = _sector_rect(
-            rho_lo[b], rho_hi[b], phi_lo[b], phi_hi[b])
     n = flat.shape[0]
     r_lo = np.empty(n)
     r_hi = np.empty(n)
     bearing = np.empty(n)
     half = np.empty(n)
-    for i in range(n):
-        b = flat[i]
-        r_lo[i], r_hi[i], bearing[i], half[i] = _seen_from(rect[0, b], rect[1, b], rect[2, b], rect[3, b],
-                                                           rect[4, b], rect[5, b], ref_x[i], ref_y[i])
+    _recentred_range(rho_lo, rho_hi, phi_lo, phi_hi, flat, ref_x, ref_y, 0, n, r_lo, r_hi, bearing, half)
     return r_lo, r_hi, bearing, half
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def recentred_flat_parallel(rho_lo, rho_hi, phi_lo, phi_hi, flat, ref_x, ref_y):
-    """:func:`recentred_flat` over numba's threads (the result is the same)."""
-    rect, used = _flat_rects(rho_lo, rho_hi, phi_lo, phi_hi, flat)
-    for q in prange(used.shape[0]):
-        b = used[q]
-        rect[0, b], rect[1, b], rect[2, b], rect[3, b], rect[4, b], rect[5, b] = _sector_rect(
-            rho_lo[b], rho_hi[b], phi_lo[b], phi_hi[b])
+def recentred_flat_parallel(rho_lo, rho_hi, phi_lo, phi_hi, flat, ref_x, ref_y, n_threads):
+    """:func:`recentred_flat` over ``n_threads`` threads in one parallel region (contiguous ranges of
+    entries, each with its own per-box cache; the result is the same)."""
     n = flat.shape[0]
     r_lo = np.empty(n)
     r_hi = np.empty(n)
     bearing = np.empty(n)
     half = np.empty(n)
-    for i in prange(n):
-        b = flat[i]
-        r_lo[i], r_hi[i], bearing[i], half[i] = _seen_from(rect[0, b], rect[1, b], rect[2, b], rect[3, b],
-                                                           rect[4, b], rect[5, b], ref_x[i], ref_y[i])
+    chunk = (n + n_threads - 1) // n_threads
+    for t in prange(n_threads):
+        _recentred_range(rho_lo, rho_hi, phi_lo, phi_hi, flat, ref_x, ref_y, t * chunk, min(n, (t + 1) * chunk),
+                         r_lo, r_hi, bearing, half)
     return r_lo, r_hi, bearing, half

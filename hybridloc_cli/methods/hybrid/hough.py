@@ -289,7 +289,8 @@ def recentred_boxes_flat(rho: Interval, phi: Interval, flat: np.ndarray, ref: np
                          threads: int = 1) -> tuple[np.ndarray, ...]:
     """:func:`recentred_boxes` of ``rho[flat]``, ``phi[flat]`` about ``ref`` (one point per entry of ``flat``,
     a box may repeat: one per cluster holding it) — the same values; the part that depends on the box only
-    (its sector's rectangle: two cosines, two sines) is computed once per box (``_kernels.recentred_flat``)."""
+    (its sector's rectangle: two cosines, two sines) is computed once per box (per thread: one parallel region,
+    ``_kernels.recentred_flat``)."""
     ref = np.ascontiguousarray(ref, dtype=np.float64)
     args = (np.ascontiguousarray(rho.lo, dtype=np.float64), np.ascontiguousarray(rho.hi, dtype=np.float64),
             np.ascontiguousarray(phi.lo, dtype=np.float64), np.ascontiguousarray(phi.hi, dtype=np.float64),
@@ -297,7 +298,7 @@ def recentred_boxes_flat(rho: Interval, phi: Interval, flat: np.ndarray, ref: np
             np.ascontiguousarray(ref[:, 1]))
     if threads > 1 and len(flat) > 4096:
         with _LAUNCH:
-            return _kernels.recentred_flat_parallel(*args)
+            return _kernels.recentred_flat_parallel(*args, int(threads))
     return _kernels.recentred_flat(*args)
 
 
