@@ -710,9 +710,9 @@ FIGURES: tuple[Figure, ...] = (
            polygon_paper, Form(300, Claim(80.0, 3.0)), Form(60, Claim(35.0, 10.0)),
            part_of="interval.polygon_rigorous"),
     Figure("interval.orientation_splits_gain", "docs/interval.md",
-           "4 orientation sub-arcs: the seed-7 osm drive's sets 11.6 % smaller in small side than with one arc "
-           "(2.91 vs 3.30 m, 300 frames; short: 16.7 %, 2.53 vs 3.04 m over 60), containment the same", "%",
-           orientation_splits_gain, Form(300, Claim(11.6, 2.0)), Form(60, Claim(16.7, 2.0))),
+           "4 orientation sub-arcs: the seed-7 osm drive's sets 12.5 % smaller in small side than with one arc "
+           "(2.88 vs 3.29 m, 300 frames; short: 18.6 %, 2.47 vs 3.03 m over 60), containment the same", "%",
+           orientation_splits_gain, Form(300, Claim(12.5, 2.0)), Form(60, Claim(18.6, 2.0))),
     Figure("interval.track_carried_prior", "docs/interval.md",
            "hybrid-track with the carried prior on the independent West-Oakland drives (seeds 0-2): RMSE 0.39 / "
            "0.10 / 0.33 m, mean 0.27 m (short: seed 0, 0.39 m)", "m", track_carried_prior_rmse,
