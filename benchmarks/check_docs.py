@@ -332,6 +332,31 @@ def track_carried_prior_gain(n: int, work: Path) -> dict[str, Any]:
     return {"value": r["without"] - r["with"], **r}
 
 
+def track_floor_west_oakland(n: int, work: Path) -> dict[str, Any]:
+    """The exact tracked floor's average small-side radius (m, mean over seeds 0…n−1) on the 120-frame
+    West-Oakland drives of :func:`track_carried_prior` (the same simulations), bounds declared as ± 1.0 m / ± 2°
+    (``benchmarks/track_floor.py``)."""
+    from hybridloc_cli.errors import ConfigError
+    from hybridloc_cli.paths import data_root
+
+    root = data_root()
+    osm = root / "osm_osmnx_testdata" / "West-Oakland_2017-10-10.osm.bz2" if root else None
+    if osm is None or not osm.is_file():
+        raise ConfigError(f"track_floor_west_oakland: the West-Oakland map is not in the data root ({root})")
+    tf = _bench_module("track_floor")
+    per_seed = []
+    for seed in range(n):
+        d = simulated_drive(work, 120, seed, name=f"west-oakland-independent-s{seed}", map_path=str(osm),
+                            **{"map_error.pos_bound_m": 0.5, "map_error.angle_bound_deg": 1.0,
+                               "odometry.bounds": [0.02, 0.02, 0.1]})
+        res = tf.track_floor(d, None, {"map.pos_bound_m": 1.0, "map.angle_bound_deg": 2.0})
+        m = tf.summary([res])
+        if m["containment_pct"] < 100.0:
+            raise AssertionError(f"track_floor: seed {seed}: the floor lost the truth ({m['containment_pct']:.1f} %)")
+        per_seed.append(m["avg_small_side_radius_m"])
+    return {"value": float(np.mean(per_seed)), "per_seed": per_seed}
+
+
 INTERVAL_SETS_SEEDS = (7, 8, 9)
 
 
@@ -721,6 +746,10 @@ FIGURES: tuple[Figure, ...] = (
            "the carried prior lowers that RMSE by 0.20 m on average (0.91 / 0.10 / 0.40 m without it; short: "
            "seed 0, by 0.52 m)", "m", track_carried_prior_gain, Form(3, Claim(0.199, 0.05, "at_least")),
            Form(1, Claim(0.521, 0.1, "at_least")), part_of="interval.track_carried_prior"),
+    Figure("interval.track_floor_west_oakland", "docs/interval.md",
+           "the exact tracked floor on the independent West-Oakland drives: small side 1.58 / 1.19 / 1.45 m, mean "
+           "1.41 m — above issue 12's 1.0 m (short: seed 0, 1.58 m)", "m", track_floor_west_oakland,
+           Form(3, Claim(1.41, 0.05)), Form(1, Claim(1.58, 0.05))),
     Figure("simulation.ground_band_default", "docs/simulation.md",
            "default height band: 100 % containment on each of three 60-frame osm drives with clutter (seed 7: "
            "100 %)", "%", ground_band_default, Form(3, Claim(100.0, 0.1, "at_least")),

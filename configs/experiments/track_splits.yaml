@@ -1,0 +1,38 @@
+# The tracker's orientation sub-arcs (docs/interval.md "Tracking", "The floor of tracking"): hybrid-track with
+# one arc (the default) against 4 sub-arcs, each with and without end splits (hybrid.orientation_end_splits: 4;
+# with one arc the end splits do nothing) on the three outdoor drives of `make reproduce` (the same simulator
+# parameters, so the same drives). Needs the real maps (HYBRIDLOC_DATA). About 3–5 min on 2 cores:
+#
+#   hybridloc sweep configs/experiments/track_splits.yaml --out results/track_splits --workers 2
+#
+name: track_splits
+methods: [hybrid-track]
+seeds: [0, 1, 2]
+grid:
+  hybrid_track.orientation_splits: [1, 4]
+  hybrid.orientation_end_splits: [1, 4]
+
+x-drive: &drive {frames: 300, seed: "{seed}", prior_radius: 5.0, prior_yaw_deg: 10.0,
+                 odometry.bounds: [0.02, 0.02, 0.1]}
+x-karlsruhe: &karlsruhe
+  <<: *drive
+  map: "${HYBRIDLOC_DATA}/citygml_karlsruhe_g3m/lindenallee_kranichweg_v1.gml"
+  map_crs: "EPSG:31467"
+  sensor: cepton-vista
+
+datasets:
+  - name: kaiserslautern_kitti_osm
+    simulate:
+      <<: *drive
+      map: "${HYBRIDLOC_DATA}/osm_kaiserslautern/kaiserslautern_cc.osm.gz"
+      sensor: hdl64
+      map_error: kitti-osm
+      map_error.pos_bound_m: 2.5
+      map_error.angle_bound_deg: 6.0
+    config: ../paper_kitti_osm.yaml
+  - name: karlsruhe_lod2
+    simulate: {<<: *karlsruhe, map_error: lod2, map_error.pos_bound_m: 0.9, map_error.angle_bound_deg: 3.5}
+    config: ../paper_lod2.yaml
+  - name: karlsruhe_osm
+    simulate: {<<: *karlsruhe, map_error: osm, map_error.pos_bound_m: 1.8, map_error.angle_bound_deg: 4.5}
+    config: ../paper_osm.yaml
