@@ -50,6 +50,43 @@ def segment_frames(n_all: int, segments: int, length: int) -> list[list[int]]:
     return [list(range(s, s + length)) for s in starts]
 
 
+def run_segments(inputs, method: str, seed: int, runs: list[list[int]], out: Path, truth: str = "independent",
+                 before=None):
+    """``method`` over ``runs`` of frames of ``inputs`` (a fresh localizer at each run's first frame: tracking
+    starts again), written to ``out`` (run.json, <method>/estimates.csv) and evaluated: (the method's
+    :class:`~hybridloc_cli.evaluation.metrics.MethodMetrics`, wall seconds). ``before(localizer, frame)`` runs
+    before each frame (the oracle's bound)."""
+    from hybridloc_cli.evaluation.metrics import evaluate
+    from hybridloc_cli.evaluation.runner import method_seed
+    from hybridloc_cli.methods import METHODS
+    from hybridloc_cli.results import EstimatesWriter, write_json
+    from hybridloc_cli.types import Estimate
+
+    cls = METHODS[method]
+    shutil.rmtree(out, ignore_errors=True)
+    out.mkdir(parents=True)
+    frames = [k for r in runs for k in r]
+    write_json(out / "run.json", {"crs": inputs.context.crs, "dataset": str(inputs.info.path), "methods": [method],
+                                  "frames": len(frames), "truth": truth})
+    writer = EstimatesWriter(out / method / "estimates.csv", cls.stages, cls.extra_columns)
+    starts = {r[0] for r in runs}
+    loc = None
+    t_all = time.perf_counter()
+    try:
+        for k in frames:
+            if loc is None or k in starts:
+                loc = cls(inputs.context, method_seed(seed, method))
+            frame = inputs.dataset[k]
+            if before is not None:
+                before(loc, frame)
+            t0 = time.perf_counter()
+            est = loc.process(frame)
+            writer.write(Estimate(**{**est.__dict__, "runtime_s": time.perf_counter() - t0}), frame.truth)
+    finally:
+        writer.close()
+    return evaluate(out).methods[method], time.perf_counter() - t_all
+
+
 def run_one(log: str, path: str, seed: int, step: int, config: str, work: str,
             overrides: dict | None = None, oracle: bool = False, scans: int = 0, method: str = "hybrid",
             segments: int = 0, length: int = 0) -> dict:
@@ -60,54 +97,31 @@ def run_one(log: str, path: str, seed: int, step: int, config: str, work: str,
     itself (known only with the truth): the smallest sets the grid contractor can give that still hold the
     reference."""
     from hybridloc_cli.config import load_config
-    from hybridloc_cli.evaluation.metrics import evaluate
-    from hybridloc_cli.evaluation.runner import method_seed, prepare
-    from hybridloc_cli.methods import METHODS
+    from hybridloc_cli.evaluation.runner import prepare
     from hybridloc_cli.methods.hybrid.grid import outliers_at
-    from hybridloc_cli.results import EstimatesWriter, write_json
-    from hybridloc_cli.types import Estimate
 
     cfg = load_config(Path(config), {**(overrides or {}), "seed": seed})
     inputs = prepare(Path(path), cfg, methods=[method])
-    cls = METHODS[method]
     out = Path(work) / f"{log}_s{seed}_{method}"
-    shutil.rmtree(out, ignore_errors=True)
-    out.mkdir(parents=True)
     n_all = len(inputs.dataset)
     if segments > 0:
         runs = segment_frames(n_all, segments, length)
     else:
         runs = [sorted({int(k) for k in np.linspace(0, n_all - 1, scans)}) if scans > 0
                 else list(range(0, n_all, step))]
-    frames = [k for r in runs for k in r]
-    write_json(out / "run.json", {"crs": inputs.context.crs, "dataset": str(path), "methods": [method],
-                                  "frames": len(frames), "truth": inputs.info.extra.get("truth", "independent")})
-    writer = EstimatesWriter(out / method / "estimates.csv", cls.stages, cls.extra_columns)
-    starts = {r[0] for r in runs}
-    loc = None
-    t_all = time.perf_counter()
-    try:
-        for k in frames:
-            if loc is None or k in starts:  # a fresh localizer per segment (tracking starts again)
-                loc = cls(inputs.context, method_seed(seed, method))
-            frame = inputs.dataset[k]
-            if oracle:
-                pipe = loc.pipeline
-                beams = pipe.grid_beams(frame)
-                ras = pipe._raster
-                t = frame.truth
-                xy = ras.to_grid(np.array([t.x, t.y]))
-                n_out = outliers_at(ras, beams, np.array([xy[0], xy[1], t.yaw - ras.origin[2]]))
-                q = min((n_out + 0.5) / max(len(beams), 1), 0.999)
-                grid_cfg = pipe.cfg.grid.model_copy(update={"outlier_fraction": q})
-                pipe.cfg = pipe.cfg.model_copy(update={"grid": grid_cfg})
-            t0 = time.perf_counter()
-            est = loc.process(frame)
-            writer.write(Estimate(**{**est.__dict__, "runtime_s": time.perf_counter() - t0}), frame.truth)
-    finally:
-        writer.close()
-    wall = time.perf_counter() - t_all
-    m = evaluate(out).methods[method]
+    before = None
+    if oracle:
+        def before(loc, frame):  # this scan's own outlier count at the reference as the bound
+            pipe = loc.pipeline
+            beams = pipe.grid_beams(frame)
+            ras = pipe._raster
+            t = frame.truth
+            xy = ras.to_grid(np.array([t.x, t.y]))
+            n_out = outliers_at(ras, beams, np.array([xy[0], xy[1], t.yaw - ras.origin[2]]))
+            q = min((n_out + 0.5) / max(len(beams), 1), 0.999)
+            grid_cfg = pipe.cfg.grid.model_copy(update={"outlier_fraction": q})
+            pipe.cfg = pipe.cfg.model_copy(update={"grid": grid_cfg})
+    m, wall = run_segments(inputs, method, seed, runs, out, inputs.info.extra.get("truth", "independent"), before)
     row = {
         "log": log, "seed": seed, "step": step, "scans": scans, "segments": segments, "length": length,
         "method": method, "log_scans": n_all, "frames": int(m.frames),

@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_grid_logs import run_segments  # noqa: E402
 from bench_logs import write_docs  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -110,40 +111,14 @@ def segments(dataset, length: int, lead: int) -> list[list[int]]:
 
 
 def run_method(inputs, method: str, seed: int, runs: list[list[int]], work: Path) -> dict:
-    from hybridloc_cli.evaluation.metrics import evaluate
-    from hybridloc_cli.evaluation.runner import method_seed
-    from hybridloc_cli.methods import METHODS as ALL
-    from hybridloc_cli.results import EstimatesWriter, write_json
-    from hybridloc_cli.types import Estimate
-
-    cls = ALL[method]
     out = work / f"s{seed}_{method}"
-    shutil.rmtree(out, ignore_errors=True)
-    out.mkdir(parents=True)
-    frames = [k for r in runs for k in r]
-    write_json(out / "run.json", {"crs": inputs.context.crs, "dataset": str(inputs.info.path), "methods": [method],
-                                  "frames": len(frames), "truth": "independent"})
-    writer = EstimatesWriter(out / method / "estimates.csv", cls.stages, cls.extra_columns)
-    starts = {r[0] for r in runs}
-    loc = None
-    t_all = time.perf_counter()
-    try:
-        for k in frames:
-            if loc is None or k in starts:
-                loc = cls(inputs.context, method_seed(seed, method))
-            frame = inputs.dataset[k]
-            t0 = time.perf_counter()
-            est = loc.process(frame)
-            writer.write(Estimate(**{**est.__dict__, "runtime_s": time.perf_counter() - t0}), frame.truth)
-    finally:
-        writer.close()
-    m = evaluate(out).methods[method]
+    m, wall = run_segments(inputs, method, seed, runs, out)
     row = {"seed": seed, "method": method, "frames": int(m.frames), "empty": int(m.frames_empty_set),
            "containment_pct": m.containment_pct, "small_m": m.avg_small_side_radius_m,
            "large_m": m.avg_large_side_radius_m, "orientation_deg": m.avg_orientation_radius_deg,
            "rmse_m": m.rmse_translation_m, "median_runtime_s": m.median_runtime_s,
            "reinit": int(m.reinit_frames) if getattr(m, "reinit_frames", None) is not None else None,
-           "wall_s": time.perf_counter() - t_all, "runs": [[r[0], r[-1]] for r in runs]}
+           "wall_s": wall, "runs": [[r[0], r[-1]] for r in runs]}
     shutil.rmtree(out, ignore_errors=True)
     return row
 

@@ -99,7 +99,7 @@ def track_floor(scenario: Path, config: Path | None, overrides: dict, frames: in
         r = float(prior.pos_radius_m)
         prior_box = shapely.box(off[0] - r, off[1] - r, off[0] + r, off[1] + r)
 
-        def fresh() -> dict[int, Polygon]:
+        def fresh(prior=prior, prior_box=prior_box) -> dict[int, Polygon]:
             lo = int(np.ceil((prior.yaw - prior.yaw_radius_rad) / step))
             hi = int(np.floor((prior.yaw + prior.yaw_radius_rad) / step))
             return {j: prior_box for j in range(lo, hi + 1)}
@@ -115,7 +115,8 @@ def track_floor(scenario: Path, config: Path | None, overrides: dict, frames: in
                 c, s = np.cos(th), np.sin(th)
                 moved = affinity.translate(P.buffer(rad, quad_segs=2) if rad > 0 else P,
                                            c * cx - s * cy, s * cx + c * cy)
-                for j2 in range(int(np.ceil((th + float(dth.lo)) / step)), int(np.floor((th + float(dth.hi)) / step)) + 1):
+                j_lo, j_hi = int(np.ceil((th + float(dth.lo)) / step)), int(np.floor((th + float(dth.hi)) / step))
+                for j2 in range(j_lo, j_hi + 1):
                     reach.setdefault(j2, []).append(moved)
             cand = {j: (g[0] if len(g) == 1 else shapely.union_all(g)) for j, g in reach.items()}
         else:

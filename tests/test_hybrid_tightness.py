@@ -502,7 +502,6 @@ def test_end_splits_narrow_the_arc_and_keep_the_truth():
 
     sys.path.insert(0, str(Path(__file__).parent))
     from boxworld import make_scene
-
     from shapely import affinity
     from shapely.geometry import box
 

@@ -369,7 +369,8 @@ def _meets_rectangles(poly: np.ndarray, c, s, u_lo, u_hi, v_lo, v_hi) -> np.ndar
     # the polygon's edge half-planes as geometry.polygon.halfplanes_of_polygon gives them, inline: the polygon
     # comes from clip_halfplanes, so it is counter-clockwise, and skipping the orientation test and the
     # HalfPlanes object saves 1–2 ms per real KITTI frame (this runs per sub-arc and round)
-    e = np.concatenate((poly[1:], poly[:1])) - poly  # np.roll(poly, -1, axis=0) − poly; CCW: outward normals (e_y, −e_x)
+    # np.roll(poly, -1, axis=0) − poly without np.roll's overhead; CCW: outward normals (e_y, −e_x)
+    e = np.concatenate((poly[1:], poly[:1])) - poly
     nl = np.hypot(e[:, 0], e[:, 1])
     keep = nl > 0
     nx, ny = e[keep, 1] / nl[keep], -e[keep, 0] / nl[keep]
