@@ -351,6 +351,17 @@ def summary(results: list[dict]) -> dict:
     return out
 
 
+def overrides_of(ap: argparse.ArgumentParser, items: list[str]) -> dict:
+    """The ``--set KEY=VALUE`` options as dotted config overrides; a bad one is the parser's one-line error."""
+    from hybridloc_cli.config import parse_assignment
+    from hybridloc_cli.errors import ConfigError
+
+    try:
+        return dict(parse_assignment(item) for item in items)
+    except ConfigError as exc:
+        ap.error(str(exc))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scenarios", nargs="+", type=Path)
@@ -366,13 +377,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="also (x): the exact set of every seen facade's exact line under the bounds, sampled in θ")
     ap.add_argument("--out", type=Path, default=None)
     a = ap.parse_args(argv)
-    from hybridloc_cli.config import parse_assignment
-    from hybridloc_cli.errors import ConfigError
-
-    try:
-        overrides = dict(parse_assignment(item) for item in a.set)
-    except ConfigError as exc:
-        ap.error(str(exc))
+    overrides = overrides_of(ap, a.set)
     results = [ablate(s, a.config, a.frames, a.passes, overrides, a.all_frames, a.exact) for s in a.scenarios]
     summ = summary(results)
     which = "in all" if a.all_frames else "with a set"

@@ -178,13 +178,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="a dotted config override, e.g. map.pos_bound_m=1.0")
     ap.add_argument("--out", type=Path, default=None)
     a = ap.parse_args(argv)
-    from hybridloc_cli.config import parse_assignment
-    from hybridloc_cli.errors import ConfigError
-
-    try:
-        overrides = dict(parse_assignment(item) for item in a.set)
-    except ConfigError as exc:
-        ap.error(str(exc))
+    overrides = ia.overrides_of(ap, a.set)
     results = []
     print("| drive | frames | small / large side radius (m) | orientation radius (°) | containment | re-init | "
           "frames without a facade |")
