@@ -166,3 +166,32 @@ def test_recentring_by_index_equals_recentring_of_the_gathered_boxes(seed, threa
     want = recentred_boxes(rho[flat], phi[flat], ref, threads)
     for g, w in zip(got, want, strict=True):
         np.testing.assert_array_equal(g, w)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.sampled_from([1, 2]), st.sampled_from([0.9, 0.98, 1.0]))
+def test_refinement_peaks_equal_the_one_line_extraction(seed, threads, fraction):
+    """``_kernels.peak_many`` (the refinement's kernel) gives the cells ``extract_many`` gives with the
+    refinement's arguments (significance 0, one line, no splits) — and a hypothesis exactly where it gives one —
+    on clusters of walls and clutter of every size (empty, one box, a few, hundreds), sharing boxes."""
+    rng = np.random.default_rng(seed)
+    rho_lo, rho_hi, phic, w, ac, d0, dd, n_d = _scene(rng, rng.choice([0.0, 0.05, 0.4, 0.9]), nb=600)
+    da = float(ac[1] - ac[0])
+    c = int(rng.integers(1, 12))
+    sizes = rng.choice([0, 1, 2, 3, 20, 300], c)
+    members = np.concatenate([np.sort(rng.choice(len(rho_lo), s, replace=False)) for s in sizes]).astype(np.int64)
+    starts = np.r_[0, np.cumsum(sizes)].astype(np.int64)
+    a0s = ac[0] - 0.5 * da + rng.uniform(-0.05, 0.05, c)
+    n_as = rng.integers(1, len(ac) + 1, c).astype(np.int64)
+    d0s = d0 + rng.uniform(-0.5, 0.5, c)
+    n_ds = rng.integers(1, n_d + 1, c).astype(np.int64)
+    order = np.argsort(-sizes, kind="stable")
+    cx, cy = rng.normal(size=len(rho_lo)), rng.normal(size=len(rho_lo))
+    ones = np.ones(c)
+    geo = (rho_lo, rho_hi, phic, w)
+    _, hyps, hs, n_hyp, _ = _kernels.extract_many_serial(*geo, cx, cy, members, starts, a0s, n_as, d0s, n_ds, da, dd,
+                                                         order, 1, fraction, 0.0, ones, 1.0, 1, np.inf, np.inf, 3, 2)
+    kernel = _kernels.peak_many if threads > 1 else _kernels.peak_many_serial
+    got_h, got = kernel(*geo, members, starts, a0s, n_as, d0s, n_ds, da, dd, order, threads, fraction, ones, 3, 2)
+    assert np.array_equal(got, n_hyp > 0)
+    assert np.array_equal(got_h[got], hyps[hs[:-1]][got])

@@ -773,6 +773,83 @@ def extract_many_serial(rho_lo, rho_hi, phic, w, cx, cy, members, starts, a0s, n
 
 
 @njit(cache=True, nogil=True)
+def _has_supporters(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, row_kmin, row_kmax, pool, row_lo, row_hi,
+                    need):
+    """Whether at least ``need`` boxes of ``pool`` are :func:`supporters` (the same test, stopping at the
+    ``need``-th)."""
+    nb = rho_lo.shape[0]
+    na = ca.shape[0]
+    found = 0
+    for b in range(nb):
+        if not pool[b]:
+            continue
+        for j in range(max(0, row_lo), min(na, row_hi + 1)):
+            if row_kmax[j] < 0:
+                continue
+            a, c, ok = _row(cb[b], sb[b], w[b], rho_lo[b], rho_hi[b], ca[j], sa[j], d0, dd, n_d)
+            if ok and a <= row_kmax[j] and c >= row_kmin[j]:
+                found += 1
+                break
+        if found >= need:
+            return True
+    return found >= need
+
+
+@njit(cache=True, nogil=True)
+def _peak_cluster(c, rho_lo, rho_hi, phic, w, members, starts, a0s, n_as, d0s, n_ds, da, dd, fraction, min_supports,
+                  shift, group, hyps, got):
+    """Cluster c of :func:`peak_many`: the first line of :func:`extract_lines` with ``significance`` 0, one line
+    and no gap or jog splits (the refinement's call), without its supporters' list (only whether it has two)."""
+    idx = members[starts[c]:starts[c + 1]]
+    ac = a0s[c] + da * np.arange(n_as[c]) + 0.5 * da
+    rl, rh, pc, ww = rho_lo[idx], rho_hi[idx], phic[idx], w[idx]
+    d0, n_d = d0s[c], n_ds[c]
+    cb, sb, ca, sa, g_lo, g_hi, g_ok, _ = group_ranges(rl, rh, pc, ww, ac, d0, dd, n_d, group)
+    pool = np.ones(idx.shape[0], dtype=np.bool_)
+    _, v, row_kmin, row_kmax, r_lo, r_hi, kmin, kmax = fine_peak(
+        rl, rh, cb, sb, ww, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, pool, fraction, shift, group, min_supports[c])
+    if v < 0:
+        return
+    if not _has_supporters(rl, rh, cb, sb, ww, ca, sa, d0, dd, n_d, row_kmin, row_kmax, pool, r_lo, r_hi, 2):
+        return
+    hyps[c, 0] = r_lo
+    hyps[c, 1] = r_hi
+    hyps[c, 2] = kmin
+    hyps[c, 3] = kmax
+    got[c] = True
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def peak_many(rho_lo, rho_hi, phic, w, members, starts, a0s, n_as, d0s, n_ds, da, dd, order, n_threads, fraction,
+              min_supports, shift, group):
+    """What :func:`extract_many` gives with ``significance`` 0, ``second_fraction`` 1, ``max_lines`` 1 and no
+    gap or jog splits (``max_gap``, ``max_thickness`` infinite; hough._refine's call): per cluster its one
+    hypothesis (hyps (C, 4): row_lo, row_hi, k_min, k_max) where got[c] — the same cells, without listing the
+    supporters, sorting them along the line and measuring their thickness (nothing of which that call uses)."""
+    n = starts.shape[0] - 1
+    hyps = np.zeros((n, 4), dtype=np.int64)
+    got = np.zeros(n, dtype=np.bool_)
+    for t in prange(n_threads):
+        for q in range(t, n, n_threads):
+            _peak_cluster(order[q], rho_lo, rho_hi, phic, w, members, starts, a0s, n_as, d0s, n_ds, da, dd, fraction,
+                          min_supports, shift, group, hyps, got)
+    return hyps, got
+
+
+@njit(cache=True, nogil=True)
+def peak_many_serial(rho_lo, rho_hi, phic, w, members, starts, a0s, n_as, d0s, n_ds, da, dd, order, n_threads,
+                     fraction, min_supports, shift, group):
+    """:func:`peak_many` on the calling thread only."""
+    n = starts.shape[0] - 1
+    hyps = np.zeros((n, 4), dtype=np.int64)
+    got = np.zeros(n, dtype=np.bool_)
+    for c in range(n):
+        _peak_cluster(c, rho_lo, rho_hi, phic, w, members, starts, a0s, n_as, d0s, n_ds, da, dd, fraction,
+                      min_supports, shift, group, hyps, got)
+    return hyps, got
+
+
+@njit(cache=True, nogil=True)
 def _corner(cu, cv, base, m2, mx):
     """Fold one corner (cu, cv) of the sector's rectangle into the largest squared distance and the largest
     bearing offset from ``base``."""

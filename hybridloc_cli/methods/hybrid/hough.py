@@ -244,16 +244,17 @@ def _refine(a_all: Interval, e_all: Interval, rows: np.ndarray, hyp_starts: np.n
     d0s = np.asarray(e_all.lo, dtype=np.float64)
     n_ds = np.maximum(1, np.ceil((e_all.hi - e_all.lo) / dd)).astype(np.int64)
     w = 0.5 * daf + dphi
-    kernel = _kernels.extract_many if n_threads > 1 else _kernels.extract_many_serial
+    # the first line of each hypothesis' boxes (extract_many with significance 0, one line, no splits: the
+    # same cells, peak_many skips what only the splits and the labels need)
+    kernel = _kernels.peak_many if n_threads > 1 else _kernels.peak_many_serial
     with _LAUNCH:
-        _, hyps, hs, n_hyp, _ = kernel(
-            rho_lo, rho_hi, phic, w, np.ascontiguousarray(centre[:, 0]), np.ascontiguousarray(centre[:, 1]), members,
-            starts, a0s, n_as, d0s, n_ds, daf, dd, np.argsort(-sizes, kind="stable"), n_threads,
-            params.peak_fraction, 0.0, np.ones(len(rows)), 1.0, 1, np.inf, np.inf, _COARSE_SHIFT, _COARSE_ROWS)
-    got = (np.asarray(n_hyp) > 0) & (sizes > 0)
+        hyps, got = kernel(rho_lo, rho_hi, phic, w, members, starts, a0s, n_as, d0s, n_ds, daf, dd,
+                           np.argsort(-sizes, kind="stable"), n_threads, params.peak_fraction, np.ones(len(rows)),
+                           _COARSE_SHIFT, _COARSE_ROWS)
+    got = np.asarray(got) & (sizes > 0)
     if not got.any():
         return a_all, e_all
-    h = np.asarray(hyps)[np.asarray(hs)[:-1]].astype(np.float64)  # each row's first (only) hypothesis
+    h = np.asarray(hyps).astype(np.float64)
     a_f = Interval(_down(a0s + daf * h[:, 0]), _up(a0s + daf * (h[:, 1] + 1)))
     e_f = Interval(_down(d0s + dd * h[:, 2]), _up(d0s + dd * (h[:, 3] + 1)))
     lo_a = np.where(got, np.maximum(a_all.lo, a_f.lo), a_all.lo)
@@ -363,11 +364,11 @@ def warm_up() -> None:
     rho = Interval(rho_c - 0.05, rho_c + 0.05)
     phi = Interval(phi_c - 1e-3, phi_c + 1e-3)
     boxes = Boxes2D(rho, phi, np.stack([x, y], axis=1), np.arange(len(t)))
-    params = HoughParams(np.deg2rad(0.5), 0.01, 0.98, 2.0, 150, 3.0)
     win_a = Interval(np.full(2, -0.3), np.full(2, 0.3))
     win_d = Interval(np.full(2, 8.0), np.full(2, 12.0))
-    for threads in (1, 2):  # the serial and the parallel kernel
-        interval_hough_many(boxes, [np.arange(len(t))] * 2, win_a, win_d, params, [0, 1], [False] * 2,
+    refined = HoughParams(np.deg2rad(0.5), 0.01, 0.98, 2.0, 150, 3.0, refine_angle_cell_rad=np.deg2rad(0.1))
+    for threads in (1, 2):  # the serial and the parallel kernel (and the refinement's)
+        interval_hough_many(boxes, [np.arange(len(t))] * 2, win_a, win_d, refined, [0, 1], [False] * 2,
                             threads=threads)
     big = np.arange(5000) % len(t)  # the parallel re-centring runs above 4096 boxes
     recentred_boxes(rho[big], phi[big], np.zeros((len(big), 2)) + 1.0, threads=2)
