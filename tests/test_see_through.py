@@ -72,3 +72,86 @@ def test_a_recess_within_the_margin_is_not_seen_through():
     pts[step, 0] += 1.5
     share = behind_shares([_line(np.flatnonzero(~step))], _boxes(pts), 2.5)[0]
     assert share == 0.0
+
+
+def _behind_shares_per_line(lines, boxes, margin_m):
+    """The see-through test as it was written before it ran over all lines at once (per line, in numpy): the
+    reference the compiled candidate filter must equal bit for bit."""
+    from hybridloc_cli.geometry.angles import wrap_pi
+    from hybridloc_cli.methods.hybrid.localizer import BEHIND_BIN_RAD, _tls_normal
+
+    def wrap1(a):
+        w = (a + np.pi) % (2.0 * np.pi) - np.pi
+        return w + 2.0 * np.pi if w <= -np.pi else w
+
+    out = np.zeros(len(lines))
+    ph, ctr = boxes.phi.mid, boxes.centre
+    order = np.argsort(ph, kind="stable")
+    ph_sorted = ph[order]
+    for i, ln in enumerate(lines):
+        prim = np.asarray(ln.primary, dtype=np.int64)
+        if len(prim) < 3:
+            continue
+        q = ctr[prim]
+        c0 = q.mean(axis=0)
+        n = _tls_normal(q - c0)
+        if n @ c0 > 0:
+            n = -n
+        p_prim = ph[prim]
+        pc = float(np.arctan2(np.mean(np.sin(p_prim)), np.mean(np.cos(p_prim))))
+        rel = wrap_pi(p_prim - pc)
+        lo, hi = float(rel.min()), float(rel.max())
+        k_prim = np.floor(rel / BEHIND_BIN_RAD).astype(np.int64)
+        k0 = int(k_prim.min())
+        held = np.zeros(int(k_prim.max()) - k0 + 1, dtype=bool)
+        held[k_prim - k0] = True
+        a, b = wrap1(pc + lo - 1e-9), wrap1(pc + hi + 1e-9)
+        if hi - lo >= np.pi:
+            cand = np.arange(len(ph))
+        elif a <= b:
+            cand = order[np.searchsorted(ph_sorted, a, "left"):np.searchsorted(ph_sorted, b, "right")]
+        else:
+            cand = np.concatenate([order[np.searchsorted(ph_sorted, a, "left"):],
+                                   order[:np.searchsorted(ph_sorted, b, "right")]])
+        r = wrap_pi(ph[cand] - pc)
+        keep = (r >= lo) & (r <= hi)
+        in_bins = cand[keep][held[np.floor(r[keep] / BEHIND_BIN_RAD).astype(np.int64) - k0]]
+        if not len(in_bins):
+            continue
+        s = ctr[in_bins] @ n - float(n @ c0)
+        out[i] = float(np.mean(s < -margin_m))
+    return out
+
+
+def test_the_shares_over_all_lines_equal_the_per_line_test():
+    """behind_shares (all lines' element-wise work at once, the candidate boxes filtered in one compiled call)
+    gives bit for bit what the per-line test gave: random scenes of walls and clutter all around the sensor,
+    lines across the ±π seam, lines wider than half a turn, lines of 0–2 boxes, repeated boxes."""
+    rng = np.random.default_rng(11)
+    for _ in range(60):
+        n = int(rng.integers(50, 3000))
+        pts = rng.uniform(-60.0, 60.0, (n, 2))
+        wall = rng.random(n) < 0.5
+        pts[wall, 0] = rng.choice([-12.0, 9.0, 20.0]) + rng.normal(0.0, 0.1, wall.sum())
+        boxes = _boxes(pts)
+        lines = []
+        for _ in range(int(rng.integers(1, 12))):
+            kind = rng.integers(0, 4)
+            if kind == 0:  # boxes of one azimuth range (some across the seam at ±π)
+                c = rng.uniform(-np.pi, np.pi)
+                rel = np.abs(((boxes.phi.mid - c) + np.pi) % (2 * np.pi) - np.pi)
+                sup = np.flatnonzero(rel < rng.uniform(0.01, 0.6))
+            elif kind == 1:  # anywhere (wider than half a turn)
+                sup = rng.choice(n, int(rng.integers(3, 200)))
+            elif kind == 2:  # too few
+                sup = rng.choice(n, int(rng.integers(0, 3)))
+            else:  # the wall's boxes
+                sup = np.flatnonzero(wall)[: int(rng.integers(3, 400))]
+            if len(sup) == 0:
+                sup = np.zeros(0, dtype=np.int64)
+            lines.append(LocalLine(0, Interval(0.0, 0.1), Interval(-10.0, -9.0), np.zeros(2, dtype=np.int64),
+                                   sup, len(sup), 5.0, sup))
+        margin = float(rng.choice([0.5, 2.5]))
+        got = behind_shares(lines, boxes, margin)
+        want = _behind_shares_per_line(lines, boxes, margin)
+        assert np.array_equal(got.view(np.int64), want.view(np.int64))

@@ -977,3 +977,64 @@ def recentred_flat_parallel(rho_lo, rho_hi, phi_lo, phi_hi, flat, ref_x, ref_y, 
         _recentred_range(rho_lo, rho_hi, phi_lo, phi_hi, flat, ref_x, ref_y, t * chunk, min(n, (t + 1) * chunk),
                          r_lo, r_hi, bearing, half)
     return r_lo, r_hi, bearing, half
+
+
+# --- the see-through test (localizer.behind_shares)
+
+
+@njit(cache=True, nogil=True)
+def _wrap_pi(a):
+    """``geometry.angles.wrap_pi`` of one float, bit for bit: ``%`` is CPython's float remainder (fmod, then the
+    divisor's sign), which is numpy's ``np.mod``."""
+    w = (a + np.pi) % (2.0 * np.pi) - np.pi
+    return w + 2.0 * np.pi if w <= -np.pi else w
+
+
+@njit(cache=True, nogil=True)
+def _held_box(ph, i, pc, lo, hi, k0, held, at, bin_rad):
+    r = _wrap_pi(ph[i] - pc)
+    if r < lo or r > hi:
+        return False
+    return held[at + int(np.floor(r / bin_rad)) - k0]
+
+
+@njit(cache=True, nogil=True)
+def held_bin_boxes(ph, order, pcs, lo, hi, ia, ib, mode, k0, held, held_at, bin_rad):
+    """The boxes of each line's held azimuth bins (localizer.behind_shares): line j's candidates — every box
+    (``mode`` 0, in index order), ``order[ia:ib]`` (1) or ``order[ia:]`` then ``order[:ib]`` (2) — whose
+    azimuth relative to the line's ``pcs[j]``, wrapped to (−π, π], lies in [lo, hi] and in a held 0.2° bin
+    (``held[held_at[j] + floor(r / bin_rad) − k0[j]]``). Returns (boxes, bounds): line j's boxes are
+    boxes[bounds[j]:bounds[j + 1]], in candidate order."""
+    n_l = pcs.shape[0]
+    nb = ph.shape[0]
+    total = 0
+    for j in range(n_l):
+        if mode[j] == 0:
+            total += nb
+        elif mode[j] == 1:
+            total += max(0, ib[j] - ia[j])
+        else:
+            total += nb - ia[j] + ib[j]
+    out = np.empty(total, dtype=np.int64)
+    bounds = np.zeros(n_l + 1, dtype=np.int64)
+    m = 0
+    for j in range(n_l):
+        pc, a, b, k, at = pcs[j], lo[j], hi[j], k0[j], held_at[j]
+        if mode[j] == 0:
+            for i in range(nb):
+                if _held_box(ph, i, pc, a, b, k, held, at, bin_rad):
+                    out[m] = i
+                    m += 1
+        else:
+            end = ib[j] if mode[j] == 1 else nb
+            for t in range(ia[j], end):
+                if _held_box(ph, order[t], pc, a, b, k, held, at, bin_rad):
+                    out[m] = order[t]
+                    m += 1
+            if mode[j] == 2:
+                for t in range(ib[j]):
+                    if _held_box(ph, order[t], pc, a, b, k, held, at, bin_rad):
+                        out[m] = order[t]
+                        m += 1
+        bounds[j + 1] = m
+    return out[:m], bounds

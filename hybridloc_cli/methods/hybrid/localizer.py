@@ -29,7 +29,7 @@ from ...config.methods import HybridConfig
 from ...errors import ConfigError
 from ...features.boxes import Boxes2D, lidar_boxes
 from ...geometry.angles import ANGLE_SLACK, Arc, arc_hull, intersect, wrap_pi
-from ...geometry.interval import TWO_PI, Interval
+from ...geometry.interval import Interval
 from ...geometry.polygon import (
     clip_halfplanes,
     convex_hull,
@@ -41,6 +41,7 @@ from ...sensors import LidarProfile
 from ...types import BuildingMap, Estimate, Frame, Prior
 from ..base import REUSED_KEY, Localizer, MethodContext
 from ..prior import prior_estimate
+from . import _kernels
 from .bounded_lm import LMResult, Problem, bounded_lm, unbounded_lm
 from .facades import facade_params
 from .grid import Beams, WallRaster, best_pose, box_corners
@@ -734,55 +735,57 @@ def behind_shares(lines: list[LocalLine], boxes: Boxes2D, margin_m: float) -> np
     388 matches; LoD2, 260), wrong ones 0.17–0.35 (street trees; docs/interval.md, safeguard 10). Dropping a
     line only removes a constraint, so the test cannot make a set exclude the truth."""
     out = np.zeros(len(lines))
-    if not lines:
+    use = [i for i, ln in enumerate(lines) if len(ln.primary) >= 3]
+    if not use:
         return out
     ph = boxes.phi.mid
     ctr = boxes.centre
-    order = np.argsort(ph, kind="stable")  # the boxes by raw azimuth: each line's range is one or two slices
-    ph_sorted = ph[order]
-    for i, ln in enumerate(lines):
-        prim = np.asarray(ln.primary, dtype=np.int64)
-        if len(prim) < 3:
-            continue
+    # per line: the support's total-least-squares line and circular mean azimuth (each line's own reductions,
+    # as numpy sums them); everything element-wise below in one call over all lines' boxes
+    prims = [np.asarray(lines[i].primary, dtype=np.int64) for i in use]
+    sizes = np.array([len(p) for p in prims], dtype=np.int64)
+    starts = np.r_[0, np.cumsum(sizes)]
+    allp = np.concatenate(prims)
+    p_all = ph[allp]
+    sin_all, cos_all = np.sin(p_all), np.cos(p_all)
+    normals = []
+    pcs = np.empty(len(use))
+    for j, prim in enumerate(prims):
         q = ctr[prim]
         c0 = q.mean(axis=0)
         n = _tls_normal(q - c0)
         if n @ c0 > 0:  # the normal towards the sensor: the sensor is in front (positive side)
             n = -n
-        p_prim = ph[prim]
-        pc = float(np.arctan2(np.mean(np.sin(p_prim)), np.mean(np.cos(p_prim))))  # circular mean
-        rel = wrap_pi(p_prim - pc)
-        lo, hi = float(rel.min()), float(rel.max())
-        k_prim = np.floor(rel / BEHIND_BIN_RAD).astype(np.int64)
-        k0 = int(k_prim.min())
-        held = np.zeros(int(k_prim.max()) - k0 + 1, dtype=bool)  # the bins holding peak support
-        held[k_prim - k0] = True
-        # the boxes within the line's azimuth range: a cheap pre-filter on the raw azimuths (widened for
-        # rounding), then the exact test on the few that pass — the same boxes as testing all of them
-        a, b = _wrap_scalar(pc + lo - 1e-9), _wrap_scalar(pc + hi + 1e-9)
-        if hi - lo >= np.pi:
-            cand = np.arange(len(ph))
-        elif a <= b:
-            cand = order[np.searchsorted(ph_sorted, a, "left"):np.searchsorted(ph_sorted, b, "right")]
-        else:
-            cand = np.concatenate([order[np.searchsorted(ph_sorted, a, "left"):],
-                                   order[:np.searchsorted(ph_sorted, b, "right")]])
-        r = wrap_pi(ph[cand] - pc)
-        keep = (r >= lo) & (r <= hi)
-        # every kept box's bin lies between the first and the last held one (r within [lo, hi])
-        in_bins = cand[keep][held[np.floor(r[keep] / BEHIND_BIN_RAD).astype(np.int64) - k0]]
-        if not len(in_bins):
+        normals.append((n, float(n @ c0)))
+        s0, s1 = starts[j], starts[j + 1]
+        pcs[j] = float(np.arctan2(np.mean(sin_all[s0:s1]), np.mean(cos_all[s0:s1])))  # circular mean
+    line_of = np.repeat(np.arange(len(use)), sizes)
+    rel = wrap_pi(p_all - pcs[line_of])
+    lo, hi = np.minimum.reduceat(rel, starts[:-1]), np.maximum.reduceat(rel, starts[:-1])
+    k_prim = np.floor(rel / BEHIND_BIN_RAD).astype(np.int64)
+    k0, k1 = np.minimum.reduceat(k_prim, starts[:-1]), np.maximum.reduceat(k_prim, starts[:-1])
+    held_at = np.r_[0, np.cumsum(k1 - k0 + 1)]
+    held = np.zeros(int(held_at[-1]), dtype=bool)  # each line's bins holding peak support
+    held[held_at[line_of] + k_prim - k0[line_of]] = True
+    # the boxes within each line's azimuth range: a cheap pre-filter on the raw azimuths (widened for
+    # rounding), then the exact test on the few that pass — the same boxes as testing all of them
+    order = np.argsort(ph, kind="stable")  # the boxes by raw azimuth: each line's range is one or two slices
+    ph_sorted = ph[order]
+    a = wrap_pi(pcs + lo - 1e-9)
+    b = wrap_pi(pcs + hi + 1e-9)
+    ia, ib = np.searchsorted(ph_sorted, a, "left"), np.searchsorted(ph_sorted, b, "right")
+    mode = np.where(hi - lo >= np.pi, 0, np.where(a <= b, 1, 2)).astype(np.int64)
+    # every kept box's bin lies between its line's first and last held one (r within [lo, hi])
+    in_bins, bounds = _kernels.held_bin_boxes(ph, order, pcs, lo, hi, ia.astype(np.int64), ib.astype(np.int64),
+                                              mode, k0, held, held_at.astype(np.int64), BEHIND_BIN_RAD)
+    for j, i in enumerate(use):
+        sel = in_bins[bounds[j]:bounds[j + 1]]
+        if not len(sel):
             continue
-        s = ctr[in_bins] @ n - float(n @ c0)
-        out[i] = float(np.mean(s < -margin_m))
+        n, off = normals[j]
+        s = ctr[sel] @ n - off
+        out[i] = np.count_nonzero(s < -margin_m) / len(sel)  # the share: the mean of the booleans
     return out
-
-
-def _wrap_scalar(a: float) -> float:
-    """``wrap_pi`` of one float, without numpy's per-call overhead: Python's float ``%`` is numpy's ``np.mod``
-    (fmod, then the divisor's sign), so the value is the same bit for bit."""
-    w = (a + np.pi) % TWO_PI - np.pi
-    return w + TWO_PI if w <= -np.pi else w
 
 
 def _tls_normal(d: np.ndarray) -> np.ndarray:
