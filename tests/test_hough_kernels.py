@@ -195,3 +195,16 @@ def test_refinement_peaks_equal_the_one_line_extraction(seed, threads, fraction)
     got_h, got = kernel(*geo, members, starts, a0s, n_as, d0s, n_ds, da, dd, order, threads, fraction, ones, 3, 2)
     assert np.array_equal(got, n_hyp > 0)
     assert np.array_equal(got_h[got], hyps[hs[:-1]][got])
+
+
+def test_cluster_means_equal_numpy_bit_for_bit():
+    """``_kernels.cluster_means`` (the iHT's reference points) gives bit for bit numpy's ``.mean(axis=0)`` of
+    each cluster's gathered centres, for clusters of 1 to 3000 boxes (numpy sums the slow axis in order)."""
+    rng = np.random.default_rng(5)
+    centre = rng.normal(size=(20000, 2)) * rng.uniform(1.0, 80.0, (20000, 1)) + [30.0, -12.0]
+    for _ in range(40):
+        sizes = rng.integers(1, 3000, int(rng.integers(1, 12)))
+        members = [np.sort(rng.choice(len(centre), s, replace=False)) for s in sizes]
+        want = np.array([centre[m].mean(axis=0) for m in members])
+        got = _kernels.cluster_means(centre, np.concatenate(members), np.r_[0, np.cumsum(sizes)])
+        assert np.array_equal(got.view(np.int64), want.view(np.int64))

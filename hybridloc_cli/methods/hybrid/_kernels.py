@@ -1038,3 +1038,22 @@ def held_bin_boxes(ph, order, pcs, lo, hi, ia, ib, mode, k0, held, held_at, bin_
                         m += 1
         bounds[j + 1] = m
     return out[:m], bounds
+
+
+@njit(cache=True, nogil=True)
+def cluster_means(centre, flat, starts):
+    """(C, 2) the mean of each cluster's box centres (``centre[flat[starts[c]:starts[c + 1]]]``, each cluster
+    non-empty) as numpy's ``.mean(axis=0)`` of the gathered (n, 2) array computes it: each column summed in
+    order from the first row (numpy sums along the slow axis row by row, not pairwise), then divided by n."""
+    n = starts.shape[0] - 1
+    out = np.empty((n, 2))
+    for k in range(n):
+        s0, s1 = starts[k], starts[k + 1]
+        x = centre[flat[s0], 0]
+        y = centre[flat[s0], 1]
+        for i in range(s0 + 1, s1):
+            x += centre[flat[i], 0]
+            y += centre[flat[i], 1]
+        out[k, 0] = x / (s1 - s0)
+        out[k, 1] = y / (s1 - s0)
+    return out

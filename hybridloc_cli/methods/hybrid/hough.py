@@ -152,18 +152,19 @@ def interval_hough_many(
     # polar form: n(α)·m = ρ·cos(α − φ) for α in the cell, ρ ∈ [ρ], φ ∈ [φ]. cos over the interval
     # x ∈ x₀ ± w (x₀ = α_c − φ_c, w = half cell + rad φ) is enclosed by cos x₀ ± (w·|sin x₀| + w²/2)
     # (Taylor with remainder); cos x₀, sin x₀ by the angle-addition formulas (_kernels._row).
-    refs = np.array([boxes.centre[m].mean(axis=0) for m in members])
+    sizes = np.array([len(m) for m in members], dtype=np.int64)
+    starts = np.r_[0, np.cumsum(sizes)].astype(np.int64)
+    flat = np.concatenate(members).astype(np.int64)
+    # (each cluster's .mean(axis=0), bit for bit, in one compiled call)
+    refs = _kernels.cluster_means(np.ascontiguousarray(boxes.centre, dtype=np.float64), flat, starts)
     rho_p, psi_p = _polar_point(refs)
     a_wins = Interval(alpha_wins.lo[todo], alpha_wins.hi[todo])
     d_win_c = Interval(d_wins.lo[todo], d_wins.hi[todo])
     e_wins = d_win_c - rho_p * (a_wins - psi_p).cos()
     d0s = [float(v) for v in e_wins.lo]
     n_ds = [max(1, int(np.ceil((float(hi) - lo) / dd))) for lo, hi in zip(d0s, e_wins.hi, strict=True)]
-    sizes = np.array([len(m) for m in members], dtype=np.int64)
-    starts = np.r_[0, np.cumsum(sizes)].astype(np.int64)
     allm = np.arange(int(starts[-1]), dtype=np.int64)
     owner = np.repeat(np.arange(len(members)), sizes)
-    flat = np.concatenate(members).astype(np.int64)
     if threads == 0:
         from numba import get_num_threads
 
@@ -342,15 +343,20 @@ def _segment(boxes: Boxes2D, alphas: Interval, ds: Interval, primary: np.ndarray
     """The hull of a cluster's line hypotheses (``alphas``, ``ds``, ``es``: (H,) Intervals) as one segment
     (``primary``: the first hypothesis' support; ``support``: the union of all of theirs, sorted), or None when
     it is too short."""
-    am = float(np.mean(alphas.mid))
+    one = len(alphas.lo) == 1  # (most clusters: the same values without numpy's reductions)
+    am = float(alphas.mid[0]) if one else float(np.mean(alphas.mid))
     proj = boxes.centre[support] @ np.array([-np.sin(am), np.cos(am)])
     i1, i2 = support[int(np.argmin(proj))], support[int(np.argmax(proj))]
     length = float(np.linalg.norm(boxes.centre[i2] - boxes.centre[i1]))
     if length < params.min_length_m and not claim_only:
         return None
-    alpha = Interval(float(np.min(alphas.lo)), float(np.max(alphas.hi)))
-    d = Interval(float(np.min(ds.lo)), float(np.max(ds.hi)))
-    e = None if es is None else Interval(float(np.min(es.lo)), float(np.max(es.hi)))
+    if one:
+        alpha, d = Interval(float(alphas.lo[0]), float(alphas.hi[0])), Interval(float(ds.lo[0]), float(ds.hi[0]))
+        e = None if es is None else Interval(float(es.lo[0]), float(es.hi[0]))
+    else:
+        alpha = Interval(float(np.min(alphas.lo)), float(np.max(alphas.hi)))
+        d = Interval(float(np.min(ds.lo)), float(np.max(ds.hi)))
+        e = None if es is None else Interval(float(np.min(es.lo)), float(np.max(es.hi)))
     return LocalLine(facade, alpha, d, np.array([i1, i2]), support, votes, length, primary, len(alphas.lo),
                      claim_only, None if e is None else np.array(pivot, dtype=float), e)
 
