@@ -537,3 +537,69 @@ def test_end_splits_narrow_the_arc_and_keep_the_truth():
     # measured: 3.3 % narrower on average (2.84° → 2.75° wide), narrower in most scenes
     assert np.mean(w_on) < 0.985 * np.mean(w_off), (np.mean(w_off), np.mean(w_on))
     assert sum(b < a - 1e-6 for a, b in zip(w_off, w_on, strict=True)) >= len(w_off) // 3
+
+
+def _merge_per_group(group, best):
+    """``localizer._merge`` as it was written before the groups were merged together (the reference)."""
+    from hybridloc_cli.methods.hybrid.hough import LocalLine
+    from hybridloc_cli.methods.hybrid.position import ndot_box
+
+    if len(group) == 1:
+        return group[0]
+    ref = float(best.alpha.mid)
+    shifts = [2 * np.pi * np.round((ref - float(g.alpha.mid)) / (2 * np.pi)) for g in group]
+    alpha = Interval(min(float(g.alpha.lo) + k for g, k in zip(group, shifts, strict=True)),
+                     max(float(g.alpha.hi) + k for g, k in zip(group, shifts, strict=True)))
+    d = Interval(min(float(g.d.lo) for g in group), max(float(g.d.hi) for g in group))
+    support = np.unique(np.concatenate([g.support for g in group]))
+    pivot, e = None, None
+    if all(g.pivot is not None and g.e is not None for g in group):
+        pivot = best.pivot
+        k = np.array(shifts)
+        a_lo = np.array([float(g.alpha.lo) for g in group])
+        a_hi = np.array([float(g.alpha.hi) for g in group])
+        ag = Interval(np.where(k != 0, a_lo + k, a_lo), np.where(k != 0, a_hi + k, a_hi))
+        v = np.array([g.pivot for g in group], dtype=float) - pivot
+        eg = Interval(np.array([float(g.e.lo) for g in group]), np.array([float(g.e.hi) for g in group])) + ndot_box(
+            ag, Interval.around(v[:, 0], 1e-12), Interval.around(v[:, 1], 1e-12))
+        e = Interval(float(np.min(eg.lo)), float(np.max(eg.hi)))
+    return LocalLine(best.facade, alpha, d, best.ends, support, best.votes, best.length, best.primary,
+                     sum(g.hypotheses for g in group), False, pivot, e)
+
+
+def test_merging_every_group_at_once_equals_merging_each():
+    """``_merge_many`` (the groups' pivot forms in one call) gives bit for bit what merging each group on its
+    own gave: groups of 1–4 lines, with and without pivots, across the ±π seam."""
+    from hybridloc_cli.methods.hybrid.hough import LocalLine
+    from hybridloc_cli.methods.hybrid.localizer import _merge_many
+
+    rng = np.random.default_rng(17)
+
+    def line(a):
+        w, dw = rng.uniform(0.001, 0.05), rng.uniform(0.01, 0.3)
+        d0 = rng.uniform(-40.0, -3.0)
+        sup = np.sort(rng.choice(500, int(rng.integers(3, 60)), replace=False))
+        piv = rng.random() < 0.85
+        return LocalLine(int(rng.integers(0, 50)), Interval(a - w, a + w), Interval(d0 - dw, d0 + dw), sup[[0, -1]],
+                         sup, int(rng.integers(10, 500)), 8.0, sup[:3], int(rng.integers(1, 3)), False,
+                         rng.uniform(-30.0, 30.0, 2) if piv else None,
+                         Interval(d0 - dw, d0 + dw + 0.01) if piv else None)
+
+    for _ in range(30):
+        groups = []
+        for _ in range(int(rng.integers(1, 6))):
+            a0 = rng.uniform(-np.pi, np.pi)
+            group = [line(a0 + rng.normal(0.0, 0.02) + 2 * np.pi * rng.integers(-1, 2))
+                     for _ in range(int(rng.integers(1, 5)))]
+            groups.append((group, group[int(rng.integers(0, len(group)))]))
+        for got, (group, best) in zip(_merge_many(groups), groups, strict=True):
+            want = _merge_per_group(group, best)
+            for attr in ("alpha", "d", "e"):
+                x, y = getattr(got, attr), getattr(want, attr)
+                assert (x is None) == (y is None)
+                if x is not None:
+                    assert float(x.lo) == float(y.lo) and float(x.hi) == float(y.hi)
+            assert np.array_equal(got.support, want.support) and got.hypotheses == want.hypotheses
+            assert (got.pivot is None) == (want.pivot is None)
+            if got.pivot is not None:
+                assert np.array_equal(got.pivot, want.pivot)

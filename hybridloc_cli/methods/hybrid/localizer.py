@@ -667,30 +667,52 @@ def _without_pairs(matches: list[Match], gone: np.ndarray) -> list[Match] | None
 def _merge(group: list[LocalLine], best: LocalLine) -> LocalLine:
     """One line standing for a group: the hull of the members' [α_l], [d_l], the union of their supports;
     the best-supported member's own support stays the primary one (least squares)."""
-    if len(group) == 1:
-        return group[0]
-    ref = float(best.alpha.mid)
-    shifts = [2 * np.pi * np.round((ref - float(g.alpha.mid)) / (2 * np.pi)) for g in group]
-    alpha = Interval(min(float(g.alpha.lo) + k for g, k in zip(group, shifts, strict=True)),
-                     max(float(g.alpha.hi) + k for g, k in zip(group, shifts, strict=True)))
-    d = Interval(min(float(g.d.lo) for g in group), max(float(g.d.hi) for g in group))
-    support = np.unique(np.concatenate([g.support for g in group]))
-    # the pivot form about the best line's reference point: a member's n(α)·(m − p_g) ∈ [e_g] is
-    # n(α)·(m − p) ∈ [e_g] + n([α_g])·(p_g − p) there (rounding of p_g − p covered by 1e-12 m)
-    pivot, e = None, None
-    if all(g.pivot is not None and g.e is not None for g in group):
-        pivot = best.pivot
-        # every member at once (element-wise the same operations as one member at a time)
-        k = np.array(shifts)
-        a_lo = np.array([float(g.alpha.lo) for g in group])
-        a_hi = np.array([float(g.alpha.hi) for g in group])
-        ag = Interval(np.where(k != 0, a_lo + k, a_lo), np.where(k != 0, a_hi + k, a_hi))
-        v = np.array([g.pivot for g in group], dtype=float) - pivot
-        eg = Interval(np.array([float(g.e.lo) for g in group]), np.array([float(g.e.hi) for g in group])) + ndot_box(
-            ag, Interval.around(v[:, 0], 1e-12), Interval.around(v[:, 1], 1e-12))
-        e = Interval(float(np.min(eg.lo)), float(np.max(eg.hi)))
-    return LocalLine(best.facade, alpha, d, best.ends, support, best.votes, best.length, best.primary,
-                     sum(g.hypotheses for g in group), False, pivot, e)
+    return _merge_many([(group, best)])[0]
+
+
+def _merge_many(groups: list[tuple[list[LocalLine], LocalLine]]) -> list[LocalLine]:
+    """:func:`_merge` of each (group, best), the pivot forms of all groups in one ``ndot_box`` call
+    (element-wise the same operations as one call per group)."""
+    out: list[LocalLine | None] = [None] * len(groups)
+    parts, blocks = [], []  # (index, alpha, d, support) of the groups to merge; their pivot blocks
+    for q, (group, best) in enumerate(groups):
+        if len(group) == 1:
+            out[q] = group[0]
+            continue
+        ref = float(best.alpha.mid)
+        shifts = [2 * np.pi * np.round((ref - float(g.alpha.mid)) / (2 * np.pi)) for g in group]
+        alpha = Interval(min(float(g.alpha.lo) + k for g, k in zip(group, shifts, strict=True)),
+                         max(float(g.alpha.hi) + k for g, k in zip(group, shifts, strict=True)))
+        d = Interval(min(float(g.d.lo) for g in group), max(float(g.d.hi) for g in group))
+        support = np.unique(np.concatenate([g.support for g in group]))
+        parts.append((q, alpha, d, support))
+        # the pivot form about the best line's reference point: a member's n(α)·(m − p_g) ∈ [e_g] is
+        # n(α)·(m − p) ∈ [e_g] + n([α_g])·(p_g − p) there (rounding of p_g − p covered by 1e-12 m)
+        if all(g.pivot is not None and g.e is not None for g in group):
+            k = np.array(shifts)
+            a_lo = np.array([float(g.alpha.lo) for g in group])
+            a_hi = np.array([float(g.alpha.hi) for g in group])
+            v = np.array([g.pivot for g in group], dtype=float) - best.pivot
+            blocks.append((q, np.where(k != 0, a_lo + k, a_lo), np.where(k != 0, a_hi + k, a_hi), v,
+                           np.array([float(g.e.lo) for g in group]), np.array([float(g.e.hi) for g in group])))
+    es: dict[int, Interval] = {}
+    if blocks:
+        cat = [np.concatenate([b[i] for b in blocks]) for i in range(1, 6)]
+        ag = Interval(cat[0], cat[1])
+        eg = Interval(cat[3], cat[4]) + ndot_box(ag, Interval.around(cat[2][:, 0], 1e-12),
+                                                 Interval.around(cat[2][:, 1], 1e-12))
+        at = 0
+        for b in blocks:
+            n = len(b[1])
+            es[b[0]] = Interval(float(np.min(eg.lo[at:at + n])), float(np.max(eg.hi[at:at + n])))
+            at += n
+    for q, alpha, d, support in parts:
+        group, best = groups[q]
+        e = es.get(q)
+        pivot = best.pivot if e is not None else None
+        out[q] = LocalLine(best.facade, alpha, d, best.ends, support, best.votes, best.length, best.primary,
+                           sum(g.hypotheses for g in group), False, pivot, e)
+    return out
 
 
 def _fitting_facades(fac, matches: list[Match], theta: Arc) -> list[Match] | None:
@@ -910,7 +932,7 @@ def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int, fits: list[np.nda
             ambiguous[i] = True
     keep = np.flatnonzero(~ambiguous)
     unused = list(np.flatnonzero(ambiguous))
-    matches: list[Match] = []
+    merging: list[tuple[tuple[int, ...], tuple[list[LocalLine], LocalLine]]] = []
     n_groups, label = (sparse.csgraph.connected_components(sparse.csr_matrix(share[np.ix_(keep, keep)]),
                                                            directed=False) if len(keep) else (0, keep))
     for g in range(n_groups):
@@ -930,7 +952,9 @@ def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int, fits: list[np.nda
         fitting = {int(f) for i in group for f in fits[i]
                    if abs(wrap_pi(fac.alpha[f] - fac.alpha[lines[best].facade])) <= tol_a}
         others = sorted(({int(fid[i]) for i in group} | fitting) - {lines[best].facade})
-        matches.append(Match((lines[best].facade, *others), _merge([lines[i] for i in group], lines[best])))
+        merging.append(((lines[best].facade, *others), ([lines[i] for i in group], lines[best])))
+    # every group's line at once (its pivot forms in one call)
+    matches = [Match(f, ln) for (f, _), ln in zip(merging, _merge_many([g for _, g in merging]), strict=True)]
     if crossing != "alternatives":
         return matches, len(unused)
     dropped = 0
