@@ -773,6 +773,83 @@ def extract_many_serial(rho_lo, rho_hi, phic, w, cx, cy, members, starts, a0s, n
 
 
 @njit(cache=True, nogil=True)
+def _has_supporters(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, row_kmin, row_kmax, pool, row_lo, row_hi,
+                    need):
+    """Whether at least ``need`` boxes of ``pool`` are :func:`supporters` (the same test, stopping at the
+    ``need``-th)."""
+    nb = rho_lo.shape[0]
+    na = ca.shape[0]
+    found = 0
+    for b in range(nb):
+        if not pool[b]:
+            continue
+        for j in range(max(0, row_lo), min(na, row_hi + 1)):
+            if row_kmax[j] < 0:
+                continue
+            a, c, ok = _row(cb[b], sb[b], w[b], rho_lo[b], rho_hi[b], ca[j], sa[j], d0, dd, n_d)
+            if ok and a <= row_kmax[j] and c >= row_kmin[j]:
+                found += 1
+                break
+        if found >= need:
+            return True
+    return found >= need
+
+
+@njit(cache=True, nogil=True)
+def _peak_cluster(c, rho_lo, rho_hi, phic, w, members, starts, a0s, n_as, d0s, n_ds, da, dd, fraction, min_supports,
+                  shift, group, hyps, got):
+    """Cluster c of :func:`peak_many`: the first line of :func:`extract_lines` with ``significance`` 0, one line
+    and no gap or jog splits (the refinement's call), without its supporters' list (only whether it has two)."""
+    idx = members[starts[c]:starts[c + 1]]
+    ac = a0s[c] + da * np.arange(n_as[c]) + 0.5 * da
+    rl, rh, pc, ww = rho_lo[idx], rho_hi[idx], phic[idx], w[idx]
+    d0, n_d = d0s[c], n_ds[c]
+    cb, sb, ca, sa, g_lo, g_hi, g_ok, _ = group_ranges(rl, rh, pc, ww, ac, d0, dd, n_d, group)
+    pool = np.ones(idx.shape[0], dtype=np.bool_)
+    _, v, row_kmin, row_kmax, r_lo, r_hi, kmin, kmax = fine_peak(
+        rl, rh, cb, sb, ww, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, pool, fraction, shift, group, min_supports[c])
+    if v < 0:
+        return
+    if not _has_supporters(rl, rh, cb, sb, ww, ca, sa, d0, dd, n_d, row_kmin, row_kmax, pool, r_lo, r_hi, 2):
+        return
+    hyps[c, 0] = r_lo
+    hyps[c, 1] = r_hi
+    hyps[c, 2] = kmin
+    hyps[c, 3] = kmax
+    got[c] = True
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def peak_many(rho_lo, rho_hi, phic, w, members, starts, a0s, n_as, d0s, n_ds, da, dd, order, n_threads, fraction,
+              min_supports, shift, group):
+    """What :func:`extract_many` gives with ``significance`` 0, ``second_fraction`` 1, ``max_lines`` 1 and no
+    gap or jog splits (``max_gap``, ``max_thickness`` infinite; hough._refine's call): per cluster its one
+    hypothesis (hyps (C, 4): row_lo, row_hi, k_min, k_max) where got[c] — the same cells, without listing the
+    supporters, sorting them along the line and measuring their thickness (nothing of which that call uses)."""
+    n = starts.shape[0] - 1
+    hyps = np.zeros((n, 4), dtype=np.int64)
+    got = np.zeros(n, dtype=np.bool_)
+    for t in prange(n_threads):
+        for q in range(t, n, n_threads):
+            _peak_cluster(order[q], rho_lo, rho_hi, phic, w, members, starts, a0s, n_as, d0s, n_ds, da, dd, fraction,
+                          min_supports, shift, group, hyps, got)
+    return hyps, got
+
+
+@njit(cache=True, nogil=True)
+def peak_many_serial(rho_lo, rho_hi, phic, w, members, starts, a0s, n_as, d0s, n_ds, da, dd, order, n_threads,
+                     fraction, min_supports, shift, group):
+    """:func:`peak_many` on the calling thread only."""
+    n = starts.shape[0] - 1
+    hyps = np.zeros((n, 4), dtype=np.int64)
+    got = np.zeros(n, dtype=np.bool_)
+    for c in range(n):
+        _peak_cluster(c, rho_lo, rho_hi, phic, w, members, starts, a0s, n_as, d0s, n_ds, da, dd, fraction,
+                      min_supports, shift, group, hyps, got)
+    return hyps, got
+
+
+@njit(cache=True, nogil=True)
 def _corner(cu, cv, base, m2, mx):
     """Fold one corner (cu, cv) of the sector's rectangle into the largest squared distance and the largest
     bearing offset from ``base``."""
@@ -900,3 +977,83 @@ def recentred_flat_parallel(rho_lo, rho_hi, phi_lo, phi_hi, flat, ref_x, ref_y, 
         _recentred_range(rho_lo, rho_hi, phi_lo, phi_hi, flat, ref_x, ref_y, t * chunk, min(n, (t + 1) * chunk),
                          r_lo, r_hi, bearing, half)
     return r_lo, r_hi, bearing, half
+
+
+# --- the see-through test (localizer.behind_shares)
+
+
+@njit(cache=True, nogil=True)
+def _wrap_pi(a):
+    """``geometry.angles.wrap_pi`` of one float, bit for bit: ``%`` is CPython's float remainder (fmod, then the
+    divisor's sign), which is numpy's ``np.mod``."""
+    w = (a + np.pi) % (2.0 * np.pi) - np.pi
+    return w + 2.0 * np.pi if w <= -np.pi else w
+
+
+@njit(cache=True, nogil=True)
+def _held_box(ph, i, pc, lo, hi, k0, held, at, bin_rad):
+    r = _wrap_pi(ph[i] - pc)
+    if r < lo or r > hi:
+        return False
+    return held[at + int(np.floor(r / bin_rad)) - k0]
+
+
+@njit(cache=True, nogil=True)
+def held_bin_boxes(ph, order, pcs, lo, hi, ia, ib, mode, k0, held, held_at, bin_rad):
+    """The boxes of each line's held azimuth bins (localizer.behind_shares): line j's candidates — every box
+    (``mode`` 0, in index order), ``order[ia:ib]`` (1) or ``order[ia:]`` then ``order[:ib]`` (2) — whose
+    azimuth relative to the line's ``pcs[j]``, wrapped to (−π, π], lies in [lo, hi] and in a held 0.2° bin
+    (``held[held_at[j] + floor(r / bin_rad) − k0[j]]``). Returns (boxes, bounds): line j's boxes are
+    boxes[bounds[j]:bounds[j + 1]], in candidate order."""
+    n_l = pcs.shape[0]
+    nb = ph.shape[0]
+    total = 0
+    for j in range(n_l):
+        if mode[j] == 0:
+            total += nb
+        elif mode[j] == 1:
+            total += max(0, ib[j] - ia[j])
+        else:
+            total += nb - ia[j] + ib[j]
+    out = np.empty(total, dtype=np.int64)
+    bounds = np.zeros(n_l + 1, dtype=np.int64)
+    m = 0
+    for j in range(n_l):
+        pc, a, b, k, at = pcs[j], lo[j], hi[j], k0[j], held_at[j]
+        if mode[j] == 0:
+            for i in range(nb):
+                if _held_box(ph, i, pc, a, b, k, held, at, bin_rad):
+                    out[m] = i
+                    m += 1
+        else:
+            end = ib[j] if mode[j] == 1 else nb
+            for t in range(ia[j], end):
+                if _held_box(ph, order[t], pc, a, b, k, held, at, bin_rad):
+                    out[m] = order[t]
+                    m += 1
+            if mode[j] == 2:
+                for t in range(ib[j]):
+                    if _held_box(ph, order[t], pc, a, b, k, held, at, bin_rad):
+                        out[m] = order[t]
+                        m += 1
+        bounds[j + 1] = m
+    return out[:m], bounds
+
+
+@njit(cache=True, nogil=True)
+def cluster_means(centre, flat, starts):
+    """(C, 2) the mean of each cluster's box centres (``centre[flat[starts[c]:starts[c + 1]]]``, each cluster
+    non-empty) as numpy's ``.mean(axis=0)`` of the gathered (n, 2) array computes it: each column summed in
+    order from the first row (numpy sums along the slow axis row by row, not pairwise), then divided by n."""
+    n = starts.shape[0] - 1
+    out = np.empty((n, 2))
+    for k in range(n):
+        s0, s1 = starts[k], starts[k + 1]
+        x = centre[flat[s0], 0]
+        y = centre[flat[s0], 1]
+        for i in range(s0 + 1, s1):
+            x += centre[flat[i], 0]
+            y += centre[flat[i], 1]
+        out[k, 0] = x / (s1 - s0)
+        out[k, 1] = y / (s1 - s0)
+    return out

@@ -152,18 +152,19 @@ def interval_hough_many(
     # polar form: n(α)·m = ρ·cos(α − φ) for α in the cell, ρ ∈ [ρ], φ ∈ [φ]. cos over the interval
     # x ∈ x₀ ± w (x₀ = α_c − φ_c, w = half cell + rad φ) is enclosed by cos x₀ ± (w·|sin x₀| + w²/2)
     # (Taylor with remainder); cos x₀, sin x₀ by the angle-addition formulas (_kernels._row).
-    refs = np.array([boxes.centre[m].mean(axis=0) for m in members])
+    sizes = np.array([len(m) for m in members], dtype=np.int64)
+    starts = np.r_[0, np.cumsum(sizes)].astype(np.int64)
+    flat = np.concatenate(members).astype(np.int64)
+    # (each cluster's .mean(axis=0), bit for bit, in one compiled call)
+    refs = _kernels.cluster_means(np.ascontiguousarray(boxes.centre, dtype=np.float64), flat, starts)
     rho_p, psi_p = _polar_point(refs)
     a_wins = Interval(alpha_wins.lo[todo], alpha_wins.hi[todo])
     d_win_c = Interval(d_wins.lo[todo], d_wins.hi[todo])
     e_wins = d_win_c - rho_p * (a_wins - psi_p).cos()
     d0s = [float(v) for v in e_wins.lo]
     n_ds = [max(1, int(np.ceil((float(hi) - lo) / dd))) for lo, hi in zip(d0s, e_wins.hi, strict=True)]
-    sizes = np.array([len(m) for m in members], dtype=np.int64)
-    starts = np.r_[0, np.cumsum(sizes)].astype(np.int64)
     allm = np.arange(int(starts[-1]), dtype=np.int64)
     owner = np.repeat(np.arange(len(members)), sizes)
-    flat = np.concatenate(members).astype(np.int64)
     if threads == 0:
         from numba import get_num_threads
 
@@ -244,16 +245,17 @@ def _refine(a_all: Interval, e_all: Interval, rows: np.ndarray, hyp_starts: np.n
     d0s = np.asarray(e_all.lo, dtype=np.float64)
     n_ds = np.maximum(1, np.ceil((e_all.hi - e_all.lo) / dd)).astype(np.int64)
     w = 0.5 * daf + dphi
-    kernel = _kernels.extract_many if n_threads > 1 else _kernels.extract_many_serial
+    # the first line of each hypothesis' boxes (extract_many with significance 0, one line, no splits: the
+    # same cells, peak_many skips what only the splits and the labels need)
+    kernel = _kernels.peak_many if n_threads > 1 else _kernels.peak_many_serial
     with _LAUNCH:
-        _, hyps, hs, n_hyp, _ = kernel(
-            rho_lo, rho_hi, phic, w, np.ascontiguousarray(centre[:, 0]), np.ascontiguousarray(centre[:, 1]), members,
-            starts, a0s, n_as, d0s, n_ds, daf, dd, np.argsort(-sizes, kind="stable"), n_threads,
-            params.peak_fraction, 0.0, np.ones(len(rows)), 1.0, 1, np.inf, np.inf, _COARSE_SHIFT, _COARSE_ROWS)
-    got = (np.asarray(n_hyp) > 0) & (sizes > 0)
+        hyps, got = kernel(rho_lo, rho_hi, phic, w, members, starts, a0s, n_as, d0s, n_ds, daf, dd,
+                           np.argsort(-sizes, kind="stable"), n_threads, params.peak_fraction, np.ones(len(rows)),
+                           _COARSE_SHIFT, _COARSE_ROWS)
+    got = np.asarray(got) & (sizes > 0)
     if not got.any():
         return a_all, e_all
-    h = np.asarray(hyps)[np.asarray(hs)[:-1]].astype(np.float64)  # each row's first (only) hypothesis
+    h = np.asarray(hyps).astype(np.float64)
     a_f = Interval(_down(a0s + daf * h[:, 0]), _up(a0s + daf * (h[:, 1] + 1)))
     e_f = Interval(_down(d0s + dd * h[:, 2]), _up(d0s + dd * (h[:, 3] + 1)))
     lo_a = np.where(got, np.maximum(a_all.lo, a_f.lo), a_all.lo)
@@ -341,15 +343,20 @@ def _segment(boxes: Boxes2D, alphas: Interval, ds: Interval, primary: np.ndarray
     """The hull of a cluster's line hypotheses (``alphas``, ``ds``, ``es``: (H,) Intervals) as one segment
     (``primary``: the first hypothesis' support; ``support``: the union of all of theirs, sorted), or None when
     it is too short."""
-    am = float(np.mean(alphas.mid))
+    one = len(alphas.lo) == 1  # (most clusters: the same values without numpy's reductions)
+    am = float(alphas.mid[0]) if one else float(np.mean(alphas.mid))
     proj = boxes.centre[support] @ np.array([-np.sin(am), np.cos(am)])
     i1, i2 = support[int(np.argmin(proj))], support[int(np.argmax(proj))]
     length = float(np.linalg.norm(boxes.centre[i2] - boxes.centre[i1]))
     if length < params.min_length_m and not claim_only:
         return None
-    alpha = Interval(float(np.min(alphas.lo)), float(np.max(alphas.hi)))
-    d = Interval(float(np.min(ds.lo)), float(np.max(ds.hi)))
-    e = None if es is None else Interval(float(np.min(es.lo)), float(np.max(es.hi)))
+    if one:
+        alpha, d = Interval(float(alphas.lo[0]), float(alphas.hi[0])), Interval(float(ds.lo[0]), float(ds.hi[0]))
+        e = None if es is None else Interval(float(es.lo[0]), float(es.hi[0]))
+    else:
+        alpha = Interval(float(np.min(alphas.lo)), float(np.max(alphas.hi)))
+        d = Interval(float(np.min(ds.lo)), float(np.max(ds.hi)))
+        e = None if es is None else Interval(float(np.min(es.lo)), float(np.max(es.hi)))
     return LocalLine(facade, alpha, d, np.array([i1, i2]), support, votes, length, primary, len(alphas.lo),
                      claim_only, None if e is None else np.array(pivot, dtype=float), e)
 
@@ -363,11 +370,11 @@ def warm_up() -> None:
     rho = Interval(rho_c - 0.05, rho_c + 0.05)
     phi = Interval(phi_c - 1e-3, phi_c + 1e-3)
     boxes = Boxes2D(rho, phi, np.stack([x, y], axis=1), np.arange(len(t)))
-    params = HoughParams(np.deg2rad(0.5), 0.01, 0.98, 2.0, 150, 3.0)
     win_a = Interval(np.full(2, -0.3), np.full(2, 0.3))
     win_d = Interval(np.full(2, 8.0), np.full(2, 12.0))
-    for threads in (1, 2):  # the serial and the parallel kernel
-        interval_hough_many(boxes, [np.arange(len(t))] * 2, win_a, win_d, params, [0, 1], [False] * 2,
+    refined = HoughParams(np.deg2rad(0.5), 0.01, 0.98, 2.0, 150, 3.0, refine_angle_cell_rad=np.deg2rad(0.1))
+    for threads in (1, 2):  # the serial and the parallel kernel (and the refinement's)
+        interval_hough_many(boxes, [np.arange(len(t))] * 2, win_a, win_d, refined, [0, 1], [False] * 2,
                             threads=threads)
     big = np.arange(5000) % len(t)  # the parallel re-centring runs above 4096 boxes
     recentred_boxes(rho[big], phi[big], np.zeros((len(big), 2)) + 1.0, threads=2)
