@@ -157,9 +157,9 @@ def _radii(poly: np.ndarray, theta) -> tuple[float, float]:
     return float(small[0]), float(np.rad2deg(theta.width) / 2)
 
 
-def seen_matches(i: int, fs, tr, seen_by_frame: dict, csv_to_pub: dict, truth, pub, true, ids: dict) -> list:
+def seen_matches(i: int, boxes, tr, seen_by_frame: dict, csv_to_pub: dict, truth, pub, true, ids: dict) -> list:
     """(a0)'s matches of frame ``i``: every facade the simulator's record says the scan sees well enough, with
-    the exact line of its true wall in the true sensor frame (pose ``tr``) and its own boxes of ``fs``."""
+    the exact line of its true wall in the true sensor frame (pose ``tr``) and its own ``boxes``."""
     seen = []
     labels = truth.returns(i) if truth is not None else None
     for fid in sorted(seen_by_frame.get(i, ())):
@@ -167,14 +167,14 @@ def seen_matches(i: int, fs, tr, seen_by_frame: dict, csv_to_pub: dict, truth, p
         g = _counterpart(pub, true, f, ids) if f is not None else None
         if g is None or labels is None:
             continue
-        sup = np.flatnonzero(labels[fs.boxes.index] == fid)
+        sup = np.flatnonzero(labels[boxes.index] == fid)
         if len(sup) < 2:
             continue
         n_w = true.facades.normal[g]
         a_l = float(np.arctan2(n_w[1], n_w[0]) - tr.yaw)
         d_l = float(n_w @ (true.facades.a1[g] - np.array([tr.x, tr.y])))
         u = np.array([-np.sin(a_l), np.cos(a_l)])
-        along = fs.boxes.centre[sup] @ u
+        along = boxes.centre[sup] @ u
         ends = np.array([sup[np.argmin(along)], sup[np.argmax(along)]])
         line = LocalLine(f, Interval(a_l - 1e-9, a_l + 1e-9), Interval(d_l - 1e-9, d_l + 1e-9), ends, sup,
                          len(sup), float(np.ptp(along)), sup)
@@ -300,7 +300,7 @@ def ablate(scenario: Path, config: Path | None, frames: int | None, passes: int 
             oracle.append(Match((f,), line))
         # (a0) every facade the scan sees well enough (the simulator's record), with its exact line and its
         # own boxes: the floor with perfect recall as well as perfect lines
-        seen = seen_matches(i, fs, tr, seen_by_frame, csv_to_pub, truth, pub, true, ids)
+        seen = seen_matches(i, fs.boxes, tr, seen_by_frame, csv_to_pub, truth, pub, true, ids)
         th0 = Arc.around(fr.prior.yaw, fr.prior.yaw_radius_rad)
         r = fr.prior.pos_radius_m
         row = {"frame": i, "matches": len(fs.matches), "correct": len(correct), "t_full_s": t_full}

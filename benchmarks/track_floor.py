@@ -88,11 +88,10 @@ def track_floor(scenario: Path, config: Path | None, overrides: dict, frames: in
     for i in range(n):
         fr = inp.dataset[i]
         t0 = time.perf_counter()
-        fs = pipe.feasible_set(fr)  # the frame's boxes (for the simulator's record of what each box hit)
         tr, prior = fr.truth, fr.prior
-        seen = ia.seen_matches(i, fs, tr, seen_by_frame, csv_to_pub, truth, pub, true, ids) if fs.boxes is not None \
-            else []
-        origin = fs.origin
+        # the frame's boxes only: the simulator's record says which facade each box hit
+        seen = ia.seen_matches(i, pipe.frame_boxes(fr), tr, seen_by_frame, csv_to_pub, truth, pub, true, ids)
+        origin = np.array([prior.x, prior.y])  # the pipeline's local frame: the prior centre
         if anchor is None:
             anchor = origin.copy()
         off = origin - anchor

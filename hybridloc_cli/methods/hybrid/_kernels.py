@@ -173,19 +173,23 @@ def supporters(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, row_kmin, row_kma
     """Boxes of ``pool`` that voted for a kept cell: in some row j with a kept cell (all within row_lo …
     row_hi), the box's range meets [row_kmin[j], row_kmax[j]]."""
     nb = rho_lo.shape[0]
-    na = ca.shape[0]
     out = np.zeros(nb, dtype=np.bool_)
     for b in range(nb):
-        if not pool[b]:
-            continue
-        for j in range(max(0, row_lo), min(na, row_hi + 1)):
-            if row_kmax[j] < 0:
-                continue
-            a, c, ok = _row(cb[b], sb[b], w[b], rho_lo[b], rho_hi[b], ca[j], sa[j], d0, dd, n_d)
-            if ok and a <= row_kmax[j] and c >= row_kmin[j]:
-                out[b] = True
-                break
+        if pool[b]:
+            out[b] = _supports(b, rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, row_kmin, row_kmax, row_lo, row_hi)
     return out
+
+
+@njit(cache=True, nogil=True)
+def _supports(b, rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, row_kmin, row_kmax, row_lo, row_hi):
+    """Whether box ``b`` voted for a kept cell (:func:`supporters`' test for one box)."""
+    for j in range(max(0, row_lo), min(ca.shape[0], row_hi + 1)):
+        if row_kmax[j] < 0:
+            continue
+        a, c, ok = _row(cb[b], sb[b], w[b], rho_lo[b], rho_hi[b], ca[j], sa[j], d0, dd, n_d)
+        if ok and a <= row_kmax[j] and c >= row_kmin[j]:
+            return True
+    return False
 
 
 @njit(cache=True, nogil=True)
@@ -777,21 +781,12 @@ def _has_supporters(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, row_kmin, ro
                     need):
     """Whether at least ``need`` boxes of ``pool`` are :func:`supporters` (the same test, stopping at the
     ``need``-th)."""
-    nb = rho_lo.shape[0]
-    na = ca.shape[0]
     found = 0
-    for b in range(nb):
-        if not pool[b]:
-            continue
-        for j in range(max(0, row_lo), min(na, row_hi + 1)):
-            if row_kmax[j] < 0:
-                continue
-            a, c, ok = _row(cb[b], sb[b], w[b], rho_lo[b], rho_hi[b], ca[j], sa[j], d0, dd, n_d)
-            if ok and a <= row_kmax[j] and c >= row_kmin[j]:
-                found += 1
-                break
-        if found >= need:
-            return True
+    for b in range(rho_lo.shape[0]):
+        if pool[b] and _supports(b, rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, row_kmin, row_kmax, row_lo, row_hi):
+            found += 1
+            if found >= need:
+                return True
     return found >= need
 
 
