@@ -190,7 +190,8 @@ def test_refinement_peaks_equal_the_one_line_extraction(seed, threads, fraction)
     ones = np.ones(c)
     geo = (rho_lo, rho_hi, phic, w)
     _, hyps, hs, n_hyp, _ = _kernels.extract_many_serial(*geo, cx, cy, members, starts, a0s, n_as, d0s, n_ds, da, dd,
-                                                         order, 1, fraction, 0.0, ones, 1.0, 1, np.inf, np.inf, 3, 2)
+                                                         order, 1, fraction, 0.0, ones, 1.0, 1, np.inf,
+                                                         np.array([np.inf, np.inf, 0.0]), 3, 2)
     kernel = _kernels.peak_many if threads > 1 else _kernels.peak_many_serial
     got_h, got = kernel(*geo, members, starts, a0s, n_as, d0s, n_ds, da, dd, order, threads, fraction, ones, 3, 2)
     assert np.array_equal(got, n_hyp > 0)
@@ -208,3 +209,41 @@ def test_cluster_means_equal_numpy_bit_for_bit():
         want = np.array([centre[m].mean(axis=0) for m in members])
         got = _kernels.cluster_means(centre, np.concatenate(members), np.r_[0, np.cumsum(sizes)])
         assert np.array_equal(got.view(np.int64), want.view(np.int64))
+
+
+def _wall_points(rng, lengths, step, noise):
+    """Centres of boxes on parallel walls along a random direction, each offset by ``step`` across it from the
+    one before and continuing where it ends; the normal angle of their total-least-squares line; the counts."""
+    phi = rng.uniform(-np.pi, np.pi)
+    u, n = np.array([np.cos(phi), np.sin(phi)]), np.array([-np.sin(phi), np.cos(phi)])
+    s, off, sizes = [], [], []
+    start = 0.0
+    for k, length in enumerate(lengths):
+        t = np.sort(rng.uniform(start, start + length, int(25 * length)))
+        s.append(t)
+        sizes.append(len(t))
+        off.append(np.full(t.shape, k * step) + rng.uniform(-noise, noise, t.shape))
+        start += length
+    s, off = np.concatenate(s), np.concatenate(off)
+    p = rng.uniform(-20, 20, 2) + s[:, None] * u + off[:, None] * n
+    c = p - p.mean(axis=0)
+    _, _, vt = np.linalg.svd(c, full_matrices=False)
+    am = np.arctan2(vt[1, 1], vt[1, 0])
+    return p, am, sizes
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_the_step_test_splits_a_thin_jog_at_the_step_and_never_one_wall(seed):
+    """``_kernels._step_split`` (jogs the thickness test misses): two parallel walls 3–10 m long offset by
+    0.2–0.35 m, boxes ± 3 cm about them, are split exactly where the first ends; one wall with boxes ± 5 cm
+    about it is never split."""
+    rng = np.random.default_rng(seed)
+    lengths = rng.uniform(3.0, 10.0, 2)
+    p, am, sizes = _wall_points(rng, lengths, rng.uniform(0.2, 0.35), 0.03)
+    order = np.argsort(-p[:, 0] * np.sin(am) + p[:, 1] * np.cos(am))
+    k = _kernels._step_split(p[:, 0], p[:, 1], am, order, _kernels._MIN_BEND_SIDE, 0.15, 0.3)
+    assert k > 0 and set(order[:k]) in (set(range(sizes[0])), set(range(sizes[0], len(p)))), f"seed {seed}"
+    p, am, _ = _wall_points(rng, [rng.uniform(6.0, 20.0)], 0.0, 0.05)
+    order = np.argsort(-p[:, 0] * np.sin(am) + p[:, 1] * np.cos(am))
+    assert _kernels._step_split(p[:, 0], p[:, 1], am, order, _kernels._MIN_BEND_SIDE, 0.15, 0.3) == -1

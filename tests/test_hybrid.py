@@ -3,6 +3,8 @@ polygon constructions, and the bounded optimisation staying inside its set."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from boxworld import ORIGIN, building_map, make_scene
@@ -17,6 +19,7 @@ from hybridloc_cli.geometry.interval import Interval
 from hybridloc_cli.geometry.polygon import HalfPlanes, corner_deletion
 from hybridloc_cli.methods import METHODS
 from hybridloc_cli.methods.base import MethodContext
+from hybridloc_cli.methods.hybrid import localizer
 from hybridloc_cli.methods.hybrid.localizer import HybridPipeline
 from hybridloc_cli.methods.hybrid.orientation import binding_matches
 from hybridloc_cli.methods.hybrid.position import _stripes_rigorous, support_extents
@@ -414,3 +417,19 @@ def test_a_jog_mixed_into_one_tilted_line_keeps_the_truth_with_the_default_prese
     scene = make_scene(np.random.default_rng(1_000_000_000), PROFILE, n_buildings=5)
     fs = HybridPipeline(scene.published, PROFILE, _cfg().hybrid).feasible_set(scene.frame)
     assert fs.status == "ok" and _contains(fs, scene.truth)
+
+
+def test_a_jog_thinner_than_the_thickness_test_is_split_by_the_step_test(monkeypatch):
+    """A scene hypothesis found (seed 14011880 of the default preset's property test): two parallel walls
+    offset by about 0.29 m along one line. The line through both is tilted enough that its support stays
+    thinner than ``max_thickness_m`` (0.3 m, 5–95 %), and its orientation arc missed the true heading. The step
+    test finds the support to be two parallel runs (their fit leaves 14 % of the one line's squared residuals)
+    and splits it; with the test off (``min_step_m`` infinite) the truth is outside the set again."""
+    scene = make_scene(np.random.default_rng(14011880), PROFILE)
+    fs = HybridPipeline(scene.published, PROFILE, _cfg().hybrid).feasible_set(scene.frame)
+    assert fs.status == "ok" and _contains(fs, scene.truth)
+    orig = localizer.hough_params
+    monkeypatch.setattr(localizer, "hough_params",
+                        lambda *a, **k: dataclasses.replace(orig(*a, **k), min_step_m=np.inf))
+    off = HybridPipeline(scene.published, PROFILE, _cfg().hybrid).feasible_set(scene.frame)
+    assert off.status == "ok" and not _contains(off, scene.truth), "the scene no longer tests the step split"

@@ -596,11 +596,82 @@ def _record(hyps, n_hyp, label, r_lo, r_hi, kmin, kmax, idx):
 
 
 @njit(cache=True, nogil=True)
+def _step_split(px, py, am, order, min_side, min_step, max_ratio):
+    """Whether boxes lined up along a line of normal angle ``am`` are two *parallel* runs offset across it (a
+    jog between two walls) rather than one wall: the position in ``order`` (the boxes sorted along the line)
+    of the best split into two runs of ≥ ``min_side`` boxes fitted by two lines of one common direction, if
+    their offset at equal position differs by ≥ ``min_step`` and that fit leaves ≤ ``max_ratio`` of the one
+    line's squared residuals; else −1. (A tilted line through both walls leaves residuals of about a quarter
+    of the step; noise about a wall leaves a ratio near 1.)"""
+    m = order.shape[0]
+    if m < 2 * min_side or not (min_step < np.inf):
+        return -1
+    ca = np.cos(am)
+    sa = np.sin(am)
+    s = np.empty(m)
+    r = np.empty(m)
+    for i in range(m):
+        j = order[i]
+        s[i] = -px[j] * sa + py[j] * ca
+        r[i] = px[j] * ca + py[j] * sa
+    s0 = s[0]
+    r0 = r[0]
+    c1 = np.zeros(m + 1)
+    c2 = np.zeros(m + 1)
+    d1 = np.zeros(m + 1)
+    d2 = np.zeros(m + 1)
+    e1 = np.zeros(m + 1)
+    for i in range(m):
+        u = s[i] - s0
+        v = r[i] - r0
+        c1[i + 1] = c1[i] + u
+        c2[i + 1] = c2[i] + u * u
+        d1[i + 1] = d1[i] + v
+        d2[i + 1] = d2[i] + v * v
+        e1[i + 1] = e1[i] + u * v
+    su = c1[m]
+    suu = c2[m] - su * su / m
+    svv = d2[m] - d1[m] * d1[m] / m
+    suv = e1[m] - su * d1[m] / m
+    if suu <= 0.0:
+        return -1
+    sse1 = svv - suv * suv / suu
+    if not (sse1 > 0.0):
+        return -1
+    best = np.inf
+    kbest = -1
+    step = 0.0
+    for k in range(min_side, m - min_side + 1):
+        n0 = k
+        n1 = m - k
+        a_u = c1[k]
+        b_u = c1[m] - c1[k]
+        a_v = d1[k]
+        b_v = d1[m] - d1[k]
+        uu = (c2[k] - a_u * a_u / n0) + (c2[m] - c2[k] - b_u * b_u / n1)
+        vv = (d2[k] - a_v * a_v / n0) + (d2[m] - d2[k] - b_v * b_v / n1)
+        uv = (e1[k] - a_u * a_v / n0) + (e1[m] - e1[k] - b_u * b_v / n1)
+        if uu <= 0.0:
+            continue
+        b = uv / uu
+        sse = vv - b * uv
+        if sse < best:
+            best = sse
+            kbest = k
+            step = (b_v / n1 - b * b_u / n1) - (a_v / n0 - b * a_u / n0)
+    if kbest < 0 or abs(step) < min_step or best > max_ratio * sse1:
+        return -1
+    return kbest
+
+
+@njit(cache=True, nogil=True)
 def extract_lines(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, cx, cy, fraction, significance, min_support,
-                  second_fraction, max_lines, max_gap, max_thickness, shift, group, a0, da):
+                  second_fraction, max_lines, max_gap, jog, shift, group, a0, da):
     """Every line hypothesis of one cluster in one call, outside the GIL — hough.interval_hough_many's peel of up
-    to ``max_lines`` competing lines, each split at gaps > ``max_gap`` along it or across a jog thicker than
-    ``max_thickness`` (5–95 % quantiles), a split's runs extracted again on their own (their first line).
+    to ``max_lines`` competing lines, each split at gaps > ``max_gap`` along it or at a jog — a support thicker
+    than ``jog[0]`` (5–95 % quantiles) across its total-least-squares line, or one that :func:`_step_split` finds
+    to be two parallel runs offset by ≥ ``jog[1]`` (residual ratio ≤ ``jog[2]``) —, a split's runs extracted
+    again on their own (their first line).
 
     Returns (v1: the first peak, hyps (H, 4): row_lo, row_hi, k_min, k_max of each hypothesis in order,
     label (B,): the hypothesis each box supports, or −1; supports are disjoint)."""
@@ -663,10 +734,18 @@ def extract_lines(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, cx, cy, fraction, si
             # total-least-squares line through it are extracted on their own
             resid = _across(px, py)
             srt = np.sort(resid)
-            if _quantile(srt, 0.95) - _quantile(srt, 0.05) > max_thickness:
+            if _quantile(srt, 0.95) - _quantile(srt, 0.05) > jog[0]:
                 for i in range(m):
                     split[i] = 0 if resid[i] < 0 else 1
                 n_runs = 2
+            else:
+                # a jog thinner than that: the tilted line through both walls absorbs part of the step, so
+                # the support is thin; a step between two parallel runs along it is what gives it away
+                k_step = _step_split(px, py, am, order, _MIN_BEND_SIDE, jog[1], jog[2])
+                if k_step > 0:
+                    for i in range(m):
+                        split[order[i]] = 0 if i < k_step else 1
+                    n_runs = 2
         if n_runs == 0:
             n_hyp = _record(hyps, n_hyp, label, r_lo, r_hi, kmin, kmax, idx)
             continue
@@ -717,14 +796,14 @@ def extract_lines(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, cx, cy, fraction, si
 
 @njit(cache=True, nogil=True)
 def _extract_cluster(c, rho_lo, rho_hi, phic, w, cx, cy, members, starts, a0s, n_as, d0s, n_ds, da, dd, fraction,
-                     significance, min_supports, second_fraction, max_lines, max_gap, max_thickness, shift, group,
+                     significance, min_supports, second_fraction, max_lines, max_gap, jog, shift, group,
                      v1, hyps, hyp_starts, n_hyp, labels):
     """:func:`extract_lines` of cluster c of :func:`extract_many`, its results written into the outputs."""
     idx = members[starts[c]:starts[c + 1]]
     ac = a0s[c] + da * np.arange(n_as[c]) + 0.5 * da
     v, h, lab = extract_lines(rho_lo[idx], rho_hi[idx], phic[idx], w[idx], ac, d0s[c], dd, n_ds[c], cx[idx], cy[idx],
                               fraction, significance, min_supports[c], second_fraction, max_lines, max_gap,
-                              max_thickness, shift, group, a0s[c], da)
+                              jog, shift, group, a0s[c], da)
     v1[c] = v
     n_hyp[c] = h.shape[0]
     hyps[hyp_starts[c]:hyp_starts[c] + h.shape[0]] = h
@@ -744,7 +823,7 @@ def _outputs(starts, max_lines):
 @njit(cache=True, nogil=True, parallel=True)
 def extract_many(rho_lo, rho_hi, phic, w, cx, cy, members, starts, a0s, n_as, d0s, n_ds, da, dd, order,
                  n_threads, fraction, significance, min_supports, second_fraction, max_lines, max_gap,
-                 max_thickness, shift, group):
+                 jog, shift, group):
     """:func:`extract_lines` for many clusters of one frame, spread over ``n_threads`` threads (round robin
     over ``order``, the clusters by decreasing size, so the threads get similar work). Cluster c has the boxes
     members[starts[c]:starts[c + 1]] (indices into the frame's box arrays) and the window of n_as[c] angle
@@ -758,20 +837,20 @@ def extract_many(rho_lo, rho_hi, phic, w, cx, cy, members, starts, a0s, n_as, d0
         for q in range(t, n, n_threads):
             _extract_cluster(order[q], rho_lo, rho_hi, phic, w, cx, cy, members, starts, a0s, n_as, d0s, n_ds, da,
                              dd, fraction, significance, min_supports, second_fraction, max_lines, max_gap,
-                             max_thickness, shift, group, v1, hyps, hyp_starts, n_hyp, labels)
+                             jog, shift, group, v1, hyps, hyp_starts, n_hyp, labels)
     return v1, hyps, hyp_starts, n_hyp, labels
 
 
 @njit(cache=True, nogil=True)
 def extract_many_serial(rho_lo, rho_hi, phic, w, cx, cy, members, starts, a0s, n_as, d0s, n_ds, da, dd, order,
                         n_threads, fraction, significance, min_supports, second_fraction, max_lines, max_gap,
-                        max_thickness, shift, group):
+                        jog, shift, group):
     """:func:`extract_many` on the calling thread only (no parallel launch: no idle worker threads)."""
     n = starts.shape[0] - 1
     v1, hyps, hyp_starts, n_hyp, labels = _outputs(starts, max_lines)
     for c in range(n):
         _extract_cluster(c, rho_lo, rho_hi, phic, w, cx, cy, members, starts, a0s, n_as, d0s, n_ds, da, dd,
-                         fraction, significance, min_supports, second_fraction, max_lines, max_gap, max_thickness,
+                         fraction, significance, min_supports, second_fraction, max_lines, max_gap, jog,
                          shift, group, v1, hyps, hyp_starts, n_hyp, labels)
     return v1, hyps, hyp_starts, n_hyp, labels
 
@@ -818,7 +897,7 @@ def _peak_cluster(c, rho_lo, rho_hi, phic, w, members, starts, a0s, n_as, d0s, n
 def peak_many(rho_lo, rho_hi, phic, w, members, starts, a0s, n_as, d0s, n_ds, da, dd, order, n_threads, fraction,
               min_supports, shift, group):
     """What :func:`extract_many` gives with ``significance`` 0, ``second_fraction`` 1, ``max_lines`` 1 and no
-    gap or jog splits (``max_gap``, ``max_thickness`` infinite; hough._refine's call): per cluster its one
+    gap or jog splits (``max_gap``, ``jog`` thickness and step infinite; hough._refine's call): per cluster its one
     hypothesis (hyps (C, 4): row_lo, row_hi, k_min, k_max) where got[c] — the same cells, without listing the
     supporters, sorting them along the line and measuring their thickness (nothing of which that call uses)."""
     n = starts.shape[0] - 1

@@ -42,6 +42,8 @@ class HoughParams:
     max_boxes: int = 1000
     max_gap_m: float = 3.0
     max_thickness_m: float = 0.3
+    min_step_m: float = 0.15
+    max_step_ratio: float = 0.3
     second_line_fraction: float = 0.3
     max_lines: int = 3
     refine_angle_cell_rad: float = 0.0
@@ -118,7 +120,10 @@ def interval_hough_many(
       that line up by chance; each run is extracted again on its own and the runs' lines are hulled;
     * *jogs*: a support thicker than ``max_thickness_m`` across its total-least-squares line (5–95 %
       quantiles) is two offset parallel walls taken for one tilted line; each side is extracted on its own
-      and the lines are hulled.
+      and the lines are hulled. A thinner jog hides in the tilt (a line through both walls leaves residuals
+      of about a quarter of the step): a support that splits along the line into two parallel runs offset by
+      ≥ ``min_step_m``, whose fit leaves ≤ ``max_step_ratio`` of the one line's squared residuals, is split
+      there (``_kernels._step_split``; ``min_step_m`` infinite turns it off).
 
     The segment's support is the union of the hulled lines' supports; ``primary`` (the peak line's own
     support) feeds the least squares. ``claim_only`` skips the segment-length test (see :class:`LocalLine`).
@@ -181,7 +186,8 @@ def interval_hough_many(
             np.ascontiguousarray(centre[:, 1]), allm, starts, np.array(a0s), np.array(n_as, dtype=np.int64),
             np.array(d0s), np.array(n_ds, dtype=np.int64), da, dd, np.argsort(-sizes, kind="stable"), n_threads,
             params.peak_fraction, params.significance, min_supports, params.second_line_fraction,
-            params.max_lines, params.max_gap_m, params.max_thickness_m, _COARSE_SHIFT, _COARSE_ROWS,
+            params.max_lines, params.max_gap_m,
+            np.array([params.max_thickness_m, params.min_step_m, params.max_step_ratio]), _COARSE_SHIFT, _COARSE_ROWS,
         )
     # every hypothesis of every cluster at once: its [α] and [e] cells, and [d] = [e] + n([α])·p back at the
     # sensor origin, inside the window the true line lies in
