@@ -3,11 +3,12 @@
 For every frame of the given simulated drives the interval pipeline runs with the step test off
 (``min_step_m`` infinite, so every thin support stays one line), and each matched line's primary support (the
 peak line's own boxes) is put to ``_kernels._step_split`` at the given residual ratios, along the midpoint of
-the line's [α_l] — the test the extraction applies to every thin support along its peak cells' angle. It prints, per drive and ratio, the matched lines and how many the
-test would split, with their steps and ratios::
+the line's [α_l] — the test the extraction applies to every thin support along its peak cells' angle. It
+prints, per drive and ratio, the matched lines and how many the test would split, with their steps and
+ratios::
 
     .venv/bin/python benchmarks/step_stats.py results/paper/datasets/karlsruhe_lod2-seed0-* \\
-        --config configs/paper_lod2.yaml --frames 40 --ratios 0.3,0.5
+        --config configs/paper_lod2.yaml --frames 300 --ratios 0.3,0.5
 """
 
 from __future__ import annotations
@@ -90,8 +91,11 @@ def main(argv: list[str] | None = None) -> int:
         parts = []
         for r in ratios:
             v = st["split"][str(r)]
-            desc = ", ".join(f"{x['step_m']:.2f} m / {x['ratio']:.2f}" for x in v)
-            parts.append(f"ratio ≤ {r}: {len(v)}" + (f" ({desc})" if v else ""))
+            desc = ""
+            if v:
+                steps, rat = [x["step_m"] for x in v], [x["ratio"] for x in v]
+                desc = f" (steps {min(steps):.2f}–{max(steps):.2f} m, ratios {min(rat):.2f}–{max(rat):.2f})"
+            parts.append(f"ratio ≤ {r}: {len(v)}{desc}")
         print(f"{st['drive']}: {st['matched_lines']} matched lines in {st['frames']} frames; split " + "; ".join(parts))
     if a.out:
         a.out.write_text(json.dumps(out, indent=1))
