@@ -305,6 +305,8 @@ def test_the_tracker_runs_its_own_orientation_splits_and_shares_no_cached_set():
     assert hyb.pipeline.cfg.orientation_splits == 4 and trk.pipeline.cfg.orientation_splits == 1
     # and its own suspect ratio (safeguard 11 against the carried arc)
     assert hyb.pipeline.cfg.suspect_arc_ratio == 2.5 and trk.pipeline.cfg.suspect_arc_ratio == 1.4
+    # hybrid-global's cells carry narrow pieces as well: its own ratio, not hybrid's
+    assert METHODS["hybrid-global"](ctx, np.random.default_rng(0)).pipeline.cfg.suspect_arc_ratio == 1.4
     # and its own rule for crossing lines: drop, even when hybrid keeps them as alternatives (they cost the
     # tracked sets containment); hybrid-global's cells too
     cfg = ctx.config.model_copy(deep=True)

@@ -118,6 +118,12 @@ class GlobalConfig(_Section):
         "held the truth in a set in 96.7 % of the frames instead of 99.2 % — a wrong association the hull of a "
         "line's facades had tolerated; docs/interval.md, Global localization)",
     )
+    suspect_arc_ratio: float = Field(
+        1.4, gt=1.0, description="hybrid.suspect_arc_ratio for every cell's run (safeguard 11), as hybrid-track's: "
+        "carried pieces are narrow, and a wrong match that cuts one by a third is carried on — with hybrid's 2.5 "
+        "the Kaiserslautern seed-1 drive of make reproduce held the truth in a set in 95.7 % of the frames, with "
+        "1.4 in 99.7 % (docs/interval.md, Global localization)",
+    )
     crossing_lines: Literal["drop", "alternatives"] = Field(
         "drop",
         description="hybrid.crossing_lines for every cell's run (drop: an alternatives match relies on the pruning "

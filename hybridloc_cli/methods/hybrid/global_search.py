@@ -338,7 +338,8 @@ class HybridGlobalLocalizer(_IntervalMethod):
     def _hybrid_config(cls, ctx):
         g = ctx.config.hybrid_global
         return pipeline_variant(ctx.config.hybrid, g.orientation_splits, g.refine_angle_cell_deg,
-                                prune_alternatives=g.prune_alternatives, crossing_lines=g.crossing_lines)
+                                prune_alternatives=g.prune_alternatives, crossing_lines=g.crossing_lines,
+                                suspect_arc_ratio=g.suspect_arc_ratio)
     requires = frozenset({"scan", "prior", "map"})
     stages = GLOBAL_STAGES
 
