@@ -25,7 +25,11 @@ import pandas as pd
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT.parent / "shared" / "data"
+sys.path.insert(0, str(ROOT))
+from hybridloc_cli.paths import data_root  # noqa: E402
+
+#: the shared data ($HYBRIDLOC_DATA, else ../shared/data next to the repository, as every command reads it)
+DATA = data_root() or ROOT.parent / "shared" / "data"
 MAPS = {
     "west-oakland": DATA / "osm_osmnx_testdata" / "West-Oakland_2017-10-10.osm.bz2",
     "kaiserslautern-uni": DATA / "osm_kaiserslautern" / "kaiserslautern_uni.osm.gz",

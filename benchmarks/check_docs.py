@@ -357,6 +357,25 @@ def track_floor_west_oakland(n: int, work: Path) -> dict[str, Any]:
     return {"value": float(np.mean(per_seed)), "per_seed": per_seed}
 
 
+def global_containment(n: int, work: Path) -> dict[str, Any]:
+    """``hybrid-global``'s truth-in-a-set share (%, mean over the drives) on ``benchmarks/bench_global.py``'s
+    120-frame drives, prior 50 m / ±180°: both maps × seeds 0…n−1; ``n`` = 1 (the short form) runs
+    Kaiserslautern-uni seed 2 alone, the drive that lost the truth with the cells at ``hybrid``'s suspect ratio."""
+    from hybridloc_cli.errors import ConfigError
+
+    bg = _bench_module("bench_global")
+    drives = [("kaiserslautern-uni", 2)] if n == 1 else [(m, s) for m in bg.MAPS for s in range(n)]
+    rows = []
+    for name, seed in drives:
+        if not bg.MAPS[name].is_file():
+            raise ConfigError(f"global_containment: the map {bg.MAPS[name]} is not in the data root")
+        rows.append(bg.drive(work / "global", name, seed, 120, 50.0, 40.0))
+    per = [r["components_containment_pct"] for r in rows]
+    return {"value": float(np.mean(per)), "per_drive": {f"{r['map']}-s{r['seed']}": r["components_containment_pct"]
+                                                        for r in rows},
+            "wrong_single_sets": int(sum(r["wrong_unique_frames"] or 0 for r in rows))}
+
+
 INTERVAL_SETS_SEEDS = (7, 8, 9)
 
 
@@ -750,6 +769,10 @@ FIGURES: tuple[Figure, ...] = (
            "the exact tracked floor on the independent West-Oakland drives: small side 1.58 / 1.19 / 1.45 m, mean "
            "1.41 m — above issue 12's 1.0 m (short: seed 0, 1.58 m)", "m", track_floor_west_oakland,
            Form(3, Claim(1.41, 0.05)), Form(1, Claim(1.58, 0.05))),
+    Figure("interval.global_containment", "docs/interval.md",
+           "hybrid-global, prior 50 m / ±180°: truth in a set in 100 % of the frames of the six bench_global drives "
+           "(short: Kaiserslautern-uni seed 2, 100 %; 97.5 % with hybrid's suspect ratio)", "%", global_containment,
+           Form(3, Claim(100.0, 0.1, "at_least")), Form(1, Claim(100.0, 0.1, "at_least"))),
     Figure("simulation.ground_band_default", "docs/simulation.md",
            "default height band: 100 % containment on each of three 60-frame osm drives with clutter (seed 7: "
            "100 %)", "%", ground_band_default, Form(3, Claim(100.0, 0.1, "at_least")),
