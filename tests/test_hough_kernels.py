@@ -247,3 +247,4 @@ def test_the_step_test_splits_a_thin_jog_at_the_step_and_never_one_wall(seed):
     p, am, _ = _wall_points(rng, [rng.uniform(6.0, 20.0)], 0.0, 0.05)
     order = np.argsort(-p[:, 0] * np.sin(am) + p[:, 1] * np.cos(am))
     assert _kernels._step_split(p[:, 0], p[:, 1], am, order, _kernels._MIN_BEND_SIDE, 0.15, 0.3) == -1
+

@@ -665,13 +665,78 @@ def _step_split(px, py, am, order, min_side, min_step, max_ratio):
 
 
 @njit(cache=True, nogil=True)
+def _jog_split(px, py, am, order, jog, split):
+    """Whether a support (box centres px, py; ``order``: sorted along the line of normal angle ``am``) is a jog
+    — thicker than ``jog[0]`` across its total-least-squares line (5–95 % quantiles), or two parallel runs
+    offset by ≥ ``jog[1]`` (:func:`_step_split`, residual ratio ≤ ``jog[2]``) — and if so its two sides in
+    ``split`` (0 / 1 per box)."""
+    m = px.shape[0]
+    resid = _across(px, py)
+    srt = np.sort(resid)
+    if _quantile(srt, 0.95) - _quantile(srt, 0.05) > jog[0]:
+        for i in range(m):
+            split[i] = 0 if resid[i] < 0 else 1
+        return True
+    # a jog thinner than that: the tilted line through both walls absorbs part of the step, so the support
+    # is thin; a step between two parallel runs along it is what gives it away
+    k_step = _step_split(px, py, am, order, _MIN_BEND_SIDE, jog[1], jog[2])
+    if k_step > 0:
+        for i in range(m):
+            split[order[i]] = 0 if i < k_step else 1
+        return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def _run_jog_lines(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, state, fraction, significance,
+                   min_support, second_fraction, shift, group, cells, total_hi, cx, cy, a0, da, jog, a_lo, a_hi,
+                   idr, hyps, n_hyp, label):
+    """A gap-split run's line (cells rows a_lo…a_hi, supporters ``idr``) that is itself a jog: each side with
+    ≥ ``min_support`` boxes gets its own first line instead (not tested again). Returns (n_hyp, jogged)."""
+    m = idr.shape[0]
+    alo = np.nextafter(a0 + da * a_lo, -np.inf)
+    ahi = np.nextafter(a0 + da * (a_hi + 1), np.inf)
+    am = 0.5 * alo + 0.5 * ahi
+    ux, uy = -np.sin(am), np.cos(am)
+    px = np.empty(m)
+    py = np.empty(m)
+    proj = np.empty(m)
+    for i in range(m):
+        px[i] = cx[idr[i]]
+        py[i] = cy[idr[i]]
+        proj[i] = px[i] * ux + py[i] * uy
+    split = np.zeros(m, dtype=np.int64)
+    if m < min_support or not _jog_split(px, py, am, np.argsort(proj), jog, split):
+        return n_hyp, False
+    nb = rho_lo.shape[0]
+    for side in range(2):
+        n_side = 0
+        for i in range(m):
+            if split[i] == side:
+                n_side += 1
+        if n_side < min_support:
+            continue
+        sub = np.zeros(nb, dtype=np.bool_)
+        for i in range(m):
+            if split[i] == side:
+                sub[idr[i]] = True
+        st, vr, b_lo, b_hi, c_lo, c_hi, ids = _search(
+            rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, sub, 0, 0, state,
+            fraction, significance, min_support, second_fraction, shift, group, cells, total_hi)
+        if st == 0 and ids.shape[0] >= 2:
+            n_hyp = _record(hyps, n_hyp, label, b_lo, b_hi, c_lo, c_hi, ids)
+    return n_hyp, True
+
+
+@njit(cache=True, nogil=True)
 def extract_lines(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, cx, cy, fraction, significance, min_support,
                   second_fraction, max_lines, max_gap, jog, shift, group, a0, da):
     """Every line hypothesis of one cluster in one call, outside the GIL — hough.interval_hough_many's peel of up
     to ``max_lines`` competing lines, each split at gaps > ``max_gap`` along it or at a jog — a support thicker
     than ``jog[0]`` (5–95 % quantiles) across its total-least-squares line, or one that :func:`_step_split` finds
     to be two parallel runs offset by ≥ ``jog[1]`` (residual ratio ≤ ``jog[2]``) —, a split's runs extracted
-    again on their own (their first line).
+    again on their own (their first line; a gap-split run's line that is itself a jog gives way to its sides':
+    :func:`_run_jog_lines`).
 
     Returns (v1: the first peak, hyps (H, 4): row_lo, row_hi, k_min, k_max of each hypothesis in order,
     label (B,): the hypothesis each box supports, or −1; supports are disjoint)."""
@@ -722,30 +787,18 @@ def extract_lines(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, cx, cy, fraction, si
             # separate structures lined up by chance: every run gets its own extraction; if the runs lie on
             # one straight line (one wall seen through an occlusion) a run too small for a line of its own
             # keeps the unsplit line
-            keep_unsplit = _bend_split(px, py, am, order, _MIN_BEND_SIDE, da) < 0
             run = 0
             for i in range(m - 1):
                 if proj[order[i + 1]] - proj[order[i]] > max_gap:
                     run += 1
                 split[order[i + 1]] = run
             n_runs = run + 1
+            keep_unsplit = _bend_split(px, py, am, order, _MIN_BEND_SIDE, da) < 0
         elif m >= min_support:
             # a thick support is two offset parallel walls (a jog) seen as one tilted line: the sides of a
             # total-least-squares line through it are extracted on their own
-            resid = _across(px, py)
-            srt = np.sort(resid)
-            if _quantile(srt, 0.95) - _quantile(srt, 0.05) > jog[0]:
-                for i in range(m):
-                    split[i] = 0 if resid[i] < 0 else 1
+            if _jog_split(px, py, am, order, jog, split):
                 n_runs = 2
-            else:
-                # a jog thinner than that: the tilted line through both walls absorbs part of the step, so
-                # the support is thin; a step between two parallel runs along it is what gives it away
-                k_step = _step_split(px, py, am, order, _MIN_BEND_SIDE, jog[1], jog[2])
-                if k_step > 0:
-                    for i in range(m):
-                        split[order[i]] = 0 if i < k_step else 1
-                    n_runs = 2
         if n_runs == 0:
             n_hyp = _record(hyps, n_hyp, label, r_lo, r_hi, kmin, kmax, idx)
             continue
@@ -753,6 +806,7 @@ def extract_lines(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, cx, cy, fraction, si
         for i in range(m):
             sizes[split[i]] += 1
         got = np.zeros(n_runs, dtype=np.bool_)
+        jogged = np.zeros(n_runs, dtype=np.bool_)  # a gap-split run whose own line was a jog
         for r in np.argsort(-sizes, kind="mergesort"):  # the largest first; ties in run order
             if sizes[r] < min_support:
                 continue
@@ -771,6 +825,14 @@ def extract_lines(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, cx, cy, fraction, si
                 if kr == 0:
                     v1r = vr
                 if idr.shape[0] >= 2:
+                    if big_gap:
+                        # the run's line may itself be a jog's tilted line: then its sides', not it
+                        n_hyp, jogged[r] = _run_jog_lines(
+                            rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, state, fraction,
+                            significance, min_support, second_fraction, shift, group, cells, total_hi, cx, cy, a0,
+                            da, jog, a_lo, a_hi, idr, hyps, n_hyp, label)
+                        if jogged[r]:
+                            break
                     n_hyp = _record(hyps, n_hyp, label, a_lo, a_hi, b_lo, b_hi, idr)
                     got[r] = True
                     break
@@ -781,13 +843,13 @@ def extract_lines(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, cx, cy, fraction, si
             continue
         n_left = 0
         for i in range(m):
-            if not got[split[i]]:
+            if not got[split[i]] and not jogged[split[i]]:
                 n_left += 1
         if n_left > 0:
             left = np.empty(n_left, dtype=np.int64)
             j = 0
             for i in range(m):
-                if not got[split[i]]:
+                if not got[split[i]] and not jogged[split[i]]:
                     left[j] = idx[i]
                     j += 1
             n_hyp = _record(hyps, n_hyp, label, r_lo, r_hi, kmin, kmax, left)
