@@ -492,14 +492,10 @@ def _quantile(sorted_x, q):
 
 
 @njit(cache=True, nogil=True)
-def _bend_split(px, py, am, order, min_side, max_bend):
-    """Whether boxes lined up along a line of normal angle ``am`` are two straight pieces rather than one (a
-    recess, a sawtooth of parallel walls, a bend): the position in ``order`` (the boxes sorted along the line)
-    of the best two-segment least-squares fit of the offsets across the line, if both segments' directions
-    differ from the whole's by more than ``max_bend`` (rad); else −1 (one straight line)."""
+def _prefix_sums(px, py, am, order):
+    """Prefix sums over boxes sorted along a line of normal angle ``am`` (``order``) of u, u², v, v², uv — u
+    along the line, v across it, both from the first box — for least-squares fits of every split in O(1)."""
     m = order.shape[0]
-    if m < 2 * min_side:
-        return -1
     ca = np.cos(am)
     sa = np.sin(am)
     s = np.empty(m)
@@ -523,6 +519,19 @@ def _bend_split(px, py, am, order, min_side, max_bend):
         d1[i + 1] = d1[i] + v
         d2[i + 1] = d2[i] + v * v
         e1[i + 1] = e1[i] + u * v
+    return c1, c2, d1, d2, e1
+
+
+@njit(cache=True, nogil=True)
+def _bend_split(px, py, am, order, min_side, max_bend):
+    """Whether boxes lined up along a line of normal angle ``am`` are two straight pieces rather than one (a
+    recess, a sawtooth of parallel walls, a bend): the position in ``order`` (the boxes sorted along the line)
+    of the best two-segment least-squares fit of the offsets across the line, if both segments' directions
+    differ from the whole's by more than ``max_bend`` (rad); else −1 (one straight line)."""
+    m = order.shape[0]
+    if m < 2 * min_side:
+        return -1
+    c1, c2, d1, d2, e1 = _prefix_sums(px, py, am, order)
     best = np.inf
     kbest = -1
     bl = 0.0
@@ -606,29 +615,7 @@ def _step_split(px, py, am, order, min_side, min_step, max_ratio):
     m = order.shape[0]
     if m < 2 * min_side or not (min_step < np.inf):
         return -1
-    ca = np.cos(am)
-    sa = np.sin(am)
-    s = np.empty(m)
-    r = np.empty(m)
-    for i in range(m):
-        j = order[i]
-        s[i] = -px[j] * sa + py[j] * ca
-        r[i] = px[j] * ca + py[j] * sa
-    s0 = s[0]
-    r0 = r[0]
-    c1 = np.zeros(m + 1)
-    c2 = np.zeros(m + 1)
-    d1 = np.zeros(m + 1)
-    d2 = np.zeros(m + 1)
-    e1 = np.zeros(m + 1)
-    for i in range(m):
-        u = s[i] - s0
-        v = r[i] - r0
-        c1[i + 1] = c1[i] + u
-        c2[i + 1] = c2[i] + u * u
-        d1[i + 1] = d1[i] + v
-        d2[i + 1] = d2[i] + v * v
-        e1[i + 1] = e1[i] + u * v
+    c1, c2, d1, d2, e1 = _prefix_sums(px, py, am, order)
     su = c1[m]
     suu = c2[m] - su * su / m
     svv = d2[m] - d1[m] * d1[m] / m
