@@ -675,23 +675,32 @@ def _jog_split(px, py, am, order, jog, split):
 
 
 @njit(cache=True, nogil=True)
-def _run_jog_lines(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, state, fraction, significance,
-                   min_support, second_fraction, shift, group, cells, total_hi, cx, cy, a0, da, jog, a_lo, a_hi,
-                   idr, hyps, n_hyp, label):
-    """A gap-split run's line (cells rows a_lo…a_hi, supporters ``idr``) that is itself a jog: each side with
-    ≥ ``min_support`` boxes gets its own first line instead (not tested again). Returns (n_hyp, jogged)."""
-    m = idr.shape[0]
-    alo = np.nextafter(a0 + da * a_lo, -np.inf)
-    ahi = np.nextafter(a0 + da * (a_hi + 1), np.inf)
+def _along(cx, cy, idx, a0, da, r_lo, r_hi):
+    """A line's support laid out along it: the midpoint ``am`` of its angle rows r_lo…r_hi (cells of ``da``
+    from ``a0``) and the supporters' centres px, py with their positions along the line of normal angle am."""
+    m = idx.shape[0]
+    alo = np.nextafter(a0 + da * r_lo, -np.inf)
+    ahi = np.nextafter(a0 + da * (r_hi + 1), np.inf)
     am = 0.5 * alo + 0.5 * ahi
     ux, uy = -np.sin(am), np.cos(am)
     px = np.empty(m)
     py = np.empty(m)
     proj = np.empty(m)
     for i in range(m):
-        px[i] = cx[idr[i]]
-        py[i] = cy[idr[i]]
+        px[i] = cx[idx[i]]
+        py[i] = cy[idx[i]]
         proj[i] = px[i] * ux + py[i] * uy
+    return am, px, py, proj
+
+
+@njit(cache=True, nogil=True)
+def _run_jog_lines(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, state, fraction, significance,
+                   min_support, second_fraction, shift, group, cells, total_hi, cx, cy, a0, da, jog, a_lo, a_hi,
+                   idr, hyps, n_hyp, label):
+    """A gap-split run's line (cells rows a_lo…a_hi, supporters ``idr``) that is itself a jog: each side with
+    ≥ ``min_support`` boxes gets its own first line instead (not tested again). Returns (n_hyp, jogged)."""
+    m = idr.shape[0]
+    am, px, py, proj = _along(cx, cy, idr, a0, da, a_lo, a_hi)
     split = np.zeros(m, dtype=np.int64)
     if m < min_support or not _jog_split(px, py, am, np.argsort(proj), jog, split):
         return n_hyp, False
@@ -750,17 +759,7 @@ def extract_lines(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, cx, cy, fraction, si
         m = idx.shape[0]
         if m < 2:
             continue
-        alo = np.nextafter(a0 + da * r_lo, -np.inf)
-        ahi = np.nextafter(a0 + da * (r_hi + 1), np.inf)
-        am = 0.5 * alo + 0.5 * ahi
-        ux, uy = -np.sin(am), np.cos(am)
-        px = np.empty(m)
-        py = np.empty(m)
-        proj = np.empty(m)
-        for i in range(m):
-            px[i] = cx[idx[i]]
-            py[i] = cy[idx[i]]
-            proj[i] = px[i] * ux + py[i] * uy
+        am, px, py, proj = _along(cx, cy, idx, a0, da, r_lo, r_hi)
         split = np.zeros(m, dtype=np.int64)  # run of each supporting box
         n_runs = 0
         order = np.argsort(proj)
