@@ -248,3 +248,22 @@ def test_the_step_test_splits_a_thin_jog_at_the_step_and_never_one_wall(seed):
     order = np.argsort(-p[:, 0] * np.sin(am) + p[:, 1] * np.cos(am))
     assert _kernels._step_split(p[:, 0], p[:, 1], am, order, _kernels._MIN_BEND_SIDE, 0.15, 0.3) == -1
 
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_the_gap_split_runs_of_a_jog_are_told_from_one_wall_seen_through_an_occlusion(seed):
+    """``_kernels._parallel_runs`` (a jog whose walls a gap separates, so the runs are split at the gap and the
+    step test never sees them together): two parallel walls 2–6 m long offset by 0.2–0.35 m with 3–8 m between
+    them along the line, boxes ± 3 cm about them, are parallel offset runs; one wall with the same gap and
+    boxes ± 5 cm about it is not."""
+    rng = np.random.default_rng(seed)
+    for step, noise, want in ((rng.uniform(0.2, 0.35), 0.03, True), (0.0, 0.05, False)):
+        p, am, sizes = _wall_points(rng, rng.uniform(2.0, 6.0, 2), step, noise)
+        u = np.array([np.cos(am + np.pi / 2), np.sin(am + np.pi / 2)])
+        gap = rng.uniform(3.0, 8.0)
+        sign = np.sign(np.dot(p[sizes[0]:].mean(axis=0) - p[:sizes[0]].mean(axis=0), u))
+        p[sizes[0]:] += sign * gap * u  # the second wall moved on along the line
+        split = np.r_[np.zeros(sizes[0]), np.ones(sizes[1])].astype(np.int64)
+        got = _kernels._parallel_runs(p[:, 0], p[:, 1], am, split, 2, _kernels._MIN_BEND_SIDE, 0.15, 0.3)
+        assert got == want, f"seed {seed}, step {step:.2f}"

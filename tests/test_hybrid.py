@@ -419,15 +419,17 @@ def test_a_jog_mixed_into_one_tilted_line_keeps_the_truth_with_the_default_prese
     assert fs.status == "ok" and _contains(fs, scene.truth)
 
 
-@pytest.mark.parametrize("seed", [14011880, 762600201])
+@pytest.mark.parametrize("seed", [14011880, 762600201, 1221879107])
 def test_a_jog_thinner_than_the_thickness_test_is_split_by_the_step_test(monkeypatch, seed):
     """Scene hypotheses found by the default preset's property tests, each a building with two parallel walls
     0.3–0.4 m apart whose tilted line through both stayed thinner than ``max_thickness_m`` (0.3 m) and whose
     orientation arc missed the true heading. 14011880: the two walls in one support (the step test splits
     it: a 0.29 m step, 14 % of the one line's squared residuals). 762600201 (a sweep of 3 000 scenes, session
     32): the two walls one run of a support split at a gap — a run's own line is now jog-tested as well.
-    With the step test off (``min_step_m`` infinite) each scene's truth is outside the set again. (Seed
-    1221879107 of the same sweep still misses: docs/interval.md "Additions for soundness" item 3.)"""
+    1221879107 (the same sweep): the two walls 5 m apart along the line, so the gap split's runs are too
+    small for lines and the unsplit line kept for them is their chord — the runs' own lines now join it
+    (``_kernels._parallel_runs``). With the step test off (``min_step_m`` infinite) each scene's truth is
+    outside the set again."""
     scene = make_scene(np.random.default_rng(seed), PROFILE)
     fs = HybridPipeline(scene.published, PROFILE, _cfg().hybrid).feasible_set(scene.frame)
     assert fs.status == "ok" and _contains(fs, scene.truth)

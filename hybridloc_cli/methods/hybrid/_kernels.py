@@ -652,6 +652,73 @@ def _step_split(px, py, am, order, min_side, min_step, max_ratio):
 
 
 @njit(cache=True, nogil=True)
+def _parallel_runs(px, py, am, split, n_runs, min_side, min_step, max_ratio):
+    """Whether the gap-split runs ``split`` (0 … n_runs − 1 per box) of a support along a line of normal angle
+    ``am`` are parallel lines offset across it — one common direction with an offset per run, the offsets of
+    the runs with ≥ ``min_side`` boxes ≥ ``min_step`` apart, leaving ≤ ``max_ratio`` of the one line's squared
+    residuals — the gap-split form of :func:`_step_split` (two walls of a jog with a gap between them)."""
+    if not (min_step < np.inf):
+        return False
+    ca = np.cos(am)
+    sa = np.sin(am)
+    n = np.zeros(n_runs)
+    su = np.zeros(n_runs)
+    sv = np.zeros(n_runs)
+    suu = np.zeros(n_runs)
+    svv = np.zeros(n_runs)
+    suv = np.zeros(n_runs)
+    m = px.shape[0]
+    u0 = -px[0] * sa + py[0] * ca
+    v0 = px[0] * ca + py[0] * sa
+    for i in range(m):
+        r = split[i]
+        u = -px[i] * sa + py[i] * ca - u0
+        v = px[i] * ca + py[i] * sa - v0
+        n[r] += 1.0
+        su[r] += u
+        sv[r] += v
+        suu[r] += u * u
+        svv[r] += v * v
+        suv[r] += u * v
+    tu = 0.0
+    tv = 0.0
+    tuu = 0.0
+    tvv = 0.0
+    tuv = 0.0
+    uu = 0.0
+    vv = 0.0
+    uv = 0.0
+    for r in range(n_runs):
+        tu += su[r]
+        tv += sv[r]
+        tuu += suu[r]
+        tvv += svv[r]
+        tuv += suv[r]
+        if n[r] > 0:
+            uu += suu[r] - su[r] * su[r] / n[r]
+            vv += svv[r] - sv[r] * sv[r] / n[r]
+            uv += suv[r] - su[r] * sv[r] / n[r]
+    c_uu = tuu - tu * tu / m
+    c_uv = tuv - tu * tv / m
+    if c_uu <= 0.0 or uu <= 0.0:
+        return False
+    sse1 = tvv - tv * tv / m - c_uv * c_uv / c_uu
+    if not (sse1 > 0.0):
+        return False
+    b = uv / uu
+    if vv - b * uv > max_ratio * sse1:
+        return False
+    lo = np.inf
+    hi = -np.inf
+    for r in range(n_runs):
+        if n[r] >= min_side:
+            a = (sv[r] - b * su[r]) / n[r]
+            lo = min(lo, a)
+            hi = max(hi, a)
+    return hi - lo >= min_step
+
+
+@njit(cache=True, nogil=True)
 def _jog_split(px, py, am, order, jog, split):
     """Whether a support (box centres px, py; ``order``: sorted along the line of normal angle ``am``) is a jog
     — thicker than ``jog[0]`` across its total-least-squares line (5–95 % quantiles), or two parallel runs
@@ -839,6 +906,23 @@ def extract_lines(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, cx, cy, fraction, si
                     left[j] = idx[i]
                     j += 1
             n_hyp = _record(hyps, n_hyp, label, r_lo, r_hi, kmin, kmax, left)
+            # the runs may be the two walls of a jog with a gap between them, which the straightness test
+            # takes for one line: then the unsplit line is their chord, no wall's, and each run's own line
+            # (below the minimum support: it only widens the hull) joins it, its boxes left to the unsplit line
+            if _parallel_runs(px, py, am, split, n_runs, _MIN_BEND_SIDE, jog[1], jog[2]):
+                no_label = np.empty(0, dtype=np.int64)
+                for r in range(n_runs):
+                    if got[r] or jogged[r] or sizes[r] < _MIN_BEND_SIDE:
+                        continue
+                    sub = np.zeros(nb, dtype=np.bool_)
+                    for i in range(m):
+                        if split[i] == r:
+                            sub[idx[i]] = True
+                    st, vr, a_lo, a_hi, b_lo, b_hi, idr = _search(
+                        rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, sub, 0, 0, state,
+                        fraction, 0.0, float(_MIN_BEND_SIDE), second_fraction, shift, group, cells, total_hi)
+                    if st == 0 and idr.shape[0] >= 2:
+                        n_hyp = _record(hyps, n_hyp, label, a_lo, a_hi, b_lo, b_hi, no_label)
     return v1, hyps[:n_hyp], label
 
 

@@ -123,7 +123,9 @@ def interval_hough_many(
       and the lines are hulled. A thinner jog hides in the tilt (a line through both walls leaves residuals
       of about a quarter of the step): a support that splits along the line into two parallel runs offset by
       ≥ ``min_step_m``, whose fit leaves ≤ ``max_step_ratio`` of the one line's squared residuals, is split
-      there (``_kernels._step_split``; ``min_step_m`` infinite turns it off).
+      there (``_kernels._step_split``; ``min_step_m`` infinite turns it off). When a gap split keeps the
+      unsplit line for runs too small for lines of their own and those runs are such parallel offset lines
+      (``_kernels._parallel_runs``), each run's own line (minimum support 5) is hulled with it.
 
     The segment's support is the union of the hulled lines' supports; ``primary`` (the peak line's own
     support) feeds the least squares. ``claim_only`` skips the segment-length test (see :class:`LocalLine`).
