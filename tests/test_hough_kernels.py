@@ -267,3 +267,20 @@ def test_the_gap_split_runs_of_a_jog_are_told_from_one_wall_seen_through_an_occl
         split = np.r_[np.zeros(sizes[0]), np.ones(sizes[1])].astype(np.int64)
         got = _kernels._parallel_runs(p[:, 0], p[:, 1], am, split, 2, _kernels._MIN_BEND_SIDE, 0.15, 0.3)
         assert got == want, f"seed {seed}, step {step:.2f}"
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_a_thick_jogs_sides_are_its_two_walls(seed):
+    """``_kernels._jog_split`` on a jog thicker than the thickness test (two parallel walls 4–15 m long
+    offset by 0.35–0.6 m, boxes ± 3 cm about them): the sides are the two walls. The sides of the tilted
+    line through both (the split before session 33) mix them where the tilt carries a wall across it —
+    box-world seed 86823913: a 0.46 m jog between a 6.4 m and a 13.75 m wall, whose side of 155 boxes was
+    again a line through both walls, 1.7° off them."""
+    rng = np.random.default_rng(seed)
+    p, am, sizes = _wall_points(rng, rng.uniform(4.0, 15.0, 2), rng.uniform(0.35, 0.6), 0.03)
+    order = np.argsort(-p[:, 0] * np.sin(am) + p[:, 1] * np.cos(am))
+    split = np.zeros(len(p), dtype=np.int64)
+    assert _kernels._jog_split(p[:, 0], p[:, 1], am, order, np.array([0.3, 0.15, 0.3]), split)
+    walls = np.r_[np.zeros(sizes[0]), np.ones(sizes[1])].astype(np.int64)
+    assert np.array_equal(split, walls) or np.array_equal(split, 1 - walls), f"seed {seed}"

@@ -419,7 +419,7 @@ def test_a_jog_mixed_into_one_tilted_line_keeps_the_truth_with_the_default_prese
     assert fs.status == "ok" and _contains(fs, scene.truth)
 
 
-@pytest.mark.parametrize("seed", [14011880, 762600201, 1221879107])
+@pytest.mark.parametrize("seed", [14011880, 762600201, 1221879107, 86823913])
 def test_a_jog_thinner_than_the_thickness_test_is_split_by_the_step_test(monkeypatch, seed):
     """Scene hypotheses found by the default preset's property tests, each a building with two parallel walls
     0.3–0.4 m apart whose tilted line through both stayed thinner than ``max_thickness_m`` (0.3 m) and whose
@@ -428,8 +428,10 @@ def test_a_jog_thinner_than_the_thickness_test_is_split_by_the_step_test(monkeyp
     32): the two walls one run of a support split at a gap — a run's own line is now jog-tested as well.
     1221879107 (the same sweep): the two walls 5 m apart along the line, so the gap split's runs are too
     small for lines and the unsplit line kept for them is their chord — the runs' own lines now join it
-    (``_kernels._parallel_runs``). With the step test off (``min_step_m`` infinite) each scene's truth is
-    outside the set again."""
+    (``_kernels._parallel_runs``). 86823913 (a sweep of scenes 3 000–6 000, session 33): a 0.46 m jog, thick
+    enough for the thickness test, whose sides across the tilted line each mixed both walls — the sides are now
+    the step test's runs. With the step test off (``min_step_m`` infinite) each scene's truth is outside the
+    set again."""
     scene = make_scene(np.random.default_rng(seed), PROFILE)
     fs = HybridPipeline(scene.published, PROFILE, _cfg().hybrid).feasible_set(scene.frame)
     assert fs.status == "ok" and _contains(fs, scene.truth)

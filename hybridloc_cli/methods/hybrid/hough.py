@@ -119,8 +119,9 @@ def interval_hough_many(
     * *gaps*: supporting boxes separated by more than ``max_gap_m`` along the line are separate structures
       that line up by chance; each run is extracted again on its own and the runs' lines are hulled;
     * *jogs*: a support thicker than ``max_thickness_m`` across its total-least-squares line (5–95 %
-      quantiles) is two offset parallel walls taken for one tilted line; each side is extracted on its own
-      and the lines are hulled. A thinner jog hides in the tilt (a line through both walls leaves residuals
+      quantiles) is two offset parallel walls taken for one tilted line; each side (the step test's two runs
+      below when it finds them, else the two sides of that line) is extracted on its own and the lines are
+      hulled. A thinner jog hides in the tilt (a line through both walls leaves residuals
       of about a quarter of the step): a support that splits along the line into two parallel runs offset by
       ≥ ``min_step_m``, whose fit leaves ≤ ``max_step_ratio`` of the one line's squared residuals, is split
       there (``_kernels._step_split``; ``min_step_m`` infinite turns it off). When a gap split keeps the
