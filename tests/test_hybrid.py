@@ -279,8 +279,9 @@ def _check_sound(fs, scene, seed) -> None:
 @given(st.integers(0, 2**31 - 1))
 def test_paper_preset_also_contains_the_truth_with_rigorous_polygons(seed):
     """The paper preset's lines with rigorous polygons: sound in random box worlds (300 of 300 scenes of a
-    seeded scan, session 31) — but not always: a jog mixed into one tilted line can take the truth out of [θ]
-    (the scene of the test below, which hypothesis once drew); rare enough that this property holds."""
+    seeded scan, session 31) — but not always: a jog with a few corner returns can take the truth out of [θ]
+    (1 of the 3 000 scenes of ``benchmarks/boxworld_sweep.py --preset paper``, session 33); rare enough that
+    this property holds."""
     scene = make_scene(np.random.default_rng(seed), PROFILE, n_buildings=5)
     fs = HybridPipeline(scene.published, PROFILE, _cfg("paper").hybrid).feasible_set(scene.frame)
     _check_sound(fs, scene, seed)
@@ -412,11 +413,13 @@ def test_a_jog_mixed_into_one_tilted_line_keeps_the_truth_with_the_default_prese
     """A scene hypothesis found (seed 1000000000 of the paper-preset property test): building 0 has two
     parallel walls 0.55 m apart (a jog of 0.55 m between an 8 m and a 5.9 m wall). The paper preset's coarse
     iHT (1° cells, 0.95·v) extracts one line across both, 2.2° off both walls, and its orientation arc excludes
-    the true heading by 0.43° (the paper preset is the paper's line extraction, not made sound for jogs; see
-    docs/interval.md "Choices where the paper is silent"). The default preset's lines keep the truth there."""
+    the true heading by 0.43° (docs/interval.md "Choices where the paper is silent"). The default preset's lines
+    keep the truth there; since session 33 the paper preset's do too (a thick jog's sides are the step test's
+    two runs, not the sides of the tilted line, which mix the walls)."""
     scene = make_scene(np.random.default_rng(1_000_000_000), PROFILE, n_buildings=5)
-    fs = HybridPipeline(scene.published, PROFILE, _cfg().hybrid).feasible_set(scene.frame)
-    assert fs.status == "ok" and _contains(fs, scene.truth)
+    for preset in ("authors-code", "paper"):
+        fs = HybridPipeline(scene.published, PROFILE, _cfg(preset).hybrid).feasible_set(scene.frame)
+        assert fs.status == "ok" and _contains(fs, scene.truth), preset
 
 
 @pytest.mark.parametrize("seed", [14011880, 762600201, 1221879107, 86823913])
