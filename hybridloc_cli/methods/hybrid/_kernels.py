@@ -764,6 +764,16 @@ def _along(cx, cy, idx, a0, da, r_lo, r_hi):
 
 
 @njit(cache=True, nogil=True)
+def _members(nb, idx, split, part):
+    """The pool of a split's part: a mask over the ``nb`` boxes of ``idx[split == part]``."""
+    sub = np.zeros(nb, dtype=np.bool_)
+    for i in range(idx.shape[0]):
+        if split[i] == part:
+            sub[idx[i]] = True
+    return sub
+
+
+@njit(cache=True, nogil=True)
 def _run_jog_lines(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, state, fraction, significance,
                    min_support, second_fraction, shift, group, cells, total_hi, cx, cy, a0, da, jog, a_lo, a_hi,
                    idr, hyps, n_hyp, label):
@@ -782,13 +792,9 @@ def _run_jog_lines(rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g
                 n_side += 1
         if n_side < min_support:
             continue
-        sub = np.zeros(nb, dtype=np.bool_)
-        for i in range(m):
-            if split[i] == side:
-                sub[idr[i]] = True
         st, vr, b_lo, b_hi, c_lo, c_hi, ids = _search(
-            rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, sub, 0, 0, state,
-            fraction, significance, min_support, second_fraction, shift, group, cells, total_hi)
+            rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, _members(nb, idr, split, side), 0, 0,
+            state, fraction, significance, min_support, second_fraction, shift, group, cells, total_hi)
         if st == 0 and ids.shape[0] >= 2:
             n_hyp = _record(hyps, n_hyp, label, b_lo, b_hi, c_lo, c_hi, ids)
     return n_hyp, True
@@ -866,10 +872,7 @@ def extract_lines(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, cx, cy, fraction, si
         for r in np.argsort(-sizes, kind="mergesort"):  # the largest first; ties in run order
             if sizes[r] < min_support:
                 continue
-            sub = np.zeros(nb, dtype=np.bool_)
-            for i in range(m):
-                if split[i] == r:
-                    sub[idx[i]] = True
+            sub = _members(nb, idx, split, r)
             # the run's own first line (its competing lines are peeled with it, then dropped)
             v1r = 0
             for kr in range(max_lines):
@@ -917,12 +920,9 @@ def extract_lines(rho_lo, rho_hi, phic, w, ac, d0, dd, n_d, cx, cy, fraction, si
                 for r in range(n_runs):
                     if got[r] or jogged[r] or sizes[r] < _MIN_BEND_SIDE:
                         continue
-                    sub = np.zeros(nb, dtype=np.bool_)
-                    for i in range(m):
-                        if split[i] == r:
-                            sub[idx[i]] = True
+                    pool_r = _members(nb, idx, split, r)
                     st, vr, a_lo, a_hi, b_lo, b_hi, idr = _search(
-                        rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, sub, 0, 0, state,
+                        rho_lo, rho_hi, cb, sb, w, ca, sa, d0, dd, n_d, g_lo, g_hi, g_ok, pool_r, 0, 0, state,
                         fraction, 0.0, float(_MIN_BEND_SIDE), second_fraction, shift, group, cells, total_hi)
                     if st == 0 and idr.shape[0] >= 2:
                         n_hyp = _record(hyps, n_hyp, label, a_lo, a_hi, b_lo, b_hi, no_label)
