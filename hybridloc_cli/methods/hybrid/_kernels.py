@@ -726,20 +726,19 @@ def _jog_split(px, py, am, order, jog, split):
     ``split`` (0 / 1 per box): the two runs when the step test finds them, else (a thick support that is no
     step, e.g. two overlapping parallel planes) the two sides of its total-least-squares line."""
     m = px.shape[0]
-    resid = _across(px, py)
-    srt = np.sort(resid)
-    # a step between two parallel runs along the line: the sides are the runs (for a thick jog too — the
-    # sides of its tilted line mix both walls where the tilt carries a wall across it)
+    # a step between two parallel runs along the line: the sides are the runs, for a thin jog (the tilted line
+    # through both walls absorbs part of the step, so the support is thin) and a thick one (the sides of its
+    # tilted line mix both walls where the tilt carries a wall across it)
     k_step = _step_split(px, py, am, order, _MIN_BEND_SIDE, jog[1], jog[2])
-    if _quantile(srt, 0.95) - _quantile(srt, 0.05) > jog[0] and k_step < 0:
-        for i in range(m):
-            split[i] = 0 if resid[i] < 0 else 1
-        return True
-    # a jog thinner than that: the tilted line through both walls absorbs part of the step, so the support
-    # is thin; a step between two parallel runs along it is what gives it away
     if k_step > 0:
         for i in range(m):
             split[order[i]] = 0 if i < k_step else 1
+        return True
+    resid = _across(px, py)
+    srt = np.sort(resid)
+    if _quantile(srt, 0.95) - _quantile(srt, 0.05) > jog[0]:
+        for i in range(m):
+            split[i] = 0 if resid[i] < 0 else 1
         return True
     return False
 
