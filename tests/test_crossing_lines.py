@@ -159,3 +159,37 @@ def test_alternatives_are_used_in_streets_and_make_the_sets_smaller(monkeypatch)
             areas[mode].append(Polygon(fs.polygon).area)
     assert len(used) >= 3
     assert np.mean(areas["alternatives"]) < 0.97 * np.mean(areas["drop"])
+
+
+def _sup_line(facade: int, primary: np.ndarray, extra: np.ndarray, alpha: float = np.pi) -> LocalLine:
+    support = np.union1d(primary, extra)
+    return LocalLine(facade, Interval(alpha - 0.01, alpha + 0.01), Interval(-15.2, -14.8), primary[[0, -1]],
+                     support, len(primary), 8.0, primary)
+
+
+def test_with_crossing_share_peak_a_crossing_line_is_ambiguous_only_through_its_peak_lines_boxes():
+    """``hybrid.crossing_share: peak``. A line's support is the union of the hypotheses the iHT hulled; only
+    the peak line's (``primary``) is what the line was fitted to. Found on the simulated Karlsruhe OSM drive of
+    `make reproduce` (seed 0, frames 146–162): the line of an 8.8 m facade hulled a second hypothesis through 27
+    boxes of a wall 42° away; the two lines shared those boxes and both were dropped, though neither peak line
+    held a box of the other's wall — 92 seen facades of that drive went unmatched for that reason. With
+    ``peak`` a crossing pair is ambiguous when the peak lines share boxes (a corner; the same wall seen from
+    two windows); parallel partners group through any shared box of their supports either way (the hull of a
+    group only widens the constraint)."""
+    fac = _facades()
+    a = _sup_line(0, np.arange(150), np.arange(300, 330))
+    d = _sup_line(1, np.arange(300, 400), np.zeros(0, dtype=np.int64), alpha=np.pi + np.deg2rad(20.0))
+    matches, dropped = _resolve_shared([a, d], fac, 500, crossing_share="peak")
+    assert dropped == 0 and [m.facades for m in matches] == [(0,), (1,)]
+    # the default (support): the supports' shared boxes decide
+    assert _resolve_shared([a, d], fac, 500) == ([], 2)
+    # the peak lines share boxes (a corner): ambiguous either way
+    d2 = _sup_line(1, np.arange(130, 230), np.zeros(0, dtype=np.int64), alpha=np.pi + np.deg2rad(20.0))
+    assert _resolve_shared([a, d2], fac, 500, crossing_share="peak") == ([], 2)
+    # a parallel facade's line whose second hypothesis runs through A's boxes: one match naming both
+    both = Facades(np.array([(15.0, 8.0), (16.0, 20.0)]), np.array([(15.0, -8.0), (16.0, 9.0)]),
+                   np.arange(2)).with_bounds(2.5, BOUND)
+    c = _sup_line(1, np.arange(400, 480), np.arange(100, 130))
+    for rule in ("peak", "support"):
+        (m,) = _resolve_shared([a, c], both, 500, crossing_share=rule)[0]
+        assert set(m.facades) == {0, 1}

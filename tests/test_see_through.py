@@ -155,3 +155,48 @@ def test_the_shares_over_all_lines_equal_the_per_line_test():
         got = behind_shares(lines, boxes, margin)
         want = _behind_shares_per_line(lines, boxes, margin)
         assert np.array_equal(got.view(np.int64), want.view(np.int64))
+
+
+def _elevated_scene(rng, n_rays: int, kind: str):
+    """Rays of a 3D scanner (8 rings from −1° to +6° elevation) fanning over ±20° towards a line 10 m ahead
+    (x = 10) with a tall building 30 m ahead behind it. ``kind``: ``low_wall`` — a wall whose top is 0.5 m above
+    the sensor: the upper rings pass over it to the building (a garage row before a house); ``trees`` —
+    trunks every 4 m and crowns from 0.3 to 2 m above the sensor: the lower rays between the trunks and some
+    through the leaves reach the building, below the crowns' top. Returns (points (N, 2), heights (N,) relative
+    to the sensor, the line's support)."""
+    az = rng.uniform(-np.deg2rad(20), np.deg2rad(20), n_rays)
+    el = np.deg2rad(np.linspace(-1.0, 6.0, 8))
+    pts, z, on_line = [], [], []
+    for a in az:
+        d = np.array([np.cos(a), np.sin(a)])
+        y = 10.0 * np.tan(a)
+        for e in el:
+            z_line = 10.0 * np.tan(e)
+            if kind == "low_wall":
+                hit = z_line <= 0.5
+            else:  # crowns from 0.3 m to 2 m (three of four rays hit the leaves), trunks 0.4 m wide
+                hit = z_line <= 2.0 and ((y % 4.0) < 0.4 or (z_line >= 0.3 and rng.random() < 0.75))
+            x = 10.0 if hit else 30.0
+            pts.append(x / np.cos(a) * d + rng.uniform(-0.02, 0.02, 2))
+            z.append(x * np.tan(e))
+            on_line.append(hit)
+    return np.array(pts), np.array(z), np.flatnonzero(on_line)
+
+
+def test_rays_over_a_low_wall_do_not_make_it_transparent():
+    """Found on the simulated Karlsruhe OSM drive of `make reproduce` (seed 0, frames 220–244): a 53 m garage-row
+    facade 24–45 m away, 2.6 m high, whose upper rays reach a house 50 m away within the height band — 21 % of
+    its azimuth bins' boxes behind it, so the see-through test dropped a correct line in 25 frames. A ray that
+    passes the line above the line's highest return is no evidence that the wall lets rays through: with the
+    boxes' heights those rays are left out, and the tree row is still seen through."""
+    rng = np.random.default_rng(5)
+    pts, z, sup = _elevated_scene(rng, 300, "low_wall")
+    boxes = _boxes(pts)
+    assert behind_shares([_line(sup)], boxes, 2.5)[0] > 0.3  # without heights: seen through
+    assert behind_shares([_line(sup)], boxes, 2.5, z)[0] == 0.0
+    pts, z, sup = _elevated_scene(rng, 300, "trees")
+    assert behind_shares([_line(sup)], _boxes(pts), 2.5, z)[0] > 0.3
+    # a 2D scan (every height 0) gives what it gave without heights
+    pts, sup = _scene(rng, 400, trees=True)
+    flat = np.zeros(len(pts))
+    assert behind_shares([_line(sup)], _boxes(pts), 2.5, flat)[0] == behind_shares([_line(sup)], _boxes(pts), 2.5)[0]

@@ -163,6 +163,15 @@ class HybridConfig(_Section):
         "without the boxes the two lines share. alternatives: 2–9 % smaller sets on the simulated drives, but on "
         "the real KITTI scans 5 of 10 sets miss the truth (docs/interval.md, Tightness) — not the default",
     )
+    crossing_share: Literal["peak", "support"] = Field(
+        "support",
+        description="what makes two lines of facades that are not nearly parallel ambiguous (shared lines): any "
+        "hypothesis hulled into their supports shares boxes (support), or their peak lines do (peak). peak matches "
+        "3-7 % more of the seen facades on the simulated reproduce drives, with smaller sets and a lower RMSE there, "
+        "but 2 of 3000 random box worlds of the paper preset lose the truth with it (a short wall's line tilted by "
+        "corner returns that the support rule found through the crossing wall's hypotheses; docs/interval.md, "
+        "Additions for soundness 4) - not the default",
+    )
     orientation_splits: int = Field(
         4,
         ge=1,
@@ -205,6 +214,13 @@ class HybridConfig(_Section):
         "'see_through'); 1 turns the test off",
     )
     behind_margin_m: float = Field(2.5, gt=0, description="how far behind a line a box counts as seen through it (m)")
+    behind_heights: bool = Field(
+        False,
+        description="the see-through test leaves out rays that pass the line above its highest return (over a low "
+        "building to a taller one behind it, not through it). On the simulated reproduce drives: orientation radius "
+        "and RMSE of hybrid lower, small side 0.02 m larger, hybrid-track's RMSE on the OSM drives 1.01 -> 1.14 m "
+        "(docs/interval.md, Additions for soundness 10) - not the default",
+    )
     hough: HoughConfig = Field(default_factory=HoughConfig)
     lm_max_iterations: int = Field(50, ge=1)
     lm_cost: Literal["paper", "map-error"] = Field(

@@ -291,7 +291,8 @@ class HybridPipeline:
                                       threads=cfg.threads)
         found = [k for k, line in enumerate(results) if line is not None]
         if found and cfg.max_behind_share < 1.0:  # a wall is opaque: lines the scan sees through are not walls
-            share = behind_shares([results[k] for k in found], boxes, cfg.behind_margin_m)
+            share = behind_shares([results[k] for k in found], boxes, cfg.behind_margin_m,
+                                  frame.scan.points[boxes.index, 2] if cfg.behind_heights else None)
             fs.see_through = int(np.sum(share > cfg.max_behind_share))
             found = [k for k, s in zip(found, share, strict=True) if s <= cfg.max_behind_share]
         if found and cfg.corner_exclusion:
@@ -299,7 +300,7 @@ class HybridPipeline:
         lines: list[LocalLine] = [results[k] for k in found]
         fits = _window_fits(lines, found, fp, alpha_wins, d_wins, clusters, len(boxes))
         alt: list[int] = []
-        matches, dropped = _resolve_shared(lines, fac, len(boxes), fits, cfg.crossing_lines, alt)
+        matches, dropped = _resolve_shared(lines, fac, len(boxes), fits, cfg.crossing_lines, alt, cfg.crossing_share)
         if alt:
             matches, lost = self._alternative_lines(matches, alt, boxes, fp, alpha_wins, d_wins)
             dropped += lost
@@ -745,7 +746,7 @@ def _alpha_hull(fac, m: Match) -> Interval:
 BEHIND_BIN_RAD = float(np.deg2rad(0.2))
 
 
-def behind_shares(lines: list[LocalLine], boxes: Boxes2D, margin_m: float) -> np.ndarray:
+def behind_shares(lines: list[LocalLine], boxes: Boxes2D, margin_m: float, z: np.ndarray | None = None) -> np.ndarray:
     """(L,) per line, the share of the frame's boxes in the line's azimuth bins (0.2° bins holding some of
     its peak support) that lie more than ``margin_m`` behind the total-least-squares line through that support.
 
@@ -755,7 +756,14 @@ def behind_shares(lines: list[LocalLine], boxes: Boxes2D, margin_m: float) -> np
     the lower rays through to the wall behind it. Measured on simulated drives (every third frame, matches
     judged by the simulator's per-return facade labels): correct matches 0.12 at the 95th percentile (OSM,
     388 matches; LoD2, 260), wrong ones 0.17–0.35 (street trees; docs/interval.md, safeguard 10). Dropping a
-    line only removes a constraint, so the test cannot make a set exclude the truth."""
+    line only removes a constraint, so the test cannot make a set exclude the truth.
+
+    ``z``: (N,) the boxes' heights relative to the sensor (m; 0 for a 2D scan). A ray that passes the line's
+    wall above the highest return of its peak support (by more than 0.1 m; the ray straight from the sensor
+    to its box) went over the wall, not through it — a low building before a taller one (a garage row 2.6 m
+    high on the Karlsruhe LoD2 map let 21 % of its bins' rays reach a house 50 m away) — and leaves both the
+    count and the share's denominator. Trees keep their share: rays between trunks and through leaves pass
+    below the crowns' top. Without ``z`` every box counts (as with a 2D scan)."""
     out = np.zeros(len(lines))
     use = [i for i, ln in enumerate(lines) if len(ln.primary) >= 3]
     if not use:
@@ -806,7 +814,17 @@ def behind_shares(lines: list[LocalLine], boxes: Boxes2D, margin_m: float) -> np
             continue
         n, off = normals[j]
         s = ctr[sel] @ n - off
-        out[i] = np.count_nonzero(s < -margin_m) / len(sel)  # the share: the mean of the booleans
+        behind = s < -margin_m
+        if z is not None and np.any(behind):
+            top = float(np.max(z[prims[j]]))
+            over = np.zeros(len(sel), dtype=bool)
+            nb = ctr[sel[behind]] @ n
+            over[behind] = z[sel[behind]] * (off / nb) > top + 0.1
+            behind &= ~over
+            n_sel = len(sel) - int(np.count_nonzero(over))
+            out[i] = np.count_nonzero(behind) / n_sel if n_sel else 0.0
+            continue
+        out[i] = np.count_nonzero(behind) / len(sel)  # the share: the mean of the booleans
     return out
 
 
@@ -865,11 +883,12 @@ SHARED_FRACTION = 0.1
 SAME_LINE_FRACTION = 0.5
 
 
-def _support_overlap(lines: list[LocalLine], n_boxes: int) -> tuple[np.ndarray, np.ndarray]:
+def _support_overlap(lines: list[LocalLine], n_boxes: int, primary: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """(L, L) boxes shared by each pair of lines' supports (the diagonal: each support's size) and (L,) the
-    sizes as floats."""
-    sizes = [len(ln.support) for ln in lines]
-    cols = np.concatenate([ln.support for ln in lines])
+    sizes as floats; ``primary``: of their peak lines' supports instead."""
+    sets = [np.asarray(ln.primary if primary else ln.support, dtype=np.int64) for ln in lines]
+    sizes = [len(q) for q in sets]
+    cols = np.concatenate(sets)
     # in compressed form directly: row i holds line i's support (the same matrix as from coordinates)
     M = sparse.csr_matrix((np.ones(len(cols), dtype=np.int32), cols, np.r_[0, np.cumsum(sizes)]),
                           shape=(len(lines), n_boxes))
@@ -890,17 +909,21 @@ def _nearly_parallel(fac, fids: np.ndarray) -> np.ndarray:
 
 
 def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int, fits: list[np.ndarray] | None = None,
-                    crossing: str = "drop", alternatives: list[int] | None = None) -> tuple[list[Match], int]:
-    """Resolve lines extracted from the same boxes (more than a tenth of the smaller support shared) for
-    several facades.
+                    crossing: str = "drop", alternatives: list[int] | None = None,
+                    crossing_share: str = "support") -> tuple[list[Match], int]:
+    """Resolve lines extracted from the same boxes (more than a tenth of the smaller support shared) for several
+    facades.
 
     Shared boxes lie on one wall, which is one of the sharing lines' facades. A line sharing boxes with the line
     of a facade that is not nearly parallel to its own (beyond twice the map's angle bound and a degree) is
-    ambiguous and not used. The other lines are grouped by sharing; a group of nearly parallel facades becomes
-    one match whose constraint is the union of theirs (the hull of their lines, including the lines of
-    parallel partners that were dropped as ambiguous, since the shared boxes may be those partners' walls); a
-    group whose chain of parallel pairs spreads beyond the tolerance is not used either. (Before, one
-    non-parallel pair anywhere in a chain of sharing lines dropped the whole chain.)
+    ambiguous and not used. ``crossing_share="peak"`` (``hybrid.crossing_share``): only when their peak lines
+    (``primary``) share boxes — the other hypotheses hulled into a support may cross another wall's boxes
+    without the line being that wall's; nearly parallel lines group through any shared box of their supports
+    either way. The other lines are grouped by sharing; a group of
+    nearly parallel facades becomes one match whose constraint is the union of theirs (the hull of their lines,
+    including the lines of parallel partners that were dropped as ambiguous, since the shared boxes may be those
+    partners' walls); a group whose chain of parallel pairs spreads beyond the tolerance is not used either.
+    (Before, one non-parallel pair anywhere in a chain of sharing lines dropped the whole chain.)
 
     ``crossing="alternatives"`` (``hybrid.crossing_lines``) keeps each of those unused lines as a match of its
     own line naming its own facade, the facades of every line it shares boxes with and the facades whose
@@ -918,11 +941,19 @@ def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int, fits: list[np.nda
         return [], 0
     overlap, size = _support_overlap(lines, n_boxes)
     share = overlap > SHARED_FRACTION * np.minimum(size[:, None], size[None, :])
+    # with "peak" a crossing pair is one wall seen from two windows (or a corner) only when the peak lines share
+    # boxes
+    if crossing_share == "peak":
+        ov_p, size_p = _support_overlap(lines, n_boxes, primary=True)
+        peak_share = ov_p > SHARED_FRACTION * np.minimum(size_p[:, None], size_p[None, :])
+    else:  # any shared box of the supports
+        peak_share = share
     tol_a = _parallel_tolerance(fac)
     fid = np.array([ln.facade for ln in lines])
     a = fac.alpha[fid]
     parallel = _nearly_parallel(fac, fid)
-    ambiguous = np.any(share & ~parallel, axis=1)
+    ambiguous = np.any(peak_share & ~parallel, axis=1)
+    share &= parallel | peak_share
     if fits is None:
         fits = [np.zeros(0, dtype=np.int64) for _ in lines]
     # a line another candidate facade's window could have given: ambiguous between the two facades — not used
