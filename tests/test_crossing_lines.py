@@ -173,16 +173,16 @@ def test_with_crossing_share_peak_a_crossing_line_is_ambiguous_only_through_its_
     `make reproduce` (seed 0, frames 146–162): the line of an 8.8 m facade hulled a second hypothesis through 27
     boxes of a wall 42° away; the two lines shared those boxes and both were dropped, though neither peak line
     held a box of the other's wall — 92 seen facades of that drive went unmatched for that reason. With
-    ``peak`` a crossing pair is ambiguous when the peak lines share boxes (a corner; the same wall seen from
-    two windows); parallel partners group through any shared box of their supports either way (the hull of a
-    group only widens the constraint)."""
+    ``peak`` (the default) a crossing pair is ambiguous when the peak lines share boxes (a corner; the same wall
+    seen from two windows); parallel partners group through any shared box of their supports either way (the
+    hull of a group only widens the constraint)."""
     fac = _facades()
     a = _sup_line(0, np.arange(150), np.arange(300, 330))
     d = _sup_line(1, np.arange(300, 400), np.zeros(0, dtype=np.int64), alpha=np.pi + np.deg2rad(20.0))
     matches, dropped = _resolve_shared([a, d], fac, 500, crossing_share="peak")
     assert dropped == 0 and [m.facades for m in matches] == [(0,), (1,)]
-    # the default (support): the supports' shared boxes decide
-    assert _resolve_shared([a, d], fac, 500) == ([], 2)
+    # support (the rule before session 34): the supports' shared boxes decide
+    assert _resolve_shared([a, d], fac, 500, crossing_share="support") == ([], 2)
     # the peak lines share boxes (a corner): ambiguous either way
     d2 = _sup_line(1, np.arange(130, 230), np.zeros(0, dtype=np.int64), alpha=np.pi + np.deg2rad(20.0))
     assert _resolve_shared([a, d2], fac, 500, crossing_share="peak") == ([], 2)

@@ -149,6 +149,12 @@ class HybridConfig(_Section):
         "to its own (returns of the perpendicular wall at a corner) is extracted again without them (sound; fewer "
         "tilted lines, but about 1.5x the Hough time on real KITTI scans)",
     )
+    corner_trim: bool = Field(
+        True,
+        description="a line whose peak support holds, at its ends, boxes off the line its middle gives (returns of the "
+        "perpendicular walls at a corner) is extracted again without them (sound: boxes only leave a cluster; see "
+        "docs/interval.md, Additions for soundness 4)",
+    )
     prune_alternatives: bool = Field(
         True,
         description="a line matched to several facades keeps, per orientation sub-arc and refinement, only the "
@@ -164,13 +170,12 @@ class HybridConfig(_Section):
         "the real KITTI scans 5 of 10 sets miss the truth (docs/interval.md, Tightness) — not the default",
     )
     crossing_share: Literal["peak", "support"] = Field(
-        "support",
-        description="what makes two lines of facades that are not nearly parallel ambiguous (shared lines): any "
-        "hypothesis hulled into their supports shares boxes (support), or their peak lines do (peak). peak matches "
-        "3-7 % more of the seen facades on the simulated reproduce drives, with smaller sets and a lower RMSE there, "
-        "but 2 of 3000 random box worlds of the paper preset lose the truth with it (a short wall's line tilted by "
-        "corner returns that the support rule found through the crossing wall's hypotheses; docs/interval.md, "
-        "Additions for soundness 4) - not the default",
+        "peak",
+        description="what makes two lines of facades that are not nearly parallel ambiguous (shared lines): their "
+        "peak lines share boxes (peak), or any hypothesis hulled into their supports does (support, the rule before "
+        "session 34). With corner_trim, peak matches 1-5 % more of the seen facades on the simulated reproduce "
+        "drives, with smaller sets there (docs/interval.md, Additions for soundness 4); without corner_trim it "
+        "exposes short walls' lines tilted by corner returns",
     )
     orientation_splits: int = Field(
         4,

@@ -297,6 +297,8 @@ class HybridPipeline:
             found = [k for k, s in zip(found, share, strict=True) if s <= cfg.max_behind_share]
         if found and cfg.corner_exclusion:
             found, results = self._without_corners(results, found, clusters, boxes, fp, alpha_wins, d_wins, short)
+        if found and cfg.corner_trim:
+            found, results = self._corner_trimmed(results, found, clusters, boxes, fp, alpha_wins, d_wins, short)
         lines: list[LocalLine] = [results[k] for k in found]
         fits = _window_fits(lines, found, fp, alpha_wins, d_wins, clusters, len(boxes))
         alt: list[int] = []
@@ -364,6 +366,29 @@ class HybridPipeline:
             else:
                 out[j] = Match(matches[j].facades, line)
         return [m for m in out if m is not None], lost
+
+    def _corner_trimmed(self, results, found, clusters, boxes, fp, alpha_wins, d_wins, short):
+        """Lines extracted again without the returns of a perpendicular wall at their ends
+        (``hybrid.corner_trim``, :func:`corner_returns`). Removing boxes from a cluster never makes the true line
+        inconsistent with the rest (the iHT's assumption — the wall's boxes are at least peak_fraction of the
+        peak — only gets easier to meet), so the guarantee is unchanged. A cluster that gives no line any more
+        leaves ``found``. Returns (found, results)."""
+        ks, cl = [], []
+        for k in found:
+            prim = np.asarray(results[k].primary, dtype=np.int64)
+            bad = corner_returns(boxes.centre[prim], float(results[k].alpha.mid), self.hough.peak_fraction)
+            if bad is not None:
+                ks.append(k)
+                cl.append(np.setdiff1d(clusters[k], prim[bad]))
+        if not ks:
+            return found, results
+        ks_arr = np.array(ks)
+        again = interval_hough_many(boxes, cl, alpha_wins[ks_arr], d_wins[ks_arr], self.hough,
+                                    fp.ids[ks_arr].tolist(), [short[k] for k in ks], threads=self.cfg.threads)
+        results = list(results)
+        for k, line in zip(ks, again, strict=True):
+            results[k] = line
+        return [k for k in found if results[k] is not None], results
 
     def _without_corners(self, results, found, clusters, boxes, fp, alpha_wins, d_wins, short):
         """Lines extracted again without the boxes they share with the line of a facade that is not nearly
@@ -828,6 +853,44 @@ def behind_shares(lines: list[LocalLine], boxes: Boxes2D, margin_m: float, z: np
     return out
 
 
+#: :func:`corner_returns`: the ends of a line (this share of its boxes, by position along it), the least number
+#: of its boxes, the robust standard deviations and the least distance (m) off the middle's line that mark an end
+#: box as another wall's
+TRIM_END = 0.1
+TRIM_MIN_BOXES = 20
+TRIM_SIGMAS = 4.0
+TRIM_MIN_M = 0.1
+
+
+def corner_returns(q: np.ndarray, alpha: float, peak_fraction: float) -> np.ndarray | None:
+    """(N,) which of a line's peak-support boxes ``q`` (N, 2; the line's normal direction ``alpha``) are returns
+    of another wall at its ends, or None when there are too few to tilt the line.
+
+    At a building's corner the perpendicular wall's returns near the corner fall in the line's iHT cells: they lie
+    at the line's end, off its line by up to a cell, all on one side, and a few of them tilt a short wall's peak
+    line beyond the bounds (found on random box worlds of the paper preset, seeds 132088829 and 1310150277: a 5 m
+    wall of 35-40 boxes, 9 + 4 of them on the walls at its two corners; and on the Kaiserslautern seed-1 drive of
+    `make reproduce`, frame 255: 8 of 218). The middle of the line (all but ``TRIM_END`` of the boxes at each end,
+    along it) gives the wall's total-least-squares line and its spread (1.4826 × the median absolute deviation);
+    an end box more than ``TRIM_SIGMAS`` spreads and ``TRIM_MIN_M`` off that line is another wall's. They count
+    when there are more than the peak rule tolerates (1 − ``peak_fraction`` of the boxes). A straight wall's
+    noise seldom reaches that far (``tests/test_corner_trim.py``)."""
+    n = len(q)
+    if n < TRIM_MIN_BOXES:
+        return None
+    u = np.array([-np.sin(alpha), np.cos(alpha)])
+    s = q @ u
+    lo, hi = np.quantile(s, [TRIM_END, 1.0 - TRIM_END])
+    mid = (s > lo) & (s < hi)
+    if np.count_nonzero(mid) < TRIM_MIN_BOXES // 2:
+        return None
+    c0 = q[mid].mean(axis=0)
+    res = (q - c0) @ _tls_normal(q[mid] - c0)
+    spread = 1.4826 * float(np.median(np.abs(res[mid] - np.median(res[mid]))))
+    bad = ~mid & (np.abs(res) > max(TRIM_SIGMAS * spread, TRIM_MIN_M))
+    return bad if np.count_nonzero(bad) > (1.0 - peak_fraction) * n else None
+
+
 def _tls_normal(d: np.ndarray) -> np.ndarray:
     """Unit normal of the total-least-squares line through centred points ``d`` (N, 2): the eigenvector of the
     smaller eigenvalue of their 2 × 2 scatter matrix, in closed form."""
@@ -910,7 +973,7 @@ def _nearly_parallel(fac, fids: np.ndarray) -> np.ndarray:
 
 def _resolve_shared(lines: list[LocalLine], fac, n_boxes: int, fits: list[np.ndarray] | None = None,
                     crossing: str = "drop", alternatives: list[int] | None = None,
-                    crossing_share: str = "support") -> tuple[list[Match], int]:
+                    crossing_share: str = "peak") -> tuple[list[Match], int]:
     """Resolve lines extracted from the same boxes (more than a tenth of the smaller support shared) for several
     facades.
 
