@@ -382,13 +382,17 @@ class HybridPipeline:
                 cl.append(np.setdiff1d(clusters[k], prim[bad]))
         if not ks:
             return found, results
-        ks_arr = np.array(ks)
-        again = interval_hough_many(boxes, cl, alpha_wins[ks_arr], d_wins[ks_arr], self.hough,
-                                    fp.ids[ks_arr].tolist(), [short[k] for k in ks], threads=self.cfg.threads)
         results = list(results)
-        for k, line in zip(ks, again, strict=True):
+        for k, line in zip(ks, self._extract_again(ks, cl, boxes, fp, alpha_wins, d_wins, short), strict=True):
             results[k] = line
         return [k for k in found if results[k] is not None], results
+
+    def _extract_again(self, ks, cl, boxes, fp, alpha_wins, d_wins, short) -> list:
+        """The lines of candidate facades ``ks`` (indices into ``fp``) extracted again from the clusters ``cl``
+        (one call, their own windows)."""
+        ks_arr = np.array(ks)
+        return interval_hough_many(boxes, cl, alpha_wins[ks_arr], d_wins[ks_arr], self.hough,
+                                   fp.ids[ks_arr].tolist(), [short[k] for k in ks], threads=self.cfg.threads)
 
     def _without_corners(self, results, found, clusters, boxes, fp, alpha_wins, d_wins, short):
         """Lines extracted again without the boxes they share with the line of a facade that is not nearly
@@ -431,11 +435,8 @@ class HybridPipeline:
             ks.append(k)
         if not ks:
             return found, results
-        ks_arr = np.array(ks)
-        again = interval_hough_many(boxes, cl, alpha_wins[ks_arr], d_wins[ks_arr], self.hough, fp.ids[ks_arr].tolist(),
-                                    [short[k] for k in ks], threads=self.cfg.threads)
         results = list(results)
-        for k, line in zip(ks, again, strict=True):
+        for k, line in zip(ks, self._extract_again(ks, cl, boxes, fp, alpha_wins, d_wins, short), strict=True):
             if line is not None:
                 results[k] = line
         return found, results
