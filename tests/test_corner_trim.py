@@ -70,3 +70,64 @@ def test_the_perpendicular_walls_returns_at_an_end_are_found():
     off = side[:, 0] - 10.0
     assert bad[150:][off > 0.13].all() and not bad[150:][off < 0.07].any()
     assert corner_returns(np.vstack([wall, side[-2:]]), np.pi, 0.95) is None  # 2 of 152: tolerated
+
+
+def _corner_returns_numpy(q, alpha, peak_fraction):
+    """The rule of ``corner_returns`` written with numpy (its implementation before it was compiled): the
+    reference the compiled batch is compared with."""
+    from hybridloc_cli.methods.hybrid.localizer import TRIM_END, TRIM_MIN_BOXES, TRIM_MIN_M, TRIM_SIGMAS, _tls_normal
+
+    n = len(q)
+    if n < TRIM_MIN_BOXES:
+        return None
+    s = q @ np.array([-np.sin(alpha), np.cos(alpha)])
+    lo, hi = np.quantile(s, [TRIM_END, 1.0 - TRIM_END])
+    mid = (s > lo) & (s < hi)
+    if np.count_nonzero(mid) < TRIM_MIN_BOXES // 2:
+        return None
+    c0 = q[mid].mean(axis=0)
+    res = (q - c0) @ _tls_normal(q[mid] - c0)
+    spread = 1.4826 * float(np.median(np.abs(res[mid] - np.median(res[mid]))))
+    bad = ~mid & (np.abs(res) > max(TRIM_SIGMAS * spread, TRIM_MIN_M))
+    return bad if np.count_nonzero(bad) > (1.0 - peak_fraction) * n else None
+
+
+def test_the_compiled_batch_marks_what_the_numpy_rule_marks():
+    """200 random lines in one call of ``corner_returns_many`` — walls of 5–400 boxes (some below the minimum),
+    half with 0–30 returns of a perpendicular wall at one or both ends, turned anywhere around the sensor — mark the
+    same boxes per line as the rule written with numpy, and a line that does not fire marks none."""
+    from hybridloc_cli.methods.hybrid.localizer import corner_returns_many
+
+    rng = np.random.default_rng(7)
+    pts, supports, alphas, expect = [], [], [], []
+    base = 0
+    for _ in range(200):
+        n = int(rng.integers(5, 400))
+        q = _wall(rng, n, rng.uniform(2.0, 30.0), rng.uniform(0.003, 0.04))
+        if rng.random() < 0.5:
+            for end in rng.choice([-1, 1], size=int(rng.integers(1, 3)), replace=False):
+                k = int(rng.integers(0, 30))
+                y_end = end * np.abs(q[:, 1]).max()
+                q = np.vstack([q, np.column_stack([10.0 + rng.uniform(0.0, 0.6, k), y_end + rng.normal(0, 0.01, k)])])
+        turn = rng.uniform(-np.pi, np.pi)  # anywhere around the sensor
+        c, s = np.cos(turn), np.sin(turn)
+        q = q @ np.array([[c, s], [-s, c]])
+        alpha = turn + np.pi + np.deg2rad(rng.uniform(-2.0, 2.0))
+        idx = base + rng.permutation(len(q))
+        pts.append(q)
+        supports.append(idx)
+        alphas.append(alpha)
+        expect.append((alpha, idx))
+        base += len(q)
+    centre = np.vstack(pts)
+    for peak_fraction in (0.95, 0.98):
+        bad, fired = corner_returns_many(centre, supports, np.array(alphas), peak_fraction)
+        at = np.r_[0, np.cumsum([len(s) for s in supports])]
+        n_fired = 0
+        for i, (alpha, idx) in enumerate(expect):
+            ref = _corner_returns_numpy(centre[idx], alpha, peak_fraction)
+            mine = bad[at[i]:at[i + 1]]
+            assert fired[i] == (ref is not None)
+            assert np.array_equal(mine, ref if ref is not None else np.zeros(len(idx), dtype=bool))
+            n_fired += bool(fired[i])
+        assert 20 <= n_fired <= 180  # both kinds of line are in the draw

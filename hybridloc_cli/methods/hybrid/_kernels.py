@@ -1265,3 +1265,79 @@ def cluster_means(centre, flat, starts):
         out[k, 0] = x / (s1 - s0)
         out[k, 1] = y / (s1 - s0)
     return out
+
+
+@njit(cache=True, nogil=True)
+def _median(x):
+    """Median of ``x`` as numpy computes it (the mean of the two middle values for an even count)."""
+    s = np.sort(x)
+    n = s.shape[0]
+    h = n // 2
+    return s[h] if n % 2 else 0.5 * (s[h - 1] + s[h])
+
+
+@njit(cache=True, nogil=True)
+def corner_returns_many(cx, cy, flat, starts, alphas, peak_fraction, trim_end, min_boxes, sigmas, min_m):
+    """The end boxes of every line that are returns of another wall at its ends (``localizer.corner_returns``
+    documents the rule): line i's peak-support boxes are ``flat[starts[i]:starts[i + 1]]`` (centres cx, cy), its
+    normal direction ``alphas[i]``. Returns (bad, fired): the flat mask of the boxes to remove and, per line,
+    whether there are more than the peak rule tolerates (only then are its boxes marked)."""
+    n_lines = starts.shape[0] - 1
+    bad = np.zeros(flat.shape[0], dtype=np.bool_)
+    fired = np.zeros(n_lines, dtype=np.bool_)
+    for i in range(n_lines):
+        s0, s1 = starts[i], starts[i + 1]
+        n = s1 - s0
+        if n < min_boxes:
+            continue
+        ux, uy = -np.sin(alphas[i]), np.cos(alphas[i])
+        s = np.empty(n)
+        for j in range(n):
+            s[j] = cx[flat[s0 + j]] * ux + cy[flat[s0 + j]] * uy
+        ss = np.sort(s)
+        lo, hi = _quantile(ss, trim_end), _quantile(ss, 1.0 - trim_end)
+        m, mx, my = 0, 0.0, 0.0
+        for j in range(n):
+            if lo < s[j] < hi:
+                m += 1
+                mx += cx[flat[s0 + j]]
+                my += cy[flat[s0 + j]]
+        if m < min_boxes // 2:
+            continue
+        mx /= m
+        my /= m
+        a, b, c = 0.0, 0.0, 0.0  # the scatter matrix of the middle's centred boxes
+        for j in range(n):
+            if lo < s[j] < hi:
+                dx, dy = cx[flat[s0 + j]] - mx, cy[flat[s0 + j]] - my
+                a += dx * dx
+                b += dx * dy
+                c += dy * dy
+        # the unit normal of the total-least-squares line: the eigenvector of the smaller eigenvalue
+        lam = 0.5 * (a + c) - np.hypot(0.5 * (a - c), b)
+        wx, wy = b, lam - a
+        vx, vy = lam - c, b
+        if wx * wx + wy * wy < vx * vx + vy * vy:
+            wx, wy = vx, vy
+        nw = np.hypot(wx, wy)
+        nx, ny = (wx / nw, wy / nw) if nw > 0.0 else (1.0, 0.0)
+        res = np.empty(n)
+        mid_res = np.empty(m)
+        k = 0
+        for j in range(n):
+            res[j] = (cx[flat[s0 + j]] - mx) * nx + (cy[flat[s0 + j]] - my) * ny
+            if lo < s[j] < hi:
+                mid_res[k] = res[j]
+                k += 1
+        spread = 1.4826 * _median(np.abs(mid_res - _median(mid_res)))
+        thr = max(sigmas * spread, min_m)
+        count = 0
+        for j in range(n):
+            if not (lo < s[j] < hi) and abs(res[j]) > thr:
+                count += 1
+        if count > (1.0 - peak_fraction) * n:
+            fired[i] = True
+            for j in range(n):
+                if not (lo < s[j] < hi) and abs(res[j]) > thr:
+                    bad[s0 + j] = True
+    return bad, fired

@@ -389,3 +389,6 @@ def warm_up() -> None:
     recentred_boxes(rho[big], phi[big], np.zeros((len(big), 2)) + 1.0, threads=2)
     for threads in (1, 2):
         recentred_boxes_flat(rho, phi, big, np.zeros((len(big), 2)) + 1.0, threads=threads)
+    # the corner trim's kernel (localizer.corner_returns_many): the same wall as one line
+    _kernels.corner_returns_many(x, y, np.arange(len(t), dtype=np.int64), np.array([0, len(t)], dtype=np.int64),
+                                 np.array([np.pi]), 0.98, 0.1, 20, 4.0, 0.1)

@@ -373,13 +373,12 @@ class HybridPipeline:
         inconsistent with the rest (the iHT's assumption — the wall's boxes are at least peak_fraction of the
         peak — only gets easier to meet), so the guarantee is unchanged. A cluster that gives no line any more
         leaves ``found``. Returns (found, results)."""
-        ks, cl = [], []
-        for k in found:
-            prim = np.asarray(results[k].primary, dtype=np.int64)
-            bad = corner_returns(boxes.centre[prim], float(results[k].alpha.mid), self.hough.peak_fraction)
-            if bad is not None:
-                ks.append(k)
-                cl.append(np.setdiff1d(clusters[k], prim[bad]))
+        prims = [np.asarray(results[k].primary, dtype=np.int64) for k in found]
+        bad, fired = corner_returns_many(boxes.centre, prims, np.array([float(results[k].alpha.mid) for k in found]),
+                                         self.hough.peak_fraction)
+        at = np.r_[0, np.cumsum([len(q) for q in prims])]
+        ks = [found[i] for i in np.flatnonzero(fired)]
+        cl = [np.setdiff1d(clusters[found[i]], prims[i][bad[at[i]:at[i + 1]]]) for i in np.flatnonzero(fired)]
         if not ks:
             return found, results
         results = list(results)
@@ -876,20 +875,22 @@ def corner_returns(q: np.ndarray, alpha: float, peak_fraction: float) -> np.ndar
     an end box more than ``TRIM_SIGMAS`` spreads and ``TRIM_MIN_M`` off that line is another wall's. They count
     when there are more than the peak rule tolerates (1 − ``peak_fraction`` of the boxes). A straight wall's
     noise seldom reaches that far (``tests/test_corner_trim.py``)."""
-    n = len(q)
-    if n < TRIM_MIN_BOXES:
-        return None
-    u = np.array([-np.sin(alpha), np.cos(alpha)])
-    s = q @ u
-    lo, hi = np.quantile(s, [TRIM_END, 1.0 - TRIM_END])
-    mid = (s > lo) & (s < hi)
-    if np.count_nonzero(mid) < TRIM_MIN_BOXES // 2:
-        return None
-    c0 = q[mid].mean(axis=0)
-    res = (q - c0) @ _tls_normal(q[mid] - c0)
-    spread = 1.4826 * float(np.median(np.abs(res[mid] - np.median(res[mid]))))
-    bad = ~mid & (np.abs(res) > max(TRIM_SIGMAS * spread, TRIM_MIN_M))
-    return bad if np.count_nonzero(bad) > (1.0 - peak_fraction) * n else None
+    q = np.ascontiguousarray(q, dtype=np.float64)
+    bad, fired = corner_returns_many(q, [np.arange(len(q))], np.array([alpha]), peak_fraction)
+    return bad if fired[0] else None
+
+
+def corner_returns_many(centre: np.ndarray, supports: list[np.ndarray], alphas: np.ndarray,
+                        peak_fraction: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`corner_returns` of many lines in one compiled call: line i's peak support is ``centre[supports[i]]``
+    (centre (B, 2)). Returns (bad, fired): the mask over the concatenated supports and, per line, whether its
+    marked boxes are to leave (the mask is False on the other lines' boxes)."""
+    sizes = [len(q) for q in supports]
+    flat = np.concatenate(supports).astype(np.int64, copy=False) if supports else np.zeros(0, dtype=np.int64)
+    return _kernels.corner_returns_many(np.ascontiguousarray(centre[:, 0]), np.ascontiguousarray(centre[:, 1]),
+                                        flat, np.r_[0, np.cumsum(sizes)].astype(np.int64),
+                                        np.asarray(alphas, dtype=np.float64), float(peak_fraction), TRIM_END,
+                                        TRIM_MIN_BOXES, TRIM_SIGMAS, TRIM_MIN_M)
 
 
 def _tls_normal(d: np.ndarray) -> np.ndarray:
