@@ -758,14 +758,14 @@ FIGURES: tuple[Figure, ...] = (
            "(2.88 vs 3.29 m, 300 frames; short: 18.6 %, 2.47 vs 3.03 m over 60), containment the same", "%",
            orientation_splits_gain, Form(300, Claim(12.5, 2.0)), Form(60, Claim(18.6, 2.0))),
     Figure("interval.track_carried_prior", "docs/interval.md",
-           "hybrid-track with the carried prior on the independent West-Oakland drives (seeds 0-2): RMSE 0.44 / "
-           "0.10 / 0.33 m, mean 0.29 m (short: seed 0, 0.44 m; session 34, with the corner trim — 0.39 / 0.10 / "
-           "0.33 m before)", "m", track_carried_prior_rmse,
-           Form(3, Claim(0.292, 0.05, "at_most")), Form(1, Claim(0.444, 0.05, "at_most"))),
+           "hybrid-track with the carried prior on the independent West-Oakland drives (seeds 0-2): RMSE 0.48 / "
+           "0.10 / 0.28 m, mean 0.29 m (short: seed 0, 0.48 m; session 35, with the tracker's sub-arcs and end "
+           "splits — 0.44 / 0.10 / 0.33 m before)", "m", track_carried_prior_rmse,
+           Form(3, Claim(0.289, 0.05, "at_most")), Form(1, Claim(0.481, 0.05, "at_most"))),
     Figure("interval.track_carried_prior_gain", "docs/interval.md",
-           "the carried prior lowers that RMSE by 0.18 m on average (0.90 / 0.10 / 0.40 m without it; short: "
-           "seed 0, by 0.46 m)", "m", track_carried_prior_gain, Form(3, Claim(0.177, 0.05, "at_least")),
-           Form(1, Claim(0.457, 0.1, "at_least")), part_of="interval.track_carried_prior"),
+           "the carried prior lowers that RMSE by 0.17 m on average (0.94 / 0.11 / 0.32 m without it; short: "
+           "seed 0, by 0.46 m)", "m", track_carried_prior_gain, Form(3, Claim(0.167, 0.05, "at_least")),
+           Form(1, Claim(0.461, 0.1, "at_least")), part_of="interval.track_carried_prior"),
     Figure("interval.track_floor_west_oakland", "docs/interval.md",
            "the exact tracked floor on the independent West-Oakland drives: small side 1.58 / 1.19 / 1.45 m, mean "
            "1.41 m — above issue 12's 1.0 m (short: seed 0, 1.58 m)", "m", track_floor_west_oakland,

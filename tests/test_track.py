@@ -294,15 +294,22 @@ def test_the_map_error_window_marginalises_each_facade_once_over_the_window():
 
 
 def test_the_tracker_runs_its_own_orientation_splits_and_shares_no_cached_set():
-    """``hybrid_track.orientation_splits`` (default 1) sets the tracker's interval pipeline, whatever
-    ``hybrid.orientation_splits`` says; ``hybrid`` run first in the same process caches its (4 sub-arc) sets,
-    and the tracker's first frame must still be its own one-arc set, not the cached one."""
+    """``hybrid_track.orientation_splits`` / ``orientation_end_splits`` (defaults 4 / 4) set the tracker's interval
+    pipeline, whatever ``hybrid.*`` says (4 sub-arcs, no end splits); ``hybrid`` run first in the same process
+    caches its sets, and the tracker's first frame must still be its own set (end splits, coarse cells), not the
+    cached one."""
     scene, frames = _drive(3, n=2)
     ctx = _ctx(scene)
-    assert ctx.config.hybrid.orientation_splits == 4 and ctx.config.hybrid_track.orientation_splits == 1
+    assert ctx.config.hybrid.orientation_splits == 4 and ctx.config.hybrid.orientation_end_splits == 1
+    assert ctx.config.hybrid_track.orientation_splits == 4 and ctx.config.hybrid_track.orientation_end_splits == 4
+    cfg = ctx.config.model_copy(deep=True)
+    cfg.hybrid_track.orientation_splits = 2  # its own key, not hybrid's
+    cfg.hybrid_track.orientation_end_splits = 3
+    own = METHODS["hybrid-track"](_ctx(scene, cfg), np.random.default_rng(0)).pipeline.cfg
+    assert own.orientation_splits == 2 and own.orientation_end_splits == 3
     hyb = METHODS["hybrid"](ctx, np.random.default_rng(0))
     trk = METHODS["hybrid-track"](ctx, np.random.default_rng(0))
-    assert hyb.pipeline.cfg.orientation_splits == 4 and trk.pipeline.cfg.orientation_splits == 1
+    assert hyb.pipeline.cfg.orientation_end_splits == 1 and trk.pipeline.cfg.orientation_end_splits == 4
     # and its own suspect ratio (safeguard 11 against the carried arc)
     assert hyb.pipeline.cfg.suspect_arc_ratio == 2.5 and trk.pipeline.cfg.suspect_arc_ratio == 1.4
     # hybrid-global's cells carry narrow pieces as well: its own ratio, not hybrid's
@@ -319,11 +326,11 @@ def test_the_tracker_runs_its_own_orientation_splits_and_shares_no_cached_set():
     assert hyb.pipeline.hough.refine_angle_cell_rad > 0 and trk.pipeline.hough.refine_angle_cell_rad == 0
     e_h, e_t = hyb.process(frames[0]), trk.process(frames[0])
     coarse = ctx.config.hybrid.hough.model_copy(update={"refine_angle_cell_deg": 0.0})
-    one = ctx.config.hybrid.model_copy(update={"orientation_splits": 1, "hough": coarse, "suspect_arc_ratio": 1.4})
-    want = HybridPipeline(ctx.map, PROFILE, one).feasible_set(frames[0])
+    mine = ctx.config.hybrid.model_copy(update={"orientation_end_splits": 4, "hough": coarse, "suspect_arc_ratio": 1.4})
+    want = HybridPipeline(ctx.map, PROFILE, mine).feasible_set(frames[0])
     assert e_t.status == e_h.status == "ok"
     assert abs(e_t.polygon.area - polygon_area(want.polygon)) < 1e-9
-    assert e_t.polygon.area >= e_h.polygon.area - 1e-9  # the one-arc set holds the four-sub-arc one
+    assert abs(e_t.polygon.area - e_h.polygon.area) > 1e-6  # not hybrid's cached set
 
 
 def _bare_frame(moments=None, odometry=None, sigma=None, pose=None, set_prior=None, carried=None, terms=None):

@@ -77,13 +77,20 @@ class TrackConfig(_Section):
         "99.9 / 99.9 %; docs/interval.md, Tightness)",
     )
     orientation_splits: int = Field(
-        1,
+        4,
         ge=1,
         le=64,
-        description="hybrid.orientation_splits for the tracked measurements (1: one arc; with 4 the tracked sets "
-        "were 9–11 % smaller but held the truth less often — 96.2 / 98.0 / 100 % against 98.4 / 99.8 / 100 % on the "
-        "reproduce drives with odometry noise: a wrong line that a tighter set excludes the truth by is carried "
-        "for 9–16 frames; docs/interval.md, Tracking)",
+        description="hybrid.orientation_splits for the tracked measurements (1: one arc). With 4 sub-arcs and 4 end "
+        "splits the tracked sets of the nine reproduce drives hold the truth in every frame, as with one arc, and "
+        "are 6–14 % smaller in small side, 0.2–9 % in orientation (session 35; earlier, before the corner trim and "
+        "the peak rule, 4 sub-arcs lost the truth in up to 2 % of the frames; docs/interval.md, Tracking)",
+    )
+    orientation_end_splits: int = Field(
+        4,
+        ge=1,
+        le=64,
+        description="hybrid.orientation_end_splits for the tracked measurements: the first and last sub-arc that "
+        "keep a polygon split again into this many pieces, each tested (1: off)",
     )
     refine_angle_cell_deg: float = Field(
         0.0,

@@ -481,7 +481,8 @@ class HybridTrackLocalizer(_IntervalMethod):
         t = ctx.config.hybrid_track
         return pipeline_variant(ctx.config.hybrid, t.orientation_splits, t.refine_angle_cell_deg,
                                 suspect_arc_ratio=t.suspect_arc_ratio, crossing_lines=t.crossing_lines,
-                                contractor=ctx.config.hybrid.contractor)
+                                contractor=ctx.config.hybrid.contractor,
+                                orientation_end_splits=t.orientation_end_splits)
 
     def __init__(self, ctx: MethodContext, rng: np.random.Generator) -> None:
         super().__init__(ctx, rng)
