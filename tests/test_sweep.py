@@ -306,7 +306,8 @@ def test_the_documented_experiment_files_plan_what_their_docs_say(real_data, mon
     # track_splits.yaml (docs/interval.md "Tracking"): the same nine drives × one arc / 4 sub-arcs × end splits
     ts = plan_runs(load_experiment(REPO / "configs" / "experiments" / "track_splits.yaml"))
     assert len(ts) == 9 * 4 and {(r.dataset.kind, r.dataset.digest) for r in ts} == outdoor
-    assert {(r.grid["hybrid_track.orientation_splits"], r.grid["hybrid.orientation_end_splits"]) for r in ts} == {
+    assert {(r.grid["hybrid_track.orientation_splits"], r.grid["hybrid_track.orientation_end_splits"])
+            for r in ts} == {
         (1, 1), (1, 4), (4, 1), (4, 4)}
     ba = plan_runs(load_experiment(REPO / "configs" / "experiments" / "baselines_accuracy.yaml"))
     assert len(ba) == 2 * 10 and len(set(dataset_dirs(ba, Path("out")).values())) == 2

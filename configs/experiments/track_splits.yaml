@@ -1,7 +1,8 @@
 # The tracker's orientation sub-arcs (docs/interval.md "Tracking", "The floor of tracking"): hybrid-track with
-# one arc (the default) against 4 sub-arcs, each with and without end splits (hybrid.orientation_end_splits: 4;
-# with one arc the end splits do nothing) on the three outdoor drives of `make reproduce` (the same simulator
-# parameters, so the same drives). Needs the real maps (HYBRIDLOC_DATA). About 3–5 min on 2 cores:
+# one arc against 4 sub-arcs (the default since session 35), each with and without end splits
+# (hybrid_track.orientation_end_splits: 4, the default; with one arc the end splits do nothing) on the three
+# outdoor drives of `make reproduce` (the same simulator parameters, so the same drives). Needs the real maps
+# (HYBRIDLOC_DATA). About 6 min on 2 cores:
 #
 #   hybridloc sweep configs/experiments/track_splits.yaml --out results/track_splits --workers 2
 #
@@ -10,7 +11,7 @@ methods: [hybrid-track]
 seeds: [0, 1, 2]
 grid:
   hybrid_track.orientation_splits: [1, 4]
-  hybrid.orientation_end_splits: [1, 4]
+  hybrid_track.orientation_end_splits: [1, 4]
 
 x-drive: &drive {frames: 300, seed: "{seed}", prior_radius: 5.0, prior_yaw_deg: 10.0,
                  odometry.bounds: [0.02, 0.02, 0.1]}
