@@ -422,7 +422,7 @@ def test_a_jog_mixed_into_one_tilted_line_keeps_the_truth_with_the_default_prese
         assert fs.status == "ok" and _contains(fs, scene.truth), preset
 
 
-@pytest.mark.parametrize("seed", [14011880, 762600201, 1221879107, 86823913])
+@pytest.mark.parametrize("seed", [14011880, 762600201, 1221879107, 86823913, 10907])
 def test_a_jog_thinner_than_the_thickness_test_is_split_by_the_step_test(monkeypatch, seed):
     """Scene hypotheses found by the default preset's property tests, each a building with two parallel walls
     0.3–0.4 m apart whose tilted line through both stayed thinner than ``max_thickness_m`` (0.3 m) and whose
@@ -433,8 +433,10 @@ def test_a_jog_thinner_than_the_thickness_test_is_split_by_the_step_test(monkeyp
     small for lines and the unsplit line kept for them is their chord — the runs' own lines now join it
     (``_kernels._parallel_runs``). 86823913 (a sweep of scenes 3 000–6 000, session 33): a 0.46 m jog, thick
     enough for the thickness test, whose sides across the tilted line each mixed both walls — the sides are now
-    the step test's runs. With the step test off (``min_step_m`` infinite) each scene's truth is outside the
-    set again."""
+    the step test's runs. 10907 (session 34, drawn by the random-scene property test): a 0.15 m jog between a 9.2
+    and a 9.7 m wall with noise near the bounds, whose measured step and residual ratio missed the step test's
+    thresholds of then (0.15 m, 0.3; now 0.10 m, 0.4 — with the old ones its truth is outside the set). With the
+    step test off (``min_step_m`` infinite) each scene's truth is outside the set again."""
     scene = make_scene(np.random.default_rng(seed), PROFILE)
     fs = HybridPipeline(scene.published, PROFILE, _cfg().hybrid).feasible_set(scene.frame)
     assert fs.status == "ok" and _contains(fs, scene.truth)
@@ -443,3 +445,8 @@ def test_a_jog_thinner_than_the_thickness_test_is_split_by_the_step_test(monkeyp
                         lambda *a, **k: dataclasses.replace(orig(*a, **k), min_step_m=np.inf))
     off = HybridPipeline(scene.published, PROFILE, _cfg().hybrid).feasible_set(scene.frame)
     assert off.status == "ok" and not _contains(off, scene.truth), "the scene no longer tests the step split"
+    if seed == 10907:
+        monkeypatch.setattr(localizer, "hough_params",
+                            lambda *a, **k: dataclasses.replace(orig(*a, **k), min_step_m=0.15, max_step_ratio=0.3))
+        old = HybridPipeline(scene.published, PROFILE, _cfg().hybrid).feasible_set(scene.frame)
+        assert old.status == "ok" and not _contains(old, scene.truth), "the scene no longer tests the thresholds"

@@ -42,8 +42,10 @@ class HoughParams:
     max_boxes: int = 1000
     max_gap_m: float = 3.0
     max_thickness_m: float = 0.3
-    min_step_m: float = 0.15
-    max_step_ratio: float = 0.3
+    # the step test (below): 0.15 m / 0.3 until session 35 missed a 0.15 m jog with noise near the bounds (box
+    # world 10907: the measured step 0.1–0.15 m, 0.3–0.4 of the one line's squared residuals)
+    min_step_m: float = 0.10
+    max_step_ratio: float = 0.4
     second_line_fraction: float = 0.3
     max_lines: int = 3
     refine_angle_cell_rad: float = 0.0
