@@ -28,10 +28,20 @@ def _inside(seed: int, preset: str, **hybrid) -> bool:
 
 
 @pytest.mark.parametrize("seed", [132088829, 1310150277])
-def test_a_short_walls_corner_returns_are_trimmed(seed):
+def test_a_short_walls_corner_returns_are_trimmed(monkeypatch, seed):
     """Random box worlds of the paper preset (`benchmarks/boxworld_sweep.py --preset paper`, session 34) with
     `crossing_share: peak`: a 5 m wall's line of 35–40 boxes, 9 + 4 of them on the walls at its corners,
-    tilted out of the true heading. Trimmed, the set holds the truth; untrimmed it does not."""
+    tilted out of the true heading. Trimmed, the set holds the truth; untrimmed it does not — with the step
+    test's thresholds of session 34 (0.15 m, 0.3): since session 35's (0.10 m, 0.4) the step test splits
+    1310150277's untrimmed line at the corner returns as well, and its set holds the truth either way."""
+    import dataclasses
+
+    from hybridloc_cli.methods.hybrid import localizer
+
+    assert _inside(seed, "paper", crossing_share="peak", corner_trim=True)
+    orig = localizer.hough_params
+    monkeypatch.setattr(localizer, "hough_params",
+                        lambda *a, **k: dataclasses.replace(orig(*a, **k), min_step_m=0.15, max_step_ratio=0.3))
     assert _inside(seed, "paper", crossing_share="peak", corner_trim=True)
     assert not _inside(seed, "paper", crossing_share="peak", corner_trim=False)
 
