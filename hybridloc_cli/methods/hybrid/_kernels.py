@@ -1296,9 +1296,10 @@ def corner_returns_many(cx, cy, flat, starts, alphas, peak_fraction, trim_end, m
             s[j] = cx[flat[s0 + j]] * ux + cy[flat[s0 + j]] * uy
         ss = np.sort(s)
         lo, hi = _quantile(ss, trim_end), _quantile(ss, 1.0 - trim_end)
+        mid = (s > lo) & (s < hi)
         m, mx, my = 0, 0.0, 0.0
         for j in range(n):
-            if lo < s[j] < hi:
+            if mid[j]:
                 m += 1
                 mx += cx[flat[s0 + j]]
                 my += cy[flat[s0 + j]]
@@ -1308,7 +1309,7 @@ def corner_returns_many(cx, cy, flat, starts, alphas, peak_fraction, trim_end, m
         my /= m
         a, b, c = 0.0, 0.0, 0.0  # the scatter matrix of the middle's centred boxes
         for j in range(n):
-            if lo < s[j] < hi:
+            if mid[j]:
                 dx, dy = cx[flat[s0 + j]] - mx, cy[flat[s0 + j]] - my
                 a += dx * dx
                 b += dx * dy
@@ -1322,22 +1323,12 @@ def corner_returns_many(cx, cy, flat, starts, alphas, peak_fraction, trim_end, m
         nw = np.hypot(wx, wy)
         nx, ny = (wx / nw, wy / nw) if nw > 0.0 else (1.0, 0.0)
         res = np.empty(n)
-        mid_res = np.empty(m)
-        k = 0
         for j in range(n):
             res[j] = (cx[flat[s0 + j]] - mx) * nx + (cy[flat[s0 + j]] - my) * ny
-            if lo < s[j] < hi:
-                mid_res[k] = res[j]
-                k += 1
+        mid_res = res[mid]
         spread = 1.4826 * _median(np.abs(mid_res - _median(mid_res)))
-        thr = max(sigmas * spread, min_m)
-        count = 0
-        for j in range(n):
-            if not (lo < s[j] < hi) and abs(res[j]) > thr:
-                count += 1
-        if count > (1.0 - peak_fraction) * n:
+        off = ~mid & (np.abs(res) > max(sigmas * spread, min_m))
+        if np.count_nonzero(off) > (1.0 - peak_fraction) * n:
             fired[i] = True
-            for j in range(n):
-                if not (lo < s[j] < hi) and abs(res[j]) > thr:
-                    bad[s0 + j] = True
+            bad[s0:s1] = off
     return bad, fired

@@ -376,11 +376,12 @@ class HybridPipeline:
         prims = [np.asarray(results[k].primary, dtype=np.int64) for k in found]
         bad, fired = corner_returns_many(boxes.centre, prims, np.array([float(results[k].alpha.mid) for k in found]),
                                          self.hough.peak_fraction)
-        at = np.r_[0, np.cumsum([len(q) for q in prims])]
-        ks = [found[i] for i in np.flatnonzero(fired)]
-        cl = [np.setdiff1d(clusters[found[i]], prims[i][bad[at[i]:at[i + 1]]]) for i in np.flatnonzero(fired)]
-        if not ks:
+        hit = np.flatnonzero(fired)
+        if not len(hit):
             return found, results
+        at = np.r_[0, np.cumsum([len(q) for q in prims])]
+        ks = [found[i] for i in hit]
+        cl = [np.setdiff1d(clusters[found[i]], prims[i][bad[at[i]:at[i + 1]]]) for i in hit]
         results = list(results)
         for k, line in zip(ks, self._extract_again(ks, cl, boxes, fp, alpha_wins, d_wins, short), strict=True):
             results[k] = line
