@@ -628,6 +628,22 @@ def logs_amcl(n: int, work: Path) -> dict[str, Any]:
     return res
 
 
+@_memoised
+def logs_ekf_campus(n: int, work: Path) -> dict[str, Any]:
+    """Translation RMSE (m) of ``ekf`` on the corrected freiburg-campus log against its SLAM reference, the logs'
+    default settings (``bench_logs.py``'s :func:`run_one`): ``n`` ≥ 2 — the whole log, seeds 0…n−1, mean over
+    them; ``n`` = 1 — seed 0, scans 480–620 (where the scans the grid does not explain turned the filter before
+    ``ekf.scan_match_poor_fit_ll``)."""
+    bench = _bench_module("bench_logs")
+    data = _need_data("logs_ekf_campus", "radish_carmen_corrected_logs")
+    path = bench.find_logs(data.parent, ["freiburg-campus"])["freiburg-campus"]
+    seeds = list(range(n)) if n >= 2 else [0]
+    frames = None if n >= 2 else (480, 620)
+    rows = [bench.run_one("freiburg-campus", str(path), s, "ekf", str(work / "logs"), None, frames) for s in seeds]
+    v = [r["rmse_m"] for r in rows]
+    return {"value": float(np.mean(v)), "rmse_m": v, "seeds": seeds, "frames": rows[0]["frames"]}
+
+
 def _log_rmse(log: str):
     def measure(n: int, work: Path) -> dict[str, Any]:
         r = logs_amcl(n, work)
@@ -838,6 +854,10 @@ FIGURES: tuple[Figure, ...] = (
            "amcl on the corrected Intel log (seeds 0-2, whole log): RMSE 0.240 m mean (0.303 / 0.102 / 0.313; short: "
            "seed 0, scans 0-200: 0.090 m)", "m", _log_rmse("intel"), Form(3, Claim(0.240, 0.05, "at_most")),
            Form(1, Claim(0.090, 0.05, "at_most"))),
+    Figure("indoor.logs_ekf_campus", "docs/indoor.md",
+           "ekf on the corrected freiburg-campus log (seeds 0-2, whole log): RMSE 0.310 m mean (0.300 / 0.302 / "
+           "0.327; short: seed 0, scans 480-620: 0.235 m)", "m", logs_ekf_campus,
+           Form(3, Claim(0.310, 0.05, "at_most")), Form(1, Claim(0.235, 0.05, "at_most"))),
     Figure("indoor.logs_amcl_csail", "docs/indoor.md",
            "amcl on the corrected CSAIL log: RMSE 0.128 m mean (0.119 / 0.130 / 0.136; short: seed 0, scans 0-200: "
            "0.127 m)", "m", _log_rmse("csail"), Form(3, Claim(0.128, 0.02, "at_most")),

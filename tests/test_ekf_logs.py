@@ -66,9 +66,10 @@ def test_log_defaults_of_the_ekf():
     # beyond the paper, the logs' LiDAR corrections: wall lines, association at the scan-matched pose, that pose
     # as a measurement, the full-circle recovery; the outdoor / indoor defaults keep the paper's corner EKF
     assert cfg.ekf.use_lines and cfg.ekf.association_align and cfg.ekf.scan_match == "always"
-    assert cfg.ekf.association_recovery_ll > 0
+    assert cfg.ekf.association_recovery_ll > 0 and cfg.ekf.scan_match_poor_fit_ll > 0
     paper = build_config({}).ekf
     assert not (paper.use_lines or paper.association_align) and paper.scan_match == "off"
+    assert paper.scan_match_poor_fit_ll == 0
 
 
 def _filters_world():
@@ -96,12 +97,14 @@ def test_corner_sigma_without_the_map_bound_and_the_lidar_only_switch():
     assert len(gnss) == 1 and isinstance(gnss[0], GnssPoseSource)
 
 
-def _log_errors(real_data, log, overrides=None, seed=0, stop=None):
-    """Per-frame translation errors (m) of the ekf on a corrected log with its defaults (+ ``overrides``)."""
+def _log_errors(real_data, log, overrides=None, seed=0, stop=None, frames=None):
+    """Per-frame translation errors (m) of the ekf on a corrected log with its defaults (+ ``overrides``), over
+    ``frames`` (START, STOP) as ``hybridloc run --frames`` (default all), then the first ``stop`` of them."""
     from hybridloc_cli.evaluation.runner import method_seed, prepare
 
     cfg = load_config(None, {"seed": seed, **(overrides or {})})
-    inp = prepare(real_data / "radish_carmen_corrected_logs" / f"{log}-corrected.log.gz", cfg, methods=["ekf"])
+    inp = prepare(real_data / "radish_carmen_corrected_logs" / f"{log}-corrected.log.gz", cfg, methods=["ekf"],
+                  frames=frames)
     loc = EKFLocalizer(inp.context, method_seed(seed, "ekf"))
     err = []
     for i in inp.frames[:stop]:
@@ -164,3 +167,24 @@ def test_the_scan_match_window_follows_the_prediction_in_the_infinite_corridor(r
     assert np.median(err[650:700]) < 0.3
     fixed = _log_errors(real_data, "infinite-corridor", {"ekf.scan_match_window_sigmas": 0.0}, seed=1, stop=700)
     assert np.median(fixed[650:700]) > 2.0
+
+
+@pytest.mark.slow
+def test_a_scan_the_map_does_not_explain_gives_no_pose_measurement_on_freiburg_campus(real_data):
+    """freiburg-campus, seed 0, scans 480–620: at scans 516–527 the scans fit the grid badly even at the reference
+    (−2.0 … −2.8 nats per beam with AMCL's beam model; the other logs' 5 % quantile is −0.9 … −1.6): most returns
+    lie beyond 16 m and those within end metres from any wall of the grid. Their best fit near the prediction
+    is then no evidence of the pose; taken as a measurement (``ekf.scan_match_poor_fit_ll: 0``) it turned the
+    heading by 16–65° over scans 521–527 and the filter was lost (RMSE 14.0 m over these scans, measured); with
+    the scan-match skipped where the fit is 0.5 nats per beam worse than the recent median (the logs' default)
+    0.24 m."""
+    err = _log_errors(real_data, "freiburg-campus", frames=(480, 620))
+    assert np.sqrt(np.mean(err**2)) < 0.5
+    taken = _log_errors(real_data, "freiburg-campus", {"ekf.scan_match_poor_fit_ll": 0.0}, frames=(480, 620))
+    assert np.sqrt(np.mean(taken**2)) > 5.0
+    # without the prior as a source the scan match is kept: Intel seed 0, LiDAR only, scan 249 (an in-place turn
+    # whose odometry is 30° off) fits badly near the prediction, yet its fit turns the heading back; skipped, the
+    # filter was lost from there (0.39 m at scan 249, 1.8 m at 253, 4.9 m at 258; 0.882 m RMSE over the log; kept:
+    # at most 0.31 m over scans 245–300, 0.085 m RMSE over the log)
+    lidar = _log_errors(real_data, "intel", LIDAR_ONLY, stop=300)
+    assert lidar[245:300].max() < 1.0

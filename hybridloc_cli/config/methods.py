@@ -390,6 +390,14 @@ class EKFConfig(_Section):
         description="when that search's best fit is worse per beam than the median of the last 30 by this much, "
         "search the heading over the full circle and take that when it fits better by as much (0 = off)",
     )
+    scan_match_poor_fit_ll: float = Field(
+        0.0,
+        ge=0,
+        description="a scan whose alignment (after that recovery) still fits worse per beam than the median of the "
+        "last 30 by this much gives no scan-match pose measurement while the prior is a pose source (use_gnss): the "
+        "map does not explain it, so its best fit is no evidence of the pose; without another source the scan match "
+        "is kept (0 = off)",
+    )
     association_align_sigmas: float = Field(3.0, gt=0, description="search half-width in σ of the prediction")
     association_align_max_m: float = Field(1.0, gt=0, description="largest position half-width of that search (m)")
     association_align_max_deg: float = Field(45.0, gt=0, le=180, description="largest yaw half-width (deg)")

@@ -161,6 +161,12 @@ _REFERENCE_EKF = {
     # direction at its own variance: infinite-corridor seed 1 53.2 → 0.23 m, Orebro 0.069 → 0.084 m)
     "scan_match_window_sigmas": 3.0,
     "association_recovery_ll": 0.3,
+    # a scan whose alignment fits 0.5 nats per beam worse than the recent median gives no scan-match pose
+    # measurement: freiburg-campus has stretches the grid does not explain even at the reference (15 % of its
+    # scans below −2 nats per beam with AMCL's beam model, the other logs ≤ 1.8 %); their best fit turned the
+    # heading by tens of degrees and the filter was lost (28.0 / 3.4 / 15.6 m, seeds 0–2; with it 0.30 / 0.30 /
+    # 0.33 m, the other logs within ±0.05 m; docs/indoor.md "The EKF on the corrected logs")
+    "scan_match_poor_fit_ll": 0.5,
 }
 _REFERENCE_MCL = {
     # the interval paper's MCL (400 particles from the prior box, full-product likelihood) with the logs' motion

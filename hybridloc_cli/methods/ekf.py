@@ -590,6 +590,7 @@ class EKFLocalizer(Localizer):
         self._aligned = None
         self._beams_xy = np.zeros((0, 2))
         self._ll_history: list[float] = []
+        self._poor_fit = False  # the last alignment fitted far worse than the recent ones (scan_match_poor_fit_ll)
         self._recoveries = 0
         self.origin: np.ndarray | None = None
         self.x: np.ndarray | None = None
@@ -702,7 +703,7 @@ class EKFLocalizer(Localizer):
             self._field(), xy, (x[0] - hx, x[1] - hy, x[0] + hx, x[1] + hy), float(x[2]), hth, step_m=step,
             prior=prior, exponent=cfg.scan_match_exponent,
         )
-        if cfg.association_recovery_ll > 0:
+        if cfg.association_recovery_ll > 0 or cfg.scan_match_poor_fit_ll > 0:
             a = self._recover(xy, x, hx, hy, a)
         self._aligned = a
         return a.pose, self._aligned_cov()
@@ -712,13 +713,15 @@ class EKFLocalizer(Localizer):
         than the recent ones did, the heading is searched over the full circle (likelihood alone); the wider
         result is taken when it fits better by that margin and within half of it of the recent median. An
         in-place turn of these logs can leave the prediction's heading 60° off at 2σ — outside any ±3σ search
-        clipped for speed."""
+        clipped for speed. ``ekf.scan_match_poor_fit_ll``: an alignment that still fits worse than that median by
+        this margin is marked (``_poor_fit``): the scan gives no scan-match pose measurement."""
         from .align import align_scan
 
         cfg = self.cfg
         hist = self._ll_history
         ref = float(np.median(hist)) if len(hist) >= 5 else None
-        if ref is not None and a.mean_log_likelihood < ref - cfg.association_recovery_ll:
+        worse = ref is not None and a.mean_log_likelihood < ref - cfg.association_recovery_ll
+        if cfg.association_recovery_ll > 0 and worse:
             wide = align_scan(
                 self._field(), xy, (x[0] - hx, x[1] - hy, x[0] + hx, x[1] + hy), float(x[2]), np.pi, step_m=0.2,
             )
@@ -728,6 +731,8 @@ class EKFLocalizer(Localizer):
                     and wide.mean_log_likelihood >= ref - 0.5 * cfg.association_recovery_ll):
                 a = wide
                 self._recoveries += 1
+        self._poor_fit = (ref is not None and cfg.scan_match_poor_fit_ll > 0
+                          and a.mean_log_likelihood < ref - cfg.scan_match_poor_fit_ll)
         hist.append(a.mean_log_likelihood)
         del hist[:-30]
         return a
@@ -739,7 +744,11 @@ class EKFLocalizer(Localizer):
         from .align import pose_distribution
 
         a = self._aligned
-        if a is None or len(self._beams_xy) == 0:
+        # a scan the map does not explain (scan_match_poor_fit_ll) is skipped only while the prior is a pose
+        # source that bounds the drift; without it the scan match is the only correction there is (LiDAR only,
+        # Intel seed 0: 0.085 → 0.882 m with the skip — the scans of an in-place turn that fit badly near a
+        # prediction 30° off, yet whose fit turns it back)
+        if a is None or len(self._beams_xy) == 0 or (self._poor_fit and self.cfg.use_gnss):
             return None
         # the window of the covariance: fixed, or as wide as the prediction is uncertain (a window narrower than
         # the uncertainty bounds an unconstrained direction — along a corridor — at the window's own variance,
