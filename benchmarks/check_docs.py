@@ -855,9 +855,9 @@ FIGURES: tuple[Figure, ...] = (
            "seed 0, scans 0-200: 0.090 m)", "m", _log_rmse("intel"), Form(3, Claim(0.240, 0.05, "at_most")),
            Form(1, Claim(0.090, 0.05, "at_most"))),
     Figure("indoor.logs_ekf_campus", "docs/indoor.md",
-           "ekf on the corrected freiburg-campus log (seeds 0-2, whole log): RMSE 0.310 m mean (0.300 / 0.302 / "
-           "0.327; short: seed 0, scans 480-620: 0.235 m)", "m", logs_ekf_campus,
-           Form(3, Claim(0.310, 0.05, "at_most")), Form(1, Claim(0.235, 0.05, "at_most"))),
+           "ekf on the corrected freiburg-campus log (seeds 0-2, whole log): RMSE 0.361 m mean (0.298 / 0.435 / "
+           "0.351; short: seed 0, scans 480-620: 0.229 m)", "m", logs_ekf_campus,
+           Form(3, Claim(0.361, 0.05, "at_most")), Form(1, Claim(0.229, 0.05, "at_most"))),
     Figure("indoor.logs_amcl_csail", "docs/indoor.md",
            "amcl on the corrected CSAIL log: RMSE 0.128 m mean (0.119 / 0.130 / 0.136; short: seed 0, scans 0-200: "
            "0.127 m)", "m", _log_rmse("csail"), Form(3, Claim(0.128, 0.02, "at_most")),

@@ -66,10 +66,10 @@ def test_log_defaults_of_the_ekf():
     # beyond the paper, the logs' LiDAR corrections: wall lines, association at the scan-matched pose, that pose
     # as a measurement, the full-circle recovery; the outdoor / indoor defaults keep the paper's corner EKF
     assert cfg.ekf.use_lines and cfg.ekf.association_align and cfg.ekf.scan_match == "always"
-    assert cfg.ekf.association_recovery_ll > 0 and cfg.ekf.scan_match_poor_fit_ll > 0
+    assert cfg.ekf.association_recovery_ll > 0 and cfg.ekf.scan_match_poor_fit_ll > 0 and cfg.ekf.scan_match_in_prior
     paper = build_config({}).ekf
     assert not (paper.use_lines or paper.association_align) and paper.scan_match == "off"
-    assert paper.scan_match_poor_fit_ll == 0
+    assert paper.scan_match_poor_fit_ll == 0 and not paper.scan_match_in_prior
 
 
 def _filters_world():
@@ -163,9 +163,12 @@ def test_the_scan_match_window_follows_the_prediction_in_the_infinite_corridor(r
     along the corridor at the window's own variance, which the filter takes for a measurement — from scan 643
     the error grows by 0.5 m per 1 m step (median 6.6 m over scans 650–700, measured); with the window as wide as
     3σ of the prediction the median there is 0.11 m."""
-    err = _log_errors(real_data, "infinite-corridor", seed=1, stop=700)
+    # the scan match outside the prior (rejected by default since session 36) also stops that drift: off here
+    alone = {"ekf.scan_match_in_prior": False}
+    err = _log_errors(real_data, "infinite-corridor", alone, seed=1, stop=700)
     assert np.median(err[650:700]) < 0.3
-    fixed = _log_errors(real_data, "infinite-corridor", {"ekf.scan_match_window_sigmas": 0.0}, seed=1, stop=700)
+    fixed = _log_errors(real_data, "infinite-corridor", {**alone, "ekf.scan_match_window_sigmas": 0.0}, seed=1,
+                        stop=700)
     assert np.median(fixed[650:700]) > 2.0
 
 
@@ -178,13 +181,29 @@ def test_a_scan_the_map_does_not_explain_gives_no_pose_measurement_on_freiburg_c
     heading by 16–65° over scans 521–527 and the filter was lost (RMSE 14.0 m over these scans, measured); with
     the scan-match skipped where the fit is 0.5 nats per beam worse than the recent median (the logs' default)
     0.24 m."""
-    err = _log_errors(real_data, "freiburg-campus", frames=(480, 620))
+    # (the scan match outside the prior, rejected by default too, holds this stretch by itself: off here)
+    alone = {"ekf.scan_match_in_prior": False}
+    err = _log_errors(real_data, "freiburg-campus", alone, frames=(480, 620))
     assert np.sqrt(np.mean(err**2)) < 0.5
-    taken = _log_errors(real_data, "freiburg-campus", {"ekf.scan_match_poor_fit_ll": 0.0}, frames=(480, 620))
+    taken = _log_errors(real_data, "freiburg-campus", {**alone, "ekf.scan_match_poor_fit_ll": 0.0}, frames=(480, 620))
     assert np.sqrt(np.mean(taken**2)) > 5.0
+    assert np.sqrt(np.mean(_log_errors(real_data, "freiburg-campus", frames=(480, 620)) ** 2)) < 0.5
     # without the prior as a source the scan match is kept: Intel seed 0, LiDAR only, scan 249 (an in-place turn
     # whose odometry is 30° off) fits badly near the prediction, yet its fit turns the heading back; skipped, the
     # filter was lost from there (0.39 m at scan 249, 1.8 m at 253, 4.9 m at 258; 0.882 m RMSE over the log; kept:
     # at most 0.31 m over scans 245–300, 0.085 m RMSE over the log)
     lidar = _log_errors(real_data, "intel", LIDAR_ONLY, stop=300)
     assert lidar[245:300].max() < 1.0
+
+
+@pytest.mark.slow
+def test_a_scan_match_outside_the_prior_is_rejected_on_intel(real_data):
+    """Intel, seed 1 (the logs' defaults): in-place turns at scans 770–778 leave the heading far off, and at scan
+    777 a heading 91° off fits the walls of this rectilinear building; its scan match kept the filter there (lost:
+    1.0 m at scan 778, 3.1–5.1 m over scans 780–790, 2.75 m RMSE over the log, measured). The prior bounds the
+    heading to ±10°, so that fit cannot be the pose; rejected, the filter is 0.9 m off at scan 777 and back
+    within 0.43 m from scan 779 (0.085 m RMSE over the log)."""
+    err = _log_errors(real_data, "intel", seed=1, stop=800)
+    assert err[780:800].max() < 0.5 and np.sqrt(np.mean(err**2)) < 0.15
+    kept = _log_errors(real_data, "intel", {"ekf.scan_match_in_prior": False}, seed=1, stop=800)
+    assert kept[780:800].min() > 2.0

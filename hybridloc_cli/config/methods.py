@@ -398,6 +398,13 @@ class EKFConfig(_Section):
         "map does not explain it, so its best fit is no evidence of the pose; without another source the scan match "
         "is kept (0 = off)",
     )
+    scan_match_in_prior: bool = Field(
+        False,
+        description="the scan-matched pose is no measurement when it lies outside the frame's prior (its heading "
+        "outside the prior's yaw interval or its position outside the prior's box): the prior bounds the true pose, "
+        "so such a fit is a wrong one — in a rectilinear building a heading 90° off fits the walls as well (only "
+        "with use_gnss: the LiDAR configuration does not use the prior)",
+    )
     association_align_sigmas: float = Field(3.0, gt=0, description="search half-width in σ of the prediction")
     association_align_max_m: float = Field(1.0, gt=0, description="largest position half-width of that search (m)")
     association_align_max_deg: float = Field(45.0, gt=0, le=180, description="largest yaw half-width (deg)")

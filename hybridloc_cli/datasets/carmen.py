@@ -167,6 +167,10 @@ _REFERENCE_EKF = {
     # heading by tens of degrees and the filter was lost (28.0 / 3.4 / 15.6 m, seeds 0–2; with it 0.30 / 0.30 /
     # 0.33 m, the other logs within ±0.05 m; docs/indoor.md "The EKF on the corrected logs")
     "scan_match_poor_fit_ll": 0.5,
+    # the prior bounds the true pose: a scan match outside it is a wrong fit (Intel seed 1: at scans 777–781 a
+    # heading 91° off fitted the walls of this rectilinear building and the filter stayed there, 2.75 m RMSE;
+    # rejected, 0.085 m; docs/indoor.md "The EKF on the corrected logs", item 7)
+    "scan_match_in_prior": True,
 }
 _REFERENCE_MCL = {
     # the interval paper's MCL (400 particles from the prior box, full-product likelihood) with the logs' motion

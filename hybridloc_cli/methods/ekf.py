@@ -775,6 +775,18 @@ class EKFLocalizer(Localizer):
 
         return linearise
 
+    def _inside_prior(self, frame: Frame, pose: np.ndarray) -> bool:
+        """``ekf.scan_match_in_prior``: whether a pose (this filter's local frame) lies inside the frame's prior —
+        its heading within the prior's yaw interval, its position within the prior's box. The prior bounds the
+        true pose (DESIGN §3), so a scan match outside it is a wrong fit: in a rectilinear building a heading 90°
+        off fits the walls as well (Intel seed 1, scans 777–781). A frame without a prior accepts every pose."""
+        p = frame.prior
+        if p is None:
+            return True
+        dx, dy = pose[0] + self.origin[0] - p.x, pose[1] + self.origin[1] - p.y
+        return (abs(_wrap(pose[2] - p.yaw)) <= p.yaw_radius_rad
+                and max(abs(dx), abs(dy)) <= p.pos_radius_m)
+
     def _predict(self, frame: Frame) -> None:
         """Odometry prediction; a yaw rate (IMU) conditions the odometry's yaw increment first."""
         odo = frame.odometry
@@ -831,6 +843,10 @@ class EKFLocalizer(Localizer):
         parts = [m.linearise for m in (meas, lines) if m is not None]
         if not first and (cfg.scan_match == "always" or (cfg.scan_match == "fallback" and not parts)):
             sm = self._scan_match(x_pred, P_pred)
+            # (only with the prior as a source: the LiDAR configuration does not use it)
+            if (sm is not None and cfg.scan_match_in_prior and cfg.use_gnss
+                    and not self._inside_prior(frame, self._aligned.pose)):
+                sm = None
             if sm is not None:
                 parts.append(sm)
         if parts:
