@@ -165,11 +165,13 @@ _REFERENCE_EKF = {
     # measurement: freiburg-campus has stretches the grid does not explain even at the reference (15 % of its
     # scans below −2 nats per beam with AMCL's beam model, the other logs ≤ 1.8 %); their best fit turned the
     # heading by tens of degrees and the filter was lost (28.0 / 3.4 / 15.6 m, seeds 0–2; with it 0.30 / 0.30 /
-    # 0.33 m, the other logs within ±0.05 m; docs/indoor.md "The EKF on the corrected logs")
+    # 0.33 m, the other logs within ±0.05 m, freiburg-079 seed 1 0.74 → 0.07 m; docs/indoor.md "The EKF on the
+    # corrected logs", item 6)
     "scan_match_poor_fit_ll": 0.5,
     # the prior bounds the true pose: a scan match outside it is a wrong fit (Intel seed 1: at scans 777–781 a
     # heading 91° off fitted the walls of this rectilinear building and the filter stayed there, 2.75 m RMSE;
-    # rejected, 0.085 m; docs/indoor.md "The EKF on the corrected logs", item 7)
+    # rejected, 0.087 m — with both rules 33 of 33 runs below 0.5 m; docs/indoor.md "The EKF on the corrected
+    # logs", item 7)
     "scan_match_in_prior": True,
 }
 _REFERENCE_MCL = {
