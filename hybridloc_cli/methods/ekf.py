@@ -737,30 +737,34 @@ class EKFLocalizer(Localizer):
         del hist[:-30]
         return a
 
-    def _scan_match(self, x: np.ndarray, P: np.ndarray):
+    def _scan_match(self, frame: Frame, x: np.ndarray, P: np.ndarray):
         """``ekf.scan_match``: the aligned pose as a pose measurement with the sampled covariance of the
         likelihood around it (:func:`~.align.pose_distribution`), as a ``linearise`` callable; None when there is
-        no alignment or it fails the 3-dof gate (99.9 %) against the prediction."""
+        no alignment, when ``scan_match_poor_fit_ll`` / ``scan_match_in_prior`` skip it, or when it fails the 3-dof
+        gate (99.9 %) against the prediction."""
         from .align import pose_distribution
 
         a = self._aligned
-        # a scan the map does not explain (scan_match_poor_fit_ll) is skipped only while the prior is a pose
-        # source that bounds the drift; without it the scan match is the only correction there is (LiDAR only,
-        # Intel seed 0: 0.085 → 0.882 m with the skip — the scans of an in-place turn that fit badly near a
-        # prediction 30° off, yet whose fit turns it back)
-        if a is None or len(self._beams_xy) == 0 or (self._poor_fit and self.cfg.use_gnss):
+        if a is None or len(self._beams_xy) == 0:
+            return None
+        # a scan the map does not explain (scan_match_poor_fit_ll) and a fit outside the prior (scan_match_in_prior)
+        # are skipped only while the prior is a pose source that bounds the drift; without it the scan match is the
+        # only correction there is (LiDAR only, Intel seed 0: 0.085 → 0.882 m with the first skip — the scans of an
+        # in-place turn that fit badly near a prediction 30° off, yet whose fit turns it back)
+        cfg = self.cfg
+        if cfg.use_gnss and (self._poor_fit or (cfg.scan_match_in_prior and not self._inside_prior(frame, a.pose))):
             return None
         # the window of the covariance: fixed, or as wide as the prediction is uncertain (a window narrower than
         # the uncertainty bounds an unconstrained direction — along a corridor — at the window's own variance,
         # which the filter then takes for a measurement: infinite-corridor seed 1 drifted 0.5 m per 1 m step)
         half, step = (0.3, np.deg2rad(3.0)), (0.05, np.deg2rad(0.5))
-        if self.cfg.scan_match_window_sigmas > 0:
-            k = self.cfg.scan_match_window_sigmas
+        if cfg.scan_match_window_sigmas > 0:
+            k = cfg.scan_match_window_sigmas
             hp = float(np.clip(k * np.sqrt(max(P[0, 0], P[1, 1])), 0.3, 1.5))
             ht = float(np.clip(k * np.sqrt(P[2, 2]), np.deg2rad(3.0), np.deg2rad(10.0)))
             half, step = (hp, ht), (hp / 6.0, ht / 6.0)
         z, R = pose_distribution(
-            self._field(), self._beams_xy, a.pose, half=half, step=step, exponent=self.cfg.scan_match_exponent,
+            self._field(), self._beams_xy, a.pose, half=half, step=step, exponent=cfg.scan_match_exponent,
         )
         nu = z - x
         nu[2] = _wrap(nu[2])
@@ -842,11 +846,7 @@ class EKFLocalizer(Localizer):
             lines = self.line_observer.measure(x_as, P_as, scan_lines)
         parts = [m.linearise for m in (meas, lines) if m is not None]
         if not first and (cfg.scan_match == "always" or (cfg.scan_match == "fallback" and not parts)):
-            sm = self._scan_match(x_pred, P_pred)
-            # (only with the prior as a source: the LiDAR configuration does not use it)
-            if (sm is not None and cfg.scan_match_in_prior and cfg.use_gnss
-                    and not self._inside_prior(frame, self._aligned.pose)):
-                sm = None
+            sm = self._scan_match(frame, x_pred, P_pred)
             if sm is not None:
                 parts.append(sm)
         if parts:
